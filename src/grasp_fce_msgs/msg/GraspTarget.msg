@@ -1,0 +1,12 @@
+# One ranked grasp target.
+uint32 cluster_id
+uint32 priority                    # 1 = grasp first; unique within a GraspTargetArray
+uint32 grade                       # grade by the max-membership rule (Eq 18), 1-based
+float64[] membership               # evaluation vector J over the grades d1..dN
+float64 score                      # scalar used for the total order (higher = earlier)
+string grasp_frame_id
+geometry_msgs/Point grasp_point
+float64 grasp_yaw
+string explanation                 # short text: which factors decided
+string[] contribution_names        # categories and leaves
+float64[] contributions            # their contribution to the score

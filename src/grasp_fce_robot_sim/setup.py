@@ -1,0 +1,31 @@
+"""ament_python package grasp_fce_robot_sim."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "grasp_fce_robot_sim"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", sorted(glob("../../config/*.yaml"))),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="grasp-fce maintainers",
+    maintainer_email="maintainers@grasp-fce.example.org",
+    description="Simulated 4-R(2-SS) parallel robot, conveyor sorting cycle, simulated world of stacked clusters with stereo rendering, rosbag2 record and replay.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "robot_sim_node = grasp_fce_robot_sim.robot_sim_node:main",
+            "record_scenes = grasp_fce_robot_sim.record_scenes:main",
+            "bag_play = grasp_fce_robot_sim.bag_play:main",
+        ],
+    },
+)
