@@ -29,10 +29,12 @@ fi
 req_hash="$(sha256sum "$ROOT/requirements.txt" | cut -d' ' -f1)"
 if [ "$(cat "$VENV/.requirements.sha256" 2>/dev/null || true)" != "$req_hash" ]; then
   log "installing requirements.txt into $VENV"
+  exec 8>"$VENV/.install.lock"; flock 8
   "$VENV/bin/python" -m pip install --quiet --upgrade pip wheel >&2
   "$VENV/bin/python" -m pip install --quiet -r "$ROOT/requirements.txt" >&2
   "$VENV/bin/python" "$ROOT/scripts/fix_wheel_cmake_paths.py" >&2
   echo "$req_hash" > "$VENV/.requirements.sha256"
+  flock -u 8
 fi
 
 # shellcheck disable=SC1091
@@ -40,6 +42,9 @@ set +u; . "$VENV/bin/activate"; set -u
 export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 export CMAKE_PREFIX_PATH="$VENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"
 
+# One build at a time: several shells (or test runs) may call this at once.
+exec 9>"$ROOT/.venv/.build.lock"
+flock 9
 src_hash="$(cd "$ROOT" && find src -type f \( -name package.xml -o -name setup.py -o -name setup.cfg \
   -o -name CMakeLists.txt -o -name '*.msg' -o -name '*.srv' -o -name '*.action' -o -path '*/resource/*' \) \
   -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -d' ' -f1)"
@@ -50,6 +55,7 @@ if [ "$(cat "$ROOT/install/.src.sha256" 2>/dev/null || true)" != "$src_hash" ]; 
       --event-handlers console_direct- >&2) || { log "ERROR: colcon build failed; see $ROOT/log/latest_build"; exit 1; }
   echo "$src_hash" > "$ROOT/install/.src.sha256"
 fi
+flock -u 9
 
 set +u
 # shellcheck disable=SC1091

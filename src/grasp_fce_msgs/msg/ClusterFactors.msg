@@ -3,7 +3,7 @@
 
 uint32 id                          # cluster id, unique within the frame (and batch)
 
-float64[] values                   # absolute factor values (SI units; see docs/factors.md)
+float64[] values                   # absolute factor values, article units (mm, deg, g, %, px; docs/factors.md)
 
 # Grasp pose in the robot frame (header.frame_id of the array is the image frame;
 # grasp_frame_id names the robot frame the pose is expressed in).
