@@ -1,0 +1,65 @@
+"""Each node's entry point starts, takes --ros-args --params-file, and exits 0 on SIGINT.
+
+The executables are the ones colcon installed (install/<pkg>/lib/<pkg>/<exe>),
+the files `ros2 run` starts on a full ROS install. Start-up is checked from the
+ROS graph: the node must appear under its name before it is interrupted.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+ROOT = Path(__file__).resolve().parents[1]
+
+NODES = [
+    ("grasp_fce_perception", "perception_node", ["gripper.yaml", "camera.yaml", "perception.yaml"]),
+    ("grasp_fce_evaluator", "evaluator_node", ["evaluator.yaml"]),
+    ("grasp_fce_robot_sim", "robot_sim_node", ["gripper.yaml", "camera.yaml", "world.yaml", "robot.yaml"]),
+]
+
+
+def _node_names(node: object) -> set[str]:
+    return {name for name, _ns in node.get_node_names_and_namespaces()}
+
+
+@pytest.mark.parametrize(("package", "executable", "param_files"), NODES)
+def test_entry_point_starts_and_exits_on_sigint(ros_context, package, executable, param_files):
+    exe = ROOT / "install" / package / "lib" / package / executable
+    assert exe.is_file(), f"{exe} not installed (colcon build)"
+    args = [str(exe), "--ros-args"]
+    for name in param_files:
+        path = ROOT / "config" / name
+        assert path.is_file(), f"missing parameter file {path}"
+        args += ["--params-file", str(path)]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=os.environ.copy())
+    observer = rclpy.create_node("entry_point_observer", context=ros_context)
+    try:
+        deadline = time.monotonic() + 30.0
+        while executable not in _node_names(observer) and time.monotonic() < deadline:
+            assert proc.poll() is None, (
+                f"{executable} exited early ({proc.returncode}):\n{proc.stdout.read().decode()}")
+            time.sleep(0.2)
+        assert executable in _node_names(observer), f"{executable} never joined the ROS graph"
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=20.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise AssertionError(f"{executable} did not stop within 20 s of SIGINT") from None
+        assert proc.returncode == 0, f"{executable} exited {proc.returncode} on SIGINT:\n{out.decode()}"
+        assert "Traceback" not in out.decode(), out.decode()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        observer.destroy_node()
