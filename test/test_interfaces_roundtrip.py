@@ -14,10 +14,9 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 from ament_index_python.packages import get_package_share_directory  # noqa: E402
+from message_factory import filled_message, message_class  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy  # noqa: E402
-
-from message_factory import filled_message, message_class  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
