@@ -1,0 +1,440 @@
+"""Reading any rosbag2 bag (sqlite3 or MCAP storage, metadata versions 1-9), no rclpy.
+
+Why not simply ``rosbags.rosbag2.Reader(directory)``: rosbags 0.11.9 matches
+every connection listed in metadata.yaml to the connection of the storage file
+by *equality of the whole QoS list*, and drops connections that do not match,
+without a word. Bags recorded by rosbag2 Foxy/Galactic (such as the ``talker``
+samples) wrote "infinite" deadline/lifespan/lease as 0 s in metadata.yaml but as
+2147483647 s / 4294967295 ns in the storage file, so nothing matches and
+``messages()`` yields 0 of 20 messages. Reading one storage *file* with rosbags
+works (that path has no matching step), so this module does the directory part
+itself: metadata.yaml (or a reconstruction from the storage files when it is
+missing), file-level zstd decompression, topics matched by name, all files
+merged in timestamp order, message-level zstd decompression, and a check that
+what was read agrees with what the metadata promises.
+"""
+
+from __future__ import annotations
+
+import heapq
+import logging
+import shutil
+import sqlite3
+import tempfile
+from collections import Counter
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path, PurePath
+from typing import Any, NamedTuple
+
+import yaml
+from rosbags.rosbag2 import Reader as RosbagsFileReader
+from rosbags.rosbag2 import ReaderError as RosbagsReaderError
+
+from grasp_fce_robot_sim.bag_errors import BagError
+from grasp_fce_robot_sim.bag_qos import QosError, QosProfile, parse_offered_qos
+
+try:  # the zstd rosbags itself uses
+    from backports import zstd as _zstd
+
+    def _zstd_decompress(data: bytes) -> bytes:
+        return _zstd.decompress(data)
+
+    def _zstd_copy(src: Path, dst: Path) -> None:
+        with src.open("rb") as raw, _zstd.open(raw, "rb") as infile, dst.open("wb") as outfile:
+            shutil.copyfileobj(infile, outfile, 1 << 20)
+
+except ImportError:  # pragma: no cover - rosbags depends on backports.zstd
+    import zstandard
+
+    def _zstd_decompress(data: bytes) -> bytes:
+        return zstandard.ZstdDecompressor().decompressobj().decompress(data)
+
+    def _zstd_copy(src: Path, dst: Path) -> None:
+        with src.open("rb") as infile, dst.open("wb") as outfile:
+            zstandard.ZstdDecompressor().copy_stream(infile, outfile)
+
+
+LOG = logging.getLogger(__name__)
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+STORAGE_SUFFIXES = {".mcap": "mcap", ".db3": "sqlite3"}
+
+
+class BagTopic(NamedTuple):
+    """One topic of a bag: unpacks as (msgtype, count, offered QoS list)."""
+
+    msgtype: str
+    count: int
+    qos: list[QosProfile]
+    serialization_format: str = "cdr"
+    type_hash: str = ""
+
+
+class BagMessage(NamedTuple):
+    """One recorded message: unpacks as (topic, msgtype, timestamp_ns, data)."""
+
+    topic: str
+    msgtype: str
+    timestamp_ns: int
+    data: bytes
+
+
+@dataclass
+class _Storage:
+    """One opened storage file and the topic name of each of its connections."""
+
+    path: Path
+    reader: Any  # rosbags.rosbag2.Reader opened on one file
+    topic_by_conn_id: dict[int, str] = field(default_factory=dict)
+
+
+def sniff_storage(path: Path) -> str | None:
+    """'mcap' or 'sqlite3' from the file's magic bytes, or None."""
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(16)
+    except OSError as exc:
+        raise BagError(path, f"cannot read: {exc.strerror}") from None
+    if head.startswith(MCAP_MAGIC):
+        return "mcap"
+    if head.startswith(SQLITE_MAGIC):
+        return "sqlite3"
+    return None
+
+
+def _as_int(value: Any, where: str, path: Path) -> int:
+    try:
+        if isinstance(value, bool):
+            raise TypeError
+        return int(value)
+    except (TypeError, ValueError):
+        raise BagError(path, f"metadata.yaml: {where} must be an integer, got {value!r}") from None
+
+
+class BagReader:
+    """An opened bag. Use `open_bag(path)`; close it (or use `with`) to release files.
+
+    Attributes: `topics` (name -> BagTopic(msgtype, count, qos)), `start_ns`,
+    `duration_ns`, `end_ns`, `message_count`, `storage_identifier`, `version`
+    (metadata version; 0 when reconstructed), `files`, `warnings` (everything
+    that did not add up, also logged).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.topics: dict[str, BagTopic] = {}
+        self.start_ns = 0
+        self.duration_ns = 0
+        self.message_count = 0
+        self.storage_identifier = ""
+        self.version = 0
+        self.compression_mode = ""
+        self.files: list[Path] = []
+        self.warnings: list[str] = []
+        self._storages: list[_Storage] = []
+        self._tmpdir: tempfile.TemporaryDirectory[str] | None = None
+        try:
+            self._open()
+        except BaseException:
+            self.close()
+            raise
+
+    # ---------------------------------------------------------------- opening
+    def _warn(self, text: str) -> None:
+        self.warnings.append(text)
+        LOG.warning("%s: %s", self.path, text)
+
+    def _open(self) -> None:
+        path = self.path
+        if not path.exists():
+            raise BagError(path, "does not exist")
+        if path.is_file() and path.name == "metadata.yaml":
+            path = self.path = path.parent
+        if path.is_file():
+            storage = sniff_storage(path)
+            if storage is None:
+                raise BagError(path, "not a rosbag2 bag: neither an MCAP nor an SQLite (.db3) file")
+            self._open_storages([path], storage)
+            self._metadata_from_storage()
+            return
+        meta = path / "metadata.yaml"
+        if meta.is_file():
+            self._read_metadata(meta)
+        else:
+            files = sorted(p for p in path.iterdir() if p.suffix in STORAGE_SUFFIXES and p.is_file())
+            if not files:
+                raise BagError(path, "not a rosbag2 bag: no metadata.yaml and no .mcap or .db3 storage file inside")
+            kinds = {STORAGE_SUFFIXES[p.suffix] for p in files}
+            if len(kinds) > 1:
+                raise BagError(path, f"no metadata.yaml, and storage files of mixed kinds: {sorted(kinds)}")
+            self._open_storages(files, kinds.pop())
+            self._metadata_from_storage()
+            self._warn(
+                "no metadata.yaml: topics, counts and times reconstructed from " + ", ".join(p.name for p in files)
+            )
+
+    def _read_metadata(self, meta: Path) -> None:
+        bag = meta.parent
+        try:
+            doc = yaml.safe_load(meta.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise BagError(meta, f"cannot read: {exc.strerror}") from None
+        except (yaml.YAMLError, UnicodeDecodeError) as exc:
+            raise BagError(meta, f"not valid YAML: {exc}") from None
+        if not isinstance(doc, dict) or not isinstance(doc.get("rosbag2_bagfile_information"), dict):
+            raise BagError(meta, "not rosbag2 metadata: no 'rosbag2_bagfile_information' mapping")
+        info = doc["rosbag2_bagfile_information"]
+        try:
+            self.version = _as_int(info.get("version", 1), "version", bag)
+            storage = str(info["storage_identifier"])
+            rel_paths = [str(p) for p in info.get("relative_file_paths") or []]
+            self.start_ns = _as_int(info["starting_time"]["nanoseconds_since_epoch"], "starting_time", bag)
+            self.duration_ns = _as_int(info["duration"]["nanoseconds"], "duration", bag)
+            self.message_count = _as_int(info.get("message_count", 0), "message_count", bag)
+            entries = info.get("topics_with_message_count") or []
+        except (KeyError, TypeError) as exc:
+            raise BagError(meta, f"rosbag2 metadata lacks the field {exc}") from None
+        if self.version > 9:
+            self._warn(f"metadata version {self.version} is newer than 9, the newest this reader knows")
+        if storage not in ("mcap", "sqlite3"):
+            raise BagError(bag, f"storage plugin {storage!r} is not supported (mcap and sqlite3 are)")
+        mode = str(info.get("compression_mode") or "").lower()
+        fmt = str(info.get("compression_format") or "").lower()
+        self.compression_mode = "" if mode == "none" else mode
+        if self.compression_mode and fmt != "zstd":
+            raise BagError(bag, f"compression format {fmt!r} is not supported (zstd is)")
+        if self.compression_mode not in ("", "file", "message"):
+            raise BagError(bag, f"compression mode {mode!r} is not known")
+
+        for i, entry in enumerate(entries):
+            try:
+                tm = entry["topic_metadata"]
+                name, msgtype = str(tm["name"]), str(tm["type"])
+                count = _as_int(entry.get("message_count", 0), f"topics[{i}].message_count", bag)
+                qos = parse_offered_qos(tm.get("offered_qos_profiles"), f"topic {name} offered_qos_profiles")
+            except (KeyError, TypeError) as exc:
+                raise BagError(meta, f"topics_with_message_count[{i}] lacks {exc}") from None
+            except QosError as exc:
+                raise BagError(meta, str(exc)) from None
+            fmt_ser = str(tm.get("serialization_format", "cdr"))
+            self.topics[name] = BagTopic(msgtype, count, qos, fmt_ser, str(tm.get("type_description_hash") or ""))
+
+        files: list[Path] = []
+        for rel in rel_paths:
+            candidates = [bag / rel, bag / PurePath(rel).name]  # versions < 4 kept the bag dir in the path
+            found = next((c for c in candidates if c.is_file()), None)
+            if found is None:
+                raise BagError(bag, f"metadata.yaml lists storage file {rel!r}, which does not exist")
+            files.append(found)
+        if not files:
+            raise BagError(meta, "metadata.yaml lists no storage files (relative_file_paths is empty)")
+        if self.compression_mode == "file":
+            files = self._decompress_files(files)
+        self._open_storages(files, storage)
+        self._check_against_storage()
+
+    def _decompress_files(self, files: list[Path]) -> list[Path]:
+        self._tmpdir = tempfile.TemporaryDirectory(prefix="bag_reader_")
+        out = []
+        for src in files:
+            dst = Path(self._tmpdir.name) / (src.name[: -len(".zstd")] if src.name.endswith(".zstd") else src.name)
+            try:
+                _zstd_copy(src, dst)
+            except Exception as exc:
+                raise BagError(src, f"zstd decompression failed (file truncated or not zstd?): {exc}") from None
+            out.append(dst)
+        return out
+
+    def _open_storages(self, files: list[Path], storage: str) -> None:
+        for file in files:
+            kind = sniff_storage(file)
+            if kind is None:
+                size = file.stat().st_size
+                what = "is empty" if size == 0 else "is neither an MCAP nor an SQLite file"
+                raise BagError(file, f"storage file {what}")
+            if kind != storage:
+                raise BagError(file, f"metadata says storage {storage!r} but the file is {kind}")
+            if file.suffix not in STORAGE_SUFFIXES:
+                raise BagError(file, f"storage file name must end in .mcap or .db3 (is {kind})")
+            reader = RosbagsFileReader(file)
+            try:
+                reader.open()
+            except (RosbagsReaderError, sqlite3.Error, OSError, ValueError, AssertionError) as exc:
+                raise BagError(file, _damage_text(kind, exc)) from None
+            except Exception as exc:  # apsw and decompressor errors have no common base
+                raise BagError(file, _damage_text(kind, exc)) from None
+            entry = _Storage(file, reader)
+            entry.topic_by_conn_id = {c.id: c.topic for c in reader.connections}
+            self._storages.append(entry)
+        self.storage_identifier = storage
+        self.files = list(files)
+
+    def _storage_counts(self) -> Counter[str]:
+        counts: Counter[str] = Counter()
+        for st in self._storages:
+            for conn in st.reader.connections:
+                counts[conn.topic] += conn.msgcount
+        return counts
+
+    def _metadata_from_storage(self) -> None:
+        """Topics, counts and times from the storage files alone (no metadata.yaml)."""
+        counts = self._storage_counts()
+        for st in self._storages:
+            for conn in st.reader.connections:
+                if conn.topic in self.topics:
+                    continue
+                qos = [_from_rosbags_qos(q) for q in conn.ext.offered_qos_profiles]
+                self.topics[conn.topic] = BagTopic(
+                    conn.msgtype, counts[conn.topic], qos, conn.ext.serialization_format, conn.digest or ""
+                )
+        starts = [st.reader.start_time for st in self._storages if st.reader.message_count]
+        ends = [st.reader.end_time for st in self._storages if st.reader.message_count]
+        self.message_count = sum(counts.values())
+        self.start_ns = min(starts) if starts else 0
+        self.duration_ns = (max(ends) - 1 - self.start_ns) if ends else 0
+        self.version = 0
+
+    def _check_against_storage(self) -> None:
+        """Say where metadata.yaml and the storage files disagree (never silently)."""
+        counts = self._storage_counts()
+        stored_types: dict[str, str] = {}
+        for st in self._storages:
+            for conn in st.reader.connections:
+                stored_types.setdefault(conn.topic, conn.msgtype)
+        for name, topic in self.topics.items():
+            if name in stored_types and stored_types[name] != topic.msgtype:
+                self._warn(
+                    f"topic {name}: metadata.yaml says type {topic.msgtype}, "
+                    f"the storage file says {stored_types[name]}; using the storage file's"
+                )
+                self.topics[name] = topic._replace(msgtype=stored_types[name])
+            if counts.get(name, 0) != topic.count:
+                self._warn(
+                    f"topic {name}: metadata.yaml says {topic.count} messages, "
+                    f"the storage files hold {counts.get(name, 0)}"
+                )
+        for name in stored_types.keys() - self.topics.keys():
+            self._warn(f"topic {name} is in the storage files but not in metadata.yaml; reading it too")
+            conn = next(c for st in self._storages for c in st.reader.connections if c.topic == name)
+            qos = [_from_rosbags_qos(q) for q in conn.ext.offered_qos_profiles]
+            self.topics[name] = BagTopic(conn.msgtype, counts[name], qos, conn.ext.serialization_format)
+        total = sum(counts.values())
+        if total != self.message_count:
+            self._warn(f"metadata.yaml says {self.message_count} messages in all, the storage files hold {total}")
+
+    # ---------------------------------------------------------------- reading
+    @property
+    def end_ns(self) -> int:
+        """Timestamp of the last message (start + duration)."""
+        return self.start_ns + self.duration_ns
+
+    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None) -> Iterator[BagMessage]:
+        """Messages (topic, msgtype, timestamp_ns, CDR bytes) in timestamp order.
+
+        `topics` selects topic names (all when None); `start_ns` skips messages
+        recorded before that absolute time. After a complete pass the number of
+        messages read per topic is compared with the bag's count; a difference
+        is reported in `warnings`.
+        """
+        if not self._storages:
+            raise BagError(self.path, "reader is closed")
+        wanted = set(self.topics) if topics is None else set(topics)
+        if unknown := wanted - self.topics.keys():
+            raise BagError(self.path, f"no topic {sorted(unknown)} in this bag; it holds {sorted(self.topics)}")
+        sources = [self._file_messages(st, wanted, start_ns) for st in self._storages]
+        merged = sources[0] if len(sources) == 1 else heapq.merge(*sources, key=lambda m: m.timestamp_ns)
+        seen: Counter[str] = Counter()
+        for message in merged:
+            seen[message.topic] += 1
+            yield message
+        if start_ns is None or start_ns <= self.start_ns:
+            for name in sorted(wanted):
+                expected = self.topics[name].count
+                if seen[name] != expected:
+                    self._warn(f"topic {name}: read {seen[name]} messages, the bag says {expected}")
+
+    def _file_messages(self, st: _Storage, wanted: set[str], start_ns: int | None) -> Iterator[BagMessage]:
+        conns = [c for c in st.reader.connections if c.topic in wanted]
+        if not conns:
+            return
+        message_compressed = self.compression_mode == "message"
+        try:
+            for conn, timestamp, data in st.reader.messages(conns, start=start_ns):
+                topic = conn.topic
+                if message_compressed:
+                    data = _zstd_decompress(data)
+                yield BagMessage(topic, self.topics[topic].msgtype, timestamp, bytes(data))
+        except BagError:
+            raise
+        except Exception as exc:  # damaged chunk / page part way through the file
+            raise BagError(st.path, f"damaged part way through: {_damage_text(self.storage_identifier, exc)}") from None
+
+    def close(self) -> None:
+        """Close the storage files and remove decompressed copies."""
+        for st in self._storages:
+            try:
+                st.reader.close()
+            except Exception as exc:  # closing must not hide the error that got us here
+                LOG.debug("closing %s: %s", st.path, exc)
+        self._storages = []
+        if self._tmpdir is not None:
+            self._tmpdir.cleanup()
+            self._tmpdir = None
+
+    def __enter__(self) -> BagReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def summary(self) -> str:
+        """Multi-line text like `ros2 bag info`."""
+        lines = [
+            f"Files:             {', '.join(p.name for p in self.files)}",
+            f"Storage id:        {self.storage_identifier}  (metadata version {self.version or 'none'})",
+            f"Duration:          {self.duration_ns / 1e9:.3f} s",
+            f"Start:             {self.start_ns} ns",
+            f"Messages:          {self.message_count}",
+            "Topic information:",
+        ]
+        for name, t in sorted(self.topics.items()):
+            lines.append(f"  Topic: {name} | Type: {t.msgtype} | Count: {t.count} | QoS offers: {len(t.qos)}")
+        return "\n".join(lines)
+
+
+def _from_rosbags_qos(q: Any) -> QosProfile:
+    from grasp_fce_robot_sim.bag_qos import qos_from_dict
+
+    return qos_from_dict(
+        {
+            "history": q.history.name.lower(),
+            "depth": q.depth,
+            "reliability": q.reliability.name.lower(),
+            "durability": q.durability.name.lower(),
+            "deadline": {"sec": q.deadline.sec, "nsec": q.deadline.nsec},
+            "lifespan": {"sec": q.lifespan.sec, "nsec": q.lifespan.nsec},
+            "liveliness": q.liveliness.name.lower(),
+            "liveliness_lease_duration": {
+                "sec": q.liveliness_lease_duration.sec,
+                "nsec": q.liveliness_lease_duration.nsec,
+            },
+            "avoid_ros_namespace_conventions": q.avoid_ros_namespace_conventions,
+        }
+    )
+
+
+def _damage_text(kind: str, exc: BaseException) -> str:
+    text = str(exc) or type(exc).__name__
+    if kind == "mcap":
+        return (
+            f"MCAP storage file is truncated or damaged ({text}); a recording that was cut off "
+            "has no footer and summary"
+        )
+    return f"SQLite storage file is truncated or damaged ({text})"
+
+
+def open_bag(path: str | Path) -> BagReader:
+    """Open a bag directory, its metadata.yaml, or a single .mcap/.db3 file. Raises BagError."""
+    return BagReader(path)
