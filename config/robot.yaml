@@ -1,0 +1,54 @@
+# Simulated 4-R(2-SS) parallel robot (Par4 / Adept Quattro family) and the sorting-line cycle.
+# Validated on load (grasp_fce_robot_sim.robot_config): a wrong value is refused with its name.
+# Geometry: METHOD.md's illustrative sizes (R_b 0.20, L1 0.30, L2 0.53 m) scaled up so that the
+# article's transfer S_BC = 1.0 m fits from anywhere on the belt area under the cameras
+# (|x| <= 0.3 m, |y| <= 0.25 m) to the tray beside the belt; see docs/robot.md.
+/robot_sim_node:
+  ros__parameters:
+    geometry:
+      base_radius: 0.30          # R_b, m: actuator axes from the base centre
+      arm_length: 0.85           # L1, m
+      forearm_length: 1.70       # L2, m (parallelogram rods, spherical-spherical)
+      plate_half_length: 0.08    # m, tool axis to each sub-platform centre (x) at yaw 0
+      plate_half_width: 0.06     # m, sub-platform centre to the attachment point (y)
+      rotation_ratio: 40.0       # rad of tool yaw per m of relative sub-platform travel (pinion r = 25 mm)
+      tool_offset: 0.12          # m, plate down to the tool centre point (the grip between the fingers)
+      base_height: 2.00          # m, robot_base above the belt (world z)
+      chain_angles_deg: [45.0, 135.0, 225.0, 315.0]
+    limits:
+      actuator_min_deg: -70.0    # arm angle below horizontal (negative: above)
+      actuator_max_deg: 105.0
+      plate_travel_max: 0.06     # m -> tool yaw limit +/- 2.4 rad
+      ball_joint_max_deg: 80.0   # forearm from the plate normal
+      workspace_radius: 1.30     # m, declared working cylinder (robot_base frame), all of it reachable
+      workspace_z_min: -2.00     # m (belt plane)
+      workspace_z_max: -1.30     # m (0.70 m above the belt)
+    path:
+      s_ab: 0.4                  # m, lift A -> B (article)
+      s_bc: 1.0                  # m, transfer B -> C (article)
+      s_cd: 0.4                  # m, lower C -> D (article)
+      place_mode: offset         # offset: C = B + s_bc * place_direction | fixed: C above place_xy
+      place_direction: [0.0, -1.0]
+      place_xy: [0.0, -1.0]      # m, world, used by place_mode fixed
+      home: [0.0, 0.0, 0.45]     # m, world: where the robot waits (out of the cameras' view of the stalks)
+    motion:
+      profile: poly345           # poly345 (article Eq 36) | ruckig | ruckig_blended
+      a_max: 6.0                 # m/s^2 (article)
+      v_max: 10.0                # m/s (ruckig profiles only)
+      jerk_max: 60.0             # m/s^3, ruckig profiles; 0 = no jerk limit
+      yaw_acc_max: 20.0          # rad/s^2, tool yaw
+      blend_max_deviation: 0.05  # m, ruckig_blended: largest corner cut
+      control_rate: 100.0        # Hz: trajectory sampling, /robot/state and /robot/joint_states
+      grasp_time: 0.20           # s, closing the fingers
+      release_time: 0.20         # s, T_d of Eq 37
+    cycle:
+      time_scale: 1.0            # 1 = real time, 0 = as fast as possible (tests)
+      batches: 3                 # 0 = forever
+      family: group1             # scene family for the world generator
+      seed: 1
+      n_clusters: 0              # 0 = the family's own number
+      reevaluate_after_each_pick: false   # article: one evaluation per batch
+      conveyor_transport_time: 1.0        # s, MOVING until the next batch is at the evaluation position
+      resume_time: 0.5           # s, RESUMING
+      target_timeout: 10.0       # s to wait for /fce/grasp_targets before the batch is given up
+      grasp_match_tolerance: 0.03         # m, target grasp point to the cluster's true stalk

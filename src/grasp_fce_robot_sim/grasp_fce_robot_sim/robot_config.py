@@ -1,0 +1,276 @@
+"""Robot, path and cycle configuration: one validated object built from config/robot.yaml.
+
+Why a module of its own: the kinematics, the trajectory generator, the benchmark
+and the node all need the same numbers, and a wrong number (an arm too short
+for the forearm, a negative acceleration) must be refused where it is read,
+with the name of the parameter, not later as a NaN in a joint angle.
+The ROS parameter names are the dotted keys of `flat_defaults()`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+PROFILES = ("poly345", "ruckig", "ruckig_blended")
+PLACE_MODES = ("offset", "fixed")
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, of the wrong type or out of range (the message names it)."""
+
+
+@dataclass(frozen=True)
+class RobotGeometry:
+    """Par4 / Quattro-like 4-R(2-SS) geometry (METHOD.md section 5), metres and degrees.
+
+    chain_angles_deg: direction u_i of each actuator from the base centre (about z, from x).
+    plate_half_length: distance along x from the tool axis to each sub-platform's centre at yaw 0.
+    plate_half_width: distance along y from a sub-platform's centre to a chain's attachment point.
+    rotation_ratio: tool yaw (rad) per metre of relative sub-platform travel (rack and pinion: 1/r).
+    tool_offset: distance from the plate down to the tool centre point (the stalk grip point).
+    base_height: height of the base platform above the belt (world z of robot_base).
+    """
+
+    base_radius: float = 0.30
+    arm_length: float = 0.85
+    forearm_length: float = 1.70
+    plate_half_length: float = 0.08
+    plate_half_width: float = 0.06
+    rotation_ratio: float = 40.0
+    tool_offset: float = 0.12
+    base_height: float = 2.00
+    chain_angles_deg: tuple[float, ...] = (45.0, 135.0, 225.0, 315.0)
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Actuator, plate and passive-joint limits; a pose beyond any of them is refused with its name."""
+
+    actuator_min_deg: float = -70.0
+    actuator_max_deg: float = 105.0
+    plate_travel_max: float = 0.06      # |relative sub-platform travel|, m -> yaw limit = ratio * travel
+    ball_joint_max_deg: float = 80.0    # forearm angle from the plate normal (-z) the S joints allow
+    workspace_radius: float = 1.30      # declared working cylinder (robot_base frame), m
+    workspace_z_min: float = -2.00      # m, robot_base frame (below the base is negative)
+    workspace_z_max: float = -1.30
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    """The article's path A grasp -> B lift -> C transfer -> D lower -> release -> return (section 3)."""
+
+    s_ab: float = 0.4
+    s_bc: float = 1.0
+    s_cd: float = 0.4
+    place_mode: str = "offset"          # offset: C = B + s_bc * place_direction; fixed: C above place_xy
+    place_direction: tuple[float, float] = (0.0, -1.0)
+    place_xy: tuple[float, float] = (0.0, -1.0)
+    home: tuple[float, float, float] = (0.0, 0.0, 0.45)   # world frame, m: where the robot waits
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Profile and its limits (Eq 36 for poly345; ruckig for the time-optimal options)."""
+
+    profile: str = "poly345"
+    a_max: float = 6.0
+    v_max: float = 10.0                 # only ruckig uses it; high enough that the article's case never hits it
+    jerk_max: float = 60.0              # m/s^3; 0 = no jerk limit
+    yaw_acc_max: float = 20.0          # rad/s^2, peak angular acceleration of the tool yaw
+    blend_max_deviation: float = 0.05   # m, how far a blended corner may cut inside the corner
+    control_rate: float = 100.0         # Hz, sampling of joint trajectories and state publication
+    grasp_time: float = 0.20            # s, closing the fingers at A
+    release_time: float = 0.20          # s, T_d of Eq 37
+
+
+@dataclass(frozen=True)
+class CycleConfig:
+    """The sorting-line simulation (node level)."""
+
+    time_scale: float = 1.0             # 1 = real time, 0 = as fast as possible
+    batches: int = 3                    # 0 = forever
+    family: str = "group1"
+    seed: int = 1
+    n_clusters: int = 0                 # 0 = the family's own choice
+    reevaluate_after_each_pick: bool = False
+    conveyor_transport_time: float = 1.0   # s, MOVING: the next batch arrives
+    resume_time: float = 0.5            # s, RESUMING: belt accelerating
+    target_timeout: float = 10.0        # s to wait for /fce/grasp_targets before resuming the belt
+    grasp_match_tolerance: float = 0.03 # m, grasp point to the true stalk segment
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    geometry: RobotGeometry = field(default_factory=RobotGeometry)
+    limits: JointLimits = field(default_factory=JointLimits)
+    path: PathConfig = field(default_factory=PathConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    cycle: CycleConfig = field(default_factory=CycleConfig)
+
+
+_SECTIONS = {"geometry": RobotGeometry, "limits": JointLimits, "path": PathConfig,
+             "motion": MotionConfig, "cycle": CycleConfig}
+
+
+def flat_defaults(config: RobotConfig | None = None) -> dict[str, Any]:
+    """Dotted parameter names -> values (lists for tuples), the ROS parameter set of the node."""
+    config = config or RobotConfig()
+    out: dict[str, Any] = {}
+    for section in _SECTIONS:
+        obj = getattr(config, section)
+        for f in fields(obj):
+            value = getattr(obj, f.name)
+            out[f"{section}.{f.name}"] = list(value) if isinstance(value, tuple) else value
+    return out
+
+
+def _coerce(name: str, default: Any, value: Any) -> Any:
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name}: expected true/false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{name}: expected an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{name}: expected a number, got {value!r}")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"{name}: must be finite, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"{name}: expected a string, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)) or (len(value) != len(default) and name != "geometry.chain_angles_deg"):
+            raise ConfigError(f"{name}: expected a list of {len(default)} numbers, got {value!r}")
+        try:
+            items = tuple(float(v) for v in value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{name}: expected numbers, got {value!r}") from None
+        if not all(math.isfinite(v) for v in items):
+            raise ConfigError(f"{name}: values must be finite, got {value!r}")
+        return items
+    raise ConfigError(f"{name}: unsupported type")  # pragma: no cover
+
+
+def config_from_flat(values: dict[str, Any], base: RobotConfig | None = None) -> RobotConfig:
+    """Build and validate a config from dotted names (unknown names are refused, missing ones keep defaults)."""
+    base = base or RobotConfig()
+    defaults = flat_defaults(base)
+    unknown = sorted(set(values) - set(defaults))
+    if unknown:
+        raise ConfigError(f"unknown robot parameter(s): {', '.join(unknown)}")
+    parts: dict[str, dict[str, Any]] = {s: {} for s in _SECTIONS}
+    for name, value in values.items():
+        section, key = name.split(".", 1)
+        default = getattr(getattr(base, section), key)
+        parts[section][key] = _coerce(name, default, value)
+    config = RobotConfig(**{s: replace(getattr(base, s), **parts[s]) for s in _SECTIONS})
+    validate(config)
+    return config
+
+
+def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def load_robot_config(path: str | Path, node_name: str = "/robot_sim_node") -> RobotConfig:
+    """Read config/robot.yaml (ROS param-file form) and validate it; errors name the file and the key."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{path}: cannot read: {exc}") from None
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{path}: expected a mapping '{node_name}: ros__parameters: ...'")
+    section = doc.get(node_name) or doc.get(node_name.lstrip("/")) or doc.get("/**")
+    if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+        raise ConfigError(f"{path}: no '{node_name}: ros__parameters:' mapping")
+    flat = _flatten(section["ros__parameters"])
+    known = set(flat_defaults())
+    flat = {k: v for k, v in flat.items() if k in known or k.split(".")[0] in _SECTIONS}
+    try:
+        return config_from_flat(flat)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def _positive(name: str, value: float) -> None:
+    if not value > 0.0:
+        raise ConfigError(f"{name}: must be > 0, got {value}")
+
+
+def validate(config: RobotConfig) -> None:
+    """Refuse impossible or inconsistent numbers, naming the parameter."""
+    g, lim, p, m, c = config.geometry, config.limits, config.path, config.motion, config.cycle
+    for name in ("base_radius", "arm_length", "forearm_length", "plate_half_length", "plate_half_width",
+                 "rotation_ratio", "base_height"):
+        _positive(f"geometry.{name}", getattr(g, name))
+    if g.tool_offset < 0.0:
+        raise ConfigError(f"geometry.tool_offset: must be >= 0, got {g.tool_offset}")
+    if len(g.chain_angles_deg) != 4:
+        raise ConfigError(f"geometry.chain_angles_deg: a 4-R(2-SS) robot has 4 chains, got {len(g.chain_angles_deg)}")
+    for ang in g.chain_angles_deg:
+        cx, cy = math.cos(math.radians(ang)), math.sin(math.radians(ang))
+        if abs(cx) < 1e-3 or abs(cy) < 1e-3:
+            raise ConfigError(
+                f"geometry.chain_angles_deg: {ang} lies on an axis; each chain must point into one quadrant "
+                "(it attaches to the sub-platform on its x side, at its y side)")
+    quadrants = {(math.cos(math.radians(a)) > 0, math.sin(math.radians(a)) > 0) for a in g.chain_angles_deg}
+    if len(quadrants) != 4:
+        raise ConfigError("geometry.chain_angles_deg: need one chain per quadrant")
+    if g.forearm_length <= g.arm_length:
+        raise ConfigError(
+            f"geometry.forearm_length ({g.forearm_length}) must exceed geometry.arm_length ({g.arm_length})")
+    if lim.actuator_min_deg >= lim.actuator_max_deg:
+        raise ConfigError("limits.actuator_min_deg must be < limits.actuator_max_deg")
+    if not (lim.actuator_min_deg >= -180.0 and lim.actuator_max_deg <= 180.0):
+        raise ConfigError("limits.actuator_*_deg must lie in [-180, 180]")
+    _positive("limits.plate_travel_max", lim.plate_travel_max)
+    if lim.plate_travel_max >= 2.0 * g.plate_half_length:
+        raise ConfigError("limits.plate_travel_max must be < 2 * geometry.plate_half_length (sub-platforms collide)")
+    if not 0.0 < lim.ball_joint_max_deg < 90.0:
+        raise ConfigError(f"limits.ball_joint_max_deg: must be in (0, 90), got {lim.ball_joint_max_deg}")
+    _positive("limits.workspace_radius", lim.workspace_radius)
+    if lim.workspace_z_min >= lim.workspace_z_max:
+        raise ConfigError("limits.workspace_z_min must be < limits.workspace_z_max")
+    if lim.workspace_z_max >= 0.0:
+        raise ConfigError("limits.workspace_z_max must be below the base (< 0 in robot_base)")
+    for name in ("s_ab", "s_bc", "s_cd"):
+        _positive(f"path.{name}", getattr(p, name))
+    if p.place_mode not in PLACE_MODES:
+        raise ConfigError(f"path.place_mode: must be one of {PLACE_MODES}, got {p.place_mode!r}")
+    if math.hypot(*p.place_direction) < 1e-9:
+        raise ConfigError("path.place_direction: must be a non-zero xy vector")
+    if m.profile not in PROFILES:
+        raise ConfigError(f"motion.profile: must be one of {PROFILES}, got {m.profile!r}")
+    for name in ("a_max", "v_max", "yaw_acc_max", "control_rate"):
+        _positive(f"motion.{name}", getattr(m, name))
+    for name in ("jerk_max", "blend_max_deviation", "grasp_time", "release_time"):
+        if getattr(m, name) < 0.0:
+            raise ConfigError(f"motion.{name}: must be >= 0, got {getattr(m, name)}")
+    if c.time_scale < 0.0:
+        raise ConfigError(f"cycle.time_scale: must be >= 0 (0 = as fast as possible), got {c.time_scale}")
+    for name in ("batches", "seed", "n_clusters"):
+        if getattr(c, name) < 0:
+            raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
+    for name in ("conveyor_transport_time", "resume_time"):
+        if getattr(c, name) < 0.0:
+            raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
+    _positive("cycle.target_timeout", c.target_timeout)
+    _positive("cycle.grasp_match_tolerance", c.grasp_match_tolerance)
