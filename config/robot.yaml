@@ -2,13 +2,13 @@
 # Validated on load (grasp_fce_robot_sim.robot_config): a wrong value is refused with its name.
 # Geometry: METHOD.md's illustrative sizes (R_b 0.20, L1 0.30, L2 0.53 m) scaled up so that the
 # article's transfer S_BC = 1.0 m fits from anywhere on the belt area under the cameras
-# (|x| <= 0.3 m, |y| <= 0.25 m) to the tray beside the belt; see docs/robot.md.
+# (world.yaml area: |x| <= 0.40 m, |y| <= 0.26 m) to the tray beside the belt; see docs/robot.md.
 /robot_sim_node:
   ros__parameters:
     geometry:
       base_radius: 0.30          # R_b, m: actuator axes from the base centre
       arm_length: 0.85           # L1, m
-      forearm_length: 1.70       # L2, m (parallelogram rods, spherical-spherical)
+      forearm_length: 1.75       # L2, m (parallelogram rods, spherical-spherical)
       plate_half_length: 0.08    # m, tool axis to each sub-platform centre (x) at yaw 0
       plate_half_width: 0.06     # m, sub-platform centre to the attachment point (y)
       rotation_ratio: 40.0       # rad of tool yaw per m of relative sub-platform travel (pinion r = 25 mm)
@@ -20,7 +20,7 @@
       actuator_max_deg: 105.0
       plate_travel_max: 0.06     # m -> tool yaw limit +/- 2.4 rad
       ball_joint_max_deg: 80.0   # forearm from the plate normal
-      workspace_radius: 1.30     # m, declared working cylinder (robot_base frame), all of it reachable
+      workspace_radius: 1.35     # m, declared working cylinder (robot_base frame), all of it reachable
       workspace_z_min: -2.00     # m (belt plane)
       workspace_z_max: -1.30     # m (0.70 m above the belt)
     path:
@@ -44,7 +44,7 @@
     cycle:
       time_scale: 1.0            # 1 = real time, 0 = as fast as possible (tests)
       batches: 3                 # 0 = forever
-      family: group1             # scene family for the world generator
+      family: mixed              # scene family (scene_generator.FAMILIES)
       seed: 1
       n_clusters: 0              # 0 = the family's own number
       reevaluate_after_each_pick: false   # article: one evaluation per batch

@@ -38,7 +38,7 @@ class RobotGeometry:
 
     base_radius: float = 0.30
     arm_length: float = 0.85
-    forearm_length: float = 1.70
+    forearm_length: float = 1.75
     plate_half_length: float = 0.08
     plate_half_width: float = 0.06
     rotation_ratio: float = 40.0
@@ -55,7 +55,7 @@ class JointLimits:
     actuator_max_deg: float = 105.0
     plate_travel_max: float = 0.06      # |relative sub-platform travel|, m -> yaw limit = ratio * travel
     ball_joint_max_deg: float = 80.0    # forearm angle from the plate normal (-z) the S joints allow
-    workspace_radius: float = 1.30      # declared working cylinder (robot_base frame), m
+    workspace_radius: float = 1.35      # declared working cylinder (robot_base frame), m
     workspace_z_min: float = -2.00      # m, robot_base frame (below the base is negative)
     workspace_z_max: float = -1.30
 
@@ -94,7 +94,7 @@ class CycleConfig:
 
     time_scale: float = 1.0             # 1 = real time, 0 = as fast as possible
     batches: int = 3                    # 0 = forever
-    family: str = "group1"
+    family: str = "mixed"
     seed: int = 1
     n_clusters: int = 0                 # 0 = the family's own choice
     reevaluate_after_each_pick: bool = False

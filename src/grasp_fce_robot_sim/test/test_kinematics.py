@@ -63,8 +63,8 @@ def test_yaw_is_made_by_the_plate_mechanism(kin):
 def test_belt_area_and_tray_reachable(kin):
     cfg = RobotConfig()
     h = cfg.geometry.base_height
-    for x in (-0.3, 0.0, 0.3):
-        for y in (-0.25, 0.25):
+    for x in (-0.4, 0.0, 0.4):
+        for y in (-0.26, 0.26):
             for z in (0.0, 0.2):
                 for yaw in (-math.pi / 2, math.pi / 2 - 1e-9):
                     for dy, dz in ((0, 0), (0, 0.4), (-1.0, 0.4), (-1.0, 0.0)):     # A, B, C, D
@@ -73,7 +73,7 @@ def test_belt_area_and_tray_reachable(kin):
 
 def test_outside_cylinder_refused(kin):
     with pytest.raises(UnreachableError, match="radius"):
-        kin.inverse(ToolPose(1.5, 0.0, -1.6))
+        kin.inverse(ToolPose(1.4, 0.0, -1.6))
     with pytest.raises(UnreachableError, match="z"):
         kin.inverse(ToolPose(0.0, 0.0, -2.2))
     with pytest.raises(UnreachableError, match="yaw"):
