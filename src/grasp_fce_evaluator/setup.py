@@ -19,7 +19,10 @@ setup(
     zip_safe=True,
     maintainer="grasp-fce maintainers",
     maintainer_email="maintainers@grasp-fce.example.org",
-    description="Hierarchical fuzzy comprehensive evaluation (improved FCE, relative factor set) and the existing-FCE baseline, ranking grasp targets.",
+    description=(
+        "Hierarchical fuzzy comprehensive evaluation (improved FCE, relative factor set) "
+        "and the existing-FCE baseline, ranking grasp targets."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
