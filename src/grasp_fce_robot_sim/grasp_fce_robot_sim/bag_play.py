@@ -1,0 +1,526 @@
+"""bag_play: `ros2 bag play` for users who have no rosbag2.
+
+Replays any rosbag2 bag (sqlite3 or MCAP, metadata versions 1-9, a bag
+directory or one storage file): every topic with its recorded type and timing,
+publishing the recorded CDR bytes as they are (no deserialisation, so what
+arrives is bit-identical to what was recorded). Options follow ros2 bag play:
+--rate, --loop, --topics, --exclude-topics, --remap old:=new, --start-offset,
+--qos-profile-overrides-path, --clock; plus --reliability/--durability as
+simple QoS overrides, --wait-for-subscribers, and --expect-stereo, which
+checks up front that the bag can feed the stereo pipeline. Every option is
+also a ROS parameter (`--ros-args --params-file ...`); an option given on the
+command line wins. The decisions themselves live in bag_playback (pure).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import threading
+import time
+from collections import Counter
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+
+from grasp_fce_robot_sim.bag_errors import BagError
+from grasp_fce_robot_sim.bag_playback import (
+    PlaybackClock,
+    PlaybackError,
+    TopicPlan,
+    describe_topics,
+    missing_stereo_topics,
+    parse_remaps,
+    plan_topics,
+    start_time_ns,
+)
+from grasp_fce_robot_sim.bag_qos import QosError, QosProfile, load_qos_overrides
+from grasp_fce_robot_sim.bag_reader import BagReader, open_bag
+
+NODE_NAME = "bag_play"
+RELIABILITIES = ("", "reliable", "best_effort")
+DURABILITIES = ("", "volatile", "transient_local")
+
+
+class PlayerSetupError(RuntimeError):
+    """The bag or the options make playback impossible; the message says why (no traceback)."""
+
+
+def build_arg_parser() -> argparse.ArgumentParser:
+    """Command line of bag_play (options as in `ros2 bag play`)."""
+    p = argparse.ArgumentParser(
+        prog="bag_play",
+        description="Replay a rosbag2 bag (sqlite3 or mcap) without rosbag2. "
+        "ROS arguments go after --ros-args (e.g. --ros-args --params-file config/x.yaml).",
+    )
+    p.add_argument("bag", nargs="?", help="bag directory, its metadata.yaml, or one .mcap/.db3 file")
+    p.add_argument("-r", "--rate", type=float, help="rate factor (2 = twice as fast), default 1")
+    p.add_argument("-l", "--loop", action="store_const", const=True, help="play the bag again and again")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
+    p.add_argument("--exclude-topics", nargs="+", metavar="TOPIC", help="do not play these topics")
+    p.add_argument("-m", "--remap", nargs="+", metavar="OLD:=NEW", help="publish topic OLD as NEW")
+    p.add_argument("--start-offset", type=float, metavar="SEC", help="skip the first SEC seconds of the bag")
+    p.add_argument(
+        "--qos-profile-overrides-path", metavar="YAML", help="per-topic QoS, {topic: {reliability: ..., ...}}"
+    )
+    p.add_argument("--reliability", choices=RELIABILITIES[1:], help="replay every topic with this reliability")
+    p.add_argument("--durability", choices=DURABILITIES[1:], help="replay every topic with this durability")
+    p.add_argument(
+        "--clock", nargs="?", type=float, const=40.0, metavar="HZ", help="publish /clock at HZ (default 40)"
+    )
+    p.add_argument("-d", "--delay", type=float, metavar="SEC", help="wait SEC seconds before playing")
+    p.add_argument(
+        "--wait-for-subscribers",
+        type=float,
+        metavar="SEC",
+        help="before playing, wait up to SEC seconds until every topic has a subscriber",
+    )
+    p.add_argument(
+        "--expect-stereo",
+        action="store_const",
+        const=True,
+        help="refuse to play (exit 1) unless the bag holds the stereo image and camera_info topics",
+    )
+    p.add_argument("--info", action="store_true", help="print what the bag holds and exit")
+    return p
+
+
+def to_rclpy_qos(profile: QosProfile) -> QoSProfile:
+    """Our QosProfile as an rclpy QoSProfile (None durations stay at the rmw default)."""
+    kwargs: dict[str, Any] = {
+        "history": HistoryPolicy.KEEP_ALL if profile.history == "keep_all" else HistoryPolicy.KEEP_LAST,
+        "depth": max(1, profile.depth),
+        "reliability": ReliabilityPolicy.BEST_EFFORT
+        if profile.reliability == "best_effort"
+        else ReliabilityPolicy.RELIABLE,
+        "durability": DurabilityPolicy.TRANSIENT_LOCAL
+        if profile.durability == "transient_local"
+        else DurabilityPolicy.VOLATILE,
+        "liveliness": LivelinessPolicy.MANUAL_BY_TOPIC
+        if profile.liveliness == "manual_by_topic"
+        else LivelinessPolicy.AUTOMATIC,
+    }
+    if profile.deadline_ns is not None:
+        kwargs["deadline"] = Duration(nanoseconds=profile.deadline_ns)
+    if profile.lifespan_ns is not None:
+        kwargs["lifespan"] = Duration(nanoseconds=profile.lifespan_ns)
+    if profile.liveliness_lease_ns is not None:
+        kwargs["liveliness_lease_duration"] = Duration(nanoseconds=profile.liveliness_lease_ns)
+    return QoSProfile(**kwargs)
+
+
+def import_message_class(msgtype: str) -> type:
+    """'pkg/msg/Type' -> the installed Python class; ImportError if it is not installed."""
+    parts = msgtype.split("/")
+    if len(parts) != 3 or parts[1] != "msg":
+        raise ImportError(f"{msgtype!r} is not a pkg/msg/Type name")
+    module = importlib.import_module(f"{parts[0]}.msg")
+    try:
+        return getattr(module, parts[2])
+    except AttributeError:
+        raise ImportError(f"package {parts[0]} has no message {parts[2]}") from None
+
+
+def _descriptor(text: str, read_only: bool = True, lo: float | None = None, hi: float | None = None) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if lo is not None and hi is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    return d
+
+
+# name -> (default or type, description, read_only, range)
+PARAMETERS: dict[str, tuple[Any, str, bool, tuple[float, float] | None]] = {
+    "bag": ("", "bag directory, metadata.yaml or .mcap/.db3 file to play", True, None),
+    "rate": (1.0, "playback rate factor (> 0); may be changed while playing", False, (0.001, 1000.0)),
+    "loop": (False, "play the bag again and again", True, None),
+    "topics": (Parameter.Type.STRING_ARRAY, "play only these bag topics (unset: all)", True, None),
+    "exclude_topics": (Parameter.Type.STRING_ARRAY, "bag topics not to play", True, None),
+    "remap": (Parameter.Type.STRING_ARRAY, "old:=new topic remappings", True, None),
+    "start_offset": (0.0, "seconds of the bag to skip at the start", True, (0.0, 1.0e9)),
+    "qos_profile_overrides_path": ("", "YAML file of per-topic QoS overrides (as ros2 bag play)", True, None),
+    "reliability_override": ("", "'' (recorded), 'reliable' or 'best_effort' for every topic", True, None),
+    "durability_override": ("", "'' (recorded), 'volatile' or 'transient_local' for every topic", True, None),
+    "clock_hz": (0.0, "publish /clock with the bag time at this rate; 0 = off", True, (0.0, 10000.0)),
+    "delay": (0.0, "seconds to wait before playing", True, (0.0, 3600.0)),
+    "wait_for_subscribers": (0.0, "seconds to wait until every topic has a subscriber; 0 = no wait", True, (0.0, 3600.0)),
+    "expect_stereo": (False, "refuse to play a bag without the stereo image/camera_info topics", True, None),
+    "diagnostics_period": (1.0, "seconds between /diagnostics reports; 0 = none", True, (0.0, 3600.0)),
+}
+
+CLI_TO_PARAM = {
+    "bag": "bag",
+    "rate": "rate",
+    "loop": "loop",
+    "topics": "topics",
+    "exclude_topics": "exclude_topics",
+    "remap": "remap",
+    "start_offset": "start_offset",
+    "qos_profile_overrides_path": "qos_profile_overrides_path",
+    "reliability": "reliability_override",
+    "durability": "durability_override",
+    "clock": "clock_hz",
+    "delay": "delay",
+    "wait_for_subscribers": "wait_for_subscribers",
+    "expect_stereo": "expect_stereo",
+}
+
+
+def overrides_from_cli(options: argparse.Namespace) -> list[Parameter]:
+    """Command-line options given explicitly, as parameter overrides (they beat a params file)."""
+    out = []
+    for attr, name in CLI_TO_PARAM.items():
+        value = getattr(options, attr, None)
+        if value is None:
+            continue
+        if isinstance(value, int) and not isinstance(value, bool) and name not in ("loop", "expect_stereo"):
+            value = float(value)
+        out.append(Parameter(name, value=list(value) if isinstance(value, list) else value))
+    return out
+
+
+class BagPlayer(Node):
+    """Publishes the messages of one bag; playback runs in its own thread, timers in the executor."""
+
+    def __init__(self, parameter_overrides: list[Parameter] | None = None, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, parameter_overrides=parameter_overrides or [], **node_kwargs)
+        self._started = False
+        self.published: Counter[str] = Counter()
+        self.skipped: dict[str, str] = {}
+        self.loops_done = 0
+        self.finished = False
+        self.error: str | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._topic_pubs: dict[str, Any] = {}
+        self._plans: list[TopicPlan] = []
+        self._reader: BagReader | None = None
+        try:
+            self.add_on_set_parameters_callback(self._on_set_parameters)
+            for name, (default, text, read_only, rng) in PARAMETERS.items():
+                lo, hi = rng if rng else (None, None)
+                self.declare_parameter(name, default, _descriptor(text, read_only, lo, hi))
+            self._setup()
+        except BaseException:
+            self._close_reader()
+            self.destroy_node()
+            raise
+        self._started = True
+
+    # ------------------------------------------------------------ parameters
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            v = p.value
+            if p.name == "rate" and not (isinstance(v, float) and v > 0):
+                return SetParametersResult(successful=False, reason=f"rate must be a number > 0, got {v!r}")
+            if p.name in ("start_offset", "clock_hz", "delay", "wait_for_subscribers", "diagnostics_period") and (
+                not isinstance(v, float) or v < 0
+            ):
+                return SetParametersResult(successful=False, reason=f"{p.name} must be a number >= 0, got {v!r}")
+            if p.name == "reliability_override" and v not in RELIABILITIES:
+                return SetParametersResult(successful=False, reason=f"reliability_override must be one of {RELIABILITIES}")
+            if p.name == "durability_override" and v not in DURABILITIES:
+                return SetParametersResult(successful=False, reason=f"durability_override must be one of {DURABILITIES}")
+            if p.name == "remap" and v:
+                try:
+                    parse_remaps(v)
+                except PlaybackError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+        for p in params:
+            if p.name == "rate" and self._started:
+                self._play_clock.set_rate(p.value)
+                self.get_logger().info(f"rate now {p.value}")
+        return SetParametersResult(successful=True)
+
+    def _param(self, name: str) -> Any:
+        try:
+            return self.get_parameter(name).value
+        except rclpy.exceptions.ParameterUninitializedException:  # string arrays left unset
+            return None
+
+    # ----------------------------------------------------------------- set-up
+    def _setup(self) -> None:
+        log = self.get_logger()
+        bag_path = self._param("bag")
+        if not bag_path:
+            raise PlayerSetupError("no bag given: pass the bag path (or set the 'bag' parameter)")
+        try:
+            self._reader = open_bag(bag_path)
+        except BagError as exc:
+            raise PlayerSetupError(f"cannot play {bag_path}: {exc.problem}") from None
+        reader = self._reader
+        for w in reader.warnings:
+            log.warning(w)
+        overrides: dict[str, QosProfile] = {}
+        if path := self._param("qos_profile_overrides_path"):
+            try:
+                overrides = load_qos_overrides(path)
+            except QosError as exc:
+                raise PlayerSetupError(str(exc)) from None
+        try:
+            remaps = parse_remaps(self._param("remap") or [])
+            self._plans, warnings = plan_topics(
+                reader.topics,
+                selected=self._param("topics"),
+                exclude=self._param("exclude_topics") or [],
+                remaps=remaps,
+                qos_overrides=overrides,
+                reliability=self._param("reliability_override") or None,
+                durability=self._param("durability_override") or None,
+            )
+            self._first_ns = start_time_ns(reader.start_ns, self._param("start_offset"), reader.duration_ns)
+        except PlaybackError as exc:
+            raise PlayerSetupError(str(exc)) from None
+        for w in warnings:
+            log.warning(w)
+
+        if self._param("expect_stereo"):
+            out_types = {p.out_topic: p.msgtype for p in self._plans}
+            if missing := missing_stereo_topics(out_types):
+                raise PlayerSetupError(
+                    f"{bag_path} cannot feed the stereo pipeline: it has no "
+                    + ", ".join(missing)
+                    + f". The bag holds: {describe_topics(reader.topics)}."
+                    + (" (Remap with --remap old:=new if the stereo topics have other names.)" if reader.topics else "")
+                )
+
+        for plan in self._plans:
+            serialization = reader.topics[plan.bag_topic].serialization_format
+            if serialization != "cdr":
+                self._skip(plan, f"serialization format {serialization!r} cannot be published (cdr can)")
+                continue
+            try:
+                cls = import_message_class(plan.msgtype)
+            except ImportError as exc:
+                self._skip(plan, f"type {plan.msgtype} is not installed ({exc})")
+                continue
+            self._topic_pubs[plan.bag_topic] = self.create_publisher(cls, plan.out_topic, to_rclpy_qos(plan.qos))
+            log.info(
+                f"{plan.bag_topic}{' -> ' + plan.out_topic if plan.out_topic != plan.bag_topic else ''}: "
+                f"{plan.msgtype}, {plan.count} messages, {plan.qos.reliability}/{plan.qos.durability}"
+            )
+        if not self._topic_pubs:
+            log.warning(f"nothing to play: no topic of {bag_path} can be published")
+
+        self._play_clock = PlaybackClock(self._first_ns, self._param("rate"))
+        self._clock_pub = None
+        if (hz := self._param("clock_hz")) > 0:
+            from rosgraph_msgs.msg import Clock
+
+            self._clock_msg_type = Clock
+            self._clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=1))
+            self.create_timer(1.0 / hz, self._publish_clock)
+        self._diag_pub = None
+        if (period := self._param("diagnostics_period")) > 0:
+            from diagnostic_msgs.msg import DiagnosticArray
+
+            self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+            self.create_timer(period, self._publish_diagnostics)
+
+    def _skip(self, plan: TopicPlan, why: str) -> None:
+        self.skipped[plan.bag_topic] = plan.msgtype
+        self.get_logger().warning(f"skipping topic {plan.bag_topic}: {why}")
+
+    # --------------------------------------------------------------- playback
+    def start(self) -> None:
+        """Start the playback thread (returns at once)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="bag_play", daemon=True)
+            self._thread.start()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop playback and wait for the thread."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+        self._close_reader()
+
+    def _run(self) -> None:
+        try:
+            self._wait_before_playing()
+            while not self._stop.is_set():
+                self._play_once()
+                self.loops_done += 1
+                if not self._param("loop") or not self._topic_pubs:
+                    break
+            self._flush()
+        except BagError as exc:
+            self.error = str(exc)
+            self.get_logger().error(f"playback stopped: {exc}")
+        except Exception as exc:  # e.g. the context was shut down under us (SIGINT)
+            if not self._stop.is_set() and rclpy.ok(context=self.context):
+                self.error = f"{type(exc).__name__}: {exc}"
+                self.get_logger().error(f"playback stopped: {self.error}")
+        finally:
+            self.finished = True
+
+    def _wait_before_playing(self) -> None:
+        if (wait := self._param("wait_for_subscribers")) > 0 and self._topic_pubs:
+            deadline = time.monotonic() + wait
+            while time.monotonic() < deadline and not self._stop.is_set():
+                lonely = [t for t, p in self._topic_pubs.items() if p.get_subscription_count() == 0]
+                if not lonely:
+                    break
+                self._stop.wait(0.05)
+            else:
+                if not self._stop.is_set():
+                    lonely = [t for t, p in self._topic_pubs.items() if p.get_subscription_count() == 0]
+                    if lonely:
+                        self.get_logger().warning(f"no subscriber after {wait} s on {lonely}; playing anyway")
+        if (delay := self._param("delay")) > 0:
+            self._stop.wait(delay)
+
+    def _play_once(self) -> None:
+        assert self._reader is not None
+        topics = list(self._topic_pubs)
+        if not topics:
+            return
+        self._play_clock.restart(self._first_ns)
+        for topic, _msgtype, stamp, data in self._reader.messages(topics=topics, start_ns=self._first_ns):
+            while (wait := self._play_clock.seconds_until(stamp)) > 0:
+                if self._stop.wait(min(wait, 0.1)):
+                    return
+            if self._stop.is_set():
+                return
+            self._topic_pubs[topic].publish(data)
+            self.published[topic] += 1
+
+    def _flush(self) -> None:
+        """Give reliable subscribers the last messages before the process goes away."""
+        for topic, pub in self._topic_pubs.items():
+            if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE and not self._stop.is_set():
+                if not pub.wait_for_all_acked(Duration(seconds=2.0)):
+                    self.get_logger().warning(f"{topic}: not every subscriber acknowledged within 2 s")
+
+    # ------------------------------------------------------------------ timers
+    def _publish_clock(self) -> None:
+        msg = self._clock_msg_type()
+        ns = self._play_clock.bag_now_ns() if self._thread is not None else self._first_ns
+        msg.clock.sec, msg.clock.nanosec = divmod(int(ns), 1_000_000_000)
+        self._clock_pub.publish(msg)
+
+    def _publish_diagnostics(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        status = DiagnosticStatus(name=f"{NODE_NAME}: {self._param('bag')}", hardware_id="rosbag2")
+        total = sum(p.count for p in self._plans if p.bag_topic in self._topic_pubs)
+        done = sum(self.published.values())
+        if self.error:
+            status.level, status.message = DiagnosticStatus.ERROR, f"stopped: {self.error}"
+        elif self.skipped:
+            status.level = DiagnosticStatus.WARN
+            status.message = f"playing; skipped {len(self.skipped)} topic(s) whose type is not installed"
+        else:
+            status.level, status.message = DiagnosticStatus.OK, "finished" if self.finished else "playing"
+        status.values = [
+            KeyValue(key="published", value=str(done)),
+            KeyValue(key="messages_per_pass", value=str(total)),
+            KeyValue(key="loops_done", value=str(self.loops_done)),
+            KeyValue(key="rate", value=str(self._play_clock.rate)),
+        ] + [KeyValue(key=f"skipped {t}", value=ty) for t, ty in self.skipped.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(array)
+
+    # ------------------------------------------------------------------ report
+    def summary(self) -> str:
+        """One line: messages published per topic, skipped topics, errors."""
+        parts = [
+            f"{p.out_topic} {self.published[p.bag_topic]}"
+            for p in self._plans
+            if p.bag_topic in self._topic_pubs
+        ]
+        text = f"bag_play: published {sum(self.published.values())} messages ({', '.join(parts) or 'no topics'})"
+        if self.loops_done > 1:
+            text += f" in {self.loops_done} loops"
+        if self.skipped:
+            text += "; skipped " + ", ".join(f"{t} ({ty} not installed)" for t, ty in self.skipped.items())
+        if self.error:
+            text += f"; stopped by error: {self.error}"
+        return text
+
+    def _close_reader(self) -> None:
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
+
+
+def _print_info(path: str) -> int:
+    try:
+        with open_bag(path) as bag:
+            print(bag.summary())
+            for w in bag.warnings:
+                print(f"warning: {w}")
+    except BagError as exc:
+        print(f"bag_play: error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(our arguments, ROS arguments) of argv[1:].
+
+    ROS arguments are the `--ros-args ... [--]` sections. Splitting by hand
+    (not rclpy's remove_ros_args) keeps `--remap old:=new` ours: rcl would
+    take a bare `old:=new` for a deprecated global remapping rule.
+    """
+    ours: list[str] = []
+    ros: list[str] = []
+    inside = False
+    for arg in argv[1:]:
+        if arg == "--ros-args":
+            inside = True
+            ros.append(arg)
+        elif inside and arg == "--":
+            inside = False
+        elif inside:
+            ros.append(arg)
+        else:
+            ours.append(arg)
+    return ours, ros
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point; returns the exit code (0 at the end of the bag and on Ctrl-C)."""
+    argv = list(sys.argv if args is None else args)
+    cli, ros_args = split_ros_args(argv)
+    options = build_arg_parser().parse_args(cli)
+    rclpy.init(args=argv[:1] + ros_args)
+    if options.info:
+        rclpy.try_shutdown()
+        return _print_info(options.bag or "")
+    node: BagPlayer | None = None
+    code = 0
+    try:
+        node = BagPlayer(overrides_from_cli(options))
+        node.start()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.finished:
+            executor.spin_once(timeout_sec=0.1)
+        code = 1 if node.error else 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except PlayerSetupError as exc:
+        print(f"bag_play: error: {exc}", file=sys.stderr, flush=True)
+        code = 1
+    except rclpy.exceptions.ParameterException as exc:  # a params-file value refused by the callback
+        print(f"bag_play: error: parameter: {exc}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.stop()
+            print(node.summary(), flush=True)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

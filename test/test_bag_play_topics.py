@@ -1,0 +1,355 @@
+"""bag_play over real DDS: every recorded message arrives, byte for byte.
+
+A test subscriber (raw=True, so it sees the CDR bytes) listens on every topic
+the player publishes; what it receives is compared with what the bag holds,
+read independently through bag_io. Sample bags were recorded by ROS 2 itself.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
+
+from grasp_fce_robot_sim.bag_io import BagWriter, open_bag  # noqa: E402
+from grasp_fce_robot_sim.bag_play import BagPlayer, PlayerSetupError, import_message_class  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+SAMPLES = Path("/work/shared/reference/rosbag2_samples")
+needs_samples = pytest.mark.skipif(not SAMPLES.is_dir(), reason=f"{SAMPLES} not present")
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _recorded(bag: Path, topics: list[str] | None = None, start_ns: int | None = None) -> dict[str, list[bytes]]:
+    out: dict[str, list[bytes]] = defaultdict(list)
+    with open_bag(bag) as reader:
+        for topic, _type, _stamp, data in reader.messages(topics=topics, start_ns=start_ns):
+            out[topic].append(data)
+    return dict(out)
+
+
+class Harness:
+    """A player and a raw subscriber for each of its output topics, in one executor."""
+
+    def __init__(self, ctx, spin, **params):
+        self.spin = spin
+        overrides = [Parameter(k, value=v) for k, v in params.items()]
+        self.player = BagPlayer(overrides, context=ctx, enable_rosout=False)
+        self.node = rclpy.create_node("bag_play_test_sub", context=ctx, enable_rosout=False)
+        self.received: dict[str, list[bytes]] = defaultdict(list)
+        self.subs = []
+        for plan in self.player._plans:
+            if plan.bag_topic not in self.player._topic_pubs:
+                continue
+            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE
+                             if plan.qos.reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.VOLATILE)
+            cls = import_message_class(plan.msgtype)
+            self.subs.append(self.node.create_subscription(
+                cls, plan.out_topic, lambda data, t=plan.out_topic: self.received[t].append(data), qos, raw=True))
+        self.executor = SingleThreadedExecutor(context=ctx)
+        self.executor.add_node(self.player)
+        self.executor.add_node(self.node)
+
+    def matched(self) -> bool:
+        return all(p.get_subscription_count() > 0 for p in self.player._topic_pubs.values()) and all(
+            s.get_publisher_count() > 0 for s in self.subs)
+
+    def play(self, until=None, timeout: float = 20.0) -> None:
+        assert self.spin(self.executor, self.matched, timeout=10.0), "discovery did not complete"
+        self.player.start()
+        done = until or (lambda: self.player.finished)
+        assert self.spin(self.executor, done, timeout=timeout), f"playback incomplete: {self.player.summary()}"
+        self.spin(self.executor, lambda: False, timeout=0.2)  # let late callbacks run
+
+    def close(self) -> None:
+        self.player.stop()
+        self.executor.shutdown()
+        self.player.destroy_node()
+        self.node.destroy_node()
+
+
+def _matching(received: list[bytes], recorded: list[bytes]) -> list[bytes]:
+    """Received messages that are recorded ones (nodes of the test also log to /rosout)."""
+    wanted = set(recorded)
+    return [d for d in received if d in wanted]
+
+
+@needs_samples
+@pytest.mark.parametrize("name", ["mcap_talker", "sqlite3_talker"])
+def test_talker_samples_replay_every_recorded_message(ros_context, spin, name):
+    h = Harness(ros_context, spin, bag=str(SAMPLES / name), rate=20.0)
+    try:
+        h.play()
+        recorded = _recorded(SAMPLES / name)
+        assert {t: len(v) for t, v in recorded.items()} == {"/topic": 10, "/rosout": 10}
+        assert bytes(h.received["/topic"][0]) == recorded["/topic"][0]
+        assert [bytes(d) for d in h.received["/topic"]] == recorded["/topic"]  # all, in order
+        assert sorted(_matching([bytes(d) for d in h.received["/rosout"]], recorded["/rosout"])) == sorted(
+            recorded["/rosout"])
+        assert dict(h.player.published) == {"/topic": 10, "/rosout": 10}
+        assert "published 20 messages (/topic 10, /rosout 10, /parameter_events 0)" in h.player.summary()
+    finally:
+        h.close()
+
+
+@needs_samples
+@pytest.mark.parametrize("name", ["mcap_cdr_test", "sqlite3_cdr_test"])
+def test_uninstalled_types_are_skipped_with_their_names(ros_context, spin, name):
+    with pytest.raises(ImportError):
+        import_message_class("test_msgs/msg/Arrays")
+    player = BagPlayer([Parameter("bag", value=str(SAMPLES / name))], context=ros_context, enable_rosout=False)
+    try:
+        assert player.skipped == {"/array_topic": "test_msgs/msg/Arrays", "/test_topic": "test_msgs/msg/BasicTypes"}
+        player.start()
+        executor = SingleThreadedExecutor(context=ros_context)
+        executor.add_node(player)
+        assert spin(executor, lambda: player.finished, timeout=5.0)
+        assert sum(player.published.values()) == 0 and player.error is None
+        assert "skipped /array_topic (test_msgs/msg/Arrays not installed)" in player.summary()
+    finally:
+        player.stop()
+        player.destroy_node()
+
+
+def _project_bag(path: Path, storage: str) -> None:
+    from grasp_fce_msgs.msg import SceneTruth
+    from sensor_msgs.msg import CameraInfo, Image
+
+    rng = np.random.default_rng(7)
+    with BagWriter(path, storage) as bag:
+        for side in ("left", "right"):
+            bag.add_topic(f"/stereo/{side}/image_raw", "sensor_msgs/msg/Image", qos="sensor_data")
+            bag.add_topic(f"/stereo/{side}/camera_info", "sensor_msgs/msg/CameraInfo", qos="sensor_data")
+        bag.add_topic("/sim/ground_truth", "grasp_fce_msgs/msg/SceneTruth", qos="transient_local")
+        for i in range(2):
+            stamp = 1_700_000_000_000_000_000 + i * 50_000_000
+            for side in ("left", "right"):
+                img = Image(height=600, width=800, encoding="rgb8", step=2400)
+                img.data = rng.integers(0, 256, 600 * 800 * 3, dtype=np.uint8).tobytes()
+                bag.write(f"/stereo/{side}/image_raw", stamp, serialize_message(img))
+                bag.write(f"/stereo/{side}/camera_info", stamp, serialize_message(CameraInfo(width=800, height=600)))
+            bag.write("/sim/ground_truth", stamp, serialize_message(SceneTruth(batch_id=i + 1, family="f")))
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_project_bag_replays_images_bit_exact(ros_context, spin, tmp_path, storage):
+    _project_bag(tmp_path / "bag", storage)
+    recorded = _recorded(tmp_path / "bag")
+    # reliable for the test, so the check is about bytes, not about best-effort loss
+    h = Harness(ros_context, spin, bag=str(tmp_path / "bag"), rate=5.0, reliability_override="reliable",
+                expect_stereo=True)
+    try:
+        h.play(until=lambda: h.player.finished and sum(map(len, h.received.values())) >= 10)
+        assert {t: [bytes(d) for d in v] for t, v in h.received.items()} == recorded
+        assert len(recorded["/stereo/left/image_raw"][0]) > 1_000_000
+    finally:
+        h.close()
+
+
+def test_recorded_qos_is_offered_unless_overridden(ros_context, tmp_path):
+    _project_bag(tmp_path / "bag", "mcap")
+    player = BagPlayer([Parameter("bag", value=str(tmp_path / "bag"))], context=ros_context, enable_rosout=False)
+    try:
+        pubs = player._topic_pubs
+        assert pubs["/stereo/left/image_raw"].qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+        assert pubs["/sim/ground_truth"].qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        assert pubs["/sim/ground_truth"].qos_profile.reliability == ReliabilityPolicy.RELIABLE
+    finally:
+        player.destroy_node()
+    overrides = tmp_path / "qos.yaml"
+    overrides.write_text("/sim/ground_truth:\n  reliability: best_effort\n  durability: volatile\n  depth: 3\n")
+    player = BagPlayer([Parameter("bag", value=str(tmp_path / "bag")),
+                        Parameter("qos_profile_overrides_path", value=str(overrides)),
+                        Parameter("reliability_override", value="reliable")], context=ros_context)
+    try:
+        pubs = player._topic_pubs
+        assert pubs["/sim/ground_truth"].qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+        assert pubs["/sim/ground_truth"].qos_profile.depth == 3
+        assert pubs["/stereo/left/image_raw"].qos_profile.reliability == ReliabilityPolicy.RELIABLE
+    finally:
+        player.destroy_node()
+
+
+@needs_samples
+def test_talker_rosout_keeps_its_recorded_qos(ros_context):
+    player = BagPlayer([Parameter("bag", value=str(SAMPLES / "sqlite3_talker"))], context=ros_context)
+    try:
+        rosout = player._topic_pubs["/rosout"].qos_profile
+        assert rosout.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        assert rosout.lifespan.nanoseconds == 10_000_000_000
+    finally:
+        player.destroy_node()
+
+
+@needs_samples
+def test_topic_selection_remap_and_start_offset(ros_context, spin):
+    bag = SAMPLES / "mcap_talker"
+    with open_bag(bag) as reader:
+        start = reader.start_ns + 2_000_000_000
+    expected = _recorded(bag, topics=["/topic"], start_ns=start)["/topic"]
+    h = Harness(ros_context, spin, bag=str(bag), rate=20.0, topics=["/topic"], remap=["/topic:=/chatter"],
+                start_offset=2.0)
+    try:
+        assert [p.out_topic for p in h.player._plans] == ["/chatter"]
+        h.play()
+        assert len(expected) == 6
+        assert [bytes(d) for d in h.received["/chatter"]] == expected
+        assert set(h.received) == {"/chatter"}
+    finally:
+        h.close()
+
+
+@needs_samples
+def test_loop_replays_the_bag_again(ros_context, spin):
+    bag = SAMPLES / "sqlite3_talker"
+    expected = _recorded(bag, topics=["/topic"])["/topic"]
+    h = Harness(ros_context, spin, bag=str(bag), rate=50.0, loop=True, topics=["/topic"])
+    try:
+        h.play(until=lambda: len(h.received["/topic"]) >= 25)
+        got = [bytes(d) for d in h.received["/topic"]]
+        assert got[:10] == expected and got[10:20] == expected
+        assert not h.player.finished and h.player.loops_done >= 2
+    finally:
+        h.close()
+
+
+@needs_samples
+def test_clock_carries_bag_time(ros_context, spin):
+    from rosgraph_msgs.msg import Clock
+
+    bag = SAMPLES / "mcap_talker"
+    with open_bag(bag) as reader:
+        start, end = reader.start_ns, reader.end_ns
+    h = Harness(ros_context, spin, bag=str(bag), rate=5.0, clock_hz=50.0)
+    clocks: list[int] = []
+    h.node.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
+                               QoSProfile(depth=100))
+    try:
+        h.play(until=lambda: h.player.finished and len(clocks) >= 3)
+        assert all(start <= c <= end + 10**9 for c in clocks)
+        assert clocks == sorted(clocks) and clocks[-1] > clocks[0]
+    finally:
+        h.close()
+
+
+@needs_samples
+def test_expect_stereo_says_what_the_bag_lacks_and_holds(ros_context):
+    with pytest.raises(PlayerSetupError) as err:
+        BagPlayer([Parameter("bag", value=str(SAMPLES / "mcap_talker")), Parameter("expect_stereo", value=True)],
+                  context=ros_context)
+    text = str(err.value)
+    assert "cannot feed the stereo pipeline" in text and "/stereo/left/image_raw (sensor_msgs/msg/Image)" in text
+    assert "/stereo/right/camera_info" in text
+    assert "/topic (std_msgs/msg/String, 10 messages)" in text and "/rosout (rcl_interfaces/msg/Log" in text
+
+
+@needs_samples
+def test_rate_parameter_is_validated_and_applied(ros_context):
+    player = BagPlayer([Parameter("bag", value=str(SAMPLES / "mcap_talker"))], context=ros_context)
+    try:
+        result = player.set_parameters([Parameter("rate", value=-1.0)])[0]
+        assert not result.successful and "rate" in result.reason and "-1.0" in result.reason
+        assert player.set_parameters([Parameter("rate", value=2.5)])[0].successful
+        assert player._play_clock.rate == 2.5
+        assert not player.set_parameters([Parameter("loop", value=True)])[0].successful  # read-only
+    finally:
+        player.destroy_node()
+    with pytest.raises(PlayerSetupError, match="does not exist"):
+        BagPlayer([Parameter("bag", value="/nonexistent/bag")], context=ros_context)
+    with pytest.raises(PlayerSetupError, match="beyond the end"):
+        BagPlayer([Parameter("bag", value=str(SAMPLES / "mcap_talker")), Parameter("start_offset", value=60.0)],
+                  context=ros_context)
+
+
+# ------------------------------------------------------------------ the command
+def _run_cli(args: list[str], **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "grasp_fce_robot_sim.bag_play", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=dict(os.environ), cwd=REPO, **kw)
+
+
+@needs_samples
+@pytest.mark.slow
+def test_cli_plays_to_the_end_with_params_file_and_exits_0(ros_context, spin, tmp_path):
+    from std_msgs.msg import String
+
+    params = tmp_path / "bag_play.yaml"
+    params.write_text("/bag_play:\n  ros__parameters:\n    topics: ['/topic']\n    rate: 1000.0\n")
+    node = rclpy.create_node("cli_sub", context=ros_context)
+    got: list[bytes] = []
+    node.create_subscription(String, "/topic", got.append, QoSProfile(depth=100), raw=True)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    proc = _run_cli([str(SAMPLES / "mcap_talker" / "talker.mcap"), "--rate", "20", "--wait-for-subscribers", "20",
+                     "--ros-args", "--params-file", str(params)])
+    try:
+        assert spin(executor, lambda: proc.poll() is not None and len(got) >= 10, timeout=30.0)
+        out, errtext = proc.communicate(timeout=10)
+        assert proc.returncode == 0, errtext
+        assert "bag_play: published 10 messages (/topic 10)" in out  # topics from the params file
+        assert [bytes(d) for d in got] == _recorded(SAMPLES / "mcap_talker", topics=["/topic"])["/topic"]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        executor.shutdown()
+        node.destroy_node()
+
+
+@needs_samples
+@pytest.mark.slow
+def test_cli_exits_0_on_sigint_with_a_summary(ros_context, spin):
+    from std_msgs.msg import String
+
+    node = rclpy.create_node("sigint_sub", context=ros_context)
+    got: list[object] = []
+    node.create_subscription(String, "/topic", got.append, QoSProfile(depth=100))
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    proc = _run_cli([str(SAMPLES / "sqlite3_talker"), "--loop", "--rate", "10", "--wait-for-subscribers", "20"])
+    try:
+        assert spin(executor, lambda: len(got) >= 3, timeout=30.0), "nothing arrived from the player"
+        proc.send_signal(signal.SIGINT)
+        out, errtext = proc.communicate(timeout=15)
+        assert proc.returncode == 0, errtext
+        assert "Traceback" not in errtext
+        assert "bag_play: published" in out and "/topic" in out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        executor.shutdown()
+        node.destroy_node()
+
+
+@needs_samples
+@pytest.mark.slow
+def test_cli_errors_are_one_clear_line(tmp_path):
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    (damaged / "metadata.yaml").write_text((SAMPLES / "mcap_talker" / "metadata.yaml").read_text())
+    data = (SAMPLES / "mcap_talker" / "talker.mcap").read_bytes()
+    (damaged / "talker.mcap").write_bytes(data[: len(data) // 2])
+    cases = [
+        ([str(tmp_path / "missing")], "does not exist"),
+        ([str(damaged)], "truncated or damaged"),
+        ([str(SAMPLES / "sqlite3_talker"), "--expect-stereo"], "cannot feed the stereo pipeline"),
+        ([str(SAMPLES / "sqlite3_talker"), "--remap", "/topic"], "expected old_topic:=new_topic"),
+    ]
+    procs = [(_run_cli(args), text) for args, text in cases]
+    for proc, text in procs:
+        out, errtext = proc.communicate(timeout=30)
+        assert proc.returncode == 1, (text, out, errtext)
+        assert "bag_play: error: " in errtext and text in errtext
+        assert "Traceback" not in errtext
