@@ -19,7 +19,9 @@ setup(
     zip_safe=True,
     maintainer="grasp-fce maintainers",
     maintainer_email="maintainers@grasp-fce.example.org",
-    description="Stereo perception of stacked fruit clusters: per-cluster grasp factors from left/right images with OpenCV.",
+    description=(
+        "Stereo perception of stacked fruit clusters: per-cluster grasp factors from left/right images with OpenCV."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -1,0 +1,284 @@
+"""Cluster regions from the S channel (article section 2.3.1-2.3.2).
+
+Pipeline: S channel -> median filter (+ optional coherence-enhancing shock
+filter, a cheap stand-in for Weickert's coherence-enhancing diffusion) ->
+threshold (Otsu, or a local mean threshold) -> hole filling (berry highlights
+have low S) -> small morphological clean-up -> connected regions -> split of
+touching / stacked clusters.
+
+Splitting: the article matches segmentation points taken from extrema of the
+contour's direction-change curve. Here the documented alternative is used:
+peaks of the smoothed distance transform, merged when no neck separates them
+(the distance along the joining segment never drops below `split_saddle_ratio`
+of the smaller peak), then a marker-based watershed on the distance map.
+Necks between overlapping oval clusters are exactly the concave contour points
+the article looks for, so both find the same cuts on convex-ish clusters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from grasp_fce_perception.image_channels import saturation_channel
+
+
+@dataclass
+class SegmentationConfig:
+    median_ksize: int = 5                 # odd, px
+    smoothing: str = "none"               # "none" | "coherence" (shock filter) | "bilateral"
+    coherence_iterations: int = 2
+    threshold: str = "otsu"               # "otsu" | "local" | "fixed"
+    s_threshold: int = 60                 # "fixed": S > this; "otsu": lower bound of the Otsu value
+    local_block_px: int = 101             # "local": odd block size of the mean threshold
+    local_offset: int = -10               # "local": S > mean + (-offset)
+    close_px: int = 5                     # closing kernel (joins berry gaps), 0 = off
+    open_px: int = 3                      # opening kernel (drops speckle), 0 = off
+    max_hole_area_px: int = 600           # enclosed background pockets up to this are filled
+    min_cluster_area_px: int = 1500
+    split: str = "watershed"              # "watershed" | "none"
+    split_min_distance_px: int = 25       # min spacing of two cluster cores
+    split_saddle_ratio: float = 0.75      # neck depth that separates two cores
+    split_min_peak_px: float = 12.0       # cores thinner than this are not clusters
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first invalid field."""
+        if self.median_ksize < 1 or self.median_ksize % 2 == 0:
+            raise ValueError(f"median_ksize must be odd and >= 1, got {self.median_ksize}")
+        if self.smoothing not in ("none", "coherence", "bilateral"):
+            raise ValueError(f"smoothing must be none|coherence|bilateral, got {self.smoothing!r}")
+        if self.threshold not in ("otsu", "local", "fixed"):
+            raise ValueError(f"threshold must be otsu|local|fixed, got {self.threshold!r}")
+        if self.local_block_px < 3 or self.local_block_px % 2 == 0:
+            raise ValueError(f"local_block_px must be odd and >= 3, got {self.local_block_px}")
+        if not 0 <= self.s_threshold <= 255:
+            raise ValueError(f"s_threshold must be in 0..255, got {self.s_threshold}")
+        if self.split not in ("watershed", "none"):
+            raise ValueError(f"split must be watershed|none, got {self.split!r}")
+        if not 0.0 < self.split_saddle_ratio < 1.0:
+            raise ValueError(f"split_saddle_ratio must be in (0, 1), got {self.split_saddle_ratio}")
+        if self.min_cluster_area_px < 1:
+            raise ValueError(f"min_cluster_area_px must be >= 1, got {self.min_cluster_area_px}")
+
+
+@dataclass
+class ClusterRegion:
+    """One segmented cluster (with its stalk, if attached) in the left image."""
+
+    label: int
+    x: int                     # bbox in full-image px
+    y: int
+    w: int
+    h: int
+    mask: np.ndarray           # bool, h x w crop of the bbox
+    contour: np.ndarray        # (N, 2) int32 full-image (u, v), outer contour
+    area_px: float
+
+    def full_mask(self, shape: tuple[int, int]) -> np.ndarray:
+        out = np.zeros(shape, bool)
+        out[self.y:self.y + self.h, self.x:self.x + self.w] = self.mask
+        return out
+
+
+def coherence_shock_filter(img: np.ndarray, iterations: int = 2, sigma: int = 9, str_sigma: int = 9,
+                           blend: float = 0.5) -> np.ndarray:
+    """Coherence-enhancing shock filter (Weickert 2003 style, as in OpenCV's sample).
+
+    Erodes or dilates along the dominant structure direction depending on the sign
+    of the second derivative across it: edges sharpen, flow-like texture is kept.
+    """
+    out = img.copy()
+    h, w = out.shape[:2]
+    for _ in range(iterations):
+        eig = cv2.cornerEigenValsAndVecs(out, str_sigma, 3).reshape(h, w, 3, 2)
+        x, y = eig[:, :, 1, 0], eig[:, :, 1, 1]
+        gxx = cv2.Sobel(out, cv2.CV_32F, 2, 0, ksize=sigma)
+        gxy = cv2.Sobel(out, cv2.CV_32F, 1, 1, ksize=sigma)
+        gyy = cv2.Sobel(out, cv2.CV_32F, 0, 2, ksize=sigma)
+        gvv = x * x * gxx + 2 * x * y * gxy + y * y * gyy
+        shocked = np.where(gvv < 0, cv2.dilate(out, None), cv2.erode(out, None))
+        out = (out * (1.0 - blend) + shocked * blend).astype(np.uint8)
+    return out
+
+
+def preprocess_saturation(s: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
+    """Median filter (noise) then the configured edge-preserving smoothing."""
+    out = cv2.medianBlur(s, cfg.median_ksize) if cfg.median_ksize > 1 else s.copy()
+    if cfg.smoothing == "coherence":
+        out = coherence_shock_filter(out, cfg.coherence_iterations)
+    elif cfg.smoothing == "bilateral":
+        out = cv2.bilateralFilter(out, 7, 40, 7)
+    return out
+
+
+def fill_holes(mask: np.ndarray, max_area_px: float | None = None) -> np.ndarray:
+    """Fill the background pockets a region encloses (highlights, gaps between berries).
+
+    Only pockets up to `max_area_px` are filled: the belt seen between the two arms
+    of a stalk node and the cluster is a pocket too, and must stay background.
+    """
+    m = mask.astype(np.uint8)
+    h, w = m.shape
+    flood = np.zeros((h + 2, w + 2), np.uint8)
+    flood[1:-1, 1:-1] = m
+    cv2.floodFill(flood, None, (0, 0), 1)      # the padded border is background, so (0,0) reaches it
+    holes = flood[1:-1, 1:-1] == 0
+    if max_area_px is not None and holes.any():
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(holes.astype(np.uint8), connectivity=4)
+        small = np.zeros(n, bool)
+        small[1:] = stats[1:, cv2.CC_STAT_AREA] <= max_area_px
+        holes = small[lab]
+    return mask.astype(bool) | holes
+
+
+def foreground_mask(s_filtered: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
+    """Cluster (berries + stalk) pixels as a bool mask."""
+    if cfg.threshold == "fixed":
+        m = s_filtered > cfg.s_threshold
+    elif cfg.threshold == "otsu":
+        t, _ = cv2.threshold(s_filtered, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        m = s_filtered > max(t, cfg.s_threshold)
+    else:
+        m = cv2.adaptiveThreshold(s_filtered, 1, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY,
+                                  cfg.local_block_px, cfg.local_offset).astype(bool)
+        m &= s_filtered > cfg.s_threshold
+    m8 = m.astype(np.uint8)
+    if cfg.close_px > 0:
+        m8 = cv2.morphologyEx(m8, cv2.MORPH_CLOSE,
+                              cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.close_px, cfg.close_px)))
+    m = fill_holes(m8, cfg.max_hole_area_px)
+    if cfg.open_px > 0:
+        m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_OPEN,
+                             cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.open_px, cfg.open_px))).astype(bool)
+    return m
+
+
+def _cluster_cores(dist: np.ndarray, cfg: SegmentationConfig) -> list[tuple[int, int, float]]:
+    """Distance-map peaks (v, u, value) that are cores of separate clusters."""
+    k = 2 * cfg.split_min_distance_px + 1
+    dmax = cv2.dilate(dist, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    peaks = (dist >= dmax - 1e-6) & (dist >= cfg.split_min_peak_px)
+    n, lab, _, _ = cv2.connectedComponentsWithStats(peaks.astype(np.uint8), connectivity=8)
+    cand = []
+    for i in range(1, n):
+        vs, us = np.nonzero(lab == i)
+        j = int(np.argmax(dist[vs, us]))
+        cand.append((int(vs[j]), int(us[j]), float(dist[vs[j], us[j]])))
+    cand.sort(key=lambda c: -c[2])
+    # union-find: merge cores joined by a ridge without a neck
+    parent = list(range(len(cand)))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(len(cand)):
+        for j in range(i + 1, len(cand)):
+            (v0, u0, d0), (v1, u1, d1) = cand[i], cand[j]
+            npts = int(max(abs(v1 - v0), abs(u1 - u0))) + 1
+            vs = np.linspace(v0, v1, npts).round().astype(int)
+            us = np.linspace(u0, u1, npts).round().astype(int)
+            if dist[vs, us].min() >= cfg.split_saddle_ratio * min(d0, d1):
+                parent[find(j)] = find(i)
+    roots: dict[int, tuple[int, int, float]] = {}
+    for i, c in enumerate(cand):
+        r = find(i)
+        if r not in roots or c[2] > roots[r][2]:
+            roots[r] = c
+    return list(roots.values())
+
+
+def split_region(mask: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
+    """Label image (0 = background, 1..k) of one connected region split at its necks."""
+    m8 = mask.astype(np.uint8)
+    dist = cv2.distanceTransform(m8, cv2.DIST_L2, 5)
+    dist = cv2.GaussianBlur(dist, (0, 0), 2.0)
+    cores = _cluster_cores(dist, cfg)
+    if len(cores) <= 1:
+        return m8.astype(np.int32)
+    markers = np.zeros(mask.shape, np.int32)
+    for i, (v, u, d) in enumerate(cores, start=1):
+        cv2.circle(markers, (u, v), max(int(d * 0.5), 1), i, -1)
+    markers[~mask] = 0
+    return flood_from_markers(dist, markers, mask)
+
+
+def flood_from_markers(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, levels: int = 48) -> np.ndarray:
+    """Watershed by immersion on -dist: labels grow from the cores, highest distance first.
+
+    cv2.watershed ranks pixels by neighbour colour differences, not by the relief
+    itself, so on a smooth distance map it degenerates to a plain BFS; this
+    level-by-level conditional dilation floods the distance map as intended.
+    """
+    lab = markers.astype(np.float32)
+    kernel = np.ones((3, 3), np.uint8)
+    top = float(dist[mask].max()) if mask.any() else 0.0
+    for level in np.linspace(top, 0.0, levels):
+        allowed = mask & (dist >= level) & (lab == 0)
+        while allowed.any():
+            grown = cv2.dilate(lab, kernel)
+            new = allowed & (grown > 0)
+            if not new.any():
+                break
+            lab[new] = grown[new]
+            allowed &= ~new
+    out = lab.astype(np.int32)
+    out[~mask] = 0
+    return out
+
+
+@dataclass
+class SegmentationResult:
+    labels: np.ndarray            # int32, 0 = background, region.label elsewhere
+    regions: list[ClusterRegion]
+    s_filtered: np.ndarray        # preprocessed S channel (reused for edges)
+    foreground: np.ndarray        # bool mask before splitting
+
+
+def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None) -> SegmentationResult:
+    """Segment the clusters of a top-view RGB image into labelled regions."""
+    cfg = cfg or SegmentationConfig()
+    cfg.validate()
+    s = preprocess_saturation(saturation_channel(rgb), cfg)
+    fg = foreground_mask(s, cfg)
+    labels = np.zeros(fg.shape, np.int32)
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
+    next_label = 1
+    for i in range(1, n):
+        x, y, w, h, area = (int(v) for v in stats[i])
+        if area < cfg.min_cluster_area_px:
+            continue
+        crop = comp[y:y + h, x:x + w] == i
+        sub = split_region(crop, cfg) if cfg.split == "watershed" else crop.astype(np.int32)
+        for k in range(1, int(sub.max()) + 1):
+            part = sub == k
+            if part.sum() < cfg.min_cluster_area_px:
+                continue
+            view = labels[y:y + h, x:x + w]
+            view[part] = next_label
+            next_label += 1
+    # small leftovers of a split go to nothing; build the region list from the final labels
+    regions = regions_from_labels(labels)
+    return SegmentationResult(labels=labels, regions=regions, s_filtered=s, foreground=fg)
+
+
+def regions_from_labels(labels: np.ndarray) -> list[ClusterRegion]:
+    """ClusterRegion per positive label (largest outer contour of each label)."""
+    regions = []
+    for lab in np.unique(labels):
+        if lab <= 0:
+            continue
+        m = (labels == lab).astype(np.uint8)
+        x, y, w, h = cv2.boundingRect(m)
+        crop = m[y:y + h, x:x + w]
+        cnts, _ = cv2.findContours(crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if not cnts:
+            continue
+        c = max(cnts, key=cv2.contourArea).reshape(-1, 2) + np.array([x, y])
+        regions.append(ClusterRegion(label=int(lab), x=x, y=y, w=w, h=h, mask=crop.astype(bool),
+                                     contour=c.astype(np.int32), area_px=float(crop.sum())))
+    return regions

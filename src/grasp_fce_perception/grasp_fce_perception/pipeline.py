@@ -1,0 +1,329 @@
+"""From one rectified stereo pair to per-cluster factors (article section 2.3, Figure 3).
+
+left image -> S channel -> cluster regions -> per region: stalk (p_a, p_b,
+node), berries (ellipse fits), Q-channel stalk colour; right image -> stalk
+depth along the epipolar lines -> A, B (E) in the world frame -> the 16
+factors of Eq 18'-30. Lengths in the configuration are in mm on the belt and
+are turned into pixels with the rig's scale at the belt, so one configuration
+serves every resolution.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from grasp_fce_perception import factors as fx
+from grasp_fce_perception.berry_detection import BerryConfig, BerryFit, detect_berries
+from grasp_fce_perception.cluster_segmentation import (
+    ClusterRegion,
+    SegmentationConfig,
+    segment_clusters,
+)
+from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_channel, saturation_channel
+from grasp_fce_perception.stalk_detection import StalkConfig, StalkObservation, detect_stalk
+from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+from grasp_fce_perception.stereo_depth import StereoMatchConfig, match_disparity, stalk_disparities
+
+
+@dataclass
+class PerceptionConfig:
+    """Pipeline settings; lengths in mm on the belt plane (converted with the rig's px/mm)."""
+
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    min_cluster_area_mm2: float = 2500.0
+    max_hole_area_mm2: float = 60.0           # highlight / inter-berry pockets filled, larger ones kept
+    split_min_distance_mm: float = 20.0
+    split_min_peak_mm: float = 9.0
+    stalk_max_width_mm: float = 10.0
+    stalk_min_length_mm: float = 8.0
+    stalk_branch_offset_mm: float = 4.0
+    berry_min_diameter_mm: float = 12.0
+    berry_max_diameter_mm: float = 32.0
+    berry_mean_weight_g: float = 7.5          # k_a of Eq 26
+    max_height_mm: float = 300.0              # highest stalk point searched by stereo
+    stereo: StereoMatchConfig = field(default_factory=StereoMatchConfig)
+    require_stalk: bool = True                # clusters without a visible stalk cannot be grasped
+    centroid_weights: str = "grey"            # Eq 25 f(x, y): "grey" | "saturation" | "uniform"
+
+    def validate(self) -> None:
+        self.segmentation.validate()
+        self.stereo.validate()
+        for name in ("min_cluster_area_mm2", "max_hole_area_mm2", "split_min_distance_mm", "split_min_peak_mm",
+                     "stalk_max_width_mm", "stalk_min_length_mm", "berry_min_diameter_mm", "berry_max_diameter_mm",
+                     "berry_mean_weight_g", "max_height_mm"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f"{name} must be a positive number, got {v}")
+        if self.berry_min_diameter_mm >= self.berry_max_diameter_mm:
+            raise ValueError("berry_min_diameter_mm must be smaller than berry_max_diameter_mm")
+        if self.centroid_weights not in ("grey", "saturation", "uniform"):
+            raise ValueError(f"centroid_weights must be grey|saturation|uniform, got {self.centroid_weights!r}")
+
+
+@dataclass
+class ClusterObservation:
+    """One cluster seen in one stereo frame."""
+
+    id: int
+    values: np.ndarray                 # the 16 factors in fx.FACTOR_NAMES order
+    grasp_point: np.ndarray            # world, m
+    grasp_yaw: float                   # rad
+    stalk_a: np.ndarray                # world, m
+    stalk_b: np.ndarray
+    stalk_e: np.ndarray                # world, m (= B when the category does not use E)
+    has_node: bool
+    category: int
+    centroid_px: np.ndarray            # (u, v) left image, Eq 25
+    bbox: tuple[int, int, int, int]    # x, y, w, h
+    contour: np.ndarray                # (N, 2) int (u, v)
+    berry_count: int
+    berry_centres_px: np.ndarray       # (n, 2)
+    visible_area_px: float
+    stalk_a_px: np.ndarray
+    stalk_b_px: np.ndarray
+    depth_source: str                  # "stalk" | "body" (fallback when the stalk did not match)
+
+    def factor(self, name: str) -> float:
+        return float(self.values[fx.FACTOR_NAMES.index(name)])
+
+
+@dataclass
+class RejectedRegion:
+    region: ClusterRegion
+    reason: str
+
+
+@dataclass
+class PipelineResult:
+    observations: list[ClusterObservation]
+    rejected: list[RejectedRegion]
+    labels: np.ndarray
+    timings: dict[str, float]
+
+
+class _Scale:
+    """px per mm on the belt plane, from the rig."""
+
+    def __init__(self, stereo: StereoCameraModel) -> None:
+        centre = np.array([[stereo.left.cx, stereo.left.cy]])
+        p0 = stereo.ray_plane_world(centre, 0.0)[0]
+        p1 = stereo.ray_plane_world(centre + np.array([[10.0, 0.0]]), 0.0)[0]
+        self.px_per_mm = 10.0 / (np.linalg.norm(p1 - p0) * 1000.0)
+
+    def px(self, mm: float) -> float:
+        return mm * self.px_per_mm
+
+    def px2(self, mm2: float) -> float:
+        return mm2 * self.px_per_mm**2
+
+
+_RECTIFY_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def rectify_pair(left: np.ndarray, right: np.ndarray, stereo: StereoCameraModel) -> tuple[np.ndarray, np.ndarray]:
+    """Rectified images (remap with D, R, P) when the rig publishes raw images; identity otherwise."""
+    if not (stereo.left.is_distorted or stereo.right.is_distorted):
+        return left, right
+    key = tuple(np.concatenate([stereo.left.K.ravel(), stereo.left.D, stereo.left.R.ravel(), stereo.left.P.ravel(),
+                                stereo.right.K.ravel(), stereo.right.D, stereo.right.R.ravel(),
+                                stereo.right.P.ravel(), [stereo.width, stereo.height]]).round(9))
+    if key not in _RECTIFY_CACHE:
+        size = (stereo.width, stereo.height)
+        ml = cv2.initUndistortRectifyMap(stereo.left.K, stereo.left.D, stereo.left.R, stereo.left.P[:, :3], size,
+                                         cv2.CV_32FC1)
+        mr = cv2.initUndistortRectifyMap(stereo.right.K, stereo.right.D, stereo.right.R, stereo.right.P[:, :3], size,
+                                         cv2.CV_32FC1)
+        _RECTIFY_CACHE.clear()
+        _RECTIFY_CACHE[key] = (ml[0], ml[1], mr[0], mr[1])
+    lx, ly, rx, ry = _RECTIFY_CACHE[key]
+    return (cv2.remap(left, lx, ly, cv2.INTER_LINEAR), cv2.remap(right, rx, ry, cv2.INTER_LINEAR))
+
+
+def _pixel_configs(cfg: PerceptionConfig, scale: _Scale) -> tuple[SegmentationConfig, StalkConfig, BerryConfig]:
+    seg = SegmentationConfig(**{**cfg.segmentation.__dict__})
+    seg.min_cluster_area_px = max(int(scale.px2(cfg.min_cluster_area_mm2)), 1)
+    seg.max_hole_area_px = max(int(scale.px2(cfg.max_hole_area_mm2)), 1)
+    seg.split_min_distance_px = max(round(scale.px(cfg.split_min_distance_mm)), 2)
+    seg.split_min_peak_px = scale.px(cfg.split_min_peak_mm)
+    stalk = StalkConfig(max_width_px=max(scale.px(cfg.stalk_max_width_mm), 3.0),
+                        min_length_px=max(scale.px(cfg.stalk_min_length_mm), 2.0),
+                        branch_min_offset_px=scale.px(cfg.stalk_branch_offset_mm))
+    berry = BerryConfig(min_diameter_px=scale.px(cfg.berry_min_diameter_mm),
+                        max_diameter_px=scale.px(cfg.berry_max_diameter_mm))
+    return seg, stalk, berry
+
+
+def _border_points(width: int, height: int, step: int = 8) -> np.ndarray:
+    us = np.arange(0, width, step, dtype=float)
+    vs = np.arange(0, height, step, dtype=float)
+    return np.concatenate([
+        np.column_stack([us, np.zeros_like(us)]), np.column_stack([us, np.full_like(us, height - 1)]),
+        np.column_stack([np.zeros_like(vs), vs]), np.column_stack([np.full_like(vs, width - 1), vs]),
+    ])
+
+
+def _body_disparity(left_f: np.ndarray, right_f: np.ndarray, region: ClusterRegion, body: np.ndarray,
+                    near_px: np.ndarray, d_range: tuple[float, float], radius: int) -> float:
+    """Fallback depth: median disparity of textured body patches nearest the stalk foot."""
+    vs, us = np.nonzero(body)
+    if len(vs) == 0:
+        return float("nan")
+    pts = np.column_stack([us + region.x, vs + region.y]).astype(float)
+    order = np.argsort(np.linalg.norm(pts - near_px, axis=1))
+    sel = pts[order[: max(len(order) // 10, 1)]]
+    picks = sel[np.linspace(0, len(sel) - 1, min(7, len(sel))).astype(int)]
+    ds = [match_disparity(left_f, right_f, p, d_range[0], d_range[1], radius + 2)[0] for p in picks]
+    ds = np.array([d for d in ds if np.isfinite(d)])
+    return float(np.median(ds)) if ds.size else float("nan")
+
+
+def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel,
+                 gripper: fx.GripperGeometry, tool_pose: fx.ToolPose,
+                 cfg: PerceptionConfig | None = None) -> PipelineResult:
+    """All stages on one stereo pair; observations for clusters with complete factors."""
+    cfg = cfg or PerceptionConfig()
+    cfg.validate()
+    t0 = time.perf_counter()
+    check_rgb(left_rgb, "left image")
+    check_rgb(right_rgb, "right image")
+    if left_rgb.shape != right_rgb.shape:
+        raise ValueError(f"left {left_rgb.shape[1]}x{left_rgb.shape[0]} and right "
+                         f"{right_rgb.shape[1]}x{right_rgb.shape[0]} image sizes differ")
+    if (left_rgb.shape[1], left_rgb.shape[0]) != (stereo.width, stereo.height):
+        raise ValueError(f"image is {left_rgb.shape[1]}x{left_rgb.shape[0]} but the camera info says "
+                         f"{stereo.width}x{stereo.height}")
+    left_rgb, right_rgb = rectify_pair(left_rgb, right_rgb, stereo)
+    scale = _Scale(stereo)
+    seg_cfg, stalk_cfg, berry_cfg = _pixel_configs(cfg, scale)
+    timings: dict[str, float] = {}
+
+    t = time.perf_counter()
+    seg = segment_clusters(left_rgb, seg_cfg)
+    timings["segmentation"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    grey = grey_channel(left_rgb)
+    q = q_channel(left_rgb)
+    weights = {"grey": grey, "saturation": saturation_channel(left_rgb),
+               "uniform": np.ones_like(grey)}[cfg.centroid_weights]
+    stalks: dict[int, StalkObservation | None] = {
+        r.label: detect_stalk(r.mask, (r.x, r.y), stalk_cfg) for r in seg.regions}
+    timings["stalks"] = time.perf_counter() - t
+
+    # stereo inputs: float colour images and a mask of all stalk pixels
+    left_f = left_rgb.astype(np.float32)
+    right_f = right_rgb.astype(np.float32)
+    stalk_mask = np.zeros(grey.shape, bool)
+    for st in stalks.values():
+        if st is not None:
+            stalk_mask[st.pixels[:, 1], st.pixels[:, 0]] = True
+    # the stalk core grown past its outline by ~2 px: its edges fix the match along a uniform stalk
+    stalk_mask = cv2.dilate(stalk_mask.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+    belt_world = stereo.ray_plane_world(np.array([[stereo.left.cx, stereo.left.cy]]), 0.0)
+    z_belt = float(stereo.depth(belt_world)[0])
+    z_top = max(z_belt - cfg.max_height_mm / 1000.0, 0.05)
+    d_lo = float(stereo.disparity_from_depth(z_belt)) - 4.0
+    d_hi = float(stereo.disparity_from_depth(z_top)) + 4.0
+    border = _border_points(stereo.width, stereo.height)
+
+    observations: list[ClusterObservation] = []
+    rejected: list[RejectedRegion] = []
+    t_berry = t_depth = t_fac = 0.0
+    for region in seg.regions:
+        st = stalks[region.label]
+        if st is None and cfg.require_stalk:
+            rejected.append(RejectedRegion(region, "no stalk visible"))
+            continue
+        if st is None:
+            rejected.append(RejectedRegion(region, "no stalk visible (require_stalk false, but the factors need one)"))
+            continue
+        ta = time.perf_counter()
+        crop = (slice(region.y, region.y + region.h), slice(region.x, region.x + region.w))
+        berries: list[BerryFit] = detect_berries(grey[crop], st.body_mask, (region.x, region.y), berry_cfg)
+        t_berry += time.perf_counter() - ta
+
+        ta = time.perf_counter()
+        d_a, d_b, _ = stalk_disparities(left_f, right_f, st.p_a, st.p_b, stalk_mask, (d_lo, d_hi), cfg.stereo)
+        depth_source = "stalk"
+        if not (np.isfinite(d_a) and np.isfinite(d_b)):
+            d_b = _body_disparity(left_f, right_f, region, st.body_mask, st.p_b, (d_lo, d_hi),
+                                  cfg.stereo.patch_radius_px)
+            d_a = d_b
+            depth_source = "body"
+        t_depth += time.perf_counter() - ta
+        if not np.isfinite(d_b):
+            rejected.append(RejectedRegion(region, "no stereo match for the stalk or the body"))
+            continue
+
+        ta = time.perf_counter()
+        A, B = stereo.pixel_disparity_to_world(np.vstack([st.p_a, st.p_b]), np.array([d_a, d_b]))
+        A_mm, B_mm = A * 1000.0, B * 1000.0
+        E = B.copy()
+        l_ab = fx.xy_length(A_mm, B_mm)
+        l_eb = None
+        if st.has_node and st.branch_ends:
+            ends_w = stereo.pixel_disparity_to_world(np.vstack(st.branch_ends), np.full(len(st.branch_ends), d_b))
+            contour_w = stereo.pixel_disparity_to_world(region.contour.astype(float),
+                                                        np.full(len(region.contour), d_b))
+            e_xy = fx.point_e(B_mm[:2], [e[:2] * 1000.0 for e in ends_w], contour_w[:, :2] * 1000.0)
+            if e_xy is not None:
+                E = np.array([e_xy[0] / 1000.0, e_xy[1] / 1000.0, B[2]])
+                l_eb = fx.xy_length(E * 1000.0, B_mm)
+        category = fx.e28_category(l_ab, st.has_node, l_eb, gripper)
+        e29, e210 = fx.stalk_length_direction(A_mm, B_mm, E * 1000.0, category)
+        if category in (5, 6):
+            grasp = 0.5 * (B + E)
+            seg_dir = (B - E)[:2]
+        else:
+            grasp = 0.5 * (A + B)
+            seg_dir = (A - B)[:2]
+        lp_mm = float(np.linalg.norm(seg_dir)) * 1000.0
+        obstacles_px = [border]
+        for other in seg.regions:
+            if other.label != region.label:
+                obstacles_px.append(other.contour.astype(float))
+        obstacles = stereo.ray_plane_world(np.vstack(obstacles_px), float(grasp[2]))[:, :2] * 1000.0
+        d_mx, d_my = fx.free_distances(grasp[:2] * 1000.0, seg_dir, obstacles, gripper, lp_mm)
+        a1, a2 = fx.split_areas(st.body_mask, (region.x, region.y), st.p_b, st.direction)
+        centroid = fx.weighted_centroid(region.mask, weights[crop], (region.x, region.y))
+        centres = np.array([b.centre for b in berries]).reshape(-1, 2)
+        yaw = fx.grasp_yaw(seg_dir)
+        q_vals = q[st.pixels[:, 1], st.pixels[:, 0]]
+        values = np.array([
+            fx.e21_x_constraint(d_mx, gripper),
+            fx.e22_y_constraint(d_my, gripper),
+            fx.e23_z_constraint(A_mm[2], B_mm[2], gripper),
+            fx.e24_occlusion(a1, a2),
+            fx.e25_compactness(centres, centroid),
+            fx.e26_weight(len(berries), cfg.berry_mean_weight_g),
+            fx.e27_freshness(q_vals),
+            float(category),
+            e29,
+            *e210,
+            *fx.e211_pose_change(tool_pose, grasp, yaw),
+        ])
+        t_fac += time.perf_counter() - ta
+        if not np.all(np.isfinite(values)):
+            bad = [n for n, v in zip(fx.FACTOR_NAMES, values, strict=True) if not np.isfinite(v)]
+            rejected.append(RejectedRegion(region, f"factors not finite: {', '.join(bad)}"))
+            continue
+        observations.append(ClusterObservation(
+            id=len(observations) + 1, values=values, grasp_point=grasp, grasp_yaw=yaw,
+            stalk_a=A, stalk_b=B, stalk_e=E, has_node=st.has_node, category=category,
+            centroid_px=centroid, bbox=(region.x, region.y, region.w, region.h), contour=region.contour,
+            berry_count=len(berries), berry_centres_px=centres, visible_area_px=region.area_px,
+            stalk_a_px=st.p_a, stalk_b_px=st.p_b, depth_source=depth_source,
+        ))
+    timings.update(berries=t_berry, depth=t_depth, factors=t_fac, total=time.perf_counter() - t0)
+    return PipelineResult(observations=observations, rejected=rejected, labels=seg.labels, timings=timings)
+
+
+def extract_factors(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo_model: StereoCameraModel,
+                    gripper: fx.GripperGeometry, tool_pose: fx.ToolPose,
+                    cfg: PerceptionConfig | None = None) -> list[ClusterObservation]:
+    """Per-cluster factors of one stereo pair (clusters whose factors are all measurable)."""
+    return run_pipeline(left_rgb, right_rgb, stereo_model, gripper, tool_pose, cfg).observations

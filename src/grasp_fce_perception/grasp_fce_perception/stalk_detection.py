@@ -1,0 +1,204 @@
+"""Stalk of one cluster region: end points p_a, p_b, node flag, fitted segment (section 2.3.2).
+
+The article finds p_a as a trough of the contour's direction-change curve and
+p_b1, p_b2 as the neighbouring peaks. Equivalent here, and cheaper to make
+robust: the stalk is the part of the region that a morphological opening with
+a disc wider than any stalk removes (a thin appendage touching the body). Its
+far end is p_a, its contact with the body is p_b (midpoint of the two contour
+points p_b1, p_b2 where the stalk borders meet the body), and a line fitted to
+its pixels is the stalk segment. A node (branch, "herringbone" skeleton) shows
+as a second thin arm leaving the main stalk; the branch point is B then, and the
+branch arms give D and C for the point E of Eq 28 (computed in factors.py).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass
+class StalkConfig:
+    max_width_px: float = 14.0        # opening disc diameter: wider parts are cluster body
+    min_length_px: float = 12.0       # shorter thin parts are berry bumps, not stalks
+    min_elongation: float = 2.5       # length / mean width of a stalk candidate
+    branch_min_offset_px: float = 6.0  # a side arm must leave the stalk line by this to be a node
+    branch_min_pixels: int = 25
+
+    def validate(self) -> None:
+        if self.max_width_px < 3:
+            raise ValueError(f"stalk max_width_px must be >= 3, got {self.max_width_px}")
+        if self.min_length_px < 2:
+            raise ValueError(f"stalk min_length_px must be >= 2, got {self.min_length_px}")
+        if self.min_elongation < 1:
+            raise ValueError(f"stalk min_elongation must be >= 1, got {self.min_elongation}")
+
+
+@dataclass
+class StalkObservation:
+    """Stalk geometry in full-image pixels (u, v)."""
+
+    p_a: np.ndarray            # free end of the stalk
+    p_b: np.ndarray            # where the stalk meets the cluster body (node point if has_node)
+    p_b1: np.ndarray           # the two contour points either side of the stalk foot
+    p_b2: np.ndarray
+    direction: np.ndarray      # unit vector B -> A in the image
+    width_px: float
+    has_node: bool
+    branch_ends: list[np.ndarray]   # D, C: ends of the node's side arms (empty without node)
+    pixels: np.ndarray         # (N, 2) int (u, v) of the stalk region (Eq 27)
+    body_mask: np.ndarray      # bool crop: the region without its stalk (Eq 23 areas)
+
+    @property
+    def length_px(self) -> float:
+        return float(np.linalg.norm(self.p_a - self.p_b))
+
+
+def _disc(d: float) -> np.ndarray:
+    k = max(round(d) | 1, 3)
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+
+
+def body_of(mask: np.ndarray, cfg: StalkConfig) -> np.ndarray:
+    """The region without thin parts: opening with a disc of `max_width_px`, largest part kept."""
+    m8 = mask.astype(np.uint8)
+    opened = cv2.morphologyEx(m8, cv2.MORPH_OPEN, _disc(cfg.max_width_px))
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
+    if n <= 1:
+        return opened.astype(bool)
+    keep = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    big = stats[keep, cv2.CC_STAT_AREA]
+    out = np.zeros(mask.shape, bool)
+    for i in range(1, n):          # keep body parts that are a sizeable fraction of the largest
+        if stats[i, cv2.CC_STAT_AREA] >= 0.2 * big:
+            out |= lab == i
+    return out
+
+
+def _arm_end(pts: np.ndarray, db: np.ndarray) -> np.ndarray:
+    """Mean of an arm's pixels nearest the body (where it enters the cluster)."""
+    k = max(len(pts) // 8, 1)
+    return pts[np.argsort(db)[:k]].mean(axis=0)
+
+
+def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
+                 cfg: StalkConfig | None = None) -> StalkObservation | None:
+    """Find the stalk of one cluster region (bool crop at `offset` = (x, y) in the image).
+
+    Candidates are thin parts touching the body; the one reaching furthest from the
+    body is the stalk. Walking from its free end towards the body in bands of equal
+    distance to the body, a stalk without a node stays one piece; a stalk with a node
+    splits into the two arms B->D, B->C: the band where it splits is the node B.
+    Returns None when no thin appendage qualifies (stalk hidden or lying over the body).
+    """
+    cfg = cfg or StalkConfig()
+    pad = int(cfg.max_width_px) + 2
+    m = np.pad(mask.astype(bool), pad)
+    body = body_of(m, cfg)
+    if not body.any():
+        return None
+    body_grown = cv2.dilate(body.astype(np.uint8), _disc(3)).astype(bool)
+    thin = m & ~body_grown
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(thin.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return None
+    dist_body = cv2.distanceTransform((~body).astype(np.uint8), cv2.DIST_L2, 5)
+    touch_px = 4.0
+    best = None
+    for i in range(1, n):
+        if stats[i, cv2.CC_STAT_AREA] < 6:
+            continue
+        comp = lab == i
+        vs, us = np.nonzero(comp)
+        db = dist_body[vs, us]
+        if db.min() > touch_px:
+            continue
+        reach = float(db.max())
+        width = float(len(vs) / max(reach, 1.0))
+        if reach < cfg.min_length_px or reach / max(width, 1.0) < cfg.min_elongation / 2.0:
+            continue
+        if best is None or reach > best[0]:
+            best = (reach, comp, np.column_stack([us, vs]).astype(np.float64), db)
+    if best is None:
+        return None
+    reach, comp, pts, db = best
+    # width from the free half of the stalk (arms would inflate it)
+    far = db >= 0.5 * reach
+    width = float(far.sum() / max(reach - 0.5 * reach, 1.0))
+    # band walk from the free end towards the body
+    step = max(width, 2.0)
+    edges = np.arange(0.0, reach + step, step)
+    counts = []
+    for lo, hi in itertools.pairwise(edges):
+        sel = (db >= lo) & (db < hi)
+        if sel.sum() < 2:
+            counts.append(0)
+            continue
+        img = np.zeros(comp.shape, np.uint8)
+        img[pts[sel, 1].astype(int), pts[sel, 0].astype(int)] = 1
+        k, _, st2, _ = cv2.connectedComponentsWithStats(img, connectivity=8)
+        counts.append(int((st2[1:, cv2.CC_STAT_AREA] >= 2).sum()))
+    counts = np.array(counts)
+    # node: the bands nearest the body hold two arms over at least branch length, one piece above
+    split_bands = 0
+    for c in counts:
+        if c >= 2:
+            split_bands += 1
+        else:
+            break
+    has_node = bool(split_bands * step >= cfg.branch_min_offset_px and split_bands < len(counts)
+                    and (db < split_bands * step).sum() >= cfg.branch_min_pixels)
+    node_level = split_bands * step if has_node else 0.0
+    main = db >= node_level
+    main_pts = pts[main] if main.sum() >= 4 else pts
+    line = cv2.fitLine(main_pts.astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).ravel()
+    t = np.array([line[0], line[1]], float)
+    p0 = np.array([line[2], line[3]], float)
+    # orient t from the body to the free end
+    tip = pts[int(np.argmax(db))]
+    if (tip - p0) @ t < 0:
+        t = -t
+    s = (main_pts - p0) @ t
+    # A: end of the centre line = projection of the farthest pixels, half a width back from the outline
+    s_a = float(np.percentile(s, 99.5)) - 0.5 * width
+    p_a = p0 + s_a * t
+    branch_ends: list[np.ndarray] = []
+    nrm = np.array([-t[1], t[0]])
+    if has_node:
+        band = (db >= node_level) & (db < node_level + 2 * step)
+        p_b_raw = pts[band].mean(axis=0) if band.any() else pts[np.argmin(np.abs(db - node_level))]
+        p_b = p0 + ((p_b_raw - p0) @ t) * t
+        arms = pts[db < node_level]
+        img = np.zeros(comp.shape, np.uint8)
+        img[arms[:, 1].astype(int), arms[:, 0].astype(int)] = 1
+        k, alab = cv2.connectedComponents(img, connectivity=8)
+        sizes = [(alab == j).sum() for j in range(1, k)]
+        for j in np.argsort(sizes)[::-1][:2] + 1:
+            sel = alab[arms[:, 1].astype(int), arms[:, 0].astype(int)] == j
+            branch_ends.append(_arm_end(arms[sel], db[db < node_level][sel]))
+        foot = arms
+        if len(branch_ends) < 2:
+            has_node = False
+    if not has_node:
+        contact = db <= max(touch_px, step)
+        foot = pts[contact] if contact.any() else pts
+        p_b = p0 + float(((foot - p0) @ t).mean()) * t
+        branch_ends = []
+    rf = (foot - p0) @ nrm
+    p_b1 = foot[int(np.argmin(rf))]
+    p_b2 = foot[int(np.argmax(rf))]
+    off = np.asarray(offset, float) - pad
+    comp_crop = comp[pad:-pad, pad:-pad]
+    body_crop = mask.astype(bool) & ~comp_crop
+    # stalk region for Eq 27: the main stalk's pixels, shrunk by one pixel off its outline
+    core = cv2.erode(comp.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    vs, us = np.nonzero(core & (dist_body >= node_level))
+    region_px = np.column_stack([us, vs]) if len(vs) >= 4 else main_pts
+    return StalkObservation(
+        p_a=p_a + off, p_b=p_b + off, p_b1=p_b1 + off, p_b2=p_b2 + off, direction=t,
+        width_px=width, has_node=has_node, branch_ends=[e + off for e in branch_ends],
+        pixels=(np.asarray(region_px, float) + off).round().astype(np.int32), body_mask=body_crop,
+    )

@@ -1,0 +1,185 @@
+"""Image stages alone, on synthetic images with known answers (no ROS)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from synthetic_scene import BROWN_STALK, SynthCluster, render
+
+from grasp_fce_perception.berry_detection import BerryConfig, detect_berries
+from grasp_fce_perception.cluster_segmentation import (
+    SegmentationConfig,
+    fill_holes,
+    segment_clusters,
+    split_region,
+)
+from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_channel, saturation_channel
+from grasp_fce_perception.stalk_detection import detect_stalk
+
+
+def _three() -> tuple[list[SynthCluster], np.ndarray, np.ndarray]:
+    cs = [SynthCluster((150, 180), (70, 45), -30), SynthCluster((330, 170), (60, 40), 100, stalk_rgb=BROWN_STALK),
+          SynthCluster((225, 275), (60, 40), 10)]
+    labels = np.zeros((360, 480), np.int32)
+    img = render(cs, labels_out=labels)
+    return cs, img, labels
+
+
+def test_q_channel_maps_yiq_q_linearly_to_0_255():
+    rgb = np.zeros((8, 8, 3), np.uint8)
+    rgb[0, 0] = (0, 255, 0)        # most negative Q
+    rgb[0, 1] = (255, 0, 255)      # most positive Q
+    rgb[0, 2] = (128, 128, 128)    # neutral
+    rgb[0, 3] = (80, 130, 40)      # green stalk
+    rgb[0, 4] = (120, 85, 45)      # brown stalk
+    q = q_channel(rgb)
+    assert q[0, 0] == pytest.approx(0.0, abs=1e-3)
+    assert q[0, 1] == pytest.approx(127.5 * (1 + 0.523 / 0.523), abs=1e-2)
+    assert q[0, 2] == pytest.approx(127.5, abs=1e-3)
+    expected_green = 127.5 * (1 + (0.211 * 80 - 0.523 * 130 + 0.312 * 40) / (0.523 * 255))
+    assert q[0, 3] == pytest.approx(expected_green, abs=1e-3)
+    assert q[0, 3] < q[0, 4] < 127.5 + 1e-6 or q[0, 3] < q[0, 4]   # browner stalk -> higher Q
+
+
+def test_saturation_is_zero_on_grey_and_high_on_berries():
+    rgb = np.zeros((8, 8, 3), np.uint8)
+    rgb[:4] = (90, 90, 90)
+    rgb[4:] = (196, 206, 96)
+    s = saturation_channel(rgb)
+    assert s[:4].max() == 0
+    assert s[4:].min() > 100
+    assert grey_channel(rgb).shape == (8, 8)
+
+
+@pytest.mark.parametrize("bad", [np.zeros((10, 10), np.uint8), np.zeros((10, 10, 3), np.float32),
+                                 np.zeros((4, 4, 3), np.uint8), [1, 2, 3]])
+def test_check_rgb_names_the_problem(bad):
+    with pytest.raises(ValueError, match="left"):
+        check_rgb(bad, "left")
+
+
+def test_fill_holes_fills_small_pockets_and_keeps_large_ones():
+    m = np.zeros((100, 100), bool)
+    m[10:90, 10:90] = True
+    m[20:24, 20:24] = False       # 16 px highlight
+    m[40:70, 40:70] = False       # 900 px pocket
+    out = fill_holes(m, max_area_px=100)
+    assert out[20:24, 20:24].all()
+    assert not out[45:65, 45:65].any()
+    assert fill_holes(m)[45:65, 45:65].all()
+
+
+def test_split_region_cuts_two_overlapping_discs_at_the_neck():
+    m = np.zeros((200, 300), np.uint8)
+    cv2.circle(m, (100, 100), 60, 1, -1)
+    cv2.circle(m, (200, 100), 60, 1, -1)
+    lab = split_region(m.astype(bool), SegmentationConfig(split_min_distance_px=25, split_min_peak_px=10))
+    assert lab.max() == 2
+    left, right = lab[100, 60], lab[100, 240]
+    assert left != right and left > 0 and right > 0
+    # the cut is at the neck, x = 150 +- 3
+    row = lab[100, 90:210]
+    cut = 90 + int(np.argmax(row != left))
+    assert abs(cut - 150) <= 3
+    one = np.zeros((200, 300), np.uint8)
+    cv2.ellipse(one, (150, 100), (110, 60), 0, 0, 360, 1, -1)
+    assert split_region(one.astype(bool), SegmentationConfig(split_min_distance_px=25)).max() == 1
+
+
+def test_segmentation_finds_each_cluster_with_its_area():
+    _, img, labels = _three()
+    res = segment_clusters(img, SegmentationConfig(min_cluster_area_px=800))
+    assert len(res.regions) == 3
+    for k in range(1, 4):
+        truth = labels == k
+        # the region that overlaps this cluster most
+        best = max(res.regions, key=lambda r: (r.full_mask(labels.shape) & truth).sum())
+        got = best.full_mask(labels.shape)
+        iou = (got & truth).sum() / (got | truth).sum()
+        assert iou > 0.85, f"cluster {k}: IoU {iou:.2f}"
+
+
+def test_segmentation_rejects_bad_settings():
+    with pytest.raises(ValueError, match="median_ksize"):
+        SegmentationConfig(median_ksize=4).validate()
+    with pytest.raises(ValueError, match="threshold"):
+        SegmentationConfig(threshold="magic").validate()
+
+
+@pytest.mark.parametrize("threshold", ["otsu", "local", "fixed"])
+def test_segmentation_threshold_options_agree_on_count(threshold):
+    _, img, _ = _three()
+    res = segment_clusters(img, SegmentationConfig(threshold=threshold, min_cluster_area_px=800))
+    assert len(res.regions) == 3
+
+
+def test_stalk_end_points_without_node():
+    cs = [SynthCluster((200, 180), (70, 45), -30, stalk_length=70)]
+    img = render(cs)
+    res = segment_clusters(img, SegmentationConfig(min_cluster_area_px=800))
+    (region,) = res.regions
+    st = detect_stalk(region.mask, (region.x, region.y))
+    assert st is not None and not st.has_node
+    assert np.linalg.norm(st.p_a - np.array(cs[0].stalk_a)) < 3.0
+    # B: where the stalk leaves the body (the drawn B is 0.9 a inside the envelope, under the berries)
+    true_dir = np.array(cs[0].stalk_a) - np.array(cs[0].stalk_b)
+    true_dir /= np.linalg.norm(true_dir)
+    assert abs(float(st.direction @ true_dir)) > 0.995
+    # the body ends about one berry radius beyond the drawn B: p_b lies on the stalk there
+    rel = st.p_b - np.array(cs[0].stalk_b)
+    assert abs(rel @ np.array([-true_dir[1], true_dir[0]])) < 2.0
+    assert 0.0 < rel @ true_dir < 0.1 * 70 + 2 * 9.0 + 3.0
+    assert 3.0 < st.width_px < 10.0
+
+
+def test_stalk_with_node_finds_the_branch_point():
+    cs = [SynthCluster((170, 190), (70, 45), -30, node_length=40, stalk_length=40),
+          SynthCluster((380, 170), (60, 40), 100, node_length=30)]
+    img = render(cs)
+    res = segment_clusters(img, SegmentationConfig(min_cluster_area_px=800, max_hole_area_px=120))
+    assert len(res.regions) == 2
+    for c in cs:
+        region = min(res.regions, key=lambda r: np.linalg.norm(r.contour.mean(0) - np.array(c.centre)))
+        st = detect_stalk(region.mask, (region.x, region.y))
+        assert st is not None and st.has_node
+        assert np.linalg.norm(st.p_b - np.array(c.stalk_b)) < 6.0
+        assert np.linalg.norm(st.p_a - np.array(c.stalk_a)) < 4.0
+        assert len(st.branch_ends) == 2
+
+
+def test_no_stalk_returns_none():
+    img = render([SynthCluster((200, 180), (70, 45), 0, stalk_length=0.0, stalk_width=1)])
+    res = segment_clusters(img, SegmentationConfig(min_cluster_area_px=800))
+    (region,) = res.regions
+    assert detect_stalk(region.mask, (region.x, region.y)) is None
+
+
+def test_berries_centres_and_count_on_separated_berries():
+    rng = np.random.default_rng(3)
+    img = np.full((200, 260, 3), 70, np.uint8)
+    from synthetic_scene import _draw_berry
+    centres = [(40.0 + 26 * i, 50.0 + 30 * j) for i in range(8) for j in range(4)]
+    for u, v in centres:
+        _draw_berry(img, u, v, 10.0, rng)
+    body = saturation_channel(img) > 60
+    body = fill_holes(body)
+    fits = detect_berries(grey_channel(img), body, (0, 0), BerryConfig(min_diameter_px=14, max_diameter_px=34))
+    assert len(fits) == len(centres)
+    got = np.array([f.centre for f in fits])
+    for c in centres:
+        assert np.linalg.norm(got - np.array(c), axis=1).min() < 2.0
+    for f in fits:
+        assert 17.0 < f.axes[0] < 28.0
+
+
+def test_berry_count_on_packed_cluster_is_close():
+    cs = [SynthCluster((200, 180), (70, 45), 0)]
+    img = render(cs)
+    res = segment_clusters(img, SegmentationConfig(min_cluster_area_px=800))
+    (region,) = res.regions
+    st = detect_stalk(region.mask, (region.x, region.y))
+    crop = grey_channel(img)[region.y:region.y + region.h, region.x:region.x + region.w]
+    fits = detect_berries(crop, st.body_mask, (region.x, region.y), BerryConfig(12, 30))
+    n = len(cs[0].berries)
+    assert abs(len(fits) - n) <= 0.25 * n

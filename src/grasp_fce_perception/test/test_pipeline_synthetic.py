@@ -1,0 +1,102 @@
+"""The whole pipeline on a synthetic stereo pair: everything at one known height."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from synthetic_scene import SynthCluster, render
+
+from grasp_fce_perception.factors import FACTOR_NAMES, GripperGeometry, ToolPose
+from grasp_fce_perception.pipeline import PerceptionConfig, extract_factors, run_pipeline
+from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+
+FX, BASE, CAM_H = 1000.0, 0.09, 0.80
+W, H = 640, 400
+HEIGHT = 0.05   # every synthetic object lies 50 mm above the belt
+DISP = FX * BASE / (CAM_H - HEIGHT)     # 120 px
+
+
+def _rig() -> StereoCameraModel:
+    return StereoCameraModel.from_intrinsics(W, H, FX, FX, W / 2 - 0.5, H / 2 - 0.5, BASE, height_m=CAM_H)
+
+
+def _pair(clusters: list[SynthCluster]) -> tuple[np.ndarray, np.ndarray]:
+    left = render(clusters, size=(W, H))
+    d = round(DISP)
+    right = np.empty_like(left)
+    right[:] = left[:, :1].mean(axis=0, keepdims=True).astype(np.uint8)
+    right[:, : W - d] = left[:, d:]
+    return left, right
+
+
+def _cfg() -> PerceptionConfig:
+    # synthetic scale: 1.25 px/mm at the belt, berries of 18 px = 14 mm
+    return PerceptionConfig(berry_min_diameter_mm=8.0, berry_max_diameter_mm=24.0, min_cluster_area_mm2=600.0,
+                            stalk_max_width_mm=9.0)
+
+
+def _scene() -> list[SynthCluster]:
+    return [SynthCluster((260, 200), (70, 45), -30, stalk_length=70),
+            SynthCluster((470, 210), (60, 40), 100, stalk_length=60)]
+
+
+def test_pipeline_measures_clusters_heights_and_stalks():
+    clusters = _scene()
+    left, right = _pair(clusters)
+    g = GripperGeometry()
+    tool = ToolPose(0.0, 0.0, 0.3, 0.0)
+    res = run_pipeline(left, right, _rig(), g, tool, _cfg())
+    obs = res.observations
+    assert len(obs) == 2, [r.reason for r in res.rejected]
+    rig = _rig()
+    for o in obs:
+        assert o.depth_source == "stalk"
+        assert len(o.values) == len(FACTOR_NAMES)
+        assert np.all(np.isfinite(o.values))
+        # stalk points at 50 mm above the belt (depth resolution here: 5.6 mm per px of disparity)
+        assert o.stalk_a[2] == pytest.approx(HEIGHT, abs=0.004)
+        assert o.stalk_b[2] == pytest.approx(HEIGHT, abs=0.004)
+        assert o.factor("e23") == pytest.approx(50.0 - g.h / 2, abs=4.0)
+        # the synthetic A projects back onto its drawn pixel
+        c = min(clusters, key=lambda c: np.linalg.norm(np.array(c.stalk_a) - o.stalk_a_px))
+        assert np.linalg.norm(rig.project_left(o.stalk_a[None])[0] - np.array(c.stalk_a)) < 4.0
+        # direction: unit vector, horizontal
+        d = np.array([o.factor("x210"), o.factor("y210"), o.factor("z210")])
+        assert np.linalg.norm(d) == pytest.approx(1.0, abs=1e-9)
+        assert abs(d[2]) < 0.1
+        # e211 from the tool pose to the grasp point, mm
+        assert o.factor("x211") == pytest.approx(-o.grasp_point[0] * 1000.0, abs=1e-6)
+        assert o.factor("z211") == pytest.approx((0.3 - o.grasp_point[2]) * 1000.0, abs=1e-6)
+        assert o.factor("e28") in (1.0, 2.0)
+        assert 40.0 < o.factor("e24") <= 100.0
+        assert o.berry_count > 15
+        assert o.factor("e26") == pytest.approx(o.berry_count * 7.5)
+        assert -math.pi / 2 < o.grasp_yaw <= math.pi / 2
+
+
+def test_pipeline_stalk_length_in_mm():
+    clusters = [SynthCluster((300, 200), (70, 45), 0, stalk_length=80)]
+    left, right = _pair(clusters)
+    (o,) = extract_factors(left, right, _rig(), GripperGeometry(), ToolPose(), _cfg())
+    # visible stalk: from the body edge (about a + r - 0.9 a past the drawn B) to A
+    px_per_mm = FX / ((CAM_H - HEIGHT) * 1000.0)
+    visible_px = 80 - (0.1 * 70 + 9.0)
+    assert o.factor("e29") == pytest.approx(visible_px / px_per_mm, rel=0.12)
+    assert o.factor("e28") == 1.0        # > 40 mm, no node
+    assert o.factor("x210") == pytest.approx(1.0, abs=0.02)   # stalk points +u = +world x
+
+
+def test_pipeline_rejects_size_mismatches():
+    left, right = _pair(_scene())
+    with pytest.raises(ValueError, match="sizes differ"):
+        run_pipeline(left, right[:, :-2], _rig(), GripperGeometry(), ToolPose(), _cfg())
+    with pytest.raises(ValueError, match="camera info"):
+        run_pipeline(left[:-2], right[:-2], _rig(), GripperGeometry(), ToolPose(), _cfg())
+
+
+def test_pipeline_on_empty_belt_finds_nothing():
+    left, right = _pair([])
+    res = run_pipeline(left, right, _rig(), GripperGeometry(), ToolPose(), _cfg())
+    assert res.observations == [] and res.rejected == []
