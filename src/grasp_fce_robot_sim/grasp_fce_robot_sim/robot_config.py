@@ -102,6 +102,31 @@ class CycleConfig:
     resume_time: float = 0.5            # s, RESUMING: belt accelerating
     target_timeout: float = 10.0        # s to wait for /fce/grasp_targets before resuming the belt
     grasp_match_tolerance: float = 0.03 # m, grasp point to the true stalk segment
+    match_mode: str = "id"              # id: target id = world id (+ stalk check); nearest_stalk: by position
+    max_attempts: int = 1               # attempts per cluster and batch (a failed grasp is not retried)
+
+
+@dataclass(frozen=True)
+class GripperConfig:
+    """Two-finger stalk gripper (config/gripper.yaml, mm as in Eq 18'-22): g, l, w, h."""
+
+    finger_width_mm: float = 8.0        # g, each finger's thickness across the stalk
+    finger_length_mm: float = 40.0      # l, along the stalk
+    opening_width_mm: float = 24.0      # w, between the open fingers
+    finger_height_mm: float = 30.0      # h
+
+
+@dataclass(frozen=True)
+class OutcomeConfig:
+    """Grasp outcome rules against the world's true geometry (docs/robot.md, 'Outcome model')."""
+
+    collision_radius_scale: float = 1.0 # berry bounding sphere scale for the finger sweep test
+    finger_tip_margin_mm: float = 1.0   # fingertips close this far below the stalk's underside
+    min_stalk_clearance_mm: float = 3.0 # stalk underside above the belt needed to get the fingertips under it
+    min_held_stalk_mm: float = 10.0     # stalk length that must lie between the fingers
+    check_own_berries: bool = True      # fingers touching the cluster's own berries: stalk too short
+    pin_radius_mm: float = 15.0         # upper cluster's berries this close (xy) above B pin the cluster
+    pin_mass_ratio: float = 1.0         # or: mass resting on it > ratio * its own mass
 
 
 @dataclass(frozen=True)
@@ -111,10 +136,13 @@ class RobotConfig:
     path: PathConfig = field(default_factory=PathConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
     cycle: CycleConfig = field(default_factory=CycleConfig)
+    gripper: GripperConfig = field(default_factory=GripperConfig)
+    outcome: OutcomeConfig = field(default_factory=OutcomeConfig)
 
 
 _SECTIONS = {"geometry": RobotGeometry, "limits": JointLimits, "path": PathConfig,
-             "motion": MotionConfig, "cycle": CycleConfig}
+             "motion": MotionConfig, "cycle": CycleConfig, "gripper": GripperConfig, "outcome": OutcomeConfig}
+MATCH_MODES = ("id", "nearest_stalk")
 
 
 def flat_defaults(config: RobotConfig | None = None) -> dict[str, Any]:
@@ -189,25 +217,43 @@ def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def load_robot_config(path: str | Path, node_name: str = "/robot_sim_node") -> RobotConfig:
-    """Read config/robot.yaml (ROS param-file form) and validate it; errors name the file and the key."""
-    path = Path(path)
+def _read_params(path: Path, node_name: str) -> dict[str, Any]:
+    """Flattened parameters of `node_name` (and of `/**`) in a ROS parameter file."""
     try:
         doc = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
         raise ConfigError(f"{path}: cannot read: {exc}") from None
     if not isinstance(doc, dict):
         raise ConfigError(f"{path}: expected a mapping '{node_name}: ros__parameters: ...'")
-    section = doc.get(node_name) or doc.get(node_name.lstrip("/")) or doc.get("/**")
-    if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+    flat: dict[str, Any] = {}
+    found = False
+    for key in ("/**", node_name.lstrip("/"), node_name):
+        section = doc.get(key)
+        if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
+            flat.update(_flatten(section["ros__parameters"]))
+            found = True
+    if not found:
         raise ConfigError(f"{path}: no '{node_name}: ros__parameters:' mapping")
-    flat = _flatten(section["ros__parameters"])
-    known = set(flat_defaults())
-    flat = {k: v for k, v in flat.items() if k in known or k.split(".")[0] in _SECTIONS}
-    try:
-        return config_from_flat(flat)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
+    return flat
+
+
+def load_robot_config(*paths: str | Path, node_name: str = "/robot_sim_node") -> RobotConfig:
+    """Read config/robot.yaml (and e.g. config/gripper.yaml) in ROS param-file form and validate.
+
+    Later files override earlier ones; keys of other sections (world, camera) are ignored; errors name
+    the file and the key.
+    """
+    flat: dict[str, Any] = {}
+    for path in paths:
+        path = Path(path)
+        part = _read_params(path, node_name)
+        part = {k: v for k, v in part.items() if k.split(".")[0] in _SECTIONS}
+        try:
+            config_from_flat(part, RobotConfig())
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
+        flat.update(part)
+    return config_from_flat(flat)
 
 
 def _positive(name: str, value: float) -> None:
@@ -273,4 +319,16 @@ def validate(config: RobotConfig) -> None:
         if getattr(c, name) < 0.0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     _positive("cycle.target_timeout", c.target_timeout)
+    if c.match_mode not in MATCH_MODES:
+        raise ConfigError(f"cycle.match_mode: must be one of {MATCH_MODES}, got {c.match_mode!r}")
+    if c.max_attempts < 1:
+        raise ConfigError(f"cycle.max_attempts: must be >= 1, got {c.max_attempts}")
+    gr, oc = config.gripper, config.outcome
+    for f in fields(gr):
+        _positive(f"gripper.{f.name}", getattr(gr, f.name))
+    _positive("outcome.collision_radius_scale", oc.collision_radius_scale)
+    for name in ("finger_tip_margin_mm", "min_stalk_clearance_mm", "min_held_stalk_mm", "pin_radius_mm"):
+        if getattr(oc, name) < 0.0:
+            raise ConfigError(f"outcome.{name}: must be >= 0, got {getattr(oc, name)}")
+    _positive("outcome.pin_mass_ratio", oc.pin_mass_ratio)
     _positive("cycle.grasp_match_tolerance", c.grasp_match_tolerance)

@@ -106,13 +106,13 @@ def test_wrap_grasp_yaw():
 
 
 def test_config_validation_names_the_parameter():
-    with pytest.raises(ConfigError, match="geometry.forearm_length"):
+    with pytest.raises(ConfigError, match=r"geometry.forearm_length"):
         config_from_flat({"geometry.forearm_length": 0.5})
-    with pytest.raises(ConfigError, match="motion.profile"):
+    with pytest.raises(ConfigError, match=r"motion.profile"):
         config_from_flat({"motion.profile": "trapezoid"})
     with pytest.raises(ConfigError, match="unknown"):
         config_from_flat({"motion.amax": 6.0})
-    with pytest.raises(ConfigError, match="motion.a_max"):
+    with pytest.raises(ConfigError, match=r"motion.a_max"):
         config_from_flat({"motion.a_max": -1.0})
     assert config_from_flat({"motion.a_max": 3}).motion.a_max == 3.0
 

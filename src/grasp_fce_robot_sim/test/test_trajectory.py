@@ -129,7 +129,7 @@ def test_unreachable_path_refused_with_phase():
     kin = ParallelRobotKinematics(cfg.geometry, cfg.limits)
     # A grasp at the edge of the belt whose tray point falls outside the workspace.
     traj, _ = pick_trajectory(HOME, np.array([0.0, -0.45, 0.05]), 0.0, cfg.path, motion("poly345"))
-    with pytest.raises(UnreachableError, match="TRANSFER|LOWER"):
+    with pytest.raises(UnreachableError, match=r"TRANSFER|LOWER"):
         sample_joint_trajectory(traj, kin, 50.0)
 
 
