@@ -96,3 +96,19 @@ def test_bad_option_and_bad_config(capsys, tmp_path):
     code = main([str(TABLE1), "--config", str(cfg)])
     err = capsys.readouterr().err
     assert code == 2 and "not valid YAML at line" in err
+
+
+def test_model_file_option_replaces_the_model(capsys, tmp_path):
+    import yaml
+
+    document = yaml.safe_load(CONFIG.read_text())["/evaluator_node"]["ros__parameters"]
+    model = {"model": document["model"], "baseline": document["baseline"]}
+    model["model"]["e11"]["matrix"] = [1.0, 9.0, 0.2, 0.111111, 1.0, 7.0, 5.0, 0.142857, 1.0]
+    path = tmp_path / "model.yaml"
+    path.write_text(yaml.safe_dump(model))
+    code, out, err = run(capsys, TABLE1, "--model-file", path)
+    assert code == 2 and "subtree 'e11' (order 3) is inconsistent" in err
+    model["model"]["e11"]["matrix"] = [1.0, 1.0, 1.0] * 3
+    path.write_text(yaml.safe_dump(model))
+    code, out, _ = run(capsys, TABLE1, "--model-file", path, "--json")
+    assert code == 0 and json.loads(out)["weights"]["e23"] == pytest.approx(json.loads(out)["weights"]["e21"])
