@@ -1,0 +1,192 @@
+"""Vectorised ray casting of ellipsoids and capsules into a z-buffer (numpy only).
+
+Why: a 1280 x 960 stereo pair of ~1000 oval berries must render well under a
+second in Python. Each primitive's screen bounding box is expanded into one
+flat array of (primitive, pixel) samples; the exact ray-primitive intersection
+is solved for all samples at once and the nearest hit per pixel wins
+(`np.minimum.at`). Rays are those of a rectified pinhole camera in the LEFT
+optical frame with the camera centre at (cx_world, 0, 0): direction
+d = ((u - cx)/fx, (v - cy)/fy, 1), so the ray parameter t is the depth Z.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Hits", "PinholeRays", "capsule_hits", "ellipsoid_hits", "expand_boxes", "resolve_zbuffer"]
+
+
+@dataclass(frozen=True)
+class PinholeRays:
+    """The rays of one rectified camera: intrinsics and centre (left optical frame)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    origin_x: float  # camera centre = (origin_x, 0, 0) in the left optical frame
+
+    def project(self, pts: np.ndarray) -> np.ndarray:
+        z = pts[:, 2]
+        return np.column_stack(
+            [self.fx * (pts[:, 0] - self.origin_x) / z + self.cx, self.fy * pts[:, 1] / z + self.cy]
+        )
+
+    def directions(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (u - self.cx) / self.fx, (v - self.cy) / self.fy
+
+
+@dataclass
+class Hits:
+    """Ray hits: flat pixel index, depth Z, primitive index (within its kind)."""
+
+    pix: np.ndarray
+    t: np.ndarray
+    prim: np.ndarray
+
+
+def expand_boxes(
+    u0: np.ndarray, u1: np.ndarray, v0: np.ndarray, v1: np.ndarray, width: int, height: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All pixels inside integer boxes [u0,u1] x [v0,v1] (clipped): (prim, u, v) flat arrays."""
+    u0 = np.clip(u0, 0, width - 1).astype(np.int64)
+    u1 = np.clip(u1, 0, width - 1).astype(np.int64)
+    v0 = np.clip(v0, 0, height - 1).astype(np.int64)
+    v1 = np.clip(v1, 0, height - 1).astype(np.int64)
+    w = np.maximum(u1 - u0 + 1, 0)
+    h = np.maximum(v1 - v0 + 1, 0)
+    counts = w * h
+    total = int(counts.sum())
+    if total == 0:
+        e = np.zeros(0, dtype=np.int64)
+        return e, e, e
+    prim = np.repeat(np.arange(len(counts)), counts)
+    start = np.cumsum(counts) - counts
+    local = np.arange(total, dtype=np.int64) - start[prim]
+    wp = w[prim]
+    return prim, u0[prim] + local % wp, v0[prim] + local // wp
+
+
+def _boxes_from_spheres(cam: PinholeRays, centres: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, ...]:
+    uv = cam.project(centres)
+    z = np.maximum(centres[:, 2] - radii, 1e-3)
+    hu = cam.fx * radii / z + 1.5
+    hv = cam.fy * radii / z + 1.5
+    return (np.floor(uv[:, 0] - hu), np.ceil(uv[:, 0] + hu), np.floor(uv[:, 1] - hv), np.ceil(uv[:, 1] + hv))
+
+
+def ellipsoid_hits(
+    cam: PinholeRays, centres: np.ndarray, inv_shape: np.ndarray, bound_radii: np.ndarray
+) -> Hits:
+    """First intersections of the camera rays with ellipsoids.
+
+    An ellipsoid is {p : |M (p - c)| <= 1}, M = diag(1/semi) R^T (`inv_shape`,
+    P x 3 x 3). Along d (z = 1) from o: |o' + t d'|^2 = 1 with o' = M (o - c),
+    d' = M d, i.e. a t^2 + 2 b t + (|o'|^2 - 1) = 0, a = d^T Q d, b = (M^T o') . d.
+    """
+    P = len(centres)
+    if P == 0:
+        e = np.zeros(0, dtype=np.int64)
+        return Hits(e, np.zeros(0), e)
+    visible = centres[:, 2] > bound_radii + 1e-3
+    idx_vis = np.nonzero(visible)[0]
+    c = centres[idx_vis]
+    M = inv_shape[idx_vis]
+    o = np.array([cam.origin_x, 0.0, 0.0])
+    Q = np.einsum("pki,pkj->pij", M, M)
+    oc = np.einsum("pij,pj->pi", M, o[None, :] - c)
+    w = np.einsum("pki,pk->pi", M, oc)
+    cc = (oc**2).sum(axis=1) - 1.0
+    prim, u, v = expand_boxes(*_boxes_from_spheres(cam, c, bound_radii[idx_vis]), cam.width, cam.height)
+    f32 = np.float32
+    xn = ((u.astype(f32) - f32(cam.cx)) * f32(1.0 / cam.fx))
+    yn = ((v.astype(f32) - f32(cam.cy)) * f32(1.0 / cam.fy))
+    q = Q.reshape(-1, 9).astype(f32)[prim]
+    a = (q[:, 0] * xn * xn + q[:, 4] * yn * yn + q[:, 8]
+         + f32(2.0) * (q[:, 1] * xn * yn + q[:, 2] * xn + q[:, 5] * yn))
+    wp = w.astype(f32)[prim]
+    b = wp[:, 0] * xn + wp[:, 1] * yn + wp[:, 2]
+    disc = b * b - a * cc.astype(f32)[prim]
+    ok = np.nonzero(disc > 0.0)[0]
+    t = (-b[ok] - np.sqrt(disc[ok])) / a[ok]
+    keep = t > 1e-3
+    sel = ok[keep]
+    pix = v[sel] * cam.width + u[sel]
+    return Hits(pix, t[keep].astype(np.float64), idx_vis[prim[sel]])
+
+
+def capsule_hits(cam: PinholeRays, p0: np.ndarray, p1: np.ndarray, radii: np.ndarray) -> Hits:
+    """Intersections with capsules (segment p0-p1 swept by a sphere of `radii`).
+
+    Closest approach of each ray to the segment; a hit where it passes within
+    the radius, depth stepped back by sqrt(r^2 - dist^2) along the ray. Exact
+    for rays perpendicular to the axis, close enough for thin stems.
+    """
+    P = len(p0)
+    if P == 0:
+        e = np.zeros(0, dtype=np.int64)
+        return Hits(e, np.zeros(0), e)
+    ok_z = (np.minimum(p0[:, 2], p1[:, 2]) > radii + 1e-3)
+    idx = np.nonzero(ok_z)[0]
+    a0, a1, r = p0[idx], p1[idx], radii[idx]
+    uv0, uv1 = cam.project(a0), cam.project(a1)
+    zmin = np.minimum(a0[:, 2], a1[:, 2]) - r
+    pr = cam.fx * r / zmin + 1.5
+    u0 = np.floor(np.minimum(uv0[:, 0], uv1[:, 0]) - pr)
+    u1 = np.ceil(np.maximum(uv0[:, 0], uv1[:, 0]) + pr)
+    v0 = np.floor(np.minimum(uv0[:, 1], uv1[:, 1]) - pr)
+    v1 = np.ceil(np.maximum(uv0[:, 1], uv1[:, 1]) + pr)
+    prim, u, v = expand_boxes(u0, u1, v0, v1, cam.width, cam.height)
+    f32 = np.float32
+    xn = ((u.astype(f32) - f32(cam.cx)) * f32(1.0 / cam.fx))
+    yn = ((v.astype(f32) - f32(cam.cy)) * f32(1.0 / cam.fy))
+    e = (a1 - a0).astype(f32)
+    w0 = (np.array([cam.origin_x, 0.0, 0.0])[None, :] - a0).astype(f32)
+    ex, ey, ez = e[prim, 0], e[prim, 1], e[prim, 2]
+    wx, wy, wz = w0[prim, 0], w0[prim, 1], w0[prim, 2]
+    A = xn * xn + yn * yn + f32(1.0)
+    B = xn * ex + yn * ey + ez
+    C = np.maximum(ex * ex + ey * ey + ez * ez, f32(1e-12))
+    D = xn * wx + yn * wy + wz
+    E = ex * wx + ey * wy + ez * wz
+    denom = A * C - B * B
+    good = denom > f32(1e-12)
+    s = np.where(good, (A * E - B * D) / np.where(good, denom, f32(1.0)), f32(0.0))
+    s = np.clip(s, f32(0.0), f32(1.0))
+    t = (B * s - D) / A
+    cx_ = wx + t * xn - s * ex
+    cy_ = wy + t * yn - s * ey
+    cz_ = wz + t - s * ez
+    dist2 = cx_ * cx_ + cy_ * cy_ + cz_ * cz_
+    rr = (r.astype(f32) ** 2)[prim]
+    hit = np.nonzero(dist2 < rr)[0]
+    t_hit = t[hit] - np.sqrt((rr[hit] - dist2[hit]) / A[hit])
+    keep = t_hit > 1e-3
+    sel = hit[keep]
+    pix = v[sel] * cam.width + u[sel]
+    return Hits(pix, t_hit[keep].astype(np.float64), idx[prim[sel]])
+
+
+def resolve_zbuffer(n_pixels: int, hits: list[Hits]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nearest hit per pixel over several kinds of primitives.
+
+    Returns, for every pixel, (depth (inf where nothing), kind (index into
+    `hits`, -1 none), primitive index within its kind).
+    """
+    depth = np.full(n_pixels, np.inf)
+    for h in hits:
+        if len(h.pix):
+            np.minimum.at(depth, h.pix, h.t)
+    kind = np.full(n_pixels, -1, dtype=np.int32)
+    prim = np.full(n_pixels, -1, dtype=np.int64)
+    for k, h in enumerate(hits):
+        if not len(h.pix):
+            continue
+        win = h.t <= depth[h.pix]
+        kind[h.pix[win]] = k
+        prim[h.pix[win]] = h.prim[win]
+    return depth, kind, prim

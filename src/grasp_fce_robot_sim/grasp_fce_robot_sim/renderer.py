@@ -1,0 +1,422 @@
+"""Stereo rendering of the simulated world: left/right RGB, label, part and depth images.
+
+Why: perception must be judged on images that behave like a camera's: oval
+berries that overlap and hide each other, rachis and pedicels in the gaps,
+thin stalks against a textured belt, shadows and highlights from one lamp,
+sensor noise. Ground truth images (cluster label per pixel, part per pixel,
+depth) come from the same z-buffer, so they match the RGB exactly.
+
+Rendering is in the LEFT rectified optical frame; the right camera is the same
+pinhole shifted by the baseline along x (a rectified pair, config/camera.yaml).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+from grasp_fce_robot_sim.rasterize import Hits, PinholeRays, capsule_hits, ellipsoid_hits, resolve_zbuffer
+from grasp_fce_robot_sim.scene_generator import stalk_colour_srgb
+from grasp_fce_robot_sim.shading import (
+    BeltTexture,
+    LightSetup,
+    ShadowMap,
+    linear_to_srgb8,
+    sensor_noise,
+    srgb8_to_linear,
+)
+from grasp_fce_robot_sim.world import World
+
+__all__ = ["PART_BELT", "PART_BERRY", "PART_RACHIS", "PART_STALK", "RenderOptions", "StereoFrame", "StereoRenderer"]
+
+PART_BELT = 0
+PART_BERRY = 1
+PART_RACHIS = 2  # rachis and pedicels
+PART_STALK = 3  # peduncle, its node and branches
+
+
+@dataclass
+class RenderOptions:
+    """What the renderer simulates; every effect can be switched off for tests."""
+
+    width: int | None = None  # None: the camera model's resolution
+    height: int | None = None
+    shadows: bool = True
+    ambient_occlusion: bool = True
+    noise: bool = True
+    read_noise: float = 0.004  # linear units (1.0 = white)
+    full_well_e: float = 9000.0
+    lighting_variation: bool = True  # per-batch lamp direction / intensity / colour jitter
+    light_azimuth_deg: float = 200.0
+    light_elevation_deg: float = 62.0
+    light_intensity: float = 0.95
+    ambient: float = 0.24
+    exposure: float = 1.0
+    blur_sigma: float = 0.55  # optics point spread (px at 1280 x 960), also anti-aliases edges
+    vignetting: float = 0.12  # relative darkening in the image corners
+    belt_seed: int = 7
+    belt_pitch: float = 0.37  # m the belt moves between batches (texture offset)
+    berry_shininess: float = 70.0
+    berry_specular: float = 1.6
+    pedicel_radius: float = 0.0008
+    rachis_radius: float = 0.0022
+    render_right: bool = True
+
+
+@dataclass
+class StereoFrame:
+    """One rendered stereo frame with its pixel-exact ground truth."""
+
+    left: np.ndarray  # H x W x 3 uint8, rgb8
+    right: np.ndarray | None
+    label_left: np.ndarray  # H x W uint16 cluster id (0 = belt)
+    part_left: np.ndarray  # H x W uint8 PART_*
+    depth_left: np.ndarray  # H x W float32, Z in the left optical frame (m)
+    label_right: np.ndarray | None = None
+    depth_right: np.ndarray | None = None
+    visible_area_px: dict[int, int] = field(default_factory=dict)
+    total_area_px: dict[int, int] = field(default_factory=dict)
+    camera: StereoCameraModel | None = None
+
+
+@dataclass
+class _Scene:
+    """World geometry as flat primitive arrays in the left optical frame."""
+
+    e_centres: np.ndarray
+    e_inv: np.ndarray
+    e_bound: np.ndarray
+    e_cluster: np.ndarray
+    e_part: np.ndarray
+    e_albedo: np.ndarray
+    c_p0: np.ndarray
+    c_p1: np.ndarray
+    c_r: np.ndarray
+    c_cluster: np.ndarray
+    c_part: np.ndarray
+    c_albedo: np.ndarray
+    caster_centres_w: np.ndarray
+    caster_radii: np.ndarray
+
+
+class StereoRenderer:
+    """Renders a `World` through a `StereoCameraModel`."""
+
+    def __init__(self, camera: StereoCameraModel, options: RenderOptions | None = None) -> None:
+        self.options = options or RenderOptions()
+        o = self.options
+        if (o.width is None) != (o.height is None):
+            raise ValueError("RenderOptions: give both width and height, or neither")
+        if o.width is not None and (o.width < 16 or o.height < 16):
+            raise ValueError(f"RenderOptions: resolution {o.width}x{o.height} too small (min 16x16)")
+        self.camera = camera.scaled(o.width, o.height) if o.width is not None else camera
+        self.R_ow = self.camera.left_optical_from_world[:3, :3]
+        self.t_ow = self.camera.left_optical_from_world[:3, 3]
+        self.belt = BeltTexture.cached(o.belt_seed)
+        self._rays = {
+            "left": PinholeRays(self.camera.width, self.camera.height, self.camera.left.fx, self.camera.left.fy,
+                                self.camera.left.cx, self.camera.left.cy, 0.0),
+            "right": PinholeRays(self.camera.width, self.camera.height, self.camera.right.fx, self.camera.right.fy,
+                                 self.camera.right.cx, self.camera.right.cy, self.camera.baseline),
+        }
+        H, W = self.camera.height, self.camera.width
+        self._vv, self._uu = np.mgrid[0:H, 0:W].astype(np.float64)
+        r2 = ((self._uu - W / 2) ** 2 + (self._vv - H / 2) ** 2) / ((W / 2) ** 2 + (H / 2) ** 2)
+        self._vignette = (1.0 - o.vignetting * r2).astype(np.float32)
+        self._px_scale = W / 1280.0
+        self._belt_cache: dict[str, dict] = {}
+
+    # ---- scene assembly ----------------------------------------------------
+    def _to_optical(self, p: np.ndarray) -> np.ndarray:
+        return p @ self.R_ow.T + self.t_ow
+
+    def _scene(self, world: World) -> _Scene:
+        o = self.options
+        ec, ei, eb, ecl, ep, ea = [], [], [], [], [], []
+        cp0, cp1, cr, ccl, cpart, calb = [], [], [], [], [], []
+        casters, caster_r = [], []
+        for cid, cl in world.clusters.items():
+            n = cl.berry_count
+            axes_o = np.einsum("ij,njk->nik", self.R_ow, cl.berry_axes)
+            inv = np.transpose(axes_o, (0, 2, 1)) / cl.berry_semi_axes[:, :, None]
+            ec.append(self._to_optical(cl.berry_centres))
+            ei.append(inv)
+            eb.append(cl.berry_radii * 1.02)
+            ecl.append(np.full(n, cid))
+            ep.append(np.full(n, PART_BERRY))
+            ea.append(cl.berry_colours)
+            casters.append(cl.berry_centres)
+            caster_r.append(cl.contact_radii)
+            stalk_lin = srgb8_to_linear(stalk_colour_srgb(cl.freshness))
+            rachis_lin = srgb8_to_linear(stalk_colour_srgb(min(1.0, 0.35 + cl.freshness)))
+            # Pedicels: rachis -> just inside the berry (the rest is hidden by it).
+            to_c = cl.berry_centres - cl.pedicel_roots
+            dist = np.maximum(np.linalg.norm(to_c, axis=1, keepdims=True), 1e-6)
+            inner = cl.berry_semi_axes.min(axis=1, keepdims=True) * 0.6
+            tip = cl.pedicel_roots + to_c * np.clip(1.0 - inner / dist, 0.05, 1.0)
+            cp0.append(self._to_optical(cl.pedicel_roots))
+            cp1.append(self._to_optical(tip))
+            cr.append(np.full(n, o.pedicel_radius))
+            ccl.append(np.full(n, cid))
+            cpart.append(np.full(n, PART_RACHIS))
+            calb.append(np.tile(rachis_lin, (n, 1)))
+            for poly in cl.rachis_points:
+                k = len(poly) - 1
+                cp0.append(self._to_optical(poly[:-1]))
+                cp1.append(self._to_optical(poly[1:]))
+                cr.append(np.linspace(o.rachis_radius, o.rachis_radius * 0.5, k))
+                ccl.append(np.full(k, cid))
+                cpart.append(np.full(k, PART_RACHIS))
+                calb.append(np.tile(rachis_lin, (k, 1)))
+            stalk_polys = [cl.stalk.points, *cl.stalk.branches]
+            for j, poly in enumerate(stalk_polys):
+                k = len(poly) - 1
+                r = cl.stalk.radius * (0.8 if j else 1.0)
+                cp0.append(self._to_optical(poly[:-1]))
+                cp1.append(self._to_optical(poly[1:]))
+                cr.append(np.full(k, r))
+                ccl.append(np.full(k, cid))
+                cpart.append(np.full(k, PART_STALK))
+                # Cut end darker and browner: the free end dries first.
+                shade = np.linspace(0.8, 1.0, k)[:, None] if j == 0 else np.ones((k, 1))
+                calb.append(stalk_lin[None, :] * shade)
+                seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+                for p, q, s in zip(poly[:-1], poly[1:], seg, strict=True):
+                    m = max(2, int(s / r) + 1)
+                    t = np.linspace(0, 1, m)[:, None]
+                    casters.append(p * (1 - t) + q * t)
+                    caster_r.append(np.full(m, r))
+            if cl.has_node:
+                knob = cl.stalk_b
+                rk = cl.stalk.radius * 1.7
+                ec.append(self._to_optical(knob[None, :]))
+                ei.append((np.eye(3) / rk)[None, :, :])
+                eb.append(np.array([rk]))
+                ecl.append(np.array([cid]))
+                ep.append(np.array([PART_STALK]))
+                ea.append((stalk_lin * 0.85)[None, :])
+        cat = lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape)  # noqa: E731
+        return _Scene(
+            cat(ec, (0, 3)), cat(ei, (0, 3, 3)), cat(eb, (0,)), cat(ecl, (0,)).astype(np.int64),
+            cat(ep, (0,)).astype(np.int64), cat(ea, (0, 3)),
+            cat(cp0, (0, 3)), cat(cp1, (0, 3)), cat(cr, (0,)), cat(ccl, (0,)).astype(np.int64),
+            cat(cpart, (0,)).astype(np.int64), cat(calb, (0, 3)),
+            cat(casters, (0, 3)), cat(caster_r, (0,)),
+        )
+
+    def _light(self, world: World) -> LightSetup:
+        o = self.options
+        az, el, inten = o.light_azimuth_deg, o.light_elevation_deg, o.light_intensity
+        colour = np.array([1.0, 0.98, 0.94])
+        if o.lighting_variation:
+            rng = np.random.default_rng([world.seed & 0xFFFFFFFF, world.batch_id & 0xFFFFFFFF, 0x6C69])
+            az += rng.uniform(-25, 25)
+            el += rng.uniform(-8, 8)
+            inten *= rng.uniform(0.85, 1.15)
+            colour = colour * (1.0 + rng.normal(0, 0.025, 3))
+        return LightSetup.from_angles(az, el, intensity=inten, ambient=o.ambient, colour=colour)
+
+    # ---- rendering ---------------------------------------------------------
+    def render(self, world: World, frame_index: int = 0) -> StereoFrame:
+        """Render both cameras; `frame_index` only changes the sensor noise."""
+        sc = self._scene(world)
+        light = self._light(world)
+        shadow = ShadowMap(light.direction, sc.caster_centres_w, sc.caster_radii) if self.options.shadows else None
+        belt_offset = (world.batch_id * self.options.belt_pitch) % self.belt.length
+        rng = np.random.default_rng([world.seed & 0xFFFFFFFF, world.batch_id & 0xFFFFFFFF, frame_index, 0x6E6F])
+        left = self._render_view("left", sc, light, shadow, belt_offset, rng, want_area=True)
+        right = self._render_view("right", sc, light, shadow, belt_offset, rng) if self.options.render_right else None
+        visible = np.bincount(left["label"].ravel(), minlength=1)
+        return StereoFrame(
+            left=left["rgb"],
+            right=None if right is None else right["rgb"],
+            label_left=left["label"],
+            part_left=left["part"],
+            depth_left=left["depth"],
+            label_right=None if right is None else right["label"],
+            depth_right=None if right is None else right["depth"],
+            visible_area_px={cid: int(visible[cid]) if cid < len(visible) else 0 for cid in world.clusters},
+            total_area_px=left["total"],
+            camera=self.camera,
+        )
+
+    def _belt_geometry(self, side: str) -> dict:
+        """Per-pixel belt-plane geometry of one camera (fixed rig: computed once)."""
+        if side in self._belt_cache:
+            return self._belt_cache[side]
+        cam = self._rays[side]
+        H, W = cam.height, cam.width
+        xn = ((self._uu - cam.cx) / cam.fx).ravel()
+        yn = ((self._vv - cam.cy) / cam.fy).ravel()
+        origin = np.array([cam.origin_x, 0.0, 0.0])
+        d = np.column_stack([xn, yn, np.ones(H * W)])
+        n_belt_o = self.R_ow @ np.array([0.0, 0.0, 1.0])
+        plane_d = float(n_belt_o @ self.t_ow)
+        t_belt = (plane_d - n_belt_o @ origin) / (d @ n_belt_o)
+        p_o = origin[None, :] + d * t_belt[:, None]
+        p_w = (p_o - self.t_ow) @ self.R_ow
+        V = origin[None, :] - p_o
+        V /= np.linalg.norm(V, axis=1, keepdims=True)
+        geo = {
+            "xn": xn.astype(np.float32), "yn": yn.astype(np.float32), "origin": origin, "t_belt": t_belt,
+            "p_w": p_w.astype(np.float32), "V_o": V.astype(np.float32), "n_o": n_belt_o,
+            "x_map": p_w[:, 0].reshape(H, W).astype(np.float32), "y_map": p_w[:, 1].reshape(H, W).astype(np.float32),
+        }
+        self._belt_cache[side] = geo
+        return geo
+
+    def _render_view(self, side: str, sc: _Scene, light: LightSetup, shadow: ShadowMap | None,
+                     belt_offset: float, rng: np.random.Generator, want_area: bool = False) -> dict:
+        o = self.options
+        cam = self._rays[side]
+        H, W = cam.height, cam.width
+        npx = H * W
+        geo = self._belt_geometry(side)
+        eh = ellipsoid_hits(cam, sc.e_centres, sc.e_inv, sc.e_bound)
+        ch = capsule_hits(cam, sc.c_p0, sc.c_p1, sc.c_r)
+        depth, kind, prim = resolve_zbuffer(npx, [eh, ch])
+        label = np.zeros(npx, np.uint16)
+        part = np.zeros(npx, np.uint8)
+        is_e = kind == 0
+        is_c = kind == 1
+        label[is_e] = sc.e_cluster[prim[is_e]]
+        label[is_c] = sc.c_cluster[prim[is_c]]
+        part[is_e] = sc.e_part[prim[is_e]]
+        part[is_c] = sc.c_part[prim[is_c]]
+        total: dict[int, int] = {}
+        if want_area:
+            total = self._total_areas(eh, ch, sc, npx)
+        obj = np.isfinite(depth)
+        depth = np.where(obj, depth, geo["t_belt"])
+        L_w = light.direction
+        L = (self.R_ow @ L_w).astype(np.float32)
+        colour = light.colour.astype(np.float32)
+
+        # World points of every pixel: belt from the cache, objects from their depth.
+        p_w = geo["p_w"].copy()
+        io = np.nonzero(obj)[0]
+        origin = geo["origin"]
+        d_obj = np.column_stack([geo["xn"][io], geo["yn"][io], np.ones(len(io), np.float32)]).astype(np.float64)
+        p_o_obj = origin[None, :] + d_obj * depth[io, None]
+        p_w[io] = ((p_o_obj - self.t_ow) @ self.R_ow).astype(np.float32)
+
+        lit = np.ones(npx, np.float32)
+        if shadow is not None:
+            bias = np.where(obj, 0.006, 0.0015)
+            lit = shadow.lit(p_w, bias=bias)
+            lit = cv2.GaussianBlur(lit.reshape(H, W), (0, 0), 1.4 * self._px_scale).ravel()
+        ao = np.ones(npx, np.float32)
+        if o.ambient_occlusion:
+            h = p_w[:, 2].reshape(H, W)
+            small = cv2.resize(h, (max(4, W // 4), max(4, H // 4)), interpolation=cv2.INTER_AREA)
+            coarse = cv2.resize(cv2.GaussianBlur(small, (0, 0), 4.5 * self._px_scale), (W, H),
+                                interpolation=cv2.INTER_LINEAR)
+            fine = cv2.GaussianBlur(h, (0, 0), 4.0 * self._px_scale)
+            occl = 0.55 * np.clip((coarse - h) * 25.0, 0, 1) + 0.45 * np.clip((fine - h) * 125.0, 0, 1)
+            ao = (1.0 - 0.6 * occl).ravel()
+        E = light.irradiance_scale(p_w[:, :2]).astype(np.float32)
+
+        # Belt (and side guards): plane normal, texture from the belt's own coordinates.
+        alb_img, guard = self.belt.sample(geo["x_map"], geo["y_map"], belt_offset)
+        albedo = alb_img.reshape(-1, 3)
+        g = guard.reshape(-1)
+        ndl_b = float(geo["n_o"] @ L)
+        Hb = L[None, :] + geo["V_o"]
+        ndh_b = np.clip((Hb @ geo["n_o"].astype(np.float32)) / np.linalg.norm(Hb, axis=1), 0.0, 1.0)
+        n2 = ndh_b * ndh_b
+        n4 = n2 * n2
+        spec_b = 0.06 * (n4 * n4) * (ndl_b > 0)
+        gi = np.nonzero(g > 0.01)[0]
+        if len(gi):
+            spec_b[gi] += 0.5 * g[gi] * np.power(ndh_b[gi], 38.0) * (ndl_b > 0)
+        diff_b = max(ndl_b, 0.0)
+        if shadow is not None:
+            lit_s = np.where(obj, 0.0, lit) if ndl_b > 0 else np.zeros(npx, np.float32)
+        else:
+            lit_s = np.ones(npx, np.float32)
+        # Objects: per-pixel normals, materials.
+        n_obj = np.zeros((len(io), 3))
+        alb_obj = np.zeros((len(io), 3))
+        spec_k = np.full(len(io), 0.12)
+        shin = np.full(len(io), 25.0)
+        wrap = np.full(len(io), 0.1)
+        rim_k = np.zeros(len(io))
+        ke = is_e[io]
+        if ke.any():
+            pe = prim[io[ke]]
+            M = sc.e_inv[pe]
+            loc = np.einsum("nij,nj->ni", M, p_o_obj[ke] - sc.e_centres[pe])
+            nrm = np.einsum("nji,nj->ni", M, loc)
+            n_obj[ke] = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+            berry = sc.e_part[pe] == PART_BERRY
+            tipness = np.clip(loc[:, 0], -1, 1)
+            alb_obj[ke] = sc.e_albedo[pe] * (1.0 - 0.10 * np.clip(tipness - 0.6, 0, 1) / 0.4)[:, None]
+            spec_k[ke] = np.where(berry, o.berry_specular, 0.15)
+            shin[ke] = np.where(berry, o.berry_shininess, 20.0)
+            wrap[ke] = np.where(berry, 0.35, 0.1)
+            rim_k[ke] = np.where(berry, 0.12, 0.0)
+        kc = is_c[io]
+        if kc.any():
+            pc = prim[io[kc]]
+            a0 = sc.c_p0[pc]
+            e = sc.c_p1[pc] - a0
+            pts = p_o_obj[kc]
+            s = np.clip(((pts - a0) * e).sum(axis=1) / np.maximum((e * e).sum(axis=1), 1e-12), 0, 1)
+            nrm = pts - (a0 + s[:, None] * e)
+            nn = np.linalg.norm(nrm, axis=1, keepdims=True)
+            back = -d_obj[kc] / np.linalg.norm(d_obj[kc], axis=1, keepdims=True)
+            n_obj[kc] = np.where(nn > 1e-9, nrm / np.maximum(nn, 1e-12), back)
+            alb_obj[kc] = sc.c_albedo[pc]
+        V = origin[None, :] - p_o_obj
+        V /= np.linalg.norm(V, axis=1, keepdims=True)
+        ndl = n_obj @ L
+        diffuse = np.clip((ndl + wrap) / (1.0 + wrap), 0.0, None)
+        lit_o = lit[io] * (ndl > 0)
+        Hv = L[None, :] + V
+        Hv /= np.linalg.norm(Hv, axis=1, keepdims=True)
+        ndh = np.clip((n_obj * Hv).sum(axis=1), 0.0, 1.0)
+        spec = spec_k * ndh**shin * (ndl > 0)
+        rim = rim_k * np.clip(1.0 - np.abs((n_obj * V).sum(axis=1)), 0, 1) ** 2
+
+        # Radiance: belt first for every pixel, then the objects over it.
+        base = (np.float32(light.ambient) * ao + E * np.float32(diff_b) * lit_s * (0.35 + 0.65 * ao)).astype(np.float32)
+        rad = albedo * (base[:, None] * colour[None, :])
+        rad += (E * spec_b * lit_s).astype(np.float32)[:, None] * colour[None, :]
+        ao_o, E_o = ao[io], E[io]
+        rad_o = (alb_obj * (light.ambient * ao_o + E_o * diffuse * lit_o * (0.35 + 0.65 * ao_o))[:, None]
+                 * colour[None, :].astype(np.float64)
+                 + (E_o * spec * lit_o)[:, None] * colour[None, :] + alb_obj * (rim * ao_o)[:, None])
+        rad[io] = rad_o.astype(np.float32)
+        img = rad.reshape(H, W, 3) * (o.exposure * self._vignette)[..., None]
+        if o.blur_sigma > 0:
+            img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma * max(self._px_scale, 0.5))
+        if o.noise:
+            img = sensor_noise(img, rng, o.read_noise, o.full_well_e)
+        return {
+            "rgb": linear_to_srgb8(img),
+            "label": label.reshape(H, W),
+            "part": part.reshape(H, W),
+            "depth": depth.reshape(H, W).astype(np.float32),
+            "total": total,
+        }
+
+    @staticmethod
+    def _total_areas(eh: Hits, ch: Hits, sc: _Scene, npx: int) -> dict[int, int]:
+        """Pixels each cluster would cover with nothing in front of it (unique hit pixels per cluster)."""
+        cl = np.concatenate([sc.e_cluster[eh.prim], sc.c_cluster[ch.prim]]).astype(np.int64)
+        pix = np.concatenate([eh.pix, ch.pix])
+        if len(pix) == 0:
+            return {}
+        key = np.unique(cl * npx + pix)
+        ids, counts = np.unique(key // npx, return_counts=True)
+        return {int(i): int(c) for i, c in zip(ids, counts, strict=True)}
+
+
+def berry_light_direction(options: RenderOptions) -> np.ndarray:
+    """The nominal lamp direction (world), for tools that need it without a world."""
+    az, el = math.radians(options.light_azimuth_deg), math.radians(options.light_elevation_deg)
+    return np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])

@@ -1,0 +1,227 @@
+"""Materials, light, belt texture, shadows and the sensor: how the world looks.
+
+Why separate: the rasteriser finds what each pixel sees; this module decides
+its colour. One directional lamp (with a gentle fall-off across the field)
+gives shading, shadows and the specular highlights the article segments in
+the HSV S channel (over-exposed berry tops clip to white, i.e. low S). The
+belt's texture is fixed to the belt (world x, y), so both cameras see the
+same texture and stereo matching has something to match on the belt.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "BeltTexture",
+    "LightSetup",
+    "ShadowMap",
+    "linear_to_srgb8",
+    "sensor_noise",
+    "srgb8_to_linear",
+]
+
+
+def srgb8_to_linear(c: np.ndarray) -> np.ndarray:
+    c = np.asarray(c, dtype=np.float64) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+_SRGB_LUT_SIZE = 8192
+_SRGB_LUT = None
+
+
+def linear_to_srgb8(lin: np.ndarray) -> np.ndarray:
+    """Linear radiance (1.0 = white) -> 8-bit sRGB, clipping highlights like a real sensor (LUT)."""
+    global _SRGB_LUT
+    if _SRGB_LUT is None:
+        x = (np.arange(_SRGB_LUT_SIZE + 1) / _SRGB_LUT_SIZE) ** 2  # dense near black
+        s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+        _SRGB_LUT = np.clip(s * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    x = np.sqrt(np.clip(lin, 0.0, 1.0, dtype=np.float32))
+    idx = (x * np.float32(_SRGB_LUT_SIZE) + np.float32(0.5)).astype(np.int32)
+    return _SRGB_LUT[idx]
+
+
+@dataclass
+class LightSetup:
+    """One directional lamp plus ambient light (world frame)."""
+
+    direction: np.ndarray  # unit vector from the scene towards the lamp
+    intensity: float = 1.0
+    ambient: float = 0.22
+    colour: np.ndarray = None  # linear RGB gain of the lamp
+    falloff: float = 0.25  # relative darkening at 0.5 m from the lamp's centre on the belt
+    centre_xy: tuple[float, float] = (0.05, 0.03)
+
+    def __post_init__(self) -> None:
+        d = np.asarray(self.direction, dtype=float)
+        self.direction = d / np.linalg.norm(d)
+        if self.colour is None:
+            self.colour = np.array([1.0, 0.98, 0.94])
+
+    @classmethod
+    def from_angles(cls, azimuth_deg: float, elevation_deg: float, **kw: float) -> LightSetup:
+        az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
+        return cls(np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]), **kw)
+
+    def irradiance_scale(self, xy: np.ndarray) -> np.ndarray:
+        r2 = ((xy[..., 0] - self.centre_xy[0]) ** 2 + (xy[..., 1] - self.centre_xy[1]) ** 2) / 0.25
+        return self.intensity * (1.0 - self.falloff * np.clip(r2, 0.0, 2.0))
+
+
+class ShadowMap:
+    """Orthographic depth map seen from the lamp; casters are spheres (berries, stem samples)."""
+
+    def __init__(self, light_dir: np.ndarray, centres: np.ndarray, radii: np.ndarray, resolution: float = 0.001):
+        L = np.asarray(light_dir, dtype=float)
+        L = L / np.linalg.norm(L)
+        helper = np.array([0.0, 1.0, 0.0]) if abs(L[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        e1 = np.cross(helper, L)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(L, e1)
+        self.basis = np.stack([e1, e2, L])
+        self.res = float(resolution)
+        if len(centres) == 0:
+            self.map = np.full((1, 1), -np.inf)
+            self.origin = np.zeros(2)
+            return
+        lc = centres @ self.basis.T
+        lo = lc[:, :2].min(axis=0) - radii.max() - 0.01
+        hi = lc[:, :2].max(axis=0) + radii.max() + 0.01
+        self.origin = lo
+        shape = np.ceil((hi - lo) / self.res).astype(int) + 1
+        self.map = np.full((shape[1], shape[0]), -np.inf)
+        cu = (lc[:, 0] - lo[0]) / self.res
+        cv = (lc[:, 1] - lo[1]) / self.res
+        rp = radii / self.res
+        from grasp_fce_robot_sim.rasterize import expand_boxes
+
+        prim, u, v = expand_boxes(np.floor(cu - rp), np.ceil(cu + rp), np.floor(cv - rp), np.ceil(cv + rp),
+                                  shape[0], shape[1])
+        du = (u - cu[prim]) * self.res
+        dv = (v - cv[prim]) * self.res
+        rho2 = du * du + dv * dv
+        inside = rho2 < radii[prim] ** 2
+        h = lc[prim[inside], 2] + np.sqrt(radii[prim[inside]] ** 2 - rho2[inside])
+        flat = self.map.reshape(-1)
+        np.maximum.at(flat, v[inside] * shape[0] + u[inside], h)
+
+    def lit(self, points_world: np.ndarray, bias: float | np.ndarray = 0.004) -> np.ndarray:
+        """1 where the lamp sees the point, 0 where a caster is between them."""
+        lc = points_world.astype(np.float32) @ self.basis.T.astype(np.float32)
+        u = ((lc[:, 0] - np.float32(self.origin[0])) * np.float32(1.0 / self.res) + np.float32(0.5)).astype(np.int32)
+        v = ((lc[:, 1] - np.float32(self.origin[1])) * np.float32(1.0 / self.res) + np.float32(0.5)).astype(np.int32)
+        H, W = self.map.shape
+        inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        out = np.ones(len(points_world), np.float32)
+        bias = np.broadcast_to(np.asarray(bias, dtype=np.float32), (len(points_world),))[inside]
+        occ = self.map[v[inside], u[inside]]
+        out[inside] = (occ <= lc[inside, 2] + bias).astype(np.float32)
+        return out
+
+
+def _value_noise(rng: np.random.Generator, shape: tuple[int, int], cell_px: float) -> np.ndarray:
+    """Smooth noise of unit std at a feature size of `cell_px` texels (bicubic-upsampled white noise)."""
+    gh = max(2, math.ceil(shape[0] / cell_px) + 2)
+    gw = max(2, math.ceil(shape[1] / cell_px) + 2)
+    g = rng.standard_normal((gh, gw)).astype(np.float32)
+    big = cv2.resize(g, (int(gw * cell_px), int(gh * cell_px)), interpolation=cv2.INTER_CUBIC)
+    out = big[: shape[0], : shape[1]]
+    return (out - out.mean()) / (out.std() + 1e-6)
+
+
+class BeltTexture:
+    """Albedo of a dark grey-green PVC belt with a fine embossed texture, wear and stains,
+    and brushed-steel side guards beyond the belt edges (world x, y -> linear RGB)."""
+
+    _cache: ClassVar[dict[tuple, BeltTexture]] = {}
+
+    def __init__(self, seed: int = 7, resolution: float = 0.0006, length: float = 1.6, half_width: float = 0.30,
+                 view_half_width: float = 0.45, base_srgb: tuple[float, float, float] = (62.0, 72.0, 70.0)):
+        self.res = resolution
+        self.length = length
+        self.half_width = half_width
+        self.y0 = -view_half_width
+        rng = np.random.default_rng(seed)
+        H = int(2 * view_half_width / resolution)
+        W = int(length / resolution)
+        lum = np.ones((H, W), np.float32)
+        lum += 0.07 * _value_noise(rng, (H, W), 0.05 / resolution)
+        lum += 0.08 * _value_noise(rng, (H, W), 0.006 / resolution)
+        lum += 0.10 * _value_noise(rng, (H, W), 0.0022 / resolution)
+        yy, xx = np.mgrid[0:H, 0:W].astype(np.float32) * resolution
+        period = 0.0042
+        emboss = np.sin(2 * np.pi * (xx + yy) / period) * np.sin(2 * np.pi * (xx - yy) / period)
+        lum += 0.06 * emboss
+        # Wear: faint streaks along the belt's motion.
+        streak = _value_noise(rng, (H, 8), 3.0)
+        lum += 0.04 * cv2.resize(streak, (W, H), interpolation=cv2.INTER_LINEAR)
+        # Stains (juice, dust): a few dozen soft blobs.
+        stains = np.zeros((H, W), np.float32)
+        for _ in range(int(rng.integers(25, 45))):
+            cx, cy = rng.uniform(0, W), rng.uniform(0, H)
+            r = rng.uniform(0.004, 0.02) / resolution
+            cv2.circle(stains, (int(cx), int(cy)), int(r), float(rng.uniform(-0.25, 0.18)), -1)
+        stains = cv2.GaussianBlur(stains, (0, 0), 3.0)
+        lum += stains
+        base = srgb8_to_linear(np.array(base_srgb))
+        albedo = np.clip(lum, 0.3, 1.8)[..., None] * base[None, None, :].astype(np.float32)
+        # Side guards: brushed stainless steel outside |y| > half_width, a dark gap at the edge.
+        y_world = self.y0 + yy[:, :1]
+        steel = srgb8_to_linear(np.array([150.0, 152.0, 155.0])).astype(np.float32)
+        brushed = 1.0 + 0.10 * cv2.resize(_value_noise(rng, (H, 40), 1.5), (W, H), interpolation=cv2.INTER_LINEAR)
+        guard = np.abs(y_world) > half_width + 0.006
+        gap = (np.abs(y_world) > half_width) & ~guard
+        albedo = np.where(guard[..., None], steel[None, None, :] * brushed[..., None], albedo)
+        albedo = np.where(np.broadcast_to(gap[..., None], albedo.shape), albedo * 0.15, albedo)
+        self.albedo = albedo.astype(np.float32)
+        self.is_guard = np.broadcast_to(guard, (H, W)).astype(np.float32)
+
+    @classmethod
+    def cached(cls, seed: int = 7, half_width: float = 0.30) -> BeltTexture:
+        key = (seed, half_width)
+        if key not in cls._cache:
+            cls._cache[key] = cls(seed=seed, half_width=half_width)
+        return cls._cache[key]
+
+    def sample(self, x: np.ndarray, y: np.ndarray, belt_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Albedo (…,3) and guard mask at world points; the belt has moved `belt_offset` m downstream."""
+        u = np.mod(x - belt_offset, self.length) / self.res
+        v = (y - self.y0) / self.res
+        mu, mv = u.astype(np.float32), v.astype(np.float32)
+        alb = cv2.remap(self.albedo, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+        # The side guards do not move with the belt.
+        ug = ((x + self.length / 2.0) / self.res).astype(np.float32)
+        guard = cv2.remap(self.is_guard, ug, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        steel = cv2.remap(self.albedo, ug, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        alb = np.where(guard[..., None] > 0.5, steel, alb)
+        return alb, guard
+
+
+_NOISE_POOL: dict[int, np.ndarray] = {}
+
+
+def sensor_noise(lin: np.ndarray, rng: np.random.Generator, read_sigma: float = 0.004,
+                 full_well_e: float = 9000.0) -> np.ndarray:
+    """Shot noise (Poisson, Gaussian-approximated, full well `full_well_e` electrons at 1.0) + read noise.
+
+    The unit normals come from a fixed pool (one image and a bit, drawn once)
+    read at a random offset per frame: independent enough frame to frame, and
+    ten times cheaper than drawing millions of normals per frame.
+    """
+    lin = np.clip(lin, 0.0, None).astype(np.float32)
+    n = lin.size
+    pool = _NOISE_POOL.get(n)
+    if pool is None:
+        pool = np.random.default_rng(0x5E5).standard_normal(n + 1_000_003, dtype=np.float32)
+        _NOISE_POOL[n] = pool
+    off = int(rng.integers(0, 1_000_003))
+    z = pool[off : off + n].reshape(lin.shape)
+    sigma = np.sqrt(lin * np.float32(1.0 / full_well_e) + np.float32(read_sigma**2))
+    return lin + z * sigma
