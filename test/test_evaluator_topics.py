@@ -161,6 +161,8 @@ def _set(spin, executor, client, name, value, kind):
     value_msg = ParameterValue(type=kind)
     if kind == ParameterType.PARAMETER_DOUBLE:
         value_msg.double_value = value
+    elif kind == ParameterType.PARAMETER_DOUBLE_ARRAY:
+        value_msg.double_array_value = value
     else:
         value_msg.string_value = value
     future = client.call_async(SetParameters.Request(parameters=[ParameterMsg(name=name, value=value_msg)]))
@@ -177,6 +179,12 @@ def test_refused_parameter_change_keeps_old_model(rig, spin):
     assert not result.successful
     assert "e12" in result.reason and "inconsistent" in result.reason and "order 4" in result.reason
     assert node.evaluator is before and node.get_parameter("sigma").value == 0.5
+    inconsistent = [1.0, 9.0, 0.2, 0.111111, 1.0, 7.0, 5.0, 0.142857, 1.0]
+    result = _set(spin, executor, client, "model.e11.matrix", inconsistent, ParameterType.PARAMETER_DOUBLE_ARRAY)
+    assert not result.successful and "subtree 'e11' (order 3) is inconsistent" in result.reason
+    result = _set(spin, executor, client, "model.e11.matrix", [1.0, 2.0], ParameterType.PARAMETER_DOUBLE_ARRAY)
+    assert not result.successful and "2 entries but its 3 children" in result.reason
+    assert node.evaluator is before
     result = _set(spin, executor, client, "operator", "no_such_operator", ParameterType.PARAMETER_STRING)
     assert not result.successful and "operator" in result.reason
     # a valid change is applied, and the node keeps ranking with it

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -66,7 +67,9 @@ def load_evaluator(args: argparse.Namespace) -> FceEvaluator:
 def json_report(result: EvaluationResult, table: FactorTable) -> dict[str, Any]:
     out = result.to_json()
     out["labels"] = list(table.labels)
-    out["difference_ratios"] = difference_ratios(table.values, table.leaves)
+    ratios = difference_ratios(table.values, table.leaves)
+    # strict JSON: a ratio with e_max == 0 is infinite -> null
+    out["difference_ratios"] = {k: (v if np.isfinite(v) else None) for k, v in ratios.items()}
     if table.published_relative is not None:
         out["published_relative_max_deviation"] = float(np.max(np.abs(result.relative - table.published_relative)))
     return out
@@ -116,10 +119,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ModelError, SettingsError, FactorTableError, FrameError) as error:
         print(f"fce_evaluate: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    if args.json:
-        print(json.dumps(json_report(result, table), indent=1, allow_nan=True))
-    else:
-        print(text_report(result, table))
+    text = json.dumps(json_report(result, table), indent=1) if args.json else text_report(result, table)
+    try:
+        print(text)
+        sys.stdout.flush()
+    except BrokenPipeError:  # e.g. piped into `head`: not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
 
 
