@@ -54,19 +54,27 @@ class Harness:
         for plan in self.player._plans:
             if plan.bag_topic not in self.player._topic_pubs:
                 continue
-            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE
-                             if plan.qos.reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.VOLATILE)
+            qos = QoSProfile(
+                depth=1000,
+                reliability=ReliabilityPolicy.RELIABLE
+                if plan.qos.reliability == "reliable"
+                else ReliabilityPolicy.BEST_EFFORT,
+                durability=DurabilityPolicy.VOLATILE,
+            )
             cls = import_message_class(plan.msgtype)
-            self.subs.append(self.node.create_subscription(
-                cls, plan.out_topic, lambda data, t=plan.out_topic: self.received[t].append(data), qos, raw=True))
+            self.subs.append(
+                self.node.create_subscription(
+                    cls, plan.out_topic, lambda data, t=plan.out_topic: self.received[t].append(data), qos, raw=True
+                )
+            )
         self.executor = SingleThreadedExecutor(context=ctx)
         self.executor.add_node(self.player)
         self.executor.add_node(self.node)
 
     def matched(self) -> bool:
         return all(p.get_subscription_count() > 0 for p in self.player._topic_pubs.values()) and all(
-            s.get_publisher_count() > 0 for s in self.subs)
+            s.get_publisher_count() > 0 for s in self.subs
+        )
 
     def play(self, until=None, timeout: float = 20.0) -> None:
         assert self.spin(self.executor, self.matched, timeout=10.0), "discovery did not complete"
@@ -99,7 +107,8 @@ def test_talker_samples_replay_every_recorded_message(ros_context, spin, name):
         assert bytes(h.received["/topic"][0]) == recorded["/topic"][0]
         assert [bytes(d) for d in h.received["/topic"]] == recorded["/topic"]  # all, in order
         assert sorted(_matching([bytes(d) for d in h.received["/rosout"]], recorded["/rosout"])) == sorted(
-            recorded["/rosout"])
+            recorded["/rosout"]
+        )
         assert dict(h.player.published) == {"/topic": 10, "/rosout": 10}
         assert "published 20 messages (/topic 10, /rosout 10, /parameter_events 0)" in h.player.summary()
     finally:
@@ -126,8 +135,9 @@ def test_uninstalled_types_are_skipped_with_their_names(ros_context, spin, name)
 
 
 def _project_bag(path: Path, storage: str) -> None:
-    from grasp_fce_msgs.msg import SceneTruth
     from sensor_msgs.msg import CameraInfo, Image
+
+    from grasp_fce_msgs.msg import SceneTruth
 
     rng = np.random.default_rng(7)
     with BagWriter(path, storage) as bag:
@@ -150,8 +160,9 @@ def test_project_bag_replays_images_bit_exact(ros_context, spin, tmp_path, stora
     _project_bag(tmp_path / "bag", storage)
     recorded = _recorded(tmp_path / "bag")
     # reliable for the test, so the check is about bytes, not about best-effort loss
-    h = Harness(ros_context, spin, bag=str(tmp_path / "bag"), rate=5.0, reliability_override="reliable",
-                expect_stereo=True)
+    h = Harness(
+        ros_context, spin, bag=str(tmp_path / "bag"), rate=5.0, reliability_override="reliable", expect_stereo=True
+    )
     try:
         h.play(until=lambda: h.player.finished and sum(map(len, h.received.values())) >= 10)
         assert {t: [bytes(d) for d in v] for t, v in h.received.items()} == recorded
@@ -172,9 +183,14 @@ def test_recorded_qos_is_offered_unless_overridden(ros_context, tmp_path):
         player.destroy_node()
     overrides = tmp_path / "qos.yaml"
     overrides.write_text("/sim/ground_truth:\n  reliability: best_effort\n  durability: volatile\n  depth: 3\n")
-    player = BagPlayer([Parameter("bag", value=str(tmp_path / "bag")),
-                        Parameter("qos_profile_overrides_path", value=str(overrides)),
-                        Parameter("reliability_override", value="reliable")], context=ros_context)
+    player = BagPlayer(
+        [
+            Parameter("bag", value=str(tmp_path / "bag")),
+            Parameter("qos_profile_overrides_path", value=str(overrides)),
+            Parameter("reliability_override", value="reliable"),
+        ],
+        context=ros_context,
+    )
     try:
         pubs = player._topic_pubs
         assert pubs["/sim/ground_truth"].qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
@@ -201,8 +217,9 @@ def test_topic_selection_remap_and_start_offset(ros_context, spin):
     with open_bag(bag) as reader:
         start = reader.start_ns + 2_000_000_000
     expected = _recorded(bag, topics=["/topic"], start_ns=start)["/topic"]
-    h = Harness(ros_context, spin, bag=str(bag), rate=20.0, topics=["/topic"], remap=["/topic:=/chatter"],
-                start_offset=2.0)
+    h = Harness(
+        ros_context, spin, bag=str(bag), rate=20.0, topics=["/topic"], remap=["/topic:=/chatter"], start_offset=2.0
+    )
     try:
         assert [p.out_topic for p in h.player._plans] == ["/chatter"]
         h.play()
@@ -236,8 +253,9 @@ def test_clock_carries_bag_time(ros_context, spin):
         start, end = reader.start_ns, reader.end_ns
     h = Harness(ros_context, spin, bag=str(bag), rate=5.0, clock_hz=50.0)
     clocks: list[int] = []
-    h.node.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
-                               QoSProfile(depth=100))
+    h.node.create_subscription(
+        Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), QoSProfile(depth=100)
+    )
     try:
         h.play(until=lambda: h.player.finished and len(clocks) >= 3)
         assert all(start <= c <= end + 10**9 for c in clocks)
@@ -249,8 +267,10 @@ def test_clock_carries_bag_time(ros_context, spin):
 @needs_samples
 def test_expect_stereo_says_what_the_bag_lacks_and_holds(ros_context):
     with pytest.raises(PlayerSetupError) as err:
-        BagPlayer([Parameter("bag", value=str(SAMPLES / "mcap_talker")), Parameter("expect_stereo", value=True)],
-                  context=ros_context)
+        BagPlayer(
+            [Parameter("bag", value=str(SAMPLES / "mcap_talker")), Parameter("expect_stereo", value=True)],
+            context=ros_context,
+        )
     text = str(err.value)
     assert "cannot feed the stereo pipeline" in text and "/stereo/left/image_raw (sensor_msgs/msg/Image)" in text
     assert "/stereo/right/camera_info" in text
@@ -271,14 +291,23 @@ def test_rate_parameter_is_validated_and_applied(ros_context):
     with pytest.raises(PlayerSetupError, match="does not exist"):
         BagPlayer([Parameter("bag", value="/nonexistent/bag")], context=ros_context)
     with pytest.raises(PlayerSetupError, match="beyond the end"):
-        BagPlayer([Parameter("bag", value=str(SAMPLES / "mcap_talker")), Parameter("start_offset", value=60.0)],
-                  context=ros_context)
+        BagPlayer(
+            [Parameter("bag", value=str(SAMPLES / "mcap_talker")), Parameter("start_offset", value=60.0)],
+            context=ros_context,
+        )
 
 
 # ------------------------------------------------------------------ the command
 def _run_cli(args: list[str], **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "grasp_fce_robot_sim.bag_play", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=dict(os.environ), cwd=REPO, **kw)
+    return subprocess.Popen(
+        [sys.executable, "-m", "grasp_fce_robot_sim.bag_play", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ),
+        cwd=REPO,
+        **kw,
+    )
 
 
 @needs_samples
@@ -293,8 +322,18 @@ def test_cli_plays_to_the_end_with_params_file_and_exits_0(ros_context, spin, tm
     node.create_subscription(String, "/topic", got.append, QoSProfile(depth=100), raw=True)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    proc = _run_cli([str(SAMPLES / "mcap_talker" / "talker.mcap"), "--rate", "20", "--wait-for-subscribers", "20",
-                     "--ros-args", "--params-file", str(params)])
+    proc = _run_cli(
+        [
+            str(SAMPLES / "mcap_talker" / "talker.mcap"),
+            "--rate",
+            "20",
+            "--wait-for-subscribers",
+            "20",
+            "--ros-args",
+            "--params-file",
+            str(params),
+        ]
+    )
     try:
         assert spin(executor, lambda: proc.poll() is not None and len(got) >= 10, timeout=30.0)
         out, errtext = proc.communicate(timeout=10)
@@ -318,7 +357,9 @@ def test_cli_exits_0_on_sigint_with_a_summary(ros_context, spin):
     node.create_subscription(String, "/topic", got.append, QoSProfile(depth=100))
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    proc = _run_cli([str(SAMPLES / "sqlite3_talker"), "--loop", "--rate", "10", "--wait-for-subscribers", "20"])
+    proc = _run_cli(
+        [str(SAMPLES / "sqlite3_talker"), "--loop", "--rate", "10", "--topics", "/topic", "--wait-for-subscribers", "20"]
+    )
     try:
         assert spin(executor, lambda: len(got) >= 3, timeout=30.0), "nothing arrived from the player"
         proc.send_signal(signal.SIGINT)

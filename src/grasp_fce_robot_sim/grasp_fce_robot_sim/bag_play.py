@@ -72,9 +72,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--reliability", choices=RELIABILITIES[1:], help="replay every topic with this reliability")
     p.add_argument("--durability", choices=DURABILITIES[1:], help="replay every topic with this durability")
-    p.add_argument(
-        "--clock", nargs="?", type=float, const=40.0, metavar="HZ", help="publish /clock at HZ (default 40)"
-    )
+    p.add_argument("--clock", nargs="?", type=float, const=40.0, metavar="HZ", help="publish /clock at HZ (default 40)")
     p.add_argument("-d", "--delay", type=float, metavar="SEC", help="wait SEC seconds before playing")
     p.add_argument(
         "--wait-for-subscribers",
@@ -128,7 +126,9 @@ def import_message_class(msgtype: str) -> type:
         raise ImportError(f"package {parts[0]} has no message {parts[2]}") from None
 
 
-def _descriptor(text: str, read_only: bool = True, lo: float | None = None, hi: float | None = None) -> ParameterDescriptor:
+def _descriptor(
+    text: str, read_only: bool = True, lo: float | None = None, hi: float | None = None
+) -> ParameterDescriptor:
     d = ParameterDescriptor(description=text, read_only=read_only)
     if lo is not None and hi is not None:
         d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
@@ -149,7 +149,12 @@ PARAMETERS: dict[str, tuple[Any, str, bool, tuple[float, float] | None]] = {
     "durability_override": ("", "'' (recorded), 'volatile' or 'transient_local' for every topic", True, None),
     "clock_hz": (0.0, "publish /clock with the bag time at this rate; 0 = off", True, (0.0, 10000.0)),
     "delay": (0.0, "seconds to wait before playing", True, (0.0, 3600.0)),
-    "wait_for_subscribers": (0.0, "seconds to wait until every topic has a subscriber; 0 = no wait", True, (0.0, 3600.0)),
+    "wait_for_subscribers": (
+        0.0,
+        "seconds to wait until every topic has a subscriber; 0 = no wait",
+        True,
+        (0.0, 3600.0),
+    ),
     "expect_stereo": (False, "refuse to play a bag without the stereo image/camera_info topics", True, None),
     "diagnostics_period": (1.0, "seconds between /diagnostics reports; 0 = none", True, (0.0, 3600.0)),
 }
@@ -224,9 +229,13 @@ class BagPlayer(Node):
             ):
                 return SetParametersResult(successful=False, reason=f"{p.name} must be a number >= 0, got {v!r}")
             if p.name == "reliability_override" and v not in RELIABILITIES:
-                return SetParametersResult(successful=False, reason=f"reliability_override must be one of {RELIABILITIES}")
+                return SetParametersResult(
+                    successful=False, reason=f"reliability_override must be one of {RELIABILITIES}"
+                )
             if p.name == "durability_override" and v not in DURABILITIES:
-                return SetParametersResult(successful=False, reason=f"durability_override must be one of {DURABILITIES}")
+                return SetParametersResult(
+                    successful=False, reason=f"durability_override must be one of {DURABILITIES}"
+                )
             if p.name == "remap" and v:
                 try:
                     parse_remaps(v)
@@ -394,9 +403,9 @@ class BagPlayer(Node):
     def _flush(self) -> None:
         """Give reliable subscribers the last messages before the process goes away."""
         for topic, pub in self._topic_pubs.items():
-            if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE and not self._stop.is_set():
-                if not pub.wait_for_all_acked(Duration(seconds=2.0)):
-                    self.get_logger().warning(f"{topic}: not every subscriber acknowledged within 2 s")
+            reliable = pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+            if reliable and not self._stop.is_set() and not pub.wait_for_all_acked(Duration(seconds=2.0)):
+                self.get_logger().warning(f"{topic}: not every subscriber acknowledged within 2 s")
 
     # ------------------------------------------------------------------ timers
     def _publish_clock(self) -> None:
@@ -431,11 +440,7 @@ class BagPlayer(Node):
     # ------------------------------------------------------------------ report
     def summary(self) -> str:
         """One line: messages published per topic, skipped topics, errors."""
-        parts = [
-            f"{p.out_topic} {self.published[p.bag_topic]}"
-            for p in self._plans
-            if p.bag_topic in self._topic_pubs
-        ]
+        parts = [f"{p.out_topic} {self.published[p.bag_topic]}" for p in self._plans if p.bag_topic in self._topic_pubs]
         text = f"bag_play: published {sum(self.published.values())} messages ({', '.join(parts) or 'no topics'})"
         if self.loops_done > 1:
             text += f" in {self.loops_done} loops"
