@@ -13,3 +13,7 @@ uint8 stalk_category               # Eq 28
 float64 stalk_length               # Eq 29, m
 geometry_msgs/Vector3 stalk_direction  # Eq 30, unit vector
 float64[] factor_values            # true factor values; NaN where the world does not define one
+geometry_msgs/Point grasp_point    # true grasp point: midpoint of the graspable stalk segment (A-B, or E-B for categories 5-6), m
+float64 grasp_yaw                  # gripper yaw across that segment, rad (perception's convention)
+uint32[] supporting                # ids of clusters lying on this one
+float64 mass_g                     # true cluster mass, g

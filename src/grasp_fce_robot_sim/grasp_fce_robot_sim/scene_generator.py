@@ -46,7 +46,7 @@ class FamilySpec:
     stalk_ab_mm: tuple[float, float] = (12.0, 85.0)  # A-B length (to the node when there is one)
     stalk_eb_mm: tuple[float, float] = (10.0, 55.0)  # node to cluster, stalks with a node
     stalk_bend_deg: tuple[float, float] = (-45.0, 45.0)  # stalk heading off the cluster axis
-    stalk_elevation_deg: tuple[float, float] = (-10.0, 30.0)
+    stalk_elevation_deg: tuple[float, float] = (-20.0, 20.0)
     stalk_radius_mm: tuple[float, float] = (1.6, 2.6)
     freshness: tuple[float, float] = (0.0, 1.0)
     spread: float = 1.0  # fraction of the usable belt area the clusters are spread over
@@ -57,7 +57,7 @@ FAMILIES: dict[str, FamilySpec] = {
     # Group 1: free space around the stalks differs most: crowded, stacked, stalks near neighbours.
     "position_constraints": FamilySpec(
         n_clusters=(7, 12), berries=(45, 90), stack_probability=0.6, node_probability=0.2,
-        stalk_ab_mm=(45.0, 75.0), freshness=(0.6, 0.9), spread=0.75, stalk_elevation_deg=(-10.0, 35.0),
+        stalk_ab_mm=(45.0, 75.0), freshness=(0.6, 0.9), spread=0.75, stalk_elevation_deg=(-20.0, 25.0),
     ),
     # Group 2: occlusion, compactness, weight (berry count), berry colour differ most.
     "cluster_features": FamilySpec(
@@ -69,7 +69,7 @@ FAMILIES: dict[str, FamilySpec] = {
     "stalk_features": FamilySpec(
         n_clusters=(4, 8), berries=(50, 75), packing=(0.45, 0.52), stack_probability=0.0,
         node_probability=0.6, stalk_ab_mm=(8.0, 90.0), stalk_eb_mm=(8.0, 60.0), stalk_bend_deg=(-60.0, 60.0),
-        stalk_elevation_deg=(-15.0, 45.0), freshness=(0.0, 1.0), min_gap_mm=40.0,
+        stalk_elevation_deg=(-25.0, 35.0), freshness=(0.0, 1.0), min_gap_mm=40.0,
     ),
     # Group 4: position and yaw over the whole field differ most (pose change of the robot).
     "robot_pose": FamilySpec(
