@@ -1,0 +1,427 @@
+"""The simulated sorting line without ROS: batches, conveyor cycle, target queue, picks in simulated time.
+
+Why pure: the node only moves messages and time; everything that decides (when the belt
+stops, which target is taken, what a grasp does to the world, how long a pick takes)
+lives here and is driven by `tick(dt)`. The node drains `events` after each call and
+publishes them. Sequence per batch (article section 3):
+
+  MOVING (transport_time) -> batch arrives: world generated, STOPPED_AT_EVALUATION,
+  EvaluationRequest -> targets arrive -> SORTING: picks in priority order (approach,
+  grasp, lift, transfer, lower, release, return), each judged by the outcome model at
+  the end of GRASP -> no target left -> RESUMING (resume_time) -> MOVING -> next batch.
+
+With reevaluate_after_each_pick the world is re-rendered when a successful pick has
+lifted its cluster to B, so the evaluation runs while the robot transfers, places and
+returns (the window of Eq 37); the robot waits at C if the new targets are late.
+A failed grasp opens the fingers and lifts back to B (RETURN) empty.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from grasp_fce_robot_sim.conveyor_cycle import BatchTiming, BeltState, ConveyorCycle, Eq37Check, Transition
+from grasp_fce_robot_sim.grasp_outcome import GraspOutcome, PickResult, execute_grasp
+from grasp_fce_robot_sim.kinematics import ParallelRobotKinematics, ToolPose, UnreachableError, wrap_grasp_yaw
+from grasp_fce_robot_sim.robot_config import RobotConfig
+from grasp_fce_robot_sim.target_queue import Decision, Refusal, Target, TargetBatch, TargetQueue
+from grasp_fce_robot_sim.trajectory import (
+    JointTrajectory,
+    Phase,
+    PickPath,
+    Trajectory,
+    build_trajectory,
+    pick_path,
+    pick_trajectory,
+    sample_joint_trajectory,
+)
+
+
+# --- events for the node -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ConveyorEvent:
+    transition: Transition
+    clusters_remaining: int
+
+
+@dataclass(frozen=True)
+class EvaluationRequest:
+    """Render the world now and publish images + ground truth (one stamp)."""
+
+    batch_id: int
+    world: Any
+    frame_index: int
+    reason: str
+
+
+@dataclass(frozen=True)
+class PickReport:
+    batch_id: int
+    cluster_id: int                 # the target's cluster id
+    priority: int
+    result: PickResult
+    detail: str
+    damaged: tuple[int, ...] = ()
+    cycle_time: float = 0.0
+
+
+@dataclass(frozen=True)
+class LogEvent:
+    level: str                      # "info" | "warn" | "error"
+    text: str
+
+
+@dataclass(frozen=True)
+class BatchDone:
+    timing: BatchTiming
+    picked: int
+    failed: int
+    refused: int
+    left_on_belt: int
+
+
+@dataclass(frozen=True)
+class RobotSample:
+    t: float
+    position: np.ndarray            # world, m
+    yaw: float
+    joints: np.ndarray
+    joint_velocities: np.ndarray
+    phase: Phase
+    batch_id: int
+    cluster_id: int
+
+
+@dataclass
+class _ActivePick:
+    target: Target
+    traj: Trajectory
+    joints: JointTrajectory
+    path: PickPath
+    grasp_end: float
+    lift_end: float
+    t: float = 0.0
+    judged: bool = False
+    outcome: GraspOutcome | None = None
+    retreat_offset: float = 0.0     # time already spent before a retreat replaced the trajectory
+    reevaluated: bool = False
+
+
+@dataclass
+class _BatchStats:
+    picked: int = 0
+    failed: int = 0
+    refused: int = 0
+
+
+class SortingLine:
+    """The whole line in simulated time; call `tick(dt, wall_now)` and drain `events`."""
+
+    def __init__(self, config: RobotConfig, world_factory: Callable[[int], Any],
+                 kinematics: ParallelRobotKinematics | None = None) -> None:
+        self.config = config
+        self.world_factory = world_factory
+        self.kin = kinematics or ParallelRobotKinematics(config.geometry, config.limits)
+        self.conveyor = ConveyorCycle()
+        self.queue = TargetQueue(self._reachability, config.cycle.max_attempts)
+        self.events: list[Any] = []
+        self.world: Any = None
+        self.sim_time = 0.0
+        self.mode = "transport"
+        self._mode_until = config.cycle.conveyor_transport_time
+        home = np.asarray(config.path.home, dtype=float)
+        self.pose = ToolPose(float(home[0]), float(home[1]), float(home[2]), 0.0)
+        self._joints = self.kin.joint_angles(self.kin.pose_from_world(home, 0.0))
+        self._joint_vel = np.zeros(4)
+        self._phase = Phase.IDLE
+        self._active: _ActivePick | None = None
+        self._frame_index = 0
+        self._eval_requested_wall: float | None = None
+        self._eval_published_wall: float | None = None
+        self._awaiting_eval = False
+        self._idle_wait_start: float | None = None
+        self._last_window: float | None = None
+        self.timing: BatchTiming | None = None
+        self._stats = _BatchStats()
+        self.completed: list[BatchTiming] = []
+        self.last_eq37: Eq37Check | None = None
+        self.finished = False
+        first = Transition(0.0, BeltState.MOVING, 0, "belt moving, first batch on its way")
+        self.events.append(ConveyorEvent(first, 0))
+
+    # --- helpers ------------------------------------------------------------------------------------
+    def _log(self, level: str, text: str) -> None:
+        self.events.append(LogEvent(level, text))
+
+    def _remaining(self) -> int:
+        return 0 if self.world is None else len(self.world.clusters)
+
+    def _conveyor(self, transition: Transition) -> None:
+        self.events.append(ConveyorEvent(transition, self._remaining()))
+
+    def _reachability(self, target: Target) -> str | None:
+        pp = pick_path(target.grasp_point, wrap_grasp_yaw(target.grasp_yaw), self.config.path)
+        for name, pose in (("A", pp.a), ("B", pp.b), ("C", pp.c), ("D", pp.d)):
+            reason = self.kin.reachable(self.kin.pose_from_world(pose.position(), pose.yaw))
+            if reason:
+                return f"point {name} ({pose.x:.3f}, {pose.y:.3f}, {pose.z:.3f}) m: {reason}"
+        return None
+
+    def nominal_window(self) -> float:
+        """T_BC + T_CD + T_d + T_DC of a pick at the belt centre (Eq 37), before any pick ran."""
+        traj, _ = pick_trajectory(self.pose, np.array([0.0, 0.0, 0.05]), 0.0, self.config.path, self.config.motion)
+        return _window(traj)
+
+    def sample(self) -> RobotSample:
+        return RobotSample(self.sim_time, self.pose.position(), self.pose.yaw, self._joints.copy(),
+                           self._joint_vel.copy(), self._phase, self.conveyor.batch_id,
+                           self._active.target.cluster_id if self._active else 0)
+
+    @property
+    def robot_moving(self) -> bool:
+        return self._active is not None
+
+    # --- inputs -------------------------------------------------------------------------------------
+    def evaluation_published(self, wall_now: float) -> None:
+        """The node has published the images of the last EvaluationRequest (evaluation starts now)."""
+        self._eval_published_wall = wall_now
+
+    def submit_targets(self, batch: TargetBatch, wall_now: float) -> Decision:
+        """A GraspTargetArray arrived (already converted to the world frame)."""
+        if self.mode in ("transport", "resuming") or self.finished:
+            why = f"no batch at the evaluation position (belt {self.conveyor.state.name})"
+            decision = Decision(refused=[Refusal(t, PickResult.REFUSED_STALE, why) for t in batch.targets],
+                                message=f"refused {len(batch.targets)} target(s): {why}")
+            self._report_refusals(decision, batch.batch_id or self.conveyor.batch_id)
+            return decision
+        fresh = (batch.batch_id or self.conveyor.batch_id) == self.conveyor.batch_id
+        if fresh and self._awaiting_eval and self._eval_published_wall is not None:
+            t_eval = max(0.0, wall_now - self._eval_published_wall)
+            window = self._last_window if self._last_window is not None else self.nominal_window()
+            check = Eq37Check(t_eval=t_eval, window=window)
+            self.last_eq37 = check
+            if self.timing is not None:
+                self.timing.evaluations.append(t_eval)
+                self.timing.eq37.append(check)
+            self._log("info" if check.ok else "warn",
+                      f"batch {self.conveyor.batch_id}: {check.message()} "
+                      f"(evaluator reported {batch.evaluation_time:.3f} s)")
+            self._awaiting_eval = False
+        decision = self.queue.submit(batch, robot_moving=self.robot_moving)
+        self._report_refusals(decision, batch.batch_id or self.conveyor.batch_id)
+        self._log("info", decision.message)
+        if not decision.queued and self.mode == "await_targets" and fresh:
+            self._after_plan_change()
+        return decision
+
+    def _report_refusals(self, decision: Decision, batch_id: int) -> None:
+        for r in decision.refused:
+            if batch_id == self.conveyor.batch_id:
+                self._stats.refused += 1
+            self.events.append(PickReport(batch_id, r.target.cluster_id, r.target.priority, r.result, r.detail))
+            self._log("warn", f"target cluster {r.target.cluster_id} (priority {r.target.priority}) "
+                      f"{r.result.name}: {r.detail}")
+
+    # --- time -----------------------------------------------------------------------------------------
+    def tick(self, dt: float, wall_now: float) -> None:
+        """Advance simulated time by dt (s)."""
+        if self.finished:
+            return
+        self.sim_time += dt
+        if self.mode == "transport" and self.sim_time >= self._mode_until:
+            self._arrive(wall_now)
+        elif self.mode == "await_targets":
+            self._phase = Phase.IDLE
+            self._joint_vel = np.zeros(4)
+            ref = self._eval_published_wall
+            if ref is not None and wall_now - ref > self.config.cycle.target_timeout:
+                self._log("warn", f"batch {self.conveyor.batch_id}: no usable targets within "
+                          f"{self.config.cycle.target_timeout:.1f} s of the images; giving up the batch")
+                self._awaiting_eval = False
+                self._resume("no targets within the timeout")
+        elif self.mode == "picking":
+            self._advance_pick(dt, wall_now)
+        elif self.mode == "resuming" and self.sim_time >= self._mode_until:
+            self._conveyor(self.conveyor.moving(self.sim_time))
+            self.world = None
+            batches = self.config.cycle.batches
+            if batches and self.conveyor.batch_id >= batches:
+                self.finished = True
+                self._log("info", f"all {batches} batch(es) done")
+            else:
+                self.mode = "transport"
+                self._mode_until = self.sim_time + self.config.cycle.conveyor_transport_time
+
+    def _arrive(self, wall_now: float) -> None:
+        batch_id = self.conveyor.batch_id + 1
+        try:
+            self.world = self.world_factory(batch_id)
+        except Exception as exc:  # the world generator failed for this seed: skip the batch, keep running
+            self._log("error", f"batch {batch_id}: could not generate the world: {exc}")
+            self.world = None
+        self.queue.new_batch(batch_id)
+        self._stats = _BatchStats()
+        self.timing = BatchTiming(batch_id, stopped_at=self.sim_time)
+        self._conveyor(self.conveyor.arrive(batch_id, self.sim_time))
+        if self.world is None or not self.world.clusters:
+            self._resume("empty batch")
+            return
+        self.mode = "await_targets"
+        self._request_evaluation("batch arrived", wall_now)
+
+    def _request_evaluation(self, reason: str, wall_now: float) -> None:
+        self._frame_index += 1
+        self._awaiting_eval = True
+        self._eval_requested_wall = wall_now
+        self._eval_published_wall = wall_now          # until the node says when it really published
+        self.events.append(EvaluationRequest(self.conveyor.batch_id, self.world, self._frame_index, reason))
+
+    def _after_plan_change(self) -> None:
+        """Robot idle at the evaluation position: start the next pick, wait, or resume."""
+        if self._awaiting_eval and self.config.cycle.reevaluate_after_each_pick and self._remaining():
+            self.mode = "await_targets"              # wait for the re-evaluation (the robot waits, Eq 37)
+            if self._idle_wait_start is None:
+                self._idle_wait_start = self.sim_time
+            return
+        while True:
+            target = self.queue.next_target()
+            if target is None:
+                break
+            if self._start_pick(target):
+                if self.conveyor.state == BeltState.STOPPED_AT_EVALUATION:
+                    self._conveyor(self.conveyor.start_sorting(self.sim_time))
+                return
+        self._resume("batch sorted" if not self._remaining() else "no graspable target left")
+
+    def _start_pick(self, target: Target) -> bool:
+        yaw = wrap_grasp_yaw(target.grasp_yaw)
+        try:
+            traj, pp = pick_trajectory(self.pose, target.grasp_point, yaw, self.config.path, self.config.motion)
+            joints = sample_joint_trajectory(traj, self.kin, self.config.motion.control_rate)
+        except (UnreachableError, ValueError) as exc:
+            reason = exc.reason if isinstance(exc, UnreachableError) else str(exc)
+            self._stats.refused += 1
+            self.events.append(PickReport(self.conveyor.batch_id, target.cluster_id, target.priority,
+                                          PickResult.REFUSED_UNREACHABLE, f"path not feasible: {reason}"))
+            self._log("warn", f"cluster {target.cluster_id}: path not feasible: {reason}")
+            return False
+        grasp_idx = next(i for i, s in enumerate(traj.segments) if s.phase == Phase.GRASP)
+        lift_idx = next(i for i, s in enumerate(traj.segments) if s.phase == Phase.LIFT)
+        self._active = _ActivePick(target, traj, joints, pp,
+                                   grasp_end=traj.starts[grasp_idx] + traj.segments[grasp_idx].duration,
+                                   lift_end=traj.starts[lift_idx] + traj.segments[lift_idx].duration)
+        if self._idle_wait_start is not None and self.timing is not None:
+            self.timing.robot_wait += self.sim_time - self._idle_wait_start
+        self._idle_wait_start = None
+        self.mode = "picking"
+        self._log("info", f"batch {self.conveyor.batch_id}: picking cluster {target.cluster_id} "
+                  f"(priority {target.priority}), planned cycle {traj.duration:.3f} s")
+        return True
+
+    def _advance_pick(self, dt: float, wall_now: float) -> None:
+        act = self._active
+        act.t += dt
+        if not act.judged and act.t >= act.grasp_end:
+            act.t = max(act.t, act.grasp_end)
+            self._judge(act)
+        if (act.judged and act.outcome is not None and act.outcome.success and not act.reevaluated
+                and self.config.cycle.reevaluate_after_each_pick and act.t >= act.lift_end + act.retreat_offset):
+            act.reevaluated = True
+            self._last_window = _window(act.traj)
+            if self._remaining():
+                self._conveyor(self.conveyor.reevaluate(self.sim_time))
+                self._request_evaluation("re-evaluation after a pick", wall_now)
+        self._set_state_from(act, min(act.t - act.retreat_offset, act.traj.duration))
+        if act.t - act.retreat_offset >= act.traj.duration:
+            self._finish_pick(act)
+
+    def _judge(self, act: _ActivePick) -> None:
+        t = act.target
+        oc = execute_grasp(self.world, t.cluster_id, t.grasp_point, wrap_grasp_yaw(t.grasp_yaw),
+                           self.config.gripper, self.config.outcome,
+                           match_tolerance=self.config.cycle.grasp_match_tolerance,
+                           match_mode=self.config.cycle.match_mode)
+        act.judged = True
+        act.outcome = oc
+        if oc.success:
+            return
+        # Fingers open; lift back to B empty, from where the next approach starts.
+        here = act.path.a
+        retreat = build_trajectory([(act.path.b, Phase.RETURN, 0.0)], here, self.config.motion)
+        try:
+            joints = sample_joint_trajectory(retreat, self.kin, self.config.motion.control_rate)
+        except UnreachableError:                    # B was checked on acceptance; keep the full path then
+            return
+        act.retreat_offset = act.grasp_end
+        act.traj = retreat
+        act.joints = joints
+
+    def _set_state_from(self, act: _ActivePick, t: float) -> None:
+        jt = act.joints
+        k = int(min(len(jt.times) - 1, max(0, np.searchsorted(jt.times, t - 1e-12))))
+        st = act.traj.sample(t)
+        self.pose = ToolPose(float(st.position[0]), float(st.position[1]), float(st.position[2]), float(st.yaw))
+        self._joints = jt.positions[k].copy()
+        self._joint_vel = jt.velocities[k].copy()
+        self._phase = st.phase
+
+    def _finish_pick(self, act: _ActivePick) -> None:
+        oc = act.outcome
+        cycle = act.retreat_offset + act.traj.duration
+        if oc is not None and oc.success:
+            self._stats.picked += 1
+            self._last_window = _window(act.traj) if self._last_window is None or not act.reevaluated \
+                else self._last_window
+        else:
+            self._stats.failed += 1
+        if self.timing is not None:
+            self.timing.pick_cycle_times.append(cycle)
+        result = oc.result if oc is not None else PickResult.FAILED_NOT_FOUND
+        detail = oc.detail if oc is not None else "not judged"
+        self.events.append(PickReport(self.conveyor.batch_id, act.target.cluster_id, act.target.priority,
+                                      result, detail, tuple(oc.damaged) if oc else (), cycle))
+        self._log("info" if result == PickResult.SUCCESS else "warn",
+                  f"batch {self.conveyor.batch_id}: cluster {act.target.cluster_id} {result.name} "
+                  f"({detail}), cycle {cycle:.3f} s")
+        self._active = None
+        self._phase = Phase.IDLE
+        self._joint_vel = np.zeros(4)
+        self.mode = "await_targets"
+        pending = self.queue.take_pending()
+        if pending is not None:
+            self._report_refusals(pending, self.conveyor.batch_id)
+            self._log("info", "applied targets that arrived during the pick: " + pending.message)
+        self._after_plan_change()
+
+    def _resume(self, why: str) -> None:
+        self._active = None
+        self._phase = Phase.IDLE
+        self._joint_vel = np.zeros(4)
+        self._conveyor(self.conveyor.resume(self.sim_time, f"batch {self.conveyor.batch_id}: {why}"))
+        self.mode = "resuming"
+        self._mode_until = self.sim_time + self.config.cycle.resume_time
+        if self.timing is not None:
+            self.timing.resumed_at = self.sim_time
+            self.completed.append(self.timing)
+            left = self._remaining()
+            self.events.append(BatchDone(self.timing, self._stats.picked, self._stats.failed,
+                                         self._stats.refused, left))
+            self._log("info", self.timing.summary() + f"; picked {self._stats.picked}, failed "
+                      f"{self._stats.failed}, refused {self._stats.refused}, left on the belt {left}")
+
+
+def _window(traj: Trajectory) -> float:
+    """T_BC + T_CD + T_d + T_DC of a pick trajectory (from the start of TRANSFER to the end)."""
+    idx = [i for i, s in enumerate(traj.segments) if s.phase == Phase.TRANSFER]
+    if not idx:
+        return math.nan
+    return traj.duration - traj.starts[idx[0]]
+
+
+__all__ = ["BatchDone", "ConveyorEvent", "EvaluationRequest", "LogEvent", "PickReport", "RobotSample",
+           "SortingLine"]

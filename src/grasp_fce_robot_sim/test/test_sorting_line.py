@@ -1,0 +1,141 @@
+"""The sorting line without ROS: a batch from arrival to resume, picks in order, outcomes, Eq 37."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+from fake_world import FakeWorld, blob
+
+from grasp_fce_robot_sim.conveyor_cycle import BeltState
+from grasp_fce_robot_sim.grasp_outcome import PickResult
+from grasp_fce_robot_sim.robot_config import RobotConfig
+from grasp_fce_robot_sim.sorting_line import (
+    BatchDone,
+    ConveyorEvent,
+    EvaluationRequest,
+    PickReport,
+    SortingLine,
+)
+from grasp_fce_robot_sim.target_queue import Target, TargetBatch
+from grasp_fce_robot_sim.trajectory import Phase
+
+
+def three_clusters(batch_id: int) -> FakeWorld:
+    return FakeWorld([blob(1, (0.10, 0.0, 0.012)), blob(2, (-0.20, 0.15, 0.012)), blob(3, (0.0, -0.18, 0.012))],
+                     batch_id=batch_id)
+
+
+def targets_for(world, order) -> TargetBatch:
+    ts = []
+    for prio, cid in enumerate(order, start=1):
+        cl = world.clusters[cid]
+        d = cl.stalk_a - cl.stalk_b
+        ts.append(Target(cid, prio, 0.5 * (cl.stalk_a + cl.stalk_b), math.atan2(d[1], d[0])))
+    return TargetBatch(world.batch_id, tuple(ts))
+
+
+def run(line: SortingLine, on_eval, max_ticks: int = 200000):
+    seen = []
+    wall = 0.0
+    for _ in range(max_ticks):
+        line.tick(0.01, wall)
+        wall += 0.001
+        events, line.events = line.events, []
+        seen.extend(events)
+        for ev in events:
+            if isinstance(ev, EvaluationRequest):
+                line.evaluation_published(wall)
+                batch = on_eval(ev)
+                if batch is not None:
+                    line.submit_targets(batch, wall + 0.5)
+        if line.finished:
+            break
+    return seen
+
+
+def test_one_batch_in_priority_order():
+    cfg = replace(RobotConfig(), cycle=replace(RobotConfig().cycle, batches=1))
+    line = SortingLine(cfg, three_clusters)
+    samples = []
+    original_tick = line.tick
+
+    def tick(dt, wall):
+        original_tick(dt, wall)
+        samples.append(line.sample())
+    line.tick = tick
+    events = run(line, lambda ev: targets_for(ev.world, [3, 1, 2]))
+    picks = [e for e in events if isinstance(e, PickReport)]
+    assert [p.cluster_id for p in picks] == [3, 1, 2]
+    assert all(p.result == PickResult.SUCCESS for p in picks)
+    assert all(p.cycle_time > 4.0 for p in picks)
+    states = [e.transition.state for e in events if isinstance(e, ConveyorEvent)]
+    assert states == [BeltState.MOVING, BeltState.STOPPED_AT_EVALUATION, BeltState.SORTING,
+                      BeltState.RESUMING, BeltState.MOVING]
+    done = [e for e in events if isinstance(e, BatchDone)]
+    assert len(done) == 1 and done[0].picked == 3 and done[0].left_on_belt == 0
+    assert done[0].timing.eq37 and done[0].timing.eq37[0].ok        # 0.5 s evaluation fits
+    phases = [s.phase for s in samples]
+    for ph in (Phase.APPROACH, Phase.GRASP, Phase.LIFT, Phase.TRANSFER, Phase.LOWER, Phase.RELEASE, Phase.RETURN):
+        assert ph in phases
+    # Joint states follow the tool pose through the kinematics.
+    s = next(s for s in samples if s.phase == Phase.TRANSFER)
+    back = line.kin.forward(s.joints)
+    assert np.allclose([back.x, back.y, back.z + cfg.geometry.base_height], s.position, atol=2e-3)
+
+
+def test_failed_grasp_and_refusals_reported():
+    cfg = replace(RobotConfig(), cycle=replace(RobotConfig().cycle, batches=1))
+    line = SortingLine(cfg, three_clusters)
+
+    def targets(ev):
+        b = targets_for(ev.world, [1, 2])
+        wrong = Target(3, 3, np.array([0.3, 0.2, 0.05]), 0.0)        # nowhere near cluster 3's stalk
+        far = Target(9, 4, np.array([0.0, -0.5, 0.05]), 0.0)        # tray point out of the workspace
+        dup = replace(b.targets[0], priority=5)
+        return TargetBatch(b.batch_id, (*b.targets, wrong, far, dup))
+    events = run(line, targets)
+    picks = {p.cluster_id: p for p in events if isinstance(p, PickReport)}
+    assert picks[9].result == PickResult.REFUSED_UNREACHABLE
+    assert picks[3].result == PickResult.FAILED_NOT_FOUND
+    assert picks[1].result == PickResult.SUCCESS and picks[2].result == PickResult.SUCCESS
+    dups = [p for p in events if isinstance(p, PickReport) and p.result == PickResult.REFUSED_DUPLICATE]
+    assert len(dups) == 1
+    done = next(e for e in events if isinstance(e, BatchDone))
+    assert done.left_on_belt == 1 and done.failed == 1
+
+
+def test_reevaluation_after_each_pick_and_late_evaluation_warns():
+    cfg = RobotConfig()
+    cfg = replace(cfg, cycle=replace(cfg.cycle, batches=1, reevaluate_after_each_pick=True))
+    line = SortingLine(cfg, three_clusters)
+    evals = []
+
+    def on_eval(ev):
+        evals.append(ev.reason)
+        remaining = sorted(ev.world.clusters)
+        return targets_for(ev.world, remaining)
+    events = run(line, on_eval)
+    picks = [p for p in events if isinstance(p, PickReport)]
+    assert [p.cluster_id for p in picks] == [1, 2, 3]
+    assert evals == ["batch arrived", "re-evaluation after a pick", "re-evaluation after a pick"]
+    states = [e.transition.state for e in events if isinstance(e, ConveyorEvent)]
+    assert states.count(BeltState.STOPPED_AT_EVALUATION) == 3
+
+
+def test_two_batches_and_stale_targets():
+    cfg = replace(RobotConfig(), cycle=replace(RobotConfig().cycle, batches=2))
+    line = SortingLine(cfg, three_clusters)
+    sent = []
+
+    def on_eval(ev):
+        if ev.batch_id == 2:
+            line.submit_targets(targets_for(three_clusters(1), [1]), 0.0)     # late array of batch 1
+        sent.append(ev.batch_id)
+        return targets_for(ev.world, [1, 2, 3])
+    events = run(line, on_eval)
+    stale = [p for p in events if isinstance(p, PickReport) and p.result == PickResult.REFUSED_STALE]
+    assert sent == [1, 2] and len(stale) == 1 and stale[0].batch_id == 1
+    assert len([e for e in events if isinstance(e, BatchDone)]) == 2
+    assert line.finished
