@@ -77,6 +77,7 @@ class StereoFrame:
     part_left: np.ndarray  # H x W uint8 PART_*
     depth_left: np.ndarray  # H x W float32, Z in the left optical frame (m)
     label_right: np.ndarray | None = None
+    part_right: np.ndarray | None = None
     depth_right: np.ndarray | None = None
     visible_area_px: dict[int, int] = field(default_factory=dict)
     total_area_px: dict[int, int] = field(default_factory=dict)
@@ -238,6 +239,7 @@ class StereoRenderer:
             part_left=left["part"],
             depth_left=left["depth"],
             label_right=None if right is None else right["label"],
+            part_right=None if right is None else right["part"],
             depth_right=None if right is None else right["depth"],
             visible_area_px={cid: int(visible[cid]) if cid < len(visible) else 0 for cid in world.clusters},
             total_area_px=left["total"],
