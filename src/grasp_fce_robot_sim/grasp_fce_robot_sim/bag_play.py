@@ -440,7 +440,9 @@ class BagPlayer(Node):
     # ------------------------------------------------------------------ report
     def summary(self) -> str:
         """One line: messages published per topic, skipped topics, errors."""
-        parts = [f"{p.out_topic} {self.published[p.bag_topic]}" for p in self._plans if p.bag_topic in self._topic_pubs]
+        parts = [  # resolved names: `--ros-args -r` remappings show too
+            f"{pub.topic_name} {self.published[topic]}" for topic, pub in self._topic_pubs.items()
+        ]
         text = f"bag_play: published {sum(self.published.values())} messages ({', '.join(parts) or 'no topics'})"
         if self.loops_done > 1:
             text += f" in {self.loops_done} loops"
