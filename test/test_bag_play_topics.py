@@ -358,7 +358,16 @@ def test_cli_exits_0_on_sigint_with_a_summary(ros_context, spin):
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     proc = _run_cli(
-        [str(SAMPLES / "sqlite3_talker"), "--loop", "--rate", "10", "--topics", "/topic", "--wait-for-subscribers", "20"]
+        [
+            str(SAMPLES / "sqlite3_talker"),
+            "--loop",
+            "--rate",
+            "10",
+            "--topics",
+            "/topic",
+            "--wait-for-subscribers",
+            "20",
+        ]
     )
     try:
         assert spin(executor, lambda: len(got) >= 3, timeout=30.0), "nothing arrived from the player"
@@ -394,3 +403,32 @@ def test_cli_errors_are_one_clear_line(tmp_path):
         assert proc.returncode == 1, (text, out, errtext)
         assert "bag_play: error: " in errtext and text in errtext
         assert "Traceback" not in errtext
+
+
+def test_topic_recorded_with_another_definition_is_skipped(ros_context, tmp_path):
+    """A bag recorded before a .msg changed: its bytes would not decode with today's type."""
+    import yaml
+
+    _project_bag(tmp_path / "bag", "mcap")
+    meta_path = tmp_path / "bag" / "metadata.yaml"
+    meta = yaml.safe_load(meta_path.read_text())
+    for entry in meta["rosbag2_bagfile_information"]["topics_with_message_count"]:
+        if entry["topic_metadata"]["name"] == "/sim/ground_truth":
+            entry["topic_metadata"]["type_description_hash"] = "RIHS01_" + "0" * 64
+    meta_path.write_text(yaml.safe_dump(meta))
+    player = BagPlayer([Parameter("bag", value=str(tmp_path / "bag"))], context=ros_context, enable_rosout=False)
+    try:
+        assert player.skipped == {"/sim/ground_truth": "grasp_fce_msgs/msg/SceneTruth"}
+        assert "/stereo/left/image_raw" in player._topic_pubs
+        assert "skipped /sim/ground_truth (grasp_fce_msgs/msg/SceneTruth changed)" in player.summary()
+    finally:
+        player.destroy_node()
+    player = BagPlayer(
+        [Parameter("bag", value=str(tmp_path / "bag")), Parameter("allow_type_mismatch", value=True)],
+        context=ros_context,
+        enable_rosout=False,
+    )
+    try:
+        assert player.skipped == {} and "/sim/ground_truth" in player._topic_pubs
+    finally:
+        player.destroy_node()

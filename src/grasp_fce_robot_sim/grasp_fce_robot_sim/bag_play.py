@@ -31,6 +31,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
 from grasp_fce_robot_sim.bag_errors import BagError
+from grasp_fce_robot_sim.bag_msgdefs import installed_type_hash
 from grasp_fce_robot_sim.bag_playback import (
     PlaybackClock,
     PlaybackError,
@@ -85,6 +86,12 @@ def build_arg_parser() -> argparse.ArgumentParser:
         action="store_const",
         const=True,
         help="refuse to play (exit 1) unless the bag holds the stereo image and camera_info topics",
+    )
+    p.add_argument(
+        "--allow-type-mismatch",
+        action="store_const",
+        const=True,
+        help="publish topics whose recorded type hash differs from the installed definition (skipped otherwise)",
     )
     p.add_argument("--info", action="store_true", help="print what the bag holds and exit")
     return p
@@ -156,6 +163,12 @@ PARAMETERS: dict[str, tuple[Any, str, bool, tuple[float, float] | None]] = {
         (0.0, 3600.0),
     ),
     "expect_stereo": (False, "refuse to play a bag without the stereo image/camera_info topics", True, None),
+    "allow_type_mismatch": (
+        False,
+        "publish topics whose recorded type hash differs from the installed type's (normally skipped)",
+        True,
+        None,
+    ),
     "diagnostics_period": (1.0, "seconds between /diagnostics reports; 0 = none", True, (0.0, 3600.0)),
 }
 
@@ -174,6 +187,7 @@ CLI_TO_PARAM = {
     "delay": "delay",
     "wait_for_subscribers": "wait_for_subscribers",
     "expect_stereo": "expect_stereo",
+    "allow_type_mismatch": "allow_type_mismatch",
 }
 
 
@@ -197,7 +211,8 @@ class BagPlayer(Node):
         super().__init__(NODE_NAME, parameter_overrides=parameter_overrides or [], **node_kwargs)
         self._started = False
         self.published: Counter[str] = Counter()
-        self.skipped: dict[str, str] = {}
+        self.skipped: dict[str, str] = {}  # bag topic -> type
+        self.skip_reasons: dict[str, str] = {}  # bag topic -> why, in a few words
         self.loops_done = 0
         self.finished = False
         self.error: str | None = None
@@ -302,13 +317,25 @@ class BagPlayer(Node):
         for plan in self._plans:
             serialization = reader.topics[plan.bag_topic].serialization_format
             if serialization != "cdr":
-                self._skip(plan, f"serialization format {serialization!r} cannot be published (cdr can)")
+                self._skip(plan, f"serialization format {serialization!r} cannot be published (cdr can)", serialization)
                 continue
             try:
                 cls = import_message_class(plan.msgtype)
             except ImportError as exc:
-                self._skip(plan, f"type {plan.msgtype} is not installed ({exc})")
+                self._skip(plan, f"type {plan.msgtype} is not installed ({exc})", f"{plan.msgtype} not installed")
                 continue
+            recorded_hash = reader.topics[plan.bag_topic].type_hash
+            installed_hash = installed_type_hash(plan.msgtype)
+            if recorded_hash and installed_hash and recorded_hash != installed_hash:
+                why = (
+                    f"the bag recorded {plan.msgtype} with type hash {recorded_hash}, the installed definition "
+                    f"has {installed_hash}: the message changed since recording, and subscribers could not "
+                    "decode the recorded bytes"
+                )
+                if not self._param("allow_type_mismatch"):
+                    self._skip(plan, why + " (allow_type_mismatch publishes anyway)", f"{plan.msgtype} changed")
+                    continue
+                log.warning(f"{plan.bag_topic}: {why}; publishing anyway (allow_type_mismatch)")
             self._topic_pubs[plan.bag_topic] = self.create_publisher(cls, plan.out_topic, to_rclpy_qos(plan.qos))
             log.info(
                 f"{plan.bag_topic}{' -> ' + plan.out_topic if plan.out_topic != plan.bag_topic else ''}: "
@@ -332,8 +359,9 @@ class BagPlayer(Node):
             self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
             self.create_timer(period, self._publish_diagnostics)
 
-    def _skip(self, plan: TopicPlan, why: str) -> None:
+    def _skip(self, plan: TopicPlan, why: str, short: str) -> None:
         self.skipped[plan.bag_topic] = plan.msgtype
+        self.skip_reasons[plan.bag_topic] = short
         self.get_logger().warning(f"skipping topic {plan.bag_topic}: {why}")
 
     # --------------------------------------------------------------- playback
@@ -424,7 +452,7 @@ class BagPlayer(Node):
             status.level, status.message = DiagnosticStatus.ERROR, f"stopped: {self.error}"
         elif self.skipped:
             status.level = DiagnosticStatus.WARN
-            status.message = f"playing; skipped {len(self.skipped)} topic(s) whose type is not installed"
+            status.message = f"{'finished' if self.finished else 'playing'}; skipped {len(self.skipped)} topic(s)"
         else:
             status.level, status.message = DiagnosticStatus.OK, "finished" if self.finished else "playing"
         status.values = [
@@ -432,7 +460,7 @@ class BagPlayer(Node):
             KeyValue(key="messages_per_pass", value=str(total)),
             KeyValue(key="loops_done", value=str(self.loops_done)),
             KeyValue(key="rate", value=str(self._play_clock.rate)),
-        ] + [KeyValue(key=f"skipped {t}", value=ty) for t, ty in self.skipped.items()]
+        ] + [KeyValue(key=f"skipped {t}", value=why) for t, why in self.skip_reasons.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(array)
@@ -447,7 +475,7 @@ class BagPlayer(Node):
         if self.loops_done > 1:
             text += f" in {self.loops_done} loops"
         if self.skipped:
-            text += "; skipped " + ", ".join(f"{t} ({ty} not installed)" for t, ty in self.skipped.items())
+            text += "; skipped " + ", ".join(f"{t} ({why})" for t, why in self.skip_reasons.items())
         if self.error:
             text += f"; stopped by error: {self.error}"
         return text
