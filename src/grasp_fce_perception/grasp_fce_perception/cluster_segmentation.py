@@ -27,6 +27,8 @@ from grasp_fce_perception.image_channels import saturation_channel
 
 @dataclass
 class SegmentationConfig:
+    pre_blur_sigma: float = 1.0           # Gaussian on RGB before S: S of dark noisy pixels is noise
+    min_value: int = 40                   # V below this (shadows, dark gaps) cannot be cluster: S is undefined there
     median_ksize: int = 5                 # odd, px
     smoothing: str = "none"               # "none" | "coherence" (shock filter) | "bilateral"
     coherence_iterations: int = 2
@@ -239,11 +241,20 @@ class SegmentationResult:
     foreground: np.ndarray        # bool mask before splitting
 
 
+def guarded_saturation(rgb: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
+    """S of the slightly blurred image, zero where V < min_value (shadow: S = (max-min)/max is noise)."""
+    src = cv2.GaussianBlur(rgb, (0, 0), cfg.pre_blur_sigma) if cfg.pre_blur_sigma > 0 else rgb
+    s = saturation_channel(src)
+    if cfg.min_value > 0:
+        s = np.where(src.max(axis=2) >= cfg.min_value, s, 0).astype(np.uint8)
+    return s
+
+
 def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None) -> SegmentationResult:
     """Segment the clusters of a top-view RGB image into labelled regions."""
     cfg = cfg or SegmentationConfig()
     cfg.validate()
-    s = preprocess_saturation(saturation_channel(rgb), cfg)
+    s = preprocess_saturation(guarded_saturation(rgb, cfg), cfg)
     fg = foreground_mask(s, cfg)
     labels = np.zeros(fg.shape, np.int32)
     n, comp, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)

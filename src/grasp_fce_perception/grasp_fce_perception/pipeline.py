@@ -36,6 +36,7 @@ class PerceptionConfig:
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     min_cluster_area_mm2: float = 2500.0
     max_hole_area_mm2: float = 60.0           # highlight / inter-berry pockets filled, larger ones kept
+    close_mm: float = 6.0                     # closing across the belt seen between a cluster's berries
     split_min_distance_mm: float = 20.0
     split_min_peak_mm: float = 9.0
     stalk_max_width_mm: float = 10.0
@@ -52,8 +53,8 @@ class PerceptionConfig:
     def validate(self) -> None:
         self.segmentation.validate()
         self.stereo.validate()
-        for name in ("min_cluster_area_mm2", "max_hole_area_mm2", "split_min_distance_mm", "split_min_peak_mm",
-                     "stalk_max_width_mm", "stalk_min_length_mm", "berry_min_diameter_mm", "berry_max_diameter_mm",
+        for name in ("min_cluster_area_mm2", "max_hole_area_mm2", "close_mm", "split_min_distance_mm",
+                     "split_min_peak_mm", "stalk_max_width_mm", "stalk_min_length_mm", "berry_min_diameter_mm", "berry_max_diameter_mm",
                      "berry_mean_weight_g", "max_height_mm"):
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
@@ -86,6 +87,7 @@ class ClusterObservation:
     stalk_a_px: np.ndarray
     stalk_b_px: np.ndarray
     depth_source: str                  # "stalk" | "body" (fallback when the stalk did not match)
+    region_label: int = 0              # label of the region in PipelineResult.labels
 
     def factor(self, name: str) -> float:
         return float(self.values[fx.FACTOR_NAMES.index(name)])
@@ -147,6 +149,7 @@ def _pixel_configs(cfg: PerceptionConfig, scale: _Scale) -> tuple[SegmentationCo
     seg = SegmentationConfig(**{**cfg.segmentation.__dict__})
     seg.min_cluster_area_px = max(int(scale.px2(cfg.min_cluster_area_mm2)), 1)
     seg.max_hole_area_px = max(int(scale.px2(cfg.max_hole_area_mm2)), 1)
+    seg.close_px = max(round(scale.px(cfg.close_mm)), 0)
     seg.split_min_distance_px = max(round(scale.px(cfg.split_min_distance_mm)), 2)
     seg.split_min_peak_px = scale.px(cfg.split_min_peak_mm)
     stalk = StalkConfig(max_width_px=max(scale.px(cfg.stalk_max_width_mm), 3.0),
@@ -317,6 +320,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             centroid_px=centroid, bbox=(region.x, region.y, region.w, region.h), contour=region.contour,
             berry_count=len(berries), berry_centres_px=centres, visible_area_px=region.area_px,
             stalk_a_px=st.p_a, stalk_b_px=st.p_b, depth_source=depth_source,
+            region_label=region.label,
         ))
     timings.update(berries=t_berry, depth=t_depth, factors=t_fac, total=time.perf_counter() - t0)
     return PipelineResult(observations=observations, rejected=rejected, labels=seg.labels, timings=timings)

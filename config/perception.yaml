@@ -1,0 +1,52 @@
+# perception_node (grasp_fce_perception): stereo images -> per-cluster factors.
+# Validated on load: every value goes through the node's parameter callback (range, choice,
+# consistency) and grasp_fce_perception.perception_params.load_param_file checks this file
+# (unknown names are refused). Lengths are mm on the belt plane; the node turns them into
+# pixels with the rig's scale, so the values hold for any resolution. The gripper geometry
+# comes from config/gripper.yaml and the camera pose from config/camera.yaml (pass all three).
+# Decisions and measured accuracy: docs/perception.md.
+/perception_node:
+  ros__parameters:
+    sync:
+      mode: exact            # exact | approximate (message_filters-style pairing)
+      slop_s: 0.01           # approximate pairing: largest stamp difference, s
+      queue_size: 10         # messages kept per input while waiting for partners
+    tool:
+      home_position: [0.0, 0.0, 0.45]   # world, m: e211 uses this until /robot/state arrives (config/robot.yaml home)
+      home_yaw_rad: 0.0
+    robot:
+      base_height_m: 2.0     # world z of robot_base (config/robot.yaml), for tool poses given in robot_base
+    segmentation:
+      threshold: otsu        # otsu | local | fixed, on the S channel
+      s_threshold: 40        # lower bound of the S threshold (0-255)
+      min_value: 40          # darker pixels (shadows) are background
+      pre_blur_sigma: 1.0    # px, on RGB before S
+      median_ksize: 5
+      smoothing: none        # none | coherence | bilateral (see docs/perception.md for the measured effect)
+      split: watershed       # watershed | none
+      split_saddle_ratio: 0.75
+    clusters:
+      min_area_mm2: 2500.0
+      max_hole_area_mm2: 60.0
+      close_mm: 6.0
+      split_min_distance_mm: 20.0
+    stalk:
+      max_width_mm: 10.0
+      min_length_mm: 8.0
+      branch_offset_mm: 4.0
+      require: true
+    berries:
+      min_diameter_mm: 12.0
+      max_diameter_mm: 32.0
+      mean_weight_g: 7.5     # k_a of Eq 26
+    stereo:
+      max_height_mm: 300.0
+      patch_radius_px: 7
+      samples: 9
+    factors:
+      centroid_weights: grey # f(x, y) of Eq 25: grey | saturation | uniform
+    output:
+      grasp_frame_id: world
+      publish_debug_image: true
+    watchdog:
+      no_image_warn_s: 5.0

@@ -1,0 +1,37 @@
+"""Annotated left image for /perception/debug_image: what the pipeline saw, for a person to check."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from grasp_fce_perception.pipeline import PipelineResult
+
+_COLOURS = [(255, 64, 64), (64, 160, 255), (255, 200, 0), (200, 64, 255), (0, 220, 120), (255, 128, 0),
+            (0, 200, 220), (240, 80, 160)]
+
+
+def annotate(left_rgb: np.ndarray, result: PipelineResult) -> np.ndarray:
+    """Contours (colour per cluster), stalk segment A-B (A dot), berry centres, ids; rejected regions grey."""
+    out = left_rgb.copy()
+    thick = max(1, round(out.shape[1] / 640))
+    for rej in result.rejected:
+        cv2.polylines(out, [rej.region.contour.reshape(-1, 1, 2)], True, (160, 160, 160), thick)
+        x, y = int(rej.region.x), int(rej.region.y)
+        cv2.putText(out, rej.reason, (x, max(y - 4, 10)), cv2.FONT_HERSHEY_SIMPLEX, 0.4 * thick, (200, 200, 200), 1,
+                    cv2.LINE_AA)
+    for o in result.observations:
+        col = _COLOURS[(o.id - 1) % len(_COLOURS)]
+        cv2.polylines(out, [o.contour.reshape(-1, 1, 2)], True, col, thick)
+        a = tuple(int(v) for v in np.round(o.stalk_a_px))
+        b = tuple(int(v) for v in np.round(o.stalk_b_px))
+        cv2.line(out, a, b, (255, 0, 255), thick + 1, cv2.LINE_AA)
+        cv2.circle(out, a, 3 * thick, (255, 0, 255), -1)
+        cv2.circle(out, b, 3 * thick, (255, 255, 255), 1)
+        for c in o.berry_centres_px:
+            cv2.circle(out, (round(c[0]), round(c[1])), thick, (255, 255, 0), -1)
+        u, v = (round(x) for x in o.centroid_px)
+        label = f"#{o.id} c{o.category}{' node' if o.has_node else ''}"
+        cv2.putText(out, label, (u - 20, v), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * thick, (0, 0, 0), thick + 2, cv2.LINE_AA)
+        cv2.putText(out, label, (u - 20, v), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * thick, col, thick, cv2.LINE_AA)
+    return out

@@ -1,0 +1,240 @@
+"""The perception node's parameters: names, defaults, descriptions, ranges, validation (no rclpy).
+
+One table serves the node (declaration with descriptors, the on-set callback),
+the parameter file check (config/perception.yaml) and the docs. Lengths are
+mm on the belt plane, as in PerceptionConfig.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from grasp_fce_perception.cluster_segmentation import SegmentationConfig
+from grasp_fce_perception.factors import GripperGeometry, ToolPose
+from grasp_fce_perception.pipeline import PerceptionConfig
+from grasp_fce_perception.stereo_depth import StereoMatchConfig
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    default: Any
+    description: str
+    low: float | None = None          # inclusive numeric range
+    high: float | None = None
+    choices: tuple[str, ...] | None = None
+    length: int | None = None         # fixed length of an array parameter
+
+    def check(self, value: Any) -> str | None:
+        """None if `value` is acceptable, else the reason."""
+        d = self.default
+        if isinstance(d, bool):
+            return None if isinstance(value, bool) else f"{self.name} must be true or false, got {value!r}"
+        if isinstance(d, int):
+            if isinstance(value, bool) or not isinstance(value, int):
+                return f"{self.name} must be an integer, got {value!r}"
+        elif isinstance(d, float):
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                return f"{self.name} must be a number, got {value!r}"
+        elif isinstance(d, str):
+            if not isinstance(value, str):
+                return f"{self.name} must be a string, got {value!r}"
+            if self.choices and value not in self.choices:
+                return f"{self.name} must be one of {', '.join(self.choices)}, got {value!r}"
+            return None
+        elif isinstance(d, list):
+            if not isinstance(value, list | tuple) or not all(isinstance(v, int | float) and not isinstance(v, bool)
+                                                              for v in value):
+                return f"{self.name} must be a list of numbers, got {value!r}"
+            if self.length is not None and len(value) != self.length:
+                return f"{self.name} must have {self.length} numbers, got {len(value)}"
+            return None
+        if self.low is not None and value < self.low:
+            return f"{self.name} = {value} is below its minimum {self.low}"
+        if self.high is not None and value > self.high:
+            return f"{self.name} = {value} is above its maximum {self.high}"
+        return None
+
+
+_SEG = SegmentationConfig()
+_CFG = PerceptionConfig()
+_ST = StereoMatchConfig()
+_G = GripperGeometry()
+
+PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("sync.mode", "exact", "Pairing of left/right images and camera infos: 'exact' stamps, or "
+              "'approximate' within sync.slop_s", choices=("exact", "approximate")),
+    ParamSpec("sync.slop_s", 0.01, "Largest stamp difference (s) accepted by approximate pairing", 0.0, 1.0),
+    ParamSpec("sync.queue_size", 10, "Messages kept per input while waiting for their partners", 1, 100),
+    ParamSpec("gripper.finger_width_mm", _G.finger_width_mm, "g: finger width (mm), Eq 18'-21", 0.1, 500.0),
+    ParamSpec("gripper.finger_length_mm", _G.finger_length_mm, "l: finger length (mm), Eq 19-21, 28", 0.1, 500.0),
+    ParamSpec("gripper.opening_width_mm", _G.opening_width_mm, "w: opening width (mm), Eq 18'-21", 0.1, 500.0),
+    ParamSpec("gripper.finger_height_mm", _G.finger_height_mm, "h: finger height (mm), Eq 22", 0.1, 500.0),
+    ParamSpec("camera.world_from_left_optical.translation", [-0.0451, 0.0, 0.80],
+              "Left optical frame origin in the world frame (m); CameraInfo does not carry it", length=3),
+    ParamSpec("camera.world_from_left_optical.rotation_rpy", [3.141592653589793, 0.0, 0.0],
+              "Left optical frame orientation in the world frame (roll, pitch, yaw; rad)", length=3),
+    ParamSpec("tool.home_position", [0.0, 0.0, 0.45],
+              "Tool pose used for e211 until /robot/state arrives (world, m)", length=3),
+    ParamSpec("tool.home_yaw_rad", 0.0, "Tool yaw used for e211 until /robot/state arrives (rad)", -6.3, 6.3),
+    ParamSpec("robot.base_height_m", 2.0, "World z of robot_base, to read /robot/state tool positions given "
+              "in robot_base", 0.0, 10.0),
+    ParamSpec("segmentation.threshold", _SEG.threshold, "S-channel threshold: otsu (global), local (mean "
+              "in a block), fixed", choices=("otsu", "local", "fixed")),
+    ParamSpec("segmentation.s_threshold", _SEG.s_threshold, "S threshold for 'fixed'; lower bound for "
+              "'otsu' and 'local' (0-255)", 0, 255),
+    ParamSpec("segmentation.min_value", _SEG.min_value, "Pixels darker than this V (0-255) are background: "
+              "S is noise in shadows", 0, 255),
+    ParamSpec("segmentation.pre_blur_sigma", _SEG.pre_blur_sigma, "Gaussian sigma (px) on RGB before the "
+              "S channel", 0.0, 10.0),
+    ParamSpec("segmentation.median_ksize", _SEG.median_ksize, "Median filter size on S (odd px)", 1, 31),
+    ParamSpec("segmentation.smoothing", _SEG.smoothing, "Edge-preserving smoothing of S: none, coherence "
+              "(coherence-enhancing shock filter), bilateral", choices=("none", "coherence", "bilateral")),
+    ParamSpec("segmentation.split", _SEG.split, "Split touching clusters: watershed (distance-map necks), "
+              "none", choices=("watershed", "none")),
+    ParamSpec("segmentation.split_saddle_ratio", _SEG.split_saddle_ratio, "Two cores are separate clusters "
+              "when the neck between them is thinner than this fraction", 0.05, 0.99),
+    ParamSpec("clusters.min_area_mm2", _CFG.min_cluster_area_mm2, "Smaller regions are not clusters (mm^2 "
+              "on the belt)", 1.0, 1.0e6),
+    ParamSpec("clusters.max_hole_area_mm2", _CFG.max_hole_area_mm2, "Enclosed background pockets up to this "
+              "are filled (highlights)", 0.0, 1.0e5),
+    ParamSpec("clusters.close_mm", _CFG.close_mm, "Closing across gaps between a cluster's berries (mm)",
+              0.0, 50.0),
+    ParamSpec("clusters.split_min_distance_mm", _CFG.split_min_distance_mm, "Least spacing of two cluster "
+              "cores (mm)", 1.0, 500.0),
+    ParamSpec("stalk.max_width_mm", _CFG.stalk_max_width_mm, "Parts thinner than this are stalk, wider are "
+              "cluster body (mm)", 1.0, 50.0),
+    ParamSpec("stalk.min_length_mm", _CFG.stalk_min_length_mm, "Shorter thin parts are not a stalk (mm)",
+              0.5, 200.0),
+    ParamSpec("stalk.branch_offset_mm", _CFG.stalk_branch_offset_mm, "Least length of the two arms of a "
+              "node (mm)", 0.5, 100.0),
+    ParamSpec("stalk.require", _CFG.require_stalk, "Publish only clusters whose stalk was found (the "
+              "factors need it)"),
+    ParamSpec("berries.min_diameter_mm", _CFG.berry_min_diameter_mm, "Smallest berry ellipse kept (mm)",
+              1.0, 100.0),
+    ParamSpec("berries.max_diameter_mm", _CFG.berry_max_diameter_mm, "Largest berry ellipse kept (mm)",
+              1.0, 200.0),
+    ParamSpec("berries.mean_weight_g", _CFG.berry_mean_weight_g, "k_a of Eq 26: mean berry weight (g)",
+              0.01, 100.0),
+    ParamSpec("stereo.max_height_mm", _CFG.max_height_mm, "Highest stalk point above the belt searched by "
+              "stereo (mm)", 1.0, 2000.0),
+    ParamSpec("stereo.patch_radius_px", _ST.patch_radius_px, "Half size of the matching patch (px)", 2, 30),
+    ParamSpec("stereo.samples", _ST.samples, "Stalk samples matched between A and B", 2, 50),
+    ParamSpec("factors.centroid_weights", _CFG.centroid_weights, "f(x, y) of Eq 25: grey, saturation or "
+              "uniform", choices=("grey", "saturation", "uniform")),
+    ParamSpec("output.grasp_frame_id", "world", "Frame of grasp and stalk points in the published factors"),
+    ParamSpec("output.publish_debug_image", True, "Publish the annotated left image on /perception/debug_image"),
+    ParamSpec("watchdog.no_image_warn_s", 5.0, "Warn when no stereo set arrived for this long (s)", 0.5, 3600.0),
+)
+
+SPECS: dict[str, ParamSpec] = {p.name: p for p in PARAMS}
+
+
+def check_params(values: Mapping[str, Any]) -> list[str]:
+    """Reasons why `values` (name -> value) are not acceptable; [] when they are. Unknown names are reported."""
+    errors = []
+    for name, value in values.items():
+        spec = SPECS.get(name)
+        if spec is None:
+            continue
+        err = spec.check(value)
+        if err:
+            errors.append(err)
+    merged = {p.name: p.default for p in PARAMS} | dict(values)
+    if not errors:
+        if merged["berries.min_diameter_mm"] >= merged["berries.max_diameter_mm"]:
+            errors.append("berries.min_diameter_mm must be smaller than berries.max_diameter_mm")
+        if merged["segmentation.median_ksize"] % 2 == 0:
+            errors.append(f"segmentation.median_ksize must be odd, got {merged['segmentation.median_ksize']}")
+    return errors
+
+
+def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
+    """PerceptionConfig from parameter values (missing names take their defaults)."""
+    v = {p.name: p.default for p in PARAMS} | dict(values)
+    seg = SegmentationConfig(threshold=v["segmentation.threshold"], s_threshold=int(v["segmentation.s_threshold"]),
+                             min_value=int(v["segmentation.min_value"]),
+                             pre_blur_sigma=float(v["segmentation.pre_blur_sigma"]),
+                             median_ksize=int(v["segmentation.median_ksize"]), smoothing=v["segmentation.smoothing"],
+                             split=v["segmentation.split"],
+                             split_saddle_ratio=float(v["segmentation.split_saddle_ratio"]))
+    stereo = StereoMatchConfig(patch_radius_px=int(v["stereo.patch_radius_px"]), samples=int(v["stereo.samples"]))
+    cfg = PerceptionConfig(
+        segmentation=seg, stereo=stereo,
+        min_cluster_area_mm2=float(v["clusters.min_area_mm2"]),
+        max_hole_area_mm2=max(float(v["clusters.max_hole_area_mm2"]), 1e-6),
+        close_mm=max(float(v["clusters.close_mm"]), 1e-6),
+        split_min_distance_mm=float(v["clusters.split_min_distance_mm"]),
+        stalk_max_width_mm=float(v["stalk.max_width_mm"]), stalk_min_length_mm=float(v["stalk.min_length_mm"]),
+        stalk_branch_offset_mm=float(v["stalk.branch_offset_mm"]), require_stalk=bool(v["stalk.require"]),
+        berry_min_diameter_mm=float(v["berries.min_diameter_mm"]),
+        berry_max_diameter_mm=float(v["berries.max_diameter_mm"]),
+        berry_mean_weight_g=float(v["berries.mean_weight_g"]), max_height_mm=float(v["stereo.max_height_mm"]),
+        centroid_weights=v["factors.centroid_weights"],
+    )
+    cfg.validate()
+    return cfg
+
+
+def gripper_geometry(values: Mapping[str, Any]) -> GripperGeometry:
+    v = {p.name: p.default for p in PARAMS} | dict(values)
+    return GripperGeometry(float(v["gripper.finger_width_mm"]), float(v["gripper.finger_length_mm"]),
+                           float(v["gripper.opening_width_mm"]), float(v["gripper.finger_height_mm"]))
+
+
+def home_tool_pose(values: Mapping[str, Any]) -> ToolPose:
+    v = {p.name: p.default for p in PARAMS} | dict(values)
+    x, y, z = (float(c) for c in v["tool.home_position"])
+    return ToolPose(x, y, z, float(v["tool.home_yaw_rad"]))
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, val in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(val, Mapping):
+            out.update(_flatten(val, key + "."))
+        else:
+            out[key] = val
+    return out
+
+
+def load_param_file(path: str | Path, node_name: str = "perception_node") -> dict[str, Any]:
+    """Parameters for this node from a ROS parameter file, validated; ValueError naming the problem.
+
+    Reads the `/<node_name>` (or `<node_name>`) and `/**` sections; names this node does not
+    know are refused in its own section (a typo would otherwise be silently ignored).
+    """
+    import yaml
+
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"{path}: cannot read ({exc})") from exc
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: not a ROS parameter file (top level must be a mapping of node names)")
+    values: dict[str, Any] = {}
+    found = False
+    for key in ("/**", node_name, f"/{node_name}"):
+        section = doc.get(key)
+        if section is None:
+            continue
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+            raise ValueError(f"{path}: section {key!r} needs a 'ros__parameters' mapping")
+        flat = _flatten(section["ros__parameters"])
+        if key != "/**":
+            found = True
+            unknown = sorted(set(flat) - set(SPECS))
+            if unknown:
+                raise ValueError(f"{path}: unknown parameter(s) for {node_name}: {', '.join(unknown)}")
+        values.update({k: v for k, v in flat.items() if k in SPECS})
+    if not found and "/**" not in doc:
+        raise ValueError(f"{path}: no '/{node_name}' section")
+    errors = check_params(values)
+    if errors:
+        raise ValueError(f"{path}: " + "; ".join(errors))
+    return values

@@ -1,0 +1,215 @@
+"""perception_node through real DDS topics: stereo images + camera info in, ClusterFactorArray out.
+
+Synthetic stereo pairs (src/grasp_fce_perception/test/synthetic_scene.py) keep it fast: two
+clusters lying 50 mm above the belt, the right image the left shifted by the disparity.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "grasp_fce_perception" / "test"))
+
+pytestmark = pytest.mark.ros
+
+FX, BASE, CAM_H, W, H = 1000.0, 0.09, 0.80, 640, 400
+
+
+def _scene_pair() -> tuple[np.ndarray, np.ndarray]:
+    from synthetic_scene import SynthCluster, render
+
+    clusters = [SynthCluster((260, 200), (70, 45), -30, stalk_length=70),
+                SynthCluster((470, 210), (60, 40), 100, stalk_length=60)]
+    left = render(clusters, size=(W, H))
+    d = round(FX * BASE / (CAM_H - 0.05))
+    right = np.empty_like(left)
+    right[:] = left[:, :1].mean(axis=0, keepdims=True).astype(np.uint8)
+    right[:, : W - d] = left[:, d:]
+    return left, right
+
+
+def _rig():
+    from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+
+    return StereoCameraModel.from_intrinsics(W, H, FX, FX, W / 2 - 0.5, H / 2 - 0.5, BASE, height_m=CAM_H)
+
+
+def _overrides():
+    from rclpy.parameter import Parameter
+
+    rig = _rig()
+    t = rig.world_from_left_optical[:3, 3]
+    return [
+        Parameter("camera.world_from_left_optical.translation", value=[float(v) for v in t]),
+        Parameter("camera.world_from_left_optical.rotation_rpy", value=[3.141592653589793, 0.0, 0.0]),
+        Parameter("berries.min_diameter_mm", value=8.0), Parameter("berries.max_diameter_mm", value=24.0),
+        Parameter("clusters.min_area_mm2", value=600.0), Parameter("stalk.max_width_mm", value=9.0),
+        Parameter("watchdog.no_image_warn_s", value=0.6),
+    ]
+
+
+def _messages(left: np.ndarray, right: np.ndarray, sec: int):
+    from sensor_msgs.msg import CameraInfo, Image
+
+    from grasp_fce_perception.image_conversion import fill_image
+
+    rig = _rig()
+    out = []
+    for img, cam, frame in ((left, rig.left, "stereo_left_optical"), (right, rig.right, "stereo_right_optical")):
+        im = fill_image(Image(), img)
+        im.header.frame_id = frame
+        im.header.stamp.sec = sec
+        info = CameraInfo()
+        d = cam.to_camera_info_dict()
+        info.header = im.header
+        info.width, info.height = d["width"], d["height"]
+        info.distortion_model = d["distortion_model"]
+        info.d, info.k, info.r, info.p = d["d"], d["k"], d["r"], d["p"]
+        out += [im, info]
+    return out   # left image, left info, right image, right info
+
+
+class _Harness:
+    def __init__(self, ros_context):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
+        from sensor_msgs.msg import CameraInfo, Image
+
+        from grasp_fce_msgs.msg import ClusterFactorArray
+        from grasp_fce_perception.perception_node import PerceptionNode
+
+        self.node = PerceptionNode(context=ros_context, parameter_overrides=_overrides())
+        self.io = rclpy.create_node("perception_test_io", context=ros_context)
+        self.pubs = [self.io.create_publisher(t, n, qos_profile_sensor_data) for t, n in (
+            (Image, "/stereo/left/image_raw"), (CameraInfo, "/stereo/left/camera_info"),
+            (Image, "/stereo/right/image_raw"), (CameraInfo, "/stereo/right/camera_info"))]
+        reliable = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
+        self.factors: list = []
+        self.diags: list = []
+        self.debug: list = []
+        self.io.create_subscription(ClusterFactorArray, "/fce/cluster_factors", self.factors.append, reliable)
+        self.io.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append, reliable)
+        self.io.create_subscription(Image, "/perception/debug_image", self.debug.append, qos_profile_sensor_data)
+        self.ex = SingleThreadedExecutor(context=ros_context)
+        self.ex.add_node(self.node)
+        self.ex.add_node(self.io)
+
+    def publish(self, msgs, only=(0, 1, 2, 3)):
+        for i in only:
+            self.pubs[i].publish(msgs[i])
+
+    def warned(self, text: str) -> bool:
+        return any(s.level == b"\x01" and text in s.message for a in self.diags for s in a.status)
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.io.destroy_node()
+
+
+def test_stereo_in_factors_out_and_bad_image_skipped(ros_context, spin):
+    h = _Harness(ros_context)
+    try:
+        left, right = _scene_pair()
+        # 1) a malformed left image (step and data disagree): a warning naming the topic, no factors
+        bad = _messages(left, right, sec=10)
+        bad[0].data = bytes(bad[0].data)[: len(bad[0].data) // 2]
+
+        def publish_bad():
+            h.publish(bad)
+            return h.warned("/stereo/left/image_raw")
+
+        assert spin(h.ex, publish_bad, timeout=15.0), "no warning for the malformed image"
+        assert h.factors == []
+        assert any("step * height" in s.message for a in h.diags for s in a.status)
+        # 2) the next good frame is answered
+        good = _messages(left, right, sec=11)
+
+        def publish_good():
+            if not h.factors:
+                h.publish(good)
+            return bool(h.factors)
+
+        assert spin(h.ex, publish_good, timeout=20.0), "no ClusterFactorArray for a good frame"
+        msg = h.factors[-1]
+        assert msg.header.stamp.sec == 11 and msg.header.frame_id == "stereo_left_optical"
+        assert list(msg.factor_names) == ["e21", "e22", "e23", "e24", "e25", "e26", "e27", "e28", "e29",
+                                          "x210", "y210", "z210", "x211", "y211", "z211", "theta211"]
+        assert len(msg.clusters) == 2
+        for c in msg.clusters:
+            assert len(c.values) == 16 and all(np.isfinite(c.values))
+            assert c.grasp_frame_id == "world"
+            assert c.stalk_a.z == pytest.approx(0.05, abs=0.005)
+            assert c.values[2] == pytest.approx(50.0 - 15.0, abs=5.0)     # e23 with h = 30 mm
+            assert len(c.contour) > 10 and c.bbox.width > 0
+        assert len({c.id for c in msg.clusters}) == 2
+        assert spin(h.ex, lambda: bool(h.debug), timeout=5.0)
+        assert h.debug[-1].header.stamp.sec == 11 and h.debug[-1].encoding == "rgb8"
+        ok = [s for a in h.diags for s in a.status if s.level == b"\x00"]
+        assert ok and {kv.key for kv in ok[-1].values} >= {"clusters_found", "processing_time_ms",
+                                                           "frames_dropped_sync"}
+        assert dict((kv.key, kv.value) for kv in ok[-1].values)["clusters_found"] == "2"
+    finally:
+        h.close()
+
+
+def test_missing_camera_info_and_size_mismatch_are_reported(ros_context, spin):
+    h = _Harness(ros_context)
+    try:
+        left, right = _scene_pair()
+        msgs = _messages(left, right, sec=20)
+
+        def images_only():
+            h.publish(msgs, only=(0, 2))
+            return h.warned("/stereo/left/camera_info")
+
+        assert spin(h.ex, images_only, timeout=15.0), "missing camera info was not reported"
+        small = _messages(left, right[:, :-8].copy(), sec=21)
+
+        def mismatch():
+            h.publish(small)
+            return h.warned("differs from the left")
+
+        assert spin(h.ex, mismatch, timeout=15.0)
+        assert h.factors == []
+    finally:
+        h.close()
+
+
+def test_invalid_parameters_are_refused_with_the_reason(ros_context):
+    from rclpy.parameter import Parameter
+
+    from grasp_fce_perception.perception_node import PerceptionNode
+
+    node = PerceptionNode(context=ros_context)
+    try:
+        res = node.set_parameters([Parameter("sync.mode", value="nearest")])
+        assert not res[0].successful and "sync.mode" in res[0].reason
+        res = node.set_parameters([Parameter("berries.min_diameter_mm", value=40.0)])
+        assert not res[0].successful and "smaller" in res[0].reason
+        res = node.set_parameters([Parameter("sync.mode", value="approximate")])
+        assert res[0].successful
+        assert node.get_parameter("sync.mode").value == "approximate"
+    finally:
+        node.destroy_node()
+
+
+def test_parameter_file_is_valid_and_typos_are_refused(tmp_path):
+    from grasp_fce_perception.perception_params import load_param_file
+
+    root = Path(__file__).resolve().parents[1]
+    values = load_param_file(root / "config" / "perception.yaml")
+    assert values["sync.mode"] == "exact"
+    bad = tmp_path / "p.yaml"
+    bad.write_text("/perception_node:\n  ros__parameters:\n    sync:\n      mdoe: exact\n")
+    with pytest.raises(ValueError, match="sync.mdoe"):
+        load_param_file(bad)
+    bad.write_text("/perception_node:\n  ros__parameters:\n    berries:\n      mean_weight_g: -1.0\n")
+    with pytest.raises(ValueError, match="mean_weight_g"):
+        load_param_file(bad)
