@@ -234,8 +234,10 @@ def make_cluster(
     """One cluster in its rest shape on a bare belt, at `position_xy` (its centroid) and `yaw`."""
     n = int(n_berries if n_berries is not None else rng.integers(spec.berries[0], spec.berries[1] + 1))
     n = max(1, n)
-    mean_len = rng.uniform(*spec.berry_length_mm) / 1000.0
-    lengths = np.clip(rng.normal(mean_len, 0.0009, n), 0.0165, 0.0255)
+    lo_len, hi_len = spec.berry_length_mm[0] / 1000.0, spec.berry_length_mm[1] / 1000.0
+    margin = min(0.0012, (hi_len - lo_len) / 4.0)
+    mean_len = rng.uniform(lo_len + margin, hi_len - margin)
+    lengths = np.clip(rng.normal(mean_len, 0.0008, n), lo_len, hi_len)
     width_ratio = rng.uniform(0.76, 0.86)
     a = lengths / 2.0
     b = a * np.clip(rng.normal(width_ratio, 0.02, n), 0.7, 0.95)
