@@ -275,12 +275,10 @@ class BagPlayer(Node):
         if not bag_path:
             raise PlayerSetupError("no bag given: pass the bag path (or set the 'bag' parameter)")
         try:
-            self._reader = open_bag(bag_path)
+            self._reader = open_bag(bag_path, on_warning=lambda text: self.get_logger().warning(f"{bag_path}: {text}"))
         except BagError as exc:
             raise PlayerSetupError(f"cannot play {bag_path}: {exc.problem}") from None
         reader = self._reader
-        for w in reader.warnings:
-            log.warning(w)
         overrides: dict[str, QosProfile] = {}
         if path := self._param("qos_profile_overrides_path"):
             try:

@@ -22,7 +22,7 @@ import shutil
 import sqlite3
 import tempfile
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath
 from typing import Any, NamedTuple
@@ -122,8 +122,9 @@ class BagReader:
     that did not add up, also logged).
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, on_warning: Callable[[str], None] | None = None) -> None:
         self.path = Path(path)
+        self._on_warning = on_warning
         self.topics: dict[str, BagTopic] = {}
         self.start_ns = 0
         self.duration_ns = 0
@@ -144,7 +145,10 @@ class BagReader:
     # ---------------------------------------------------------------- opening
     def _warn(self, text: str) -> None:
         self.warnings.append(text)
-        LOG.warning("%s: %s", self.path, text)
+        if self._on_warning is not None:
+            self._on_warning(text)
+        else:
+            LOG.warning("%s: %s", self.path, text)
 
     def _open(self) -> None:
         path = self.path
@@ -435,6 +439,10 @@ def _damage_text(kind: str, exc: BaseException) -> str:
     return f"SQLite storage file is truncated or damaged ({text})"
 
 
-def open_bag(path: str | Path) -> BagReader:
-    """Open a bag directory, its metadata.yaml, or a single .mcap/.db3 file. Raises BagError."""
-    return BagReader(path)
+def open_bag(path: str | Path, on_warning: Callable[[str], None] | None = None) -> BagReader:
+    """Open a bag directory, its metadata.yaml, or a single .mcap/.db3 file. Raises BagError.
+
+    Warnings (counts that disagree, reconstructed metadata) are collected in
+    `.warnings` and passed to `on_warning` (default: the `logging` module).
+    """
+    return BagReader(path, on_warning)
