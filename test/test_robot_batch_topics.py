@@ -1,0 +1,149 @@
+"""A full batch through DDS topics: ground truth in, ranked targets out, picks in the given order,
+conveyor stop/sort/resume in sequence, outcomes reported, states and images published (time_scale 0)."""
+
+from __future__ import annotations
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import (  # noqa: E402
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+from sensor_msgs.msg import Image, JointState  # noqa: E402
+
+from grasp_fce_msgs.msg import (  # noqa: E402
+    ConveyorState,
+    GraspTarget,
+    GraspTargetArray,
+    PickOutcome,
+    RobotState,
+    SceneTruth,
+)
+from grasp_fce_robot_sim.robot_sim_node import RobotSimNode  # noqa: E402
+
+pytestmark = [pytest.mark.ros]
+
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _overrides(**extra):
+    values = {"cycle.time_scale": 0.0, "cycle.batches": 1, "cycle.family": "robot_pose", "cycle.seed": 3,
+              "cycle.n_clusters": 3, "cycle.conveyor_transport_time": 0.2, "cycle.resume_time": 0.1,
+              "cycle.target_timeout": 30.0, "render.width": 128, "render.height": 96,
+              "markers.rate": 0.0, "motion.control_rate": 50.0}
+    values.update(extra)
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+class FakeEvaluator:
+    """Answers each ground truth with targets in a chosen order (reverse id), like the evaluator would."""
+
+    def __init__(self, ros_context):
+        self.node = rclpy.create_node("fake_evaluator", context=ros_context)
+        self.truths, self.states, self.outcomes, self.robot, self.joints, self.images = [], [], [], [], [], []
+        self.sent_order: list[int] = []
+        self.pub = self.node.create_publisher(GraspTargetArray, "/fce/grasp_targets", RELIABLE)
+        self.node.create_subscription(SceneTruth, "/sim/ground_truth", self._on_truth, LATCHED)
+        self.node.create_subscription(ConveyorState, "/conveyor/state", self.states.append, LATCHED)
+        self.node.create_subscription(PickOutcome, "/robot/pick_outcome", self.outcomes.append, RELIABLE)
+        self.node.create_subscription(RobotState, "/robot/state", self.robot.append, RELIABLE)
+        self.node.create_subscription(JointState, "/robot/joint_states", self.joints.append, RELIABLE)
+        self.node.create_subscription(Image, "/stereo/left/image_raw", self.images.append, qos_profile_sensor_data)
+
+    def _on_truth(self, msg: SceneTruth) -> None:
+        self.truths.append(msg)
+        out = GraspTargetArray()
+        out.header = msg.header
+        out.batch_id = msg.batch_id
+        out.method = "test"
+        clusters = sorted(msg.clusters, key=lambda c: -c.id)
+        for prio, c in enumerate(clusters, start=1):
+            t = GraspTarget(cluster_id=c.id, priority=prio, grasp_frame_id="world", grasp_point=c.grasp_point,
+                            grasp_yaw=c.grasp_yaw)
+            out.targets.append(t)
+        self.sent_order = [c.id for c in clusters]
+        self.pub.publish(out)
+
+
+@pytest.mark.slow
+def test_full_batch_through_topics(ros_context, spin):
+    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides())
+    ev = FakeEvaluator(ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(sim)
+    ex.add_node(ev.node)
+    try:
+        def batch_over():
+            return (len(ev.outcomes) >= 3
+                    and [s.state for s in ev.states][-1:] == [ConveyorState.MOVING]
+                    and any(s.state == ConveyorState.RESUMING for s in ev.states))
+        assert spin(ex, batch_over, timeout=60.0), (
+            f"states {[s.state for s in ev.states]}, outcomes {[(o.cluster_id, o.result) for o in ev.outcomes]}")
+        # Stop, sort, resume, in this order, for batch 1.
+        seq = [s.state for s in ev.states]
+        assert seq == [ConveyorState.MOVING, ConveyorState.STOPPED_AT_EVALUATION, ConveyorState.SORTING,
+                       ConveyorState.RESUMING, ConveyorState.MOVING]
+        assert [s.batch_id for s in ev.states[1:]] == [1, 1, 1, 1]
+        # Picks in the order the targets gave, each reported once with a judged result.
+        assert len(ev.truths) == 1 and ev.truths[0].batch_id == 1
+        assert [o.cluster_id for o in ev.outcomes] == ev.sent_order
+        assert [o.priority for o in ev.outcomes] == [1, 2, 3]
+        assert all(o.result != PickOutcome.FAILED_NOT_FOUND for o in ev.outcomes)
+        assert any(o.success for o in ev.outcomes)
+        for o in ev.outcomes:
+            assert o.success == (o.result == PickOutcome.SUCCESS)
+            assert o.cycle_time > 1.0 and o.batch_id == 1
+        # The images of the batch carry the ground truth's stamp.
+        assert spin(ex, lambda: len(ev.images) >= 1, timeout=5.0)
+        assert ev.images[0].header.stamp == ev.truths[0].header.stamp
+        assert (ev.images[0].width, ev.images[0].height, ev.images[0].encoding) == (128, 96, "rgb8")
+        # Robot state at the control rate through every phase of a pick, joints alongside.
+        phases = {r.phase for r in ev.robot}
+        assert {RobotState.APPROACH, RobotState.GRASP, RobotState.LIFT, RobotState.TRANSFER} <= phases
+        assert {ev.sent_order[0]} <= {r.cluster_id for r in ev.robot}
+        assert ev.joints and len(ev.joints[-1].position) == 4
+        assert ev.robot[-1].header.frame_id == "robot_base"
+    finally:
+        ex.shutdown()
+        sim.destroy_node()
+        ev.node.destroy_node()
+
+
+def test_stale_and_unknown_frame_targets_refused(ros_context, spin):
+    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{"render.enabled": False}))
+    node = rclpy.create_node("stale_sender", context=ros_context)
+    outcomes, states = [], []
+    node.create_subscription(PickOutcome, "/robot/pick_outcome", outcomes.append, RELIABLE)
+    node.create_subscription(ConveyorState, "/conveyor/state", states.append, LATCHED)
+    pub = node.create_publisher(GraspTargetArray, "/fce/grasp_targets", RELIABLE)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(sim)
+    ex.add_node(node)
+    try:
+        assert spin(ex, lambda: any(s.state == ConveyorState.STOPPED_AT_EVALUATION for s in states), 30.0)
+        assert spin(ex, lambda: pub.get_subscription_count() > 0, 10.0)
+        old = GraspTargetArray(batch_id=7)
+        old.targets.append(GraspTarget(cluster_id=1, priority=1, grasp_frame_id="world"))
+        pub.publish(old)
+        odd = GraspTargetArray(batch_id=1)
+        odd.targets.append(GraspTarget(cluster_id=2, priority=1, grasp_frame_id="camera"))
+        pub.publish(odd)
+        assert spin(ex, lambda: len(outcomes) >= 2, 10.0)
+        by_id = {o.cluster_id: o for o in outcomes}
+        assert by_id[1].result == PickOutcome.REFUSED_STALE and "newer" in by_id[1].detail
+        assert by_id[2].result == PickOutcome.REFUSED_UNREACHABLE and "frame" in by_id[2].detail
+        # The batch got no usable target: the belt resumes once the array is applied (empty plan).
+        assert spin(ex, lambda: any(s.state == ConveyorState.RESUMING for s in states), 10.0)
+    finally:
+        ex.shutdown()
+        sim.destroy_node()
+        node.destroy_node()
