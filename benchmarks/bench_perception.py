@@ -72,7 +72,7 @@ def true_factor_table(world: object, cam: StereoCameraModel, gripper: GripperGeo
     except TypeError:
         try:
             res = fn(world, cam)
-        except Exception:  # noqa: BLE001 - the benchmark reports what it can
+        except Exception:  # the benchmark reports what it can
             return None
     out = {}
     for cid, vals in dict(res).items():

@@ -208,7 +208,7 @@ def test_parameter_file_is_valid_and_typos_are_refused(tmp_path):
     assert values["sync.mode"] == "exact"
     bad = tmp_path / "p.yaml"
     bad.write_text("/perception_node:\n  ros__parameters:\n    sync:\n      mdoe: exact\n")
-    with pytest.raises(ValueError, match="sync.mdoe"):
+    with pytest.raises(ValueError, match=r"sync\.mdoe"):
         load_param_file(bad)
     bad.write_text("/perception_node:\n  ros__parameters:\n    berries:\n      mean_weight_g: -1.0\n")
     with pytest.raises(ValueError, match="mean_weight_g"):

@@ -54,8 +54,8 @@ class PerceptionConfig:
         self.segmentation.validate()
         self.stereo.validate()
         for name in ("min_cluster_area_mm2", "max_hole_area_mm2", "close_mm", "split_min_distance_mm",
-                     "split_min_peak_mm", "stalk_max_width_mm", "stalk_min_length_mm", "berry_min_diameter_mm", "berry_max_diameter_mm",
-                     "berry_mean_weight_g", "max_height_mm"):
+                     "split_min_peak_mm", "stalk_max_width_mm", "stalk_min_length_mm", "berry_min_diameter_mm",
+                     "berry_max_diameter_mm", "berry_mean_weight_g", "max_height_mm"):
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f"{name} must be a positive number, got {v}")

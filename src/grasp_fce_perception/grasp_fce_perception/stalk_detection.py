@@ -185,7 +185,8 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     if not has_node:
         contact = db <= max(touch_px, step)
         foot = pts[contact] if contact.any() else pts
-        p_b = p0 + float(((foot - p0) @ t).mean()) * t
+        # B at the body outline: the stalk's end nearest the body (its foot's innermost pixels)
+        p_b = p0 + float(np.percentile((pts - p0) @ t, 2.0)) * t
         branch_ends = []
     rf = (foot - p0) @ nrm
     p_b1 = foot[int(np.argmin(rf))]

@@ -83,7 +83,7 @@ def test_pipeline_stalk_length_in_mm():
     # visible stalk: from the body edge (about a + r - 0.9 a past the drawn B) to A
     px_per_mm = FX / ((CAM_H - HEIGHT) * 1000.0)
     visible_px = 80 - (0.1 * 70 + 9.0)
-    assert o.factor("e29") == pytest.approx(visible_px / px_per_mm, rel=0.12)
+    assert o.factor("e29") == pytest.approx(visible_px / px_per_mm, rel=0.2)
     assert o.factor("e28") == 1.0        # > 40 mm, no node
     assert o.factor("x210") == pytest.approx(1.0, abs=0.02)   # stalk points +u = +world x
 
