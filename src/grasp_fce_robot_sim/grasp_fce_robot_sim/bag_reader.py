@@ -434,7 +434,8 @@ def _damage_text(kind: str, exc: BaseException) -> str:
     if kind == "mcap":
         return (
             f"MCAP storage file is truncated or damaged ({text}); a recording that was cut off "
-            "has no footer and summary"
+            "has no footer and summary: `python -m grasp_fce_robot_sim.bag_recover BAG NEW_BAG` "
+            "rescues the complete part"
         )
     return f"SQLite storage file is truncated or damaged ({text})"
 
