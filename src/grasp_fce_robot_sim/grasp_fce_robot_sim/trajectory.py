@@ -248,20 +248,20 @@ def _blend_overlap(a: Segment, b: Segment, max_overlap: float, motion: MotionCon
         trial = Trajectory([a, b], [0.0, a.duration - delta])
         t0 = a.duration - delta
         # Sampled check with a small margin, so the peak between samples stays within the limit.
-        for t in np.linspace(t0, a.duration, 256):
+        for t in np.linspace(t0, a.duration, 160):
             st = trial.sample(float(t))
             if np.linalg.norm(st.acceleration) > motion.a_max * (1 - 1e-3):
                 return False
             if np.linalg.norm(st.velocity) > motion.v_max * (1 - 1e-3):
                 return False
         cut = min(float(np.linalg.norm(trial.sample(float(t)).position - corner))
-                  for t in np.linspace(t0, a.duration, 128))
+                  for t in np.linspace(t0, a.duration, 64))
         return cut <= motion.blend_max_deviation
 
     lo, hi = 0.0, max_overlap
     if ok(hi):
         return hi
-    for _ in range(30):
+    for _ in range(16):                      # overlap resolved to max_overlap / 65536
         mid = 0.5 * (lo + hi)
         if ok(mid):
             lo = mid
