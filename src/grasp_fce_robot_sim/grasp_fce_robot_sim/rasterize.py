@@ -101,16 +101,23 @@ def ellipsoid_hits(
     oc = np.einsum("pij,pj->pi", M, o[None, :] - c)
     w = np.einsum("pki,pk->pi", M, oc)
     cc = (oc**2).sum(axis=1) - 1.0
-    prim, u, v = expand_boxes(*_boxes_from_spheres(cam, c, bound_radii[idx_vis]), cam.width, cam.height)
+    # Tight screen box: the ellipsoid's axis-aligned half extents are the row norms of M^-1.
+    half = np.linalg.norm(np.linalg.inv(M), axis=2)
+    zc = np.maximum(c[:, 2] - half[:, 2], 1e-3)
+    uv = cam.project(c)
+    du = cam.fx * (half[:, 0] + np.abs(c[:, 0] - cam.origin_x) * half[:, 2] / zc) / zc + 1.5
+    dv = cam.fy * (half[:, 1] + np.abs(c[:, 1]) * half[:, 2] / zc) / zc + 1.5
+    prim, u, v = expand_boxes(np.floor(uv[:, 0] - du), np.ceil(uv[:, 0] + du), np.floor(uv[:, 1] - dv),
+                              np.ceil(uv[:, 1] + dv), cam.width, cam.height)
     f32 = np.float32
+    table = np.column_stack([Q[:, 0, 0], Q[:, 1, 1], Q[:, 2, 2], 2 * Q[:, 0, 1], 2 * Q[:, 0, 2], 2 * Q[:, 1, 2],
+                             w, cc]).astype(f32)
     xn = ((u.astype(f32) - f32(cam.cx)) * f32(1.0 / cam.fx))
     yn = ((v.astype(f32) - f32(cam.cy)) * f32(1.0 / cam.fy))
-    q = Q.reshape(-1, 9).astype(f32)[prim]
-    a = (q[:, 0] * xn * xn + q[:, 4] * yn * yn + q[:, 8]
-         + f32(2.0) * (q[:, 1] * xn * yn + q[:, 2] * xn + q[:, 5] * yn))
-    wp = w.astype(f32)[prim]
-    b = wp[:, 0] * xn + wp[:, 1] * yn + wp[:, 2]
-    disc = b * b - a * cc.astype(f32)[prim]
+    q = table[prim]
+    a = q[:, 0] * xn * xn + q[:, 1] * yn * yn + q[:, 2] + q[:, 3] * xn * yn + q[:, 4] * xn + q[:, 5] * yn
+    b = q[:, 6] * xn + q[:, 7] * yn + q[:, 8]
+    disc = b * b - a * q[:, 9]
     ok = np.nonzero(disc > 0.0)[0]
     t = (-b[ok] - np.sqrt(disc[ok])) / a[ok]
     keep = t > 1e-3

@@ -265,7 +265,8 @@ class StereoRenderer:
         V /= np.linalg.norm(V, axis=1, keepdims=True)
         geo = {
             "xn": xn.astype(np.float32), "yn": yn.astype(np.float32), "origin": origin, "t_belt": t_belt,
-            "p_w": p_w.astype(np.float32), "V_o": V.astype(np.float32), "n_o": n_belt_o,
+            "p_w": np.ascontiguousarray(p_w, dtype=np.float32), "V_o": np.ascontiguousarray(V.T, dtype=np.float32),
+            "n_o": n_belt_o,
             "x_map": p_w[:, 0].reshape(H, W).astype(np.float32), "y_map": p_w[:, 1].reshape(H, W).astype(np.float32),
         }
         self._belt_cache[side] = geo
@@ -274,6 +275,7 @@ class StereoRenderer:
     def _render_view(self, side: str, sc: _Scene, light: LightSetup, shadow: ShadowMap | None,
                      belt_offset: float, rng: np.random.Generator, want_area: bool = False) -> dict:
         o = self.options
+        f32 = np.float32
         cam = self._rays[side]
         H, W = cam.height, cam.width
         npx = H * W
@@ -281,75 +283,81 @@ class StereoRenderer:
         eh = ellipsoid_hits(cam, sc.e_centres, sc.e_inv, sc.e_bound)
         ch = capsule_hits(cam, sc.c_p0, sc.c_p1, sc.c_r)
         depth, kind, prim = resolve_zbuffer(npx, [eh, ch])
+        io = np.nonzero(kind >= 0)[0]
+        k_io = kind[io]
+        p_io = prim[io]
+        ke = k_io == 0
+        kc = ~ke
         label = np.zeros(npx, np.uint16)
         part = np.zeros(npx, np.uint8)
-        is_e = kind == 0
-        is_c = kind == 1
-        label[is_e] = sc.e_cluster[prim[is_e]]
-        label[is_c] = sc.c_cluster[prim[is_c]]
-        part[is_e] = sc.e_part[prim[is_e]]
-        part[is_c] = sc.c_part[prim[is_c]]
+        label[io[ke]] = sc.e_cluster[p_io[ke]]
+        label[io[kc]] = sc.c_cluster[p_io[kc]]
+        part[io[ke]] = sc.e_part[p_io[ke]]
+        part[io[kc]] = sc.c_part[p_io[kc]]
         total: dict[int, int] = {}
         if want_area:
             total = self._total_areas(eh, ch, sc, npx)
-        obj = np.isfinite(depth)
-        depth = np.where(obj, depth, geo["t_belt"])
-        L_w = light.direction
-        L = (self.R_ow @ L_w).astype(np.float32)
-        colour = light.colour.astype(np.float32)
+        depth = np.where(kind >= 0, depth, geo["t_belt"])
+        L = (self.R_ow @ light.direction).astype(f32)
+        colour = light.colour.astype(f32)
 
         # World points of every pixel: belt from the cache, objects from their depth.
         p_w = geo["p_w"].copy()
-        io = np.nonzero(obj)[0]
         origin = geo["origin"]
-        d_obj = np.column_stack([geo["xn"][io], geo["yn"][io], np.ones(len(io), np.float32)]).astype(np.float64)
+        d_obj = np.column_stack([geo["xn"][io], geo["yn"][io], np.ones(len(io), f32)]).astype(np.float64)
         p_o_obj = origin[None, :] + d_obj * depth[io, None]
-        p_w[io] = ((p_o_obj - self.t_ow) @ self.R_ow).astype(np.float32)
+        p_w[io] = ((p_o_obj - self.t_ow) @ self.R_ow).astype(f32)
 
-        lit = np.ones(npx, np.float32)
+        lit = np.ones(npx, f32)
         if shadow is not None:
-            bias = np.where(obj, 0.006, 0.0015)
+            bias = np.full(npx, 0.0015, f32)
+            bias[io] = 0.006
             lit = shadow.lit(p_w, bias=bias)
             lit = cv2.GaussianBlur(lit.reshape(H, W), (0, 0), 1.4 * self._px_scale).ravel()
-        ao = np.ones(npx, np.float32)
+        ao = np.ones(npx, f32)
         if o.ambient_occlusion:
-            h = p_w[:, 2].reshape(H, W)
+            h = np.ascontiguousarray(p_w[:, 2]).reshape(H, W)
             small = cv2.resize(h, (max(4, W // 4), max(4, H // 4)), interpolation=cv2.INTER_AREA)
             coarse = cv2.resize(cv2.GaussianBlur(small, (0, 0), 4.5 * self._px_scale), (W, H),
                                 interpolation=cv2.INTER_LINEAR)
             fine = cv2.GaussianBlur(h, (0, 0), 4.0 * self._px_scale)
-            occl = 0.55 * np.clip((coarse - h) * 25.0, 0, 1) + 0.45 * np.clip((fine - h) * 125.0, 0, 1)
-            ao = (1.0 - 0.6 * occl).ravel()
-        E = light.irradiance_scale(p_w[:, :2]).astype(np.float32)
+            occl = f32(0.55) * np.clip((coarse - h) * f32(25.0), 0, 1) + f32(0.45) * np.clip((fine - h) * f32(125.0),
+                                                                                             0, 1)
+            ao = (f32(1.0) - f32(0.6) * occl).ravel()
+        r2 = ((p_w[:, 0] - f32(light.centre_xy[0])) ** 2 + (p_w[:, 1] - f32(light.centre_xy[1])) ** 2) * f32(4.0)
+        E = f32(light.intensity) * (f32(1.0) - f32(light.falloff) * np.minimum(r2, f32(2.0)))
 
         # Belt (and side guards): plane normal, texture from the belt's own coordinates.
         alb_img, guard = self.belt.sample(geo["x_map"], geo["y_map"], belt_offset)
         albedo = alb_img.reshape(-1, 3)
         g = guard.reshape(-1)
-        ndl_b = float(geo["n_o"] @ L)
-        Hb = L[None, :] + geo["V_o"]
-        ndh_b = np.clip((Hb @ geo["n_o"].astype(np.float32)) / np.linalg.norm(Hb, axis=1), 0.0, 1.0)
+        n_o = geo["n_o"].astype(f32)
+        ndl_b = float(n_o @ L)
+        Vx, Vy, Vz = geo["V_o"]
+        hx, hy, hz = Vx + L[0], Vy + L[1], Vz + L[2]
+        ndh_b = np.clip((hx * n_o[0] + hy * n_o[1] + hz * n_o[2]) / np.sqrt(hx * hx + hy * hy + hz * hz), 0.0, 1.0)
         n2 = ndh_b * ndh_b
         n4 = n2 * n2
-        spec_b = 0.06 * (n4 * n4) * (ndl_b > 0)
+        spec_b = f32(0.06) * (n4 * n4)
         gi = np.nonzero(g > 0.01)[0]
         if len(gi):
-            spec_b[gi] += 0.5 * g[gi] * np.power(ndh_b[gi], 38.0) * (ndl_b > 0)
-        diff_b = max(ndl_b, 0.0)
-        if shadow is not None:
-            lit_s = np.where(obj, 0.0, lit) if ndl_b > 0 else np.zeros(npx, np.float32)
-        else:
-            lit_s = np.ones(npx, np.float32)
-        # Objects: per-pixel normals, materials.
+            spec_b[gi] += f32(0.5) * g[gi] * np.power(ndh_b[gi], f32(38.0))
+        if ndl_b <= 0:
+            spec_b[:] = 0.0
+        lit_s = lit if ndl_b > 0 else np.zeros(npx, f32)
+        base = f32(light.ambient) * ao + E * f32(max(ndl_b, 0.0)) * lit_s * (f32(0.35) + f32(0.65) * ao)
+        rad = albedo * (base[:, None] * colour[None, :])
+        rad += (E * spec_b * lit_s)[:, None] * colour[None, :]
+
+        # Objects: per-pixel normals and materials, drawn over the belt.
         n_obj = np.zeros((len(io), 3))
         alb_obj = np.zeros((len(io), 3))
         spec_k = np.full(len(io), 0.12)
         shin = np.full(len(io), 25.0)
         wrap = np.full(len(io), 0.1)
         rim_k = np.zeros(len(io))
-        ke = is_e[io]
         if ke.any():
-            pe = prim[io[ke]]
+            pe = p_io[ke]
             M = sc.e_inv[pe]
             loc = np.einsum("nij,nj->ni", M, p_o_obj[ke] - sc.e_centres[pe])
             nrm = np.einsum("nji,nj->ni", M, loc)
@@ -361,9 +369,8 @@ class StereoRenderer:
             shin[ke] = np.where(berry, o.berry_shininess, 20.0)
             wrap[ke] = np.where(berry, 0.35, 0.1)
             rim_k[ke] = np.where(berry, 0.12, 0.0)
-        kc = is_c[io]
         if kc.any():
-            pc = prim[io[kc]]
+            pc = p_io[kc]
             a0 = sc.c_p0[pc]
             e = sc.c_p1[pc] - a0
             pts = p_o_obj[kc]
@@ -383,17 +390,12 @@ class StereoRenderer:
         ndh = np.clip((n_obj * Hv).sum(axis=1), 0.0, 1.0)
         spec = spec_k * ndh**shin * (ndl > 0)
         rim = rim_k * np.clip(1.0 - np.abs((n_obj * V).sum(axis=1)), 0, 1) ** 2
-
-        # Radiance: belt first for every pixel, then the objects over it.
-        base = (np.float32(light.ambient) * ao + E * np.float32(diff_b) * lit_s * (0.35 + 0.65 * ao)).astype(np.float32)
-        rad = albedo * (base[:, None] * colour[None, :])
-        rad += (E * spec_b * lit_s).astype(np.float32)[:, None] * colour[None, :]
         ao_o, E_o = ao[io], E[io]
         rad_o = (alb_obj * (light.ambient * ao_o + E_o * diffuse * lit_o * (0.35 + 0.65 * ao_o))[:, None]
                  * colour[None, :].astype(np.float64)
                  + (E_o * spec * lit_o)[:, None] * colour[None, :] + alb_obj * (rim * ao_o)[:, None])
-        rad[io] = rad_o.astype(np.float32)
-        img = rad.reshape(H, W, 3) * (o.exposure * self._vignette)[..., None]
+        rad[io] = rad_o.astype(f32)
+        img = rad.reshape(H, W, 3) * (f32(o.exposure) * self._vignette)[..., None]
         if o.blur_sigma > 0:
             img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma * max(self._px_scale, 0.5))
         if o.noise:
@@ -402,20 +404,24 @@ class StereoRenderer:
             "rgb": linear_to_srgb8(img),
             "label": label.reshape(H, W),
             "part": part.reshape(H, W),
-            "depth": depth.reshape(H, W).astype(np.float32),
+            "depth": depth.reshape(H, W).astype(f32),
             "total": total,
         }
 
     @staticmethod
     def _total_areas(eh: Hits, ch: Hits, sc: _Scene, npx: int) -> dict[int, int]:
-        """Pixels each cluster would cover with nothing in front of it (unique hit pixels per cluster)."""
+        """Pixels each cluster would cover with nothing in front of it (distinct hit pixels per cluster)."""
         cl = np.concatenate([sc.e_cluster[eh.prim], sc.c_cluster[ch.prim]]).astype(np.int64)
         pix = np.concatenate([eh.pix, ch.pix])
         if len(pix) == 0:
             return {}
-        key = np.unique(cl * npx + pix)
-        ids, counts = np.unique(key // npx, return_counts=True)
-        return {int(i): int(c) for i, c in zip(ids, counts, strict=True)}
+        ids = np.unique(np.concatenate([sc.e_cluster, sc.c_cluster]))
+        lookup = np.zeros(int(ids.max()) + 1, np.int64)
+        lookup[ids] = np.arange(len(ids))
+        covered = np.zeros(len(ids) * npx, bool)
+        covered[lookup[cl] * npx + pix] = True
+        counts = covered.reshape(len(ids), npx).sum(axis=1)
+        return {int(i): int(c) for i, c in zip(ids, counts, strict=True) if c > 0}
 
 
 def berry_light_direction(options: RenderOptions) -> np.ndarray:

@@ -114,15 +114,21 @@ class ShadowMap:
 
     def lit(self, points_world: np.ndarray, bias: float | np.ndarray = 0.004) -> np.ndarray:
         """1 where the lamp sees the point, 0 where a caster is between them."""
-        lc = points_world.astype(np.float32) @ self.basis.T.astype(np.float32)
-        u = ((lc[:, 0] - np.float32(self.origin[0])) * np.float32(1.0 / self.res) + np.float32(0.5)).astype(np.int32)
-        v = ((lc[:, 1] - np.float32(self.origin[1])) * np.float32(1.0 / self.res) + np.float32(0.5)).astype(np.int32)
+        p = np.asarray(points_world, dtype=np.float32)
+        b = self.basis.astype(np.float32)
+        px, py, pz = p[:, 0], p[:, 1], p[:, 2]
+        l0 = px * b[0, 0] + py * b[0, 1] + pz * b[0, 2]
+        l1 = px * b[1, 0] + py * b[1, 1] + pz * b[1, 2]
+        l2 = px * b[2, 0] + py * b[2, 1] + pz * b[2, 2]
+        inv = np.float32(1.0 / self.res)
+        u = ((l0 - np.float32(self.origin[0])) * inv + np.float32(0.5)).astype(np.int32)
+        v = ((l1 - np.float32(self.origin[1])) * inv + np.float32(0.5)).astype(np.int32)
         H, W = self.map.shape
         inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
         out = np.ones(len(points_world), np.float32)
         bias = np.broadcast_to(np.asarray(bias, dtype=np.float32), (len(points_world),))[inside]
         occ = self.map[v[inside], u[inside]]
-        out[inside] = (occ <= lc[inside, 2] + bias).astype(np.float32)
+        out[inside] = (occ <= l2[inside] + bias).astype(np.float32)
         return out
 
 
