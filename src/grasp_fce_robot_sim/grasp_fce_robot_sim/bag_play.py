@@ -302,16 +302,6 @@ class BagPlayer(Node):
         for w in warnings:
             log.warning(w)
 
-        if self._param("expect_stereo"):
-            out_types = {p.out_topic: p.msgtype for p in self._plans}
-            if missing := missing_stereo_topics(out_types):
-                raise PlayerSetupError(
-                    f"{bag_path} cannot feed the stereo pipeline: it has no "
-                    + ", ".join(missing)
-                    + f". The bag holds: {describe_topics(reader.topics)}."
-                    + (" (Remap with --remap old:=new if the stereo topics have other names.)" if reader.topics else "")
-                )
-
         for plan in self._plans:
             serialization = reader.topics[plan.bag_topic].serialization_format
             if serialization != "cdr":
@@ -339,6 +329,8 @@ class BagPlayer(Node):
                 f"{plan.bag_topic}{' -> ' + plan.out_topic if plan.out_topic != plan.bag_topic else ''}: "
                 f"{plan.msgtype}, {plan.count} messages, {plan.qos.reliability}/{plan.qos.durability}"
             )
+        if self._param("expect_stereo"):
+            self._check_stereo(bag_path, reader)
         if not self._topic_pubs:
             log.warning(f"nothing to play: no topic of {bag_path} can be published")
 
@@ -356,6 +348,21 @@ class BagPlayer(Node):
 
             self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
             self.create_timer(period, self._publish_diagnostics)
+
+    def _check_stereo(self, bag_path: str, reader: BagReader) -> None:
+        """Refuse a bag that will not publish the stereo topics (resolved names, so rcl remaps count)."""
+        by_bag_topic = {p.bag_topic: p for p in self._plans}
+        out_types = {pub.topic_name: by_bag_topic[t].msgtype for t, pub in self._topic_pubs.items()}
+        if missing := missing_stereo_topics(out_types):
+            skipped = (
+                f" (skipped: {', '.join(f'{t} ({w})' for t, w in self.skip_reasons.items())})" if self.skipped else ""
+            )
+            raise PlayerSetupError(
+                f"{bag_path} cannot feed the stereo pipeline: it will not publish "
+                + ", ".join(missing)
+                + f". The bag holds: {describe_topics(reader.topics)}{skipped}."
+                + (" (Remap with --remap old:=new if the stereo topics have other names.)" if reader.topics else "")
+            )
 
     def _skip(self, plan: TopicPlan, why: str, short: str) -> None:
         self.skipped[plan.bag_topic] = plan.msgtype
