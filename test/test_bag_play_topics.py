@@ -298,9 +298,14 @@ def test_rate_parameter_is_validated_and_applied(ros_context):
 
 
 # ------------------------------------------------------------------ the command
+INSTALLED = REPO / "install" / "grasp_fce_robot_sim" / "lib" / "grasp_fce_robot_sim" / "bag_play"
+
+
 def _run_cli(args: list[str], **kw) -> subprocess.Popen:
+    """The colcon-installed entry point (what `ros2 run` starts), else the module."""
+    command = [str(INSTALLED)] if INSTALLED.is_file() else [sys.executable, "-m", "grasp_fce_robot_sim.bag_play"]
     return subprocess.Popen(
-        [sys.executable, "-m", "grasp_fce_robot_sim.bag_play", *args],
+        [*command, *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
