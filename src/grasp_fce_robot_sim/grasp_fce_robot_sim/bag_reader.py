@@ -62,14 +62,42 @@ SQLITE_MAGIC = b"SQLite format 3\x00"
 STORAGE_SUFFIXES = {".mcap": "mcap", ".db3": "sqlite3"}
 
 
-class BagTopic(NamedTuple):
-    """One topic of a bag: unpacks as (msgtype, count, offered QoS list)."""
+class BagTopic(tuple):
+    """One topic of a bag: a 3-tuple (msgtype, count, offered QoS list), so it unpacks as
+    `msgtype, count, qos = bag.topics[name]`; `.serialization_format` and `.type_hash`
+    (RIHS01, '' when the recorder wrote none) ride along as attributes."""
 
-    msgtype: str
-    count: int
-    qos: list[QosProfile]
-    serialization_format: str = "cdr"
-    type_hash: str = ""
+    serialization_format: str
+    type_hash: str
+
+    def __new__(
+        cls, msgtype: str, count: int, qos: list[QosProfile], serialization_format: str = "cdr", type_hash: str = ""
+    ) -> BagTopic:
+        obj = super().__new__(cls, (msgtype, count, qos))
+        obj.serialization_format = serialization_format
+        obj.type_hash = type_hash
+        return obj
+
+    @property
+    def msgtype(self) -> str:
+        return self[0]
+
+    @property
+    def count(self) -> int:
+        return self[1]
+
+    @property
+    def qos(self) -> list[QosProfile]:
+        return self[2]
+
+    def with_msgtype(self, msgtype: str) -> BagTopic:
+        return BagTopic(msgtype, self.count, self.qos, self.serialization_format, self.type_hash)
+
+    def __repr__(self) -> str:
+        return (
+            f"BagTopic(msgtype={self.msgtype!r}, count={self.count}, qos={self.qos!r}, "
+            f"serialization_format={self.serialization_format!r}, type_hash={self.type_hash!r})"
+        )
 
 
 class BagMessage(NamedTuple):
@@ -313,7 +341,7 @@ class BagReader:
                     f"topic {name}: metadata.yaml says type {topic.msgtype}, "
                     f"the storage file says {stored_types[name]}; using the storage file's"
                 )
-                self.topics[name] = topic._replace(msgtype=stored_types[name])
+                self.topics[name] = topic.with_msgtype(stored_types[name])
             if counts.get(name, 0) != topic.count:
                 self._warn(
                     f"topic {name}: metadata.yaml says {topic.count} messages, "

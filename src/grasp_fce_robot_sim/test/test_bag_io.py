@@ -175,7 +175,8 @@ def test_written_bag_reads_back_message_for_message(tmp_path, storage):
     written = _write_project_bag(tmp_path / "bag", storage)
     with open_bag(tmp_path / "bag") as bag:
         assert bag.storage_identifier == storage and bag.version == 9
-        assert bag.topics["/stereo/left/image_raw"][:2] == ("sensor_msgs/msg/Image", 3)
+        msgtype, count, qos = bag.topics["/stereo/left/image_raw"]
+        assert (msgtype, count, qos[0].depth) == ("sensor_msgs/msg/Image", 3, 5)
         assert bag.topics["/sim/ground_truth"].msgtype == "grasp_fce_msgs/msg/SceneTruth"
         assert bag.topics["/stereo/left/image_raw"].qos[0].reliability == "best_effort"
         assert bag.topics["/sim/ground_truth"].qos[0].durability == "transient_local"
