@@ -7,6 +7,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import (  # noqa: E402
@@ -17,6 +18,7 @@ from rclpy.qos import (  # noqa: E402
     qos_profile_sensor_data,
 )
 from sensor_msgs.msg import Image, JointState  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from grasp_fce_msgs.msg import (  # noqa: E402
     ConveyorState,
@@ -58,6 +60,9 @@ class FakeEvaluator:
         self.node.create_subscription(RobotState, "/robot/state", self.robot.append, RELIABLE)
         self.node.create_subscription(JointState, "/robot/joint_states", self.joints.append, RELIABLE)
         self.node.create_subscription(Image, "/stereo/left/image_raw", self.images.append, qos_profile_sensor_data)
+        self.markers, self.diags = [], []
+        self.node.create_subscription(MarkerArray, "/robot/markers", self.markers.append, RELIABLE)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append, RELIABLE)
 
     def _on_truth(self, msg: SceneTruth) -> None:
         self.truths.append(msg)
@@ -76,7 +81,7 @@ class FakeEvaluator:
 
 @pytest.mark.slow
 def test_full_batch_through_topics(ros_context, spin):
-    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides())
+    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{"markers.rate": 50.0}))
     ev = FakeEvaluator(ros_context)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(sim)
@@ -112,6 +117,17 @@ def test_full_batch_through_topics(ros_context, spin):
         assert {ev.sent_order[0]} <= {r.cluster_id for r in ev.robot}
         assert ev.joints and len(ev.joints[-1].position) == 4
         assert ev.robot[-1].header.frame_id == "robot_base"
+        # Markers of the robot pose, and diagnostics with the batch's cycle times and the Eq 37 check.
+        assert ev.markers and ev.markers[-1].markers[0].action == ev.markers[-1].markers[0].DELETEALL
+        assert len(ev.markers[-1].markers[1].points) == 16            # 4 chains x (arm + forearm)
+
+        def diag_with_batch():
+            return any("last_batch" in {kv.key for kv in st.values} for d in ev.diags for st in d.status)
+        assert spin(ex, diag_with_batch, timeout=5.0)
+        st = next(st for d in ev.diags for st in d.status if "last_batch" in {kv.key for kv in st.values})
+        keys = {kv.key: kv.value for kv in st.values}
+        assert "eq37" in keys and float(keys["eq37_window_s"]) > 2.0
+        assert float(keys["mean_cycle_time_s"]) > 1.0
     finally:
         ex.shutdown()
         sim.destroy_node()
@@ -147,3 +163,18 @@ def test_stale_and_unknown_frame_targets_refused(ros_context, spin):
         ex.shutdown()
         sim.destroy_node()
         node.destroy_node()
+
+
+def test_parameters_validated(ros_context):
+    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{"render.enabled": False}))
+    try:
+        bad = sim.set_parameters([Parameter("path.place_mode", value="catapult")])[0]
+        assert not bad.successful and "path.place_mode" in bad.reason
+        bad = sim.set_parameters([Parameter("path.s_bc", value=0.0)])[0]
+        assert not bad.successful and "path.s_bc" in bad.reason
+        ro = sim.set_parameters([Parameter("geometry.arm_length", value=0.5)])[0]
+        assert not ro.successful
+        ok = sim.set_parameters([Parameter("motion.profile", value="ruckig_blended")])[0]
+        assert ok.successful and sim.line.config.motion.profile == "ruckig_blended"
+    finally:
+        sim.destroy_node()
