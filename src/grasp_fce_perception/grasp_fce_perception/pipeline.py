@@ -21,8 +21,10 @@ from grasp_fce_perception.berry_detection import BerryConfig, BerryFit, detect_b
 from grasp_fce_perception.cluster_segmentation import (
     ClusterRegion,
     SegmentationConfig,
+    regions_from_labels,
     segment_clusters,
 )
+from grasp_fce_perception.depth_split import DepthSplitConfig, height_map, split_by_height
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_channel, saturation_channel
 from grasp_fce_perception.stalk_detection import StalkConfig, StalkObservation, detect_stalk
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
@@ -47,12 +49,14 @@ class PerceptionConfig:
     berry_mean_weight_g: float = 7.5          # k_a of Eq 26
     max_height_mm: float = 300.0              # highest stalk point searched by stereo
     stereo: StereoMatchConfig = field(default_factory=StereoMatchConfig)
+    depth_split: DepthSplitConfig = field(default_factory=DepthSplitConfig)
     require_stalk: bool = True                # clusters without a visible stalk cannot be grasped
     centroid_weights: str = "grey"            # Eq 25 f(x, y): "grey" | "saturation" | "uniform"
 
     def validate(self) -> None:
         self.segmentation.validate()
         self.stereo.validate()
+        self.depth_split.validate()
         for name in ("min_cluster_area_mm2", "max_hole_area_mm2", "close_mm", "split_min_distance_mm",
                      "split_min_peak_mm", "stalk_max_width_mm", "stalk_min_length_mm", "berry_min_diameter_mm",
                      "berry_max_diameter_mm", "berry_mean_weight_g", "max_height_mm"):
@@ -207,6 +211,23 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     t = time.perf_counter()
     seg = segment_clusters(left_rgb, seg_cfg)
     timings["segmentation"] = time.perf_counter() - t
+    if cfg.depth_split.enabled and seg.regions:
+        t = time.perf_counter()
+        heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split)
+        ab = cv2.cvtColor(cv2.GaussianBlur(left_rgb, (0, 0), 2.0), cv2.COLOR_RGB2Lab)[:, :, 1:].astype(np.float32)
+        labels = np.zeros_like(seg.labels)
+        nxt = 1
+        for r in seg.regions:
+            crop = (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))
+            parts = split_by_height(r.mask, heights[crop], ab[crop], cfg.depth_split, seg_cfg)
+            for k in range(1, int(parts.max()) + 1):
+                piece = parts == k
+                if piece.sum() >= seg_cfg.min_cluster_area_px:
+                    labels[crop][piece] = nxt
+                    nxt += 1
+        seg.labels = labels
+        seg.regions = regions_from_labels(labels)
+        timings["depth_split"] = time.perf_counter() - t
 
     t = time.perf_counter()
     grey = grey_channel(left_rgb)

@@ -1,0 +1,140 @@
+"""Splitting stacked clusters by height (a cue the article's monocular contour rules lack).
+
+A cluster resting on another lies a berry layer or more above it, so along the
+upper cluster's outline the height seen by the stereo pair jumps by tens of
+mm, while inside one cluster it changes smoothly (berries follow the support
+with a bounded slope). A dense semi-global disparity map (OpenCV SGBM, at half
+resolution for speed) gives the height above the belt; pixels where the height
+gradient exceeds `jump_mm_per_px` are cut, the remaining cores of at least
+`min_area_px` seed the clusters, and every pixel of the region goes to the
+core it reaches first (breadth-first growth inside the region).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from grasp_fce_perception.cluster_segmentation import SegmentationConfig, flood_from_markers, split_region
+from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+
+
+@dataclass
+class DepthSplitConfig:
+    enabled: bool = True
+    scale: float = 0.5                 # disparity map resolution relative to the image
+    block_size: int = 5
+    jump_mm_per_px: float = 2.0        # height gradient (mm per full-res px) that marks an occlusion edge
+    edge_dilate_px: int = 3
+    merge_height_mm: float = 12.0      # adjacent pieces closer than this in height across their border merge
+    merge_colour: float = 4.0          # ... and closer than this in mean Lab (a*, b*)
+    border_band_px: int = 6
+    min_border_px: int = 20
+
+    def validate(self) -> None:
+        if not 0.1 <= self.scale <= 1.0:
+            raise ValueError(f"depth split scale must be in [0.1, 1], got {self.scale}")
+        if self.block_size < 3 or self.block_size % 2 == 0:
+            raise ValueError(f"depth split block_size must be odd and >= 3, got {self.block_size}")
+        if self.jump_mm_per_px <= 0:
+            raise ValueError(f"jump_mm_per_px must be > 0, got {self.jump_mm_per_px}")
+
+
+def height_map(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel, max_height_mm: float,
+               cfg: DepthSplitConfig) -> np.ndarray:
+    """Height above the belt (mm, float32, NaN where unmatched) of every left pixel, from SGBM."""
+    s = cfg.scale
+    lg = cv2.cvtColor(left_rgb, cv2.COLOR_RGB2GRAY)
+    rg = cv2.cvtColor(right_rgb, cv2.COLOR_RGB2GRAY)
+    if s != 1.0:
+        lg = cv2.resize(lg, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+        rg = cv2.resize(rg, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+    belt = stereo.ray_plane_world(np.array([[stereo.left.cx, stereo.left.cy]]), 0.0)
+    z_belt = float(stereo.depth(belt)[0])
+    d_lo = float(stereo.disparity_from_depth(z_belt)) * s - 3
+    d_hi = float(stereo.disparity_from_depth(max(z_belt - max_height_mm / 1000.0, 0.05))) * s + 3
+    min_d = int(np.floor(d_lo))
+    num = int(np.ceil((d_hi - min_d) / 16.0)) * 16
+    b = cfg.block_size
+    sgbm = cv2.StereoSGBM_create(minDisparity=min_d, numDisparities=max(num, 16), blockSize=b, P1=8 * b * b,
+                                 P2=32 * b * b, uniquenessRatio=5, speckleWindowSize=50, speckleRange=2)
+    disp = sgbm.compute(lg, rg).astype(np.float32) / 16.0
+    disp[disp < min_d] = np.nan
+    if s != 1.0:
+        disp = cv2.resize(disp, (left_rgb.shape[1], left_rgb.shape[0]), interpolation=cv2.INTER_NEAREST) / s
+    z = stereo.depth_from_disparity(disp).astype(np.float32)
+    # world z of the back-projected pixel: row 2 of world_from_left_optical applied to (x, y, z)
+    h, w = disp.shape
+    T = stereo.world_from_left_optical
+    us = ((np.arange(w, dtype=np.float32) - stereo.left.cx) / stereo.left.fx)[None, :]
+    vs = ((np.arange(h, dtype=np.float32) - stereo.left.cy) / stereo.left.fy)[:, None]
+    height = (T[2, 0] * us * z + T[2, 1] * vs * z + T[2, 2] * z + T[2, 3]) * 1000.0
+    return np.where(np.isfinite(z), height, np.nan).astype(np.float32)
+
+
+def _smoothed_height(height: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised Gaussian smoothing of the valid heights inside `mask` (NaNs and the belt do not pull)."""
+    hm = np.where(np.isfinite(height) & mask, height, 0.0).astype(np.float32)
+    valid = (np.isfinite(height) & mask).astype(np.float32)
+    num = cv2.GaussianBlur(hm, (0, 0), 2.0)
+    den = cv2.GaussianBlur(valid, (0, 0), 2.0)
+    return np.where(den > 0.2, num / np.maximum(den, 1e-6), np.nan).astype(np.float32), den
+
+
+def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray | None, cfg: DepthSplitConfig,
+                    seg_cfg: SegmentationConfig) -> np.ndarray:
+    """Label image (0 = outside, 1..k) of one region (bool crop) split at occlusion edges.
+
+    1. over-segment: cut the region where the height gradient exceeds `jump_mm_per_px` and
+       split the rest at its necks (distance-map cores), so that each piece is one cluster;
+    2. merge adjacent pieces whose heights on either side of their common border differ by
+       less than `merge_height_mm` and whose mean colours (Lab a*, b*) differ by less than
+       `merge_colour`: only a real occlusion edge (a cluster lying on another) separates.
+    """
+    hs, den = _smoothed_height(height, mask)
+    hz = np.nan_to_num(hs, nan=0.0)
+    g = np.hypot(cv2.Sobel(hz, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(hz, cv2.CV_32F, 0, 1, ksize=3)) / 8.0
+    edges = (g > cfg.jump_mm_per_px) & (den > 0.5) & mask
+    if cfg.edge_dilate_px > 0:
+        k = 2 * cfg.edge_dilate_px + 1
+        edges = cv2.dilate(edges.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+    pieces = split_region(mask & ~edges, seg_cfg)
+    pieces = flood_from_markers(np.ones(mask.shape, np.float32), pieces, mask.astype(bool), levels=1)
+    k = int(pieces.max())
+    if k <= 1:
+        return mask.astype(np.int32)
+    band = np.ones((2 * cfg.border_band_px + 1,) * 2, np.uint8)
+    grown = [cv2.dilate((pieces == i).astype(np.uint8), band).astype(bool) for i in range(1, k + 1)]
+    ab = [None] * k
+    if colour_ab is not None:
+        ab = [colour_ab[pieces == i].mean(axis=0) for i in range(1, k + 1)]
+    pairs = []
+    for i in range(k):
+        for j in range(i + 1, k):
+            side_i = (pieces == i + 1) & grown[j]
+            side_j = (pieces == j + 1) & grown[i]
+            if side_i.sum() < cfg.min_border_px or side_j.sum() < cfg.min_border_px:
+                continue
+            hi, hj = hs[side_i], hs[side_j]
+            hi, hj = hi[np.isfinite(hi)], hj[np.isfinite(hj)]
+            dh = abs(float(np.median(hi)) - float(np.median(hj))) if hi.size and hj.size else 0.0
+            dc = float(np.linalg.norm(ab[i] - ab[j])) if ab[i] is not None else 0.0
+            if dh < cfg.merge_height_mm and dc < cfg.merge_colour:
+                pairs.append((dh, i, j))
+    parent = list(range(k))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for _, i, j in sorted(pairs):
+        parent[find(j)] = find(i)
+    roots = sorted({find(i) for i in range(k)})
+    remap = np.zeros(k + 1, np.int32)
+    for i in range(k):
+        remap[i + 1] = roots.index(find(i)) + 1
+    return remap[pieces]
