@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -119,8 +120,8 @@ EXTRA_PARAMS: dict[str, tuple[Any, str]] = {
     "render.height": (0, "rendered height (px), 0 = the camera's"),
     "render.noise": (True, "sensor noise in the rendered images"),
     "render.shadows": (True, "shadows in the rendered images"),
-    "world_config_file": ("", "world.yaml for the scene generator; empty = the installed config/world.yaml "
-                          "if there is one, else the generator's defaults"),
+    "world_config_file": ("", "world.yaml for the scene generator; empty = $GRASP_FCE_ROOT/config/world.yaml "
+                          "or the installed one if there is one, else the generator's defaults"),
     "markers.rate": (10.0, "robot pose markers per wall second on /robot/markers, 0 = off"),
     "diagnostics.period": (1.0, "wall seconds between /diagnostics reports"),
 }
@@ -287,13 +288,16 @@ class RobotSimNode(Node):
     def _load_world_config(self) -> Any:
         path = self._param("world_config_file")
         if not path:
+            candidates = []
+            if os.environ.get("GRASP_FCE_ROOT"):
+                candidates.append(Path(os.environ["GRASP_FCE_ROOT"]) / "config" / "world.yaml")
             try:
                 from ament_index_python.packages import get_package_share_directory
 
-                cand = Path(get_package_share_directory("grasp_fce_robot_sim")) / "config" / "world.yaml"
-                path = str(cand) if cand.is_file() else ""
-            except Exception:  # not installed (source tree): the generator's defaults
-                path = ""
+                candidates.append(Path(get_package_share_directory("grasp_fce_robot_sim")) / "config" / "world.yaml")
+            except Exception:  # not installed (source tree): the checkout's file or the generator's defaults
+                pass
+            path = next((str(c) for c in candidates if c.is_file()), "")
         if not path:
             return None
         try:
