@@ -103,6 +103,15 @@ class _Scene:
     caster_centres_w: np.ndarray
     caster_radii: np.ndarray
 
+    def __post_init__(self) -> None:
+        f32 = np.float32
+        self.e_inv32 = np.ascontiguousarray(self.e_inv.reshape(-1, 9), dtype=f32)
+        self.e_centres32 = np.ascontiguousarray(self.e_centres, dtype=f32)
+        self.e_albedo32 = np.ascontiguousarray(self.e_albedo, dtype=f32)
+        self.c_p0_32 = np.ascontiguousarray(self.c_p0, dtype=f32)
+        self.c_e32 = np.ascontiguousarray(self.c_p1 - self.c_p0, dtype=f32)
+        self.c_albedo32 = np.ascontiguousarray(self.c_albedo, dtype=f32)
+
 
 class StereoRenderer:
     """Renders a `World` through a `StereoCameraModel`."""
@@ -115,8 +124,9 @@ class StereoRenderer:
         if o.width is not None and (o.width < 16 or o.height < 16):
             raise ValueError(f"RenderOptions: resolution {o.width}x{o.height} too small (min 16x16)")
         self.camera = camera.scaled(o.width, o.height) if o.width is not None else camera
-        self.R_ow = self.camera.left_optical_from_world[:3, :3]
-        self.t_ow = self.camera.left_optical_from_world[:3, 3]
+        self.R_ow = np.ascontiguousarray(self.camera.left_optical_from_world[:3, :3])
+        self.t_ow = np.ascontiguousarray(self.camera.left_optical_from_world[:3, 3])
+        self._R_wo32 = np.ascontiguousarray(self.R_ow.T, dtype=np.float32)  # optical -> world rotation
         self.belt = BeltTexture.cached(o.belt_seed)
         self._rays = {
             "left": PinholeRays(self.camera.width, self.camera.height, self.camera.left.fx, self.camera.left.fy,
@@ -303,10 +313,16 @@ class StereoRenderer:
 
         # World points of every pixel: belt from the cache, objects from their depth.
         p_w = geo["p_w"].copy()
-        origin = geo["origin"]
-        d_obj = np.column_stack([geo["xn"][io], geo["yn"][io], np.ones(len(io), f32)]).astype(np.float64)
-        p_o_obj = origin[None, :] + d_obj * depth[io, None]
-        p_w[io] = ((p_o_obj - self.t_ow) @ self.R_ow).astype(f32)
+        origin = geo["origin"].astype(f32)
+        z_obj = depth[io].astype(f32)
+        dx, dy = geo["xn"][io], geo["yn"][io]
+        px_o, py_o, pz_o = origin[0] + dx * z_obj, dy * z_obj, z_obj  # left optical frame
+        Rw = self._R_wo32
+        t = self.t_ow.astype(f32)
+        qx, qy, qz = px_o - t[0], py_o - t[1], pz_o - t[2]
+        p_w[io, 0] = Rw[0, 0] * qx + Rw[0, 1] * qy + Rw[0, 2] * qz
+        p_w[io, 1] = Rw[1, 0] * qx + Rw[1, 1] * qy + Rw[1, 2] * qz
+        p_w[io, 2] = Rw[2, 0] * qx + Rw[2, 1] * qy + Rw[2, 2] * qz
 
         lit = np.ones(npx, f32)
         if shadow is not None:
@@ -349,52 +365,67 @@ class StereoRenderer:
         rad = albedo * (base[:, None] * colour[None, :])
         rad += (E * spec_b * lit_s)[:, None] * colour[None, :]
 
-        # Objects: per-pixel normals and materials, drawn over the belt.
-        n_obj = np.zeros((len(io), 3))
-        alb_obj = np.zeros((len(io), 3))
-        spec_k = np.full(len(io), 0.12)
-        shin = np.full(len(io), 25.0)
-        wrap = np.full(len(io), 0.1)
-        rim_k = np.zeros(len(io))
+        # Objects: per-pixel normals and materials (float32, component-wise), drawn over the belt.
+        n_io = len(io)
+        nx = np.zeros(n_io, f32)
+        ny = np.zeros(n_io, f32)
+        nz = np.ones(n_io, f32)
+        alb_obj = np.zeros((n_io, 3), f32)
+        spec_k = np.full(n_io, 0.12, f32)
+        shin = np.full(n_io, 25.0, f32)
+        wrap = np.full(n_io, 0.1, f32)
+        rim_k = np.zeros(n_io, f32)
         if ke.any():
             pe = p_io[ke]
-            M = sc.e_inv[pe]
-            loc = np.einsum("nij,nj->ni", M, p_o_obj[ke] - sc.e_centres[pe])
-            nrm = np.einsum("nji,nj->ni", M, loc)
-            n_obj[ke] = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+            M = sc.e_inv32[pe]  # (n, 9)
+            ox = px_o[ke] - sc.e_centres32[pe, 0]
+            oy = py_o[ke] - sc.e_centres32[pe, 1]
+            oz = pz_o[ke] - sc.e_centres32[pe, 2]
+            l0 = M[:, 0] * ox + M[:, 1] * oy + M[:, 2] * oz
+            l1 = M[:, 3] * ox + M[:, 4] * oy + M[:, 5] * oz
+            l2 = M[:, 6] * ox + M[:, 7] * oy + M[:, 8] * oz
+            gx = M[:, 0] * l0 + M[:, 3] * l1 + M[:, 6] * l2
+            gy = M[:, 1] * l0 + M[:, 4] * l1 + M[:, 7] * l2
+            gz = M[:, 2] * l0 + M[:, 5] * l1 + M[:, 8] * l2
+            inv = f32(1.0) / np.sqrt(gx * gx + gy * gy + gz * gz)
+            nx[ke], ny[ke], nz[ke] = gx * inv, gy * inv, gz * inv
             berry = sc.e_part[pe] == PART_BERRY
-            tipness = np.clip(loc[:, 0], -1, 1)
-            alb_obj[ke] = sc.e_albedo[pe] * (1.0 - 0.10 * np.clip(tipness - 0.6, 0, 1) / 0.4)[:, None]
+            tip = f32(1.0) - f32(0.25) * np.clip(l0 - f32(0.6), 0, 1)  # darker blossom end
+            alb_obj[ke] = sc.e_albedo32[pe] * tip[:, None]
             spec_k[ke] = np.where(berry, o.berry_specular, 0.15)
             shin[ke] = np.where(berry, o.berry_shininess, 20.0)
             wrap[ke] = np.where(berry, 0.35, 0.1)
             rim_k[ke] = np.where(berry, 0.12, 0.0)
         if kc.any():
             pc = p_io[kc]
-            a0 = sc.c_p0[pc]
-            e = sc.c_p1[pc] - a0
-            pts = p_o_obj[kc]
-            s = np.clip(((pts - a0) * e).sum(axis=1) / np.maximum((e * e).sum(axis=1), 1e-12), 0, 1)
-            nrm = pts - (a0 + s[:, None] * e)
-            nn = np.linalg.norm(nrm, axis=1, keepdims=True)
-            back = -d_obj[kc] / np.linalg.norm(d_obj[kc], axis=1, keepdims=True)
-            n_obj[kc] = np.where(nn > 1e-9, nrm / np.maximum(nn, 1e-12), back)
-            alb_obj[kc] = sc.c_albedo[pc]
-        V = origin[None, :] - p_o_obj
-        V /= np.linalg.norm(V, axis=1, keepdims=True)
-        ndl = n_obj @ L
-        diffuse = np.clip((ndl + wrap) / (1.0 + wrap), 0.0, None)
-        lit_o = lit[io] * (ndl > 0)
-        Hv = L[None, :] + V
-        Hv /= np.linalg.norm(Hv, axis=1, keepdims=True)
-        ndh = np.clip((n_obj * Hv).sum(axis=1), 0.0, 1.0)
-        spec = spec_k * ndh**shin * (ndl > 0)
-        rim = rim_k * np.clip(1.0 - np.abs((n_obj * V).sum(axis=1)), 0, 1) ** 2
+            a0 = sc.c_p0_32[pc]
+            e = sc.c_e32[pc]
+            wx, wy, wz = px_o[kc] - a0[:, 0], py_o[kc] - a0[:, 1], pz_o[kc] - a0[:, 2]
+            ee = np.maximum(e[:, 0] ** 2 + e[:, 1] ** 2 + e[:, 2] ** 2, f32(1e-12))
+            s = np.clip((wx * e[:, 0] + wy * e[:, 1] + wz * e[:, 2]) / ee, 0, 1)
+            gx, gy, gz = wx - s * e[:, 0], wy - s * e[:, 1], wz - s * e[:, 2]
+            nn = np.sqrt(gx * gx + gy * gy + gz * gz)
+            ok = nn > f32(1e-7)
+            inv = f32(1.0) / np.where(ok, nn, f32(1.0))
+            nx[kc] = np.where(ok, gx * inv, 0.0)
+            ny[kc] = np.where(ok, gy * inv, 0.0)
+            nz[kc] = np.where(ok, gz * inv, -1.0)
+            alb_obj[kc] = sc.c_albedo32[pc]
+        vx, vy, vz = origin[0] - px_o, -py_o, -pz_o
+        inv = f32(1.0) / np.sqrt(vx * vx + vy * vy + vz * vz)
+        vx, vy, vz = vx * inv, vy * inv, vz * inv
+        ndl = nx * L[0] + ny * L[1] + nz * L[2]
+        diffuse = np.maximum((ndl + wrap) / (f32(1.0) + wrap), f32(0.0))
+        front = ndl > 0
+        lit_o = lit[io] * front
+        hx, hy, hz = vx + L[0], vy + L[1], vz + L[2]
+        ndh = np.clip((nx * hx + ny * hy + nz * hz) / np.sqrt(hx * hx + hy * hy + hz * hz), f32(1e-6), f32(1.0))
+        spec = spec_k * np.exp(shin * np.log(ndh)) * front
+        ndv = np.minimum(np.abs(nx * vx + ny * vy + nz * vz), f32(1.0))
+        rim = rim_k * (f32(1.0) - ndv) ** 2
         ao_o, E_o = ao[io], E[io]
-        rad_o = (alb_obj * (light.ambient * ao_o + E_o * diffuse * lit_o * (0.35 + 0.65 * ao_o))[:, None]
-                 * colour[None, :].astype(np.float64)
-                 + (E_o * spec * lit_o)[:, None] * colour[None, :] + alb_obj * (rim * ao_o)[:, None])
-        rad[io] = rad_o.astype(f32)
+        shade = f32(light.ambient) * ao_o + E_o * diffuse * lit_o * (f32(0.35) + f32(0.65) * ao_o) + rim * ao_o
+        rad[io] = alb_obj * (shade[:, None] * colour[None, :]) + (E_o * spec * lit_o)[:, None] * colour[None, :]
         img = rad.reshape(H, W, 3) * (f32(o.exposure) * self._vignette)[..., None]
         if o.blur_sigma > 0:
             img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma * max(self._px_scale, 0.5))
