@@ -50,5 +50,16 @@
       reevaluate_after_each_pick: false   # article: one evaluation per batch
       conveyor_transport_time: 1.0        # s, MOVING until the next batch is at the evaluation position
       resume_time: 0.5           # s, RESUMING
-      target_timeout: 10.0       # s to wait for /fce/grasp_targets before the batch is given up
+      target_timeout: 10.0       # s to wait for /fce/grasp_targets before the frame is published again
+      evaluation_retries: 1      # frames published again before the batch is given up
       grasp_match_tolerance: 0.03         # m, target grasp point to the cluster's true stalk
+      match_mode: id             # id (target id = world id, + stalk check) | id_then_nearest | nearest_stalk
+      max_attempts: 1            # grasp attempts per cluster and batch
+    outcome:                     # grasp outcome rules (docs/robot.md); gripper sizes: config/gripper.yaml
+      collision_radius_scale: 1.0         # berry bounding sphere scale in the finger sweep test
+      finger_tip_margin_mm: 1.0           # fingertips close this far below the stalk's underside
+      min_stalk_clearance_mm: 3.0         # stalk underside above the belt needed to get under it
+      min_held_stalk_mm: 10.0             # stalk length that must lie between the fingers
+      check_own_berries: true             # fingers touching the cluster's own berries: stalk too short
+      pin_radius_mm: 15.0                 # upper berries this close (xy) above B pin the cluster
+      pin_mass_ratio: 1.0                 # or: mass resting on it > ratio * its own mass

@@ -89,8 +89,15 @@ def distance_to_polyline(point: np.ndarray, line: np.ndarray) -> float:
 def match_cluster(world: Any, cluster_id: int, grasp_point: np.ndarray, tolerance: float,
                   mode: str = "id") -> tuple[int, str]:
     """World cluster the target means: (id, "") or (0, why not). mode id: by id and stalk check;
-    nearest_stalk: the cluster whose true stalk passes closest to the grasp point."""
+    nearest_stalk: the cluster whose true stalk passes closest to the grasp point; id_then_nearest:
+    by id when that cluster's stalk is near, else by position (perception numbers its own clusters)."""
     clusters = world.clusters
+    if mode == "id_then_nearest":
+        cid, why = match_cluster(world, cluster_id, grasp_point, tolerance, "id")
+        if cid:
+            return cid, ""
+        cid, why_pos = match_cluster(world, cluster_id, grasp_point, tolerance, "nearest_stalk")
+        return (cid, "") if cid else (0, f"{why}; {why_pos}")
     if mode == "nearest_stalk":
         best_id, best_d = 0, math.inf
         for cid, cl in clusters.items():

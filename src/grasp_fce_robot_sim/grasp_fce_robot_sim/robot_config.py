@@ -101,8 +101,9 @@ class CycleConfig:
     conveyor_transport_time: float = 1.0   # s, MOVING: the next batch arrives
     resume_time: float = 0.5            # s, RESUMING: belt accelerating
     target_timeout: float = 10.0        # s to wait for /fce/grasp_targets before resuming the belt
+    evaluation_retries: int = 1         # publish the frame again this often when no targets came
     grasp_match_tolerance: float = 0.03 # m, grasp point to the true stalk segment
-    match_mode: str = "id"              # id: target id = world id (+ stalk check); nearest_stalk: by position
+    match_mode: str = "id"              # id | id_then_nearest | nearest_stalk (docs/robot.md, outcome rule 1)
     max_attempts: int = 1               # attempts per cluster and batch (a failed grasp is not retried)
 
 
@@ -142,7 +143,7 @@ class RobotConfig:
 
 _SECTIONS = {"geometry": RobotGeometry, "limits": JointLimits, "path": PathConfig,
              "motion": MotionConfig, "cycle": CycleConfig, "gripper": GripperConfig, "outcome": OutcomeConfig}
-MATCH_MODES = ("id", "nearest_stalk")
+MATCH_MODES = ("id", "id_then_nearest", "nearest_stalk")
 
 
 def flat_defaults(config: RobotConfig | None = None) -> dict[str, Any]:
@@ -312,7 +313,7 @@ def validate(config: RobotConfig) -> None:
             raise ConfigError(f"motion.{name}: must be >= 0, got {getattr(m, name)}")
     if c.time_scale < 0.0:
         raise ConfigError(f"cycle.time_scale: must be >= 0 (0 = as fast as possible), got {c.time_scale}")
-    for name in ("batches", "seed", "n_clusters"):
+    for name in ("batches", "seed", "n_clusters", "evaluation_retries"):
         if getattr(c, name) < 0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     for name in ("conveyor_transport_time", "resume_time"):

@@ -95,9 +95,11 @@ DESCRIPTIONS = {
     "cycle.reevaluate_after_each_pick": "re-render and wait for new targets after every successful pick",
     "cycle.conveyor_transport_time": "MOVING time until the next batch is at the evaluation position (s)",
     "cycle.resume_time": "RESUMING time (s)",
-    "cycle.target_timeout": "wall seconds to wait for targets before the batch is given up",
+    "cycle.target_timeout": "wall seconds to wait for targets before the frame is published again",
+    "cycle.evaluation_retries": "frames published again (no targets) before the batch is given up",
     "cycle.grasp_match_tolerance": "largest distance from a target's grasp point to the cluster's true stalk (m)",
-    "cycle.match_mode": "id: target cluster id = world id; nearest_stalk: by the grasp point",
+    "cycle.match_mode": "id: target cluster id = world id (+ stalk check); id_then_nearest: else by the "
+                        "grasp point; nearest_stalk: by the grasp point only",
     "cycle.max_attempts": "grasp attempts per cluster and batch",
     "gripper.finger_width_mm": "g: finger width (mm)",
     "gripper.finger_length_mm": "l: finger length along the stalk (mm)",
@@ -120,6 +122,8 @@ EXTRA_PARAMS: dict[str, tuple[Any, str]] = {
     "render.height": (0, "rendered height (px), 0 = the camera's"),
     "render.noise": (True, "sensor noise in the rendered images"),
     "render.shadows": (True, "shadows in the rendered images"),
+    "render.wait_for_subscribers": (5.0, "wall seconds a rendered frame waits for an image or ground-truth "
+                                    "subscriber before it is published anyway (images are best effort)"),
     "world_config_file": ("", "world.yaml for the scene generator; empty = $GRASP_FCE_ROOT/config/world.yaml "
                           "or the installed one if there is one, else the generator's defaults"),
     "markers.rate": (10.0, "robot pose markers per wall second on /robot/markers, 0 = off"),
@@ -179,6 +183,7 @@ class RobotSimNode(Node):
         self._render_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="render")
         self._render_job: Future | None = None
         self._render_queue: list[EvaluationRequest] = []
+        self._render_done_wall: float | None = None
         self._warned: set[str] = set()
 
         self.line = SortingLine(self._config, self._make_world)
@@ -250,7 +255,7 @@ class RobotSimNode(Node):
                                                reason=f"{p.name}: expected {type(default).__name__}")
                 if p.name in ("render.width", "render.height") and not 0 <= p.value <= 8192:
                     return SetParametersResult(successful=False, reason=f"{p.name}: must be 0..8192")
-                if p.name in ("markers.rate", "diagnostics.period") and p.value < 0:
+                if p.name in ("markers.rate", "diagnostics.period", "render.wait_for_subscribers") and p.value < 0:
                     return SetParametersResult(successful=False, reason=f"{p.name}: must be >= 0")
         if not robot:
             return SetParametersResult(successful=True)
@@ -357,8 +362,16 @@ class RobotSimNode(Node):
         job = self._render_job
         if job is None or not job.done():
             return
-        self._render_job = None
         req = self._render_req
+        if self._render_done_wall is None:
+            self._render_done_wall = time.monotonic()
+        listeners = (self.pub_left.get_subscription_count() + self.pub_truth.get_subscription_count()
+                     + self.pub_left_info.get_subscription_count())
+        if not listeners and time.monotonic() - self._render_done_wall < float(
+                self._param("render.wait_for_subscribers")):
+            return                       # nobody to see it yet (best-effort images are not resent)
+        self._render_job = None
+        self._render_done_wall = None
         try:
             frame, truth = job.result()
         except Exception as exc:  # a rendering failure must not stop the line

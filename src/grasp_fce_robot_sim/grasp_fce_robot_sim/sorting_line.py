@@ -145,6 +145,7 @@ class SortingLine:
         self._eval_published_wall: float | None = None
         self._awaiting_eval = False
         self._idle_wait_start: float | None = None
+        self._retries_left = config.cycle.evaluation_retries
         self._last_window: float | None = None
         self.timing: BatchTiming | None = None
         self._stats = _BatchStats()
@@ -240,6 +241,12 @@ class SortingLine:
             self._joint_vel = np.zeros(4)
             ref = self._eval_published_wall
             if ref is not None and wall_now - ref > self.config.cycle.target_timeout:
+                if self._retries_left > 0 and self._awaiting_eval:
+                    self._retries_left -= 1
+                    self._log("warn", f"batch {self.conveyor.batch_id}: no targets within "
+                              f"{self.config.cycle.target_timeout:.1f} s of the images; publishing them again")
+                    self._request_evaluation("no targets: evaluation repeated", wall_now)
+                    return
                 self._log("warn", f"batch {self.conveyor.batch_id}: no usable targets within "
                           f"{self.config.cycle.target_timeout:.1f} s of the images; giving up the batch")
                 self._awaiting_eval = False
@@ -272,6 +279,7 @@ class SortingLine:
             self._resume("empty batch")
             return
         self.mode = "await_targets"
+        self._retries_left = self.config.cycle.evaluation_retries
         self._request_evaluation("batch arrived", wall_now)
 
     def _request_evaluation(self, reason: str, wall_now: float) -> None:
@@ -334,6 +342,7 @@ class SortingLine:
             act.reevaluated = True
             self._last_window = _window(act.traj)
             if self._remaining():
+                self._retries_left = self.config.cycle.evaluation_retries
                 self._conveyor(self.conveyor.reevaluate(self.sim_time))
                 self._request_evaluation("re-evaluation after a pick", wall_now)
         self._set_state_from(act, min(act.t - act.retreat_offset, act.traj.duration))

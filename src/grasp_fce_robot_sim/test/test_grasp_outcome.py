@@ -188,3 +188,14 @@ def test_real_world_outcomes_are_all_judged():
             counts[evaluate_grasp(world, cid, p, yaw, G, OC).result] += 1
     assert counts[PickResult.SUCCESS] > 0
     assert counts[PickResult.FAILED_NOT_FOUND] == 0      # the true stalk midpoint is always found
+
+
+def test_match_modes():
+    a, b = blob(1, (0.10, 0.0, 0.012)), blob(2, (-0.20, 0.15, 0.012))
+    world = FakeWorld([a, b])
+    p_b, _ = grasp_mid(b)
+    assert match_cluster(world, 1, p_b, 0.03, mode="id")[0] == 0               # id 1, but at cluster 2's stalk
+    assert match_cluster(world, 1, p_b, 0.03, mode="id_then_nearest") == (2, "")
+    assert match_cluster(world, 2, p_b, 0.03, mode="id_then_nearest") == (2, "")
+    cid, why = match_cluster(world, 1, p_b + np.array([0.0, 0.2, 0.0]), 0.03, mode="id_then_nearest")
+    assert cid == 0 and "no stalk within 30 mm" in why

@@ -139,3 +139,16 @@ def test_two_batches_and_stale_targets():
     assert sent == [1, 2] and len(stale) == 1 and stale[0].batch_id == 1
     assert len([e for e in events if isinstance(e, BatchDone)]) == 2
     assert line.finished
+
+
+def test_no_targets_publishes_again_then_gives_up():
+    cfg = RobotConfig()
+    cfg = replace(cfg, cycle=replace(cfg.cycle, batches=1, target_timeout=0.05, evaluation_retries=2))
+    line = SortingLine(cfg, three_clusters)
+    reasons = []
+    events = run(line, lambda ev: reasons.append(ev.reason))
+    assert reasons == ["batch arrived", "no targets: evaluation repeated", "no targets: evaluation repeated"]
+    states = [e.transition.state for e in events if isinstance(e, ConveyorEvent)]
+    assert states[-2:] == [BeltState.RESUMING, BeltState.MOVING]
+    done = next(e for e in events if isinstance(e, BatchDone))
+    assert done.left_on_belt == 3 and done.picked == 0
