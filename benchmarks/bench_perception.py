@@ -42,42 +42,33 @@ def render_scene(family: str, seed: int, batch: int, cam: StereoCameraModel, cac
     if cache is not None:
         src = (ROOT / "src/grasp_fce_robot_sim/grasp_fce_robot_sim/renderer.py").read_bytes()
         src += (ROOT / "src/grasp_fce_robot_sim/grasp_fce_robot_sim/scene_generator.py").read_bytes()
-        key = cache / f"{family}_{seed}_{batch}_{hashlib.sha1(src).hexdigest()[:10]}.npz"
+        key = cache / f"{family}_{seed}_{batch}_{hashlib.sha1(src).hexdigest()[:10]}_v2.npz"
         if key.exists():
             d = np.load(key)
-            return {"world": world, "left": d["left"], "right": d["right"], "label": d["label"], "part": d["part"]}
+            areas = {int(i): (float(v), float(t)) for i, v, t in d["areas"]}
+            return {"world": world, "left": d["left"], "right": d["right"], "label": d["label"], "part": d["part"],
+                    "areas": areas}
     frame = StereoRenderer(cam).render(world)
+    areas = {int(i): (float(frame.visible_area_px.get(i, 0)), float(frame.total_area_px.get(i, 0)))
+             for i in world.clusters}
     out = {"world": world, "left": frame.left, "right": frame.right, "label": frame.label_left,
-           "part": frame.part_left}
+           "part": frame.part_left, "areas": areas}
     if key is not None:
         cache.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(key, left=frame.left, right=frame.right, label=frame.label_left, part=frame.part_left)
+        np.savez_compressed(key, left=frame.left, right=frame.right, label=frame.label_left, part=frame.part_left,
+                            areas=np.array([(i, v, t) for i, (v, t) in areas.items()], float).reshape(-1, 3))
     return out
 
 
 def true_factor_table(world: object, cam: StereoCameraModel, gripper: GripperGeometry, tool: ToolPose,
-                      frame: dict) -> dict[int, np.ndarray] | None:
-    try:
-        from grasp_fce_robot_sim import true_factors as tf
-    except ImportError:
-        return None
-    for name in ("true_factors", "compute_true_factors", "factors_for_world"):
-        fn = getattr(tf, name, None)
-        if callable(fn):
-            break
-    else:
-        return None
-    try:
-        res = fn(world, cam, gripper=gripper, tool_pose=tool, label_image=frame["label"])
-    except TypeError:
-        try:
-            res = fn(world, cam)
-        except Exception:  # the benchmark reports what it can
-            return None
+                      frame: dict) -> dict[int, np.ndarray]:
+    """True factors of every cluster (grasp_fce_robot_sim.true_factors), same gripper and tool pose."""
+    from grasp_fce_robot_sim.true_factors import cluster_true_factors
+
     out = {}
-    for cid, vals in dict(res).items():
-        v = getattr(vals, "values", vals)
-        out[int(cid)] = np.asarray(v, float)
+    for cid in world.clusters:
+        vis, tot = frame["areas"].get(cid, (0.0, 0.0))
+        out[cid] = cluster_true_factors(world, cid, gripper, cam, vis, tot or None, tool)
     return out
 
 

@@ -33,7 +33,7 @@ class SegmentationConfig:
     smoothing: str = "none"               # "none" | "coherence" (shock filter) | "bilateral"
     coherence_iterations: int = 2
     threshold: str = "otsu"               # "otsu" | "local" | "fixed"
-    s_threshold: int = 60                 # "fixed": S > this; "otsu": lower bound of the Otsu value
+    s_threshold: int = 40                 # "fixed": S > this; "otsu": lower bound of the Otsu value
     local_block_px: int = 101             # "local": odd block size of the mean threshold
     local_offset: int = -10               # "local": S > mean + (-offset)
     close_px: int = 5                     # closing kernel (joins berry gaps), 0 = off
@@ -209,13 +209,40 @@ def split_region(mask: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
     return flood_from_markers(dist, markers, mask)
 
 
+def nearest_label_fill(labels: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Give every unlabelled pixel of `mask` the label of the nearest labelled pixel."""
+    lab = labels.astype(np.int32).copy()
+    todo = mask & (lab == 0)
+    if not todo.any() or not (lab > 0).any():
+        return np.where(mask, lab, 0)
+    src = (lab == 0).astype(np.uint8)          # zeros of src = labelled pixels
+    _, idx = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    seeds = np.zeros(int(idx.max()) + 1, np.int32)
+    zero_v, zero_u = np.nonzero(src == 0)
+    seeds[idx[zero_v, zero_u]] = lab[zero_v, zero_u]
+    lab[todo] = seeds[idx[todo]]
+    return np.where(mask, lab, 0)
+
+
 def flood_from_markers(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, levels: int = 48) -> np.ndarray:
     """Watershed by immersion on -dist: labels grow from the cores, highest distance first.
 
     cv2.watershed ranks pixels by neighbour colour differences, not by the relief
     itself, so on a smooth distance map it degenerates to a plain BFS; this
     level-by-level conditional dilation floods the distance map as intended.
+    Large regions are flooded at half resolution (the cut moves by < 1 px) and
+    the result is brought back to full resolution by nearest-label filling.
     """
+    if mask.sum() > 40000 and min(mask.shape) > 16:
+        h, w = mask.shape
+        small = (w // 2, h // 2)
+        d2 = cv2.resize(dist.astype(np.float32), small, interpolation=cv2.INTER_AREA)
+        m2 = cv2.resize(mask.astype(np.uint8), small, interpolation=cv2.INTER_NEAREST).astype(bool)
+        k2 = cv2.resize(markers.astype(np.float32), small, interpolation=cv2.INTER_NEAREST).astype(np.int32)
+        lab2 = flood_from_markers(d2, k2 * m2, m2, levels)
+        up = cv2.resize(lab2.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST).astype(np.int32)
+        up = np.where(markers > 0, markers, up) * mask
+        return nearest_label_fill(up, mask.astype(bool))
     lab = markers.astype(np.float32)
     kernel = np.ones((3, 3), np.uint8)
     top = float(dist[mask].max()) if mask.any() else 0.0

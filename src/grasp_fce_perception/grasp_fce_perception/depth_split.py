@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from grasp_fce_perception.cluster_segmentation import SegmentationConfig, flood_from_markers, split_region
+from grasp_fce_perception.cluster_segmentation import SegmentationConfig, nearest_label_fill, split_region
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 
 
@@ -101,7 +101,7 @@ def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray 
         k = 2 * cfg.edge_dilate_px + 1
         edges = cv2.dilate(edges.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
     pieces = split_region(mask & ~edges, seg_cfg)
-    pieces = flood_from_markers(np.ones(mask.shape, np.float32), pieces, mask.astype(bool), levels=1)
+    pieces = nearest_label_fill(pieces, mask.astype(bool))
     k = int(pieces.max())
     if k <= 1:
         return mask.astype(np.int32)
