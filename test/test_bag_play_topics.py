@@ -258,7 +258,7 @@ def test_clock_carries_bag_time(ros_context, spin):
     )
     try:
         h.play(until=lambda: h.player.finished and len(clocks) >= 3)
-        assert all(start <= c <= end + 10**9 for c in clocks)
+        assert all(start <= c <= end for c in clocks)
         assert clocks == sorted(clocks) and clocks[-1] > clocks[0]
     finally:
         h.close()

@@ -335,6 +335,7 @@ class BagPlayer(Node):
             log.warning(f"nothing to play: no topic of {bag_path} can be published")
 
         self._play_clock = PlaybackClock(self._first_ns, self._param("rate"))
+        self._end_ns = reader.end_ns
         self._clock_pub = None
         if (hz := self._param("clock_hz")) > 0:
             from rosgraph_msgs.msg import Clock
@@ -442,8 +443,12 @@ class BagPlayer(Node):
 
     # ------------------------------------------------------------------ timers
     def _publish_clock(self) -> None:
+        """Bag time: the start before playing, never past the bag's end (nor after it ended)."""
+        if self.finished:
+            return
         msg = self._clock_msg_type()
         ns = self._play_clock.bag_now_ns() if self._thread is not None else self._first_ns
+        ns = min(ns, self._end_ns)
         msg.clock.sec, msg.clock.nanosec = divmod(int(ns), 1_000_000_000)
         self._clock_pub.publish(msg)
 
