@@ -52,23 +52,27 @@ class Hits:
 def expand_boxes(
     u0: np.ndarray, u1: np.ndarray, v0: np.ndarray, v1: np.ndarray, width: int, height: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """All pixels inside integer boxes [u0,u1] x [v0,v1] (clipped): (prim, u, v) flat arrays."""
-    u0 = np.clip(u0, 0, width - 1).astype(np.int64)
-    u1 = np.clip(u1, 0, width - 1).astype(np.int64)
-    v0 = np.clip(v0, 0, height - 1).astype(np.int64)
-    v1 = np.clip(v1, 0, height - 1).astype(np.int64)
+    """All pixels inside integer boxes [u0,u1] x [v0,v1] (clipped): (prim, u, v) flat int32 arrays."""
+    u0 = np.clip(u0, 0, width - 1).astype(np.int32)
+    u1 = np.clip(u1, 0, width - 1).astype(np.int32)
+    v0 = np.clip(v0, 0, height - 1).astype(np.int32)
+    v1 = np.clip(v1, 0, height - 1).astype(np.int32)
     w = np.maximum(u1 - u0 + 1, 0)
     h = np.maximum(v1 - v0 + 1, 0)
-    counts = w * h
-    total = int(counts.sum())
-    if total == 0:
-        e = np.zeros(0, dtype=np.int64)
+    n_rows = int(h.sum())
+    if n_rows == 0 or not np.any(w * h):
+        e = np.zeros(0, dtype=np.int32)
         return e, e, e
-    prim = np.repeat(np.arange(len(counts)), counts)
-    start = np.cumsum(counts) - counts
-    local = np.arange(total, dtype=np.int64) - start[prim]
-    wp = w[prim]
-    return prim, u0[prim] + local % wp, v0[prim] + local // wp
+    # Two levels of repeat (boxes -> rows -> pixels) avoid integer division per sample.
+    row_prim = np.repeat(np.arange(len(h), dtype=np.int32), h)
+    row_start = np.cumsum(h) - h
+    row_v = v0[row_prim] + (np.arange(n_rows, dtype=np.int32) - row_start[row_prim].astype(np.int32))
+    row_w = w[row_prim]
+    total = int(row_w.sum())
+    px_row = np.repeat(np.arange(n_rows, dtype=np.int32), row_w)
+    px_start = (np.cumsum(row_w) - row_w).astype(np.int32)
+    u = u0[row_prim][px_row] + (np.arange(total, dtype=np.int32) - px_start[px_row])
+    return row_prim[px_row], u, row_v[px_row]
 
 
 def _boxes_from_spheres(cam: PinholeRays, centres: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, ...]:

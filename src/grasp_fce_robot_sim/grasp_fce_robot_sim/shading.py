@@ -188,6 +188,7 @@ class BeltTexture:
         albedo = np.where(np.broadcast_to(gap[..., None], albedo.shape), albedo * 0.15, albedo)
         self.albedo = albedo.astype(np.float32)
         self.is_guard = np.broadcast_to(guard, (H, W)).astype(np.float32)
+        self._static: dict[tuple, tuple] = {}
 
     @classmethod
     def cached(cls, seed: int = 7, half_width: float = 0.30) -> BeltTexture:
@@ -197,16 +198,27 @@ class BeltTexture:
         return cls._cache[key]
 
     def sample(self, x: np.ndarray, y: np.ndarray, belt_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """Albedo (…,3) and guard mask at world points; the belt has moved `belt_offset` m downstream."""
-        u = np.mod(x - belt_offset, self.length) / self.res
-        v = (y - self.y0) / self.res
-        mu, mv = u.astype(np.float32), v.astype(np.float32)
+        """Albedo (…,3) and guard mask at world points; the belt has moved `belt_offset` m downstream.
+
+        The side guards do not move; their part is sampled once per pixel grid and cached.
+        """
+        key = (x.shape, float(x.flat[0]), float(x.flat[-1]), float(y.flat[0]), float(y.flat[-1]))
+        static = self._static.get(key)
+        if static is None:
+            ug = ((x + self.length / 2.0) / self.res).astype(np.float32)
+            mv = ((y - self.y0) / self.res).astype(np.float32)
+            guard = cv2.remap(self.is_guard, ug, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            steel = cv2.remap(self.albedo, ug, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            rows = np.nonzero((guard > 0.5).any(axis=1))[0]
+            static = (mv, guard, steel, rows, guard[rows] > 0.5)
+            self._static[key] = static
+        mv, guard, steel, rows, gmask = static
+        mu = (np.mod(x - belt_offset, self.length) / self.res).astype(np.float32)
         alb = cv2.remap(self.albedo, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-        # The side guards do not move with the belt.
-        ug = ((x + self.length / 2.0) / self.res).astype(np.float32)
-        guard = cv2.remap(self.is_guard, ug, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        steel = cv2.remap(self.albedo, ug, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        alb = np.where(guard[..., None] > 0.5, steel, alb)
+        if len(rows):
+            sub = alb[rows]
+            sub[gmask] = steel[rows][gmask]
+            alb[rows] = sub
         return alb, guard
 
 
