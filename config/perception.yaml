@@ -33,7 +33,7 @@
     stalk:
       max_width_mm: 10.0
       min_length_mm: 8.0
-      branch_offset_mm: 4.0
+      branch_offset_mm: 8.0
       require: true
     berries:
       min_diameter_mm: 12.0

@@ -43,7 +43,7 @@ class PerceptionConfig:
     split_min_peak_mm: float = 9.0
     stalk_max_width_mm: float = 10.0
     stalk_min_length_mm: float = 8.0
-    stalk_branch_offset_mm: float = 4.0
+    stalk_branch_offset_mm: float = 8.0
     berry_min_diameter_mm: float = 12.0
     berry_max_diameter_mm: float = 32.0
     berry_mean_weight_g: float = 7.5          # k_a of Eq 26

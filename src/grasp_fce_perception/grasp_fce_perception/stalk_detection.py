@@ -78,6 +78,25 @@ def body_of(mask: np.ndarray, cfg: StalkConfig) -> np.ndarray:
     return out
 
 
+def geodesic_steps(region: np.ndarray, seed_vu: tuple[int, int]) -> np.ndarray:
+    """Steps (8-connected) from `seed_vu` to every pixel of `region` inside it; -1 where unreachable."""
+    reg = region.astype(np.uint8)
+    dist = np.full(region.shape, -1, np.int32)
+    reached = np.zeros(region.shape, np.uint8)
+    reached[seed_vu] = 1
+    dist[seed_vu] = 0
+    kernel = np.ones((3, 3), np.uint8)
+    k = 0
+    while True:
+        k += 1
+        grown = cv2.dilate(reached, kernel) & reg
+        new = (grown > 0) & (reached == 0)
+        if not new.any():
+            return dist
+        dist[new] = k
+        reached = grown
+
+
 def _arm_end(pts: np.ndarray, db: np.ndarray) -> np.ndarray:
     """Mean of an arm's pixels nearest the body (where it enters the cluster)."""
     k = max(len(pts) // 8, 1)
@@ -128,60 +147,83 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     # width from the free half of the stalk (arms would inflate it)
     far = db >= 0.5 * reach
     width = float(far.sum() / max(reach - 0.5 * reach, 1.0))
-    # band walk from the free end towards the body
     step = max(width, 2.0)
-    edges = np.arange(0.0, reach + step, step)
+    # walk from the free end along the stalk (geodesic distance inside the thin part):
+    # one piece up to the node, two arms after it
+    tip = int(np.argmax(db))
+    geo = geodesic_steps(comp, (int(pts[tip, 1]), int(pts[tip, 0])))
+    g = geo[pts[:, 1].astype(int), pts[:, 0].astype(int)].astype(float)
+    g_max = float(g.max())
+    edges = np.arange(0.0, g_max + step, step)
     counts = []
     for lo, hi in itertools.pairwise(edges):
-        sel = (db >= lo) & (db < hi)
+        sel = (g >= lo) & (g < hi)
         if sel.sum() < 2:
             counts.append(0)
             continue
         img = np.zeros(comp.shape, np.uint8)
         img[pts[sel, 1].astype(int), pts[sel, 0].astype(int)] = 1
-        k, _, st2, _ = cv2.connectedComponentsWithStats(img, connectivity=8)
+        _, _, st2, _ = cv2.connectedComponentsWithStats(img, connectivity=8)
         counts.append(int((st2[1:, cv2.CC_STAT_AREA] >= 2).sum()))
     counts = np.array(counts)
-    # node: the bands nearest the body hold two arms over at least branch length, one piece above
-    split_bands = 0
-    for c in counts:
-        if c >= 2:
-            split_bands += 1
-        else:
+    has_node = False
+    node_geo = g_max
+    for k0 in range(1, len(counts)):
+        if counts[k0] >= 2 and counts[:k0].max(initial=0) <= 1:
+            run = 0
+            while k0 + run < len(counts) and counts[k0 + run] >= 2:
+                run += 1
+            if run * step >= cfg.branch_min_offset_px and (g >= edges[k0]).sum() >= cfg.branch_min_pixels:
+                has_node = True
+                node_geo = float(edges[k0])
             break
-    has_node = bool(split_bands * step >= cfg.branch_min_offset_px and split_bands < len(counts)
-                    and (db < split_bands * step).sum() >= cfg.branch_min_pixels)
-    node_level = split_bands * step if has_node else 0.0
-    main = db >= node_level
+    main = g <= node_geo
     main_pts = pts[main] if main.sum() >= 4 else pts
     line = cv2.fitLine(main_pts.astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).ravel()
     t = np.array([line[0], line[1]], float)
     p0 = np.array([line[2], line[3]], float)
     # orient t from the body to the free end
-    tip = pts[int(np.argmax(db))]
-    if (tip - p0) @ t < 0:
+    if (pts[tip] - p0) @ t < 0:
         t = -t
-    s = (main_pts - p0) @ t
-    # A: end of the centre line = projection of the farthest pixels, half a width back from the outline
-    s_a = float(np.percentile(s, 99.5)) - 0.5 * width
-    p_a = p0 + s_a * t
+    # A: the free end's cap (pixels within half a width, along the stalk, of the tip); for a
+    # curved stalk this stays on the stalk where a point on the fitted line would not
+    cap = g <= max(0.5 * width, 1.0)
+    p_a = pts[cap].mean(axis=0) if cap.any() else pts[tip].astype(float)
     branch_ends: list[np.ndarray] = []
     nrm = np.array([-t[1], t[0]])
     if has_node:
-        band = (db >= node_level) & (db < node_level + 2 * step)
-        p_b_raw = pts[band].mean(axis=0) if band.any() else pts[np.argmin(np.abs(db - node_level))]
+        band = (g >= node_geo - 0.5 * step) & (g < node_geo + 0.5 * step)
+        p_b_raw = pts[band].mean(axis=0) if band.any() else pts[np.argmin(np.abs(g - node_geo))]
         p_b = p0 + ((p_b_raw - p0) @ t) * t
-        arms = pts[db < node_level]
+        arm_sel = g > node_geo
+        arms = pts[arm_sel]
         img = np.zeros(comp.shape, np.uint8)
         img[arms[:, 1].astype(int), arms[:, 0].astype(int)] = 1
         k, alab = cv2.connectedComponents(img, connectivity=8)
         sizes = [(alab == j).sum() for j in range(1, k)]
         for j in np.argsort(sizes)[::-1][:2] + 1:
             sel = alab[arms[:, 1].astype(int), arms[:, 0].astype(int)] == j
-            branch_ends.append(_arm_end(arms[sel], db[db < node_level][sel]))
+            branch_ends.append(_arm_end(arms[sel], db[arm_sel][sel]))
         foot = arms
         if len(branch_ends) < 2:
             has_node = False
+        else:
+            # the arms are straight: their lines meet at the node (the split seen in the
+            # mask lies further out, where the gap between the arms opens)
+            lines = []
+            for j in np.argsort(sizes)[::-1][:2] + 1:
+                sel = alab[arms[:, 1].astype(int), arms[:, 0].astype(int)] == j
+                if sel.sum() >= 5:
+                    ln = cv2.fitLine(arms[sel].astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).ravel()
+                    lines.append((np.array(ln[2:4], float), np.array(ln[0:2], float)))
+            if len(lines) == 2:
+                (q1, d1), (q2, d2) = lines
+                M = np.column_stack([d1, -d2])
+                if abs(np.linalg.det(M)) > 0.15:
+                    a1, _ = np.linalg.solve(M, q2 - q1)
+                    meet = q1 + a1 * d1
+                    if np.linalg.norm(meet - p_b) < 3.0 * step:
+                        p_b = meet
     if not has_node:
         contact = db <= max(touch_px, step)
         foot = pts[contact] if contact.any() else pts
@@ -196,7 +238,9 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     body_crop = mask.astype(bool) & ~comp_crop
     # stalk region for Eq 27: the main stalk's pixels, shrunk by one pixel off its outline
     core = cv2.erode(comp.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    vs, us = np.nonzero(core & (dist_body >= node_level))
+    core_main = np.zeros(comp.shape, bool)
+    core_main[main_pts[:, 1].astype(int), main_pts[:, 0].astype(int)] = True
+    vs, us = np.nonzero(core & core_main)
     region_px = np.column_stack([us, vs]) if len(vs) >= 4 else main_pts
     return StalkObservation(
         p_a=p_a + off, p_b=p_b + off, p_b1=p_b1 + off, p_b2=p_b2 + off, direction=t,
