@@ -140,6 +140,7 @@ class StereoRenderer:
         self._vignette = (1.0 - o.vignetting * r2).astype(np.float32)
         self._px_scale = W / 1280.0
         self._belt_cache: dict[str, dict] = {}
+        self._lamp_cache: dict[tuple, tuple] = {}
 
     # ---- scene assembly ----------------------------------------------------
     def _to_optical(self, p: np.ndarray) -> np.ndarray:
@@ -333,31 +334,27 @@ class StereoRenderer:
         ao = np.ones(npx, f32)
         if o.ambient_occlusion:
             h = np.ascontiguousarray(p_w[:, 2]).reshape(H, W)
-            small = cv2.resize(h, (max(4, W // 4), max(4, H // 4)), interpolation=cv2.INTER_AREA)
-            coarse = cv2.resize(cv2.GaussianBlur(small, (0, 0), 4.5 * self._px_scale), (W, H),
+            half = cv2.resize(h, (max(4, W // 2), max(4, H // 2)), interpolation=cv2.INTER_AREA)
+            quarter = cv2.resize(half, (max(4, W // 4), max(4, H // 4)), interpolation=cv2.INTER_AREA)
+            coarse = cv2.resize(cv2.GaussianBlur(quarter, (0, 0), 4.5 * self._px_scale), (W, H),
                                 interpolation=cv2.INTER_LINEAR)
-            fine = cv2.GaussianBlur(h, (0, 0), 4.0 * self._px_scale)
+            fine = cv2.resize(cv2.GaussianBlur(half, (0, 0), 2.0 * self._px_scale), (W, H),
+                              interpolation=cv2.INTER_LINEAR)
             occl = f32(0.55) * np.clip((coarse - h) * f32(25.0), 0, 1) + f32(0.45) * np.clip((fine - h) * f32(125.0),
                                                                                              0, 1)
             ao = (f32(1.0) - f32(0.6) * occl).ravel()
-        r2 = ((p_w[:, 0] - f32(light.centre_xy[0])) ** 2 + (p_w[:, 1] - f32(light.centre_xy[1])) ** 2) * f32(4.0)
-        E = f32(light.intensity) * (f32(1.0) - f32(light.falloff) * np.minimum(r2, f32(2.0)))
+        # Smooth per-pixel lamp terms (fall-off, belt highlights) on a 1/4 grid of the belt, upsampled.
+        E, spec8, spec38 = self._lamp_terms(side, light, L)
+        ndl_b = float(geo["n_o"].astype(f32) @ L)
 
         # Belt (and side guards): plane normal, texture from the belt's own coordinates.
         alb_img, guard = self.belt.sample(geo["x_map"], geo["y_map"], belt_offset)
         albedo = alb_img.reshape(-1, 3)
         g = guard.reshape(-1)
-        n_o = geo["n_o"].astype(f32)
-        ndl_b = float(n_o @ L)
-        Vx, Vy, Vz = geo["V_o"]
-        hx, hy, hz = Vx + L[0], Vy + L[1], Vz + L[2]
-        ndh_b = np.clip((hx * n_o[0] + hy * n_o[1] + hz * n_o[2]) / np.sqrt(hx * hx + hy * hy + hz * hz), 0.0, 1.0)
-        n2 = ndh_b * ndh_b
-        n4 = n2 * n2
-        spec_b = f32(0.06) * (n4 * n4)
+        spec_b = f32(0.06) * spec8
         gi = np.nonzero(g > 0.01)[0]
         if len(gi):
-            spec_b[gi] += f32(0.5) * g[gi] * np.power(ndh_b[gi], f32(38.0))
+            spec_b[gi] += f32(0.5) * g[gi] * spec38[gi]
         if ndl_b <= 0:
             spec_b[:] = 0.0
         lit_s = lit if ndl_b > 0 else np.zeros(npx, f32)
@@ -438,6 +435,30 @@ class StereoRenderer:
             "depth": depth.reshape(H, W).astype(f32),
             "total": total,
         }
+
+    def _lamp_terms(self, side: str, light: LightSetup, L: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Lamp fall-off E and belt highlight lobes (n.h)^8, (n.h)^38 per pixel (cached per lamp)."""
+        key = (side, tuple(np.round(light.direction, 9)), light.intensity, light.falloff, light.centre_xy)
+        hit = self._lamp_cache.get(key)
+        if hit is not None:
+            return hit
+        geo = self._belt_geometry(side)
+        H, W = self.camera.height, self.camera.width
+        h4, w4 = max(4, H // 4), max(4, W // 4)
+        small = lambda a: cv2.resize(a.reshape(H, W), (w4, h4), interpolation=cv2.INTER_AREA)  # noqa: E731
+        big = lambda a: cv2.resize(a, (W, H), interpolation=cv2.INTER_LINEAR).ravel()  # noqa: E731
+        x, y = small(geo["x_map"]), small(geo["y_map"])
+        r2 = ((x - light.centre_xy[0]) ** 2 + (y - light.centre_xy[1]) ** 2) * 4.0
+        E = light.intensity * (1.0 - light.falloff * np.minimum(r2, 2.0))
+        n_o = geo["n_o"].astype(np.float32)
+        Vx, Vy, Vz = (small(c) for c in geo["V_o"])
+        hx, hy, hz = Vx + L[0], Vy + L[1], Vz + L[2]
+        ndh = np.clip((hx * n_o[0] + hy * n_o[1] + hz * n_o[2]) / np.sqrt(hx * hx + hy * hy + hz * hz), 0.0, 1.0)
+        out = (big(E.astype(np.float32)), big((ndh**8).astype(np.float32)), big((ndh**38).astype(np.float32)))
+        if len(self._lamp_cache) > 8:
+            self._lamp_cache.clear()
+        self._lamp_cache[key] = out
+        return out
 
     @staticmethod
     def _total_areas(eh: Hits, ch: Hits, sc: _Scene, npx: int) -> dict[int, int]:
