@@ -31,6 +31,7 @@ class DepthSplitConfig:
     merge_height_mm: float = 12.0      # adjacent pieces closer than this in height across their border merge
     merge_colour: float = 4.0          # ... and closer than this in mean Lab (a*, b*)
     border_band_px: int = 6
+    stalk_anchors: bool = True         # one stalk per cluster: pieces holding different stalks never merge
     min_border_px: int = 20
 
     def validate(self) -> None:
@@ -84,14 +85,16 @@ def _smoothed_height(height: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, 
 
 
 def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray | None, cfg: DepthSplitConfig,
-                    seg_cfg: SegmentationConfig) -> np.ndarray:
+                    seg_cfg: SegmentationConfig, anchors: list[np.ndarray] | None = None) -> np.ndarray:
     """Label image (0 = outside, 1..k) of one region (bool crop) split at occlusion edges.
 
     1. over-segment: cut the region where the height gradient exceeds `jump_mm_per_px` and
        split the rest at its necks (distance-map cores), so that each piece is one cluster;
     2. merge adjacent pieces whose heights on either side of their common border differ by
        less than `merge_height_mm` and whose mean colours (Lab a*, b*) differ by less than
-       `merge_colour`: only a real occlusion edge (a cluster lying on another) separates.
+       `merge_colour`: only a real occlusion edge (a cluster lying on another) separates;
+    3. `anchors` (crop (u, v) of stalk feet, one per visible stalk) forbid merges: one
+       cluster has one stalk, so two pieces holding two different stalks stay apart.
     """
     hs, den = _smoothed_height(height, mask)
     hz = np.nan_to_num(hs, nan=0.0)
@@ -124,6 +127,12 @@ def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray 
             if dh < cfg.merge_height_mm and dc < cfg.merge_colour:
                 pairs.append((dh, i, j))
     parent = list(range(k))
+    owned: dict[int, set[int]] = {i: set() for i in range(k)}
+    for n_anchor, (u, v) in enumerate(anchors or []):
+        iu = int(np.clip(round(float(u)), 0, mask.shape[1] - 1))
+        iv = int(np.clip(round(float(v)), 0, mask.shape[0] - 1))
+        if pieces[iv, iu] > 0:
+            owned[int(pieces[iv, iu]) - 1].add(n_anchor)
 
     def find(a: int) -> int:
         while parent[a] != a:
@@ -132,7 +141,11 @@ def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray 
         return a
 
     for _, i, j in sorted(pairs):
-        parent[find(j)] = find(i)
+        ri, rj = find(i), find(j)
+        if ri == rj or (owned[ri] and owned[rj] and owned[ri] != owned[rj]):
+            continue
+        parent[rj] = ri
+        owned[ri] |= owned[rj]
     roots = sorted({find(i) for i in range(k)})
     remap = np.zeros(k + 1, np.int32)
     for i in range(k):

@@ -26,7 +26,7 @@ from grasp_fce_perception.cluster_segmentation import (
 )
 from grasp_fce_perception.depth_split import DepthSplitConfig, height_map, split_by_height
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_channel, saturation_channel
-from grasp_fce_perception.stalk_detection import StalkConfig, StalkObservation, detect_stalk
+from grasp_fce_perception.stalk_detection import StalkConfig, StalkObservation, detect_stalk, stalk_feet
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 from grasp_fce_perception.stereo_depth import StereoMatchConfig, match_disparity, stalk_disparities
 
@@ -219,7 +219,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         nxt = 1
         for r in seg.regions:
             crop = (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))
-            parts = split_by_height(r.mask, heights[crop], ab[crop], cfg.depth_split, seg_cfg)
+            feet = stalk_feet(r.mask, stalk_cfg) if cfg.depth_split.stalk_anchors else []
+            parts = split_by_height(r.mask, heights[crop], ab[crop], cfg.depth_split, seg_cfg, feet)
             for k in range(1, int(parts.max()) + 1):
                 piece = parts == k
                 if piece.sum() >= seg_cfg.min_cluster_area_px:

@@ -103,6 +103,51 @@ def _arm_end(pts: np.ndarray, db: np.ndarray) -> np.ndarray:
     return pts[np.argsort(db)[:k]].mean(axis=0)
 
 
+def _appendages(m: np.ndarray, cfg: StalkConfig) -> tuple[np.ndarray, np.ndarray, list] | None:
+    """Body, distance-to-body map and the thin parts touching the body that qualify as stalks.
+
+    Each candidate: (reach px, component mask, pixels (N, 2) u v, distance to the body per pixel).
+    """
+    body = body_of(m, cfg)
+    if not body.any():
+        return None
+    body_grown = cv2.dilate(body.astype(np.uint8), _disc(3)).astype(bool)
+    thin = m & ~body_grown
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(thin.astype(np.uint8), connectivity=8)
+    dist_body = cv2.distanceTransform((~body).astype(np.uint8), cv2.DIST_L2, 5)
+    cands = []
+    for i in range(1, n):
+        if stats[i, cv2.CC_STAT_AREA] < 6:
+            continue
+        x, y, w, h = (int(v) for v in stats[i, :4])
+        comp = np.zeros(m.shape, bool)
+        comp[y:y + h, x:x + w] = lab[y:y + h, x:x + w] == i
+        vs, us = np.nonzero(comp)
+        db = dist_body[vs, us]
+        if db.min() > 4.0:
+            continue
+        reach = float(db.max())
+        width = float(len(vs) / max(reach, 1.0))
+        if reach < cfg.min_length_px or reach / max(width, 1.0) < cfg.min_elongation / 2.0:
+            continue
+        cands.append((reach, comp, np.column_stack([us, vs]).astype(np.float64), db))
+    return body, dist_body, cands
+
+
+def stalk_feet(mask: np.ndarray, cfg: StalkConfig | None = None) -> list[np.ndarray]:
+    """(u, v) crop pixels where each stalk candidate of a region meets its body: one per visible stalk."""
+    cfg = cfg or StalkConfig()
+    pad = int(cfg.max_width_px) + 2
+    found = _appendages(np.pad(mask.astype(bool), pad), cfg)
+    if found is None:
+        return []
+    feet = []
+    for _, _, pts, db in found[2]:
+        near = pts[db <= np.percentile(db, 5) + 1.0]
+        feet.append(near.mean(axis=0) - pad)
+    return feet
+
+
 def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
                  cfg: StalkConfig | None = None) -> StalkObservation | None:
     """Find the stalk of one cluster region (bool crop at `offset` = (x, y) in the image).
@@ -116,31 +161,12 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     cfg = cfg or StalkConfig()
     pad = int(cfg.max_width_px) + 2
     m = np.pad(mask.astype(bool), pad)
-    body = body_of(m, cfg)
-    if not body.any():
+    found = _appendages(m, cfg)
+    if found is None:
         return None
-    body_grown = cv2.dilate(body.astype(np.uint8), _disc(3)).astype(bool)
-    thin = m & ~body_grown
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(thin.astype(np.uint8), connectivity=8)
-    if n <= 1:
-        return None
-    dist_body = cv2.distanceTransform((~body).astype(np.uint8), cv2.DIST_L2, 5)
+    body, _, cands = found
     touch_px = 4.0
-    best = None
-    for i in range(1, n):
-        if stats[i, cv2.CC_STAT_AREA] < 6:
-            continue
-        comp = lab == i
-        vs, us = np.nonzero(comp)
-        db = dist_body[vs, us]
-        if db.min() > touch_px:
-            continue
-        reach = float(db.max())
-        width = float(len(vs) / max(reach, 1.0))
-        if reach < cfg.min_length_px or reach / max(width, 1.0) < cfg.min_elongation / 2.0:
-            continue
-        if best is None or reach > best[0]:
-            best = (reach, comp, np.column_stack([us, vs]).astype(np.float64), db)
+    best = max(cands, key=lambda c: c[0]) if cands else None
     if best is None:
         return None
     reach, comp, pts, db = best
