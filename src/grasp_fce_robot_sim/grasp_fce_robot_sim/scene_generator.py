@@ -296,25 +296,38 @@ def make_cluster(
         node_dir = np.array([math.cos(heading), math.sin(heading), 0.0])
         node_dir = 0.6 * node_dir + 0.4 * np.array([-1.0, 0.0, 0.0])
         node_dir /= np.linalg.norm(node_dir)
-        # E lies on the bisector of DBC at the cluster outline: place B so |EB| = l_eb.
-        first = local[np.argsort(local[:, 0])[: max(3, n // 10)]]
-        outline_u = float(np.min(first[:, 0] - semi[np.argsort(local[:, 0])[: max(3, n // 10)], 0]))
-        e_point = np.array([min(outline_u, 0.0), 0.0, z0 + 0.004])
-        node = e_point + node_dir * l_eb
-        node[2] = max(node[2] + l_eb * rng.uniform(0.0, 0.3), radius)
-        # Two arms B->D (main rachis) and B->C (the shoulder / wing), symmetric about B->E.
-        to_e = e_point - node
-        to_e[2] = 0.0
-        to_e /= np.linalg.norm(to_e)
-        perp = np.array([-to_e[1], to_e[0], 0.0])
-        spread = rng.uniform(0.25, 0.45) * np.linalg.norm(e_point - node) + 0.012
-        d_pt = e_point + perp * spread + to_e * 0.012
-        c_pt = e_point - perp * spread + to_e * 0.012
-        d_pt[2] = c_pt[2] = z0
+        # The top (shoulder) berries the two arms enter.
+        order_u = np.argsort(local[:, 0])
+        top = order_u[: max(4, min(n, int(np.sum(local[:, 0] < 0.4 * length))))]
+        outline_u = float(np.min(local[top, 0] - semi[top, 0]))
+        node = np.array([min(outline_u, 0.0), 0.0, z0]) + node_dir * l_eb
+        node[2] = max(z0 + l_eb * rng.uniform(0.0, 0.3), radius)
+        # Arms B->D and B->C (the article's herringbone skeleton) end in the outermost shoulder
+        # berries on either side of the line from the node to the shoulder.
+        to_c = local[top, :2].mean(axis=0) - node[:2]
+        to_c /= np.linalg.norm(to_c)
+        perp = np.array([-to_c[1], to_c[0]])
+        off = (local[top, :2] - node[:2]) @ perp
+        d_pt, c_pt = local[top[int(np.argmax(off))]], local[top[int(np.argmin(off))]]
         for tgt in (d_pt, c_pt):
             t = np.linspace(0, 1, 5)[:, None]
-            seg = node[None, :] * (1 - t) + tgt[None, :] * t
-            branches.append(seg)
+            branches.append(node[None, :] * (1 - t) + tgt[None, :] * t)
+        # E (Eq 28): where the bisector of angle DBC meets the cluster outline (first berry disc from B).
+        u1 = (d_pt - node)[:2] / np.linalg.norm((d_pt - node)[:2])
+        u2 = (c_pt - node)[:2] / np.linalg.norm((c_pt - node)[:2])
+        bis = u1 + u2
+        bis = bis / np.linalg.norm(bis) if np.linalg.norm(bis) > 1e-9 else to_c
+        rel = local[:, :2] - node[:2]
+        along = rel @ bis
+        across2 = (rel**2).sum(axis=1) - along**2
+        r_xy = semi[:, 1]
+        inside = (across2 < r_xy**2) & (along > 0)
+        t_hit = np.where(inside, along - np.sqrt(np.maximum(r_xy**2 - across2, 0.0)), np.inf)
+        t_e = float(np.min(t_hit)) if np.isfinite(t_hit).any() else float(np.linalg.norm(to_c))
+        t_e = max(t_e, 0.002)
+        e_point = np.array([node[0] + bis[0] * t_e, node[1] + bis[1] * t_e, 0.0])
+        frac = t_e / max(np.linalg.norm((d_pt - node)[:2]), 1e-6)
+        e_point[2] = node[2] + (0.5 * (d_pt[2] + c_pt[2]) - node[2]) * min(frac, 1.0)
         b_point = node
         stalk_dir = dirv
     else:
