@@ -1,0 +1,295 @@
+"""Decision quality of the grasp order: improved FCE vs the existing FCE vs a random floor, on true factors.
+
+Usage:
+    python benchmarks/bench_prioritization.py [--batches N] [--seed S] [--families a,b,...]
+        [--orderings expected_grade,max_membership,assignment] [--exhaustive-max K]
+        [--noise-samples K] [--render-width W] [--tool-pose x,y,z,yaw] [--evaluator-config F]
+        [--robot-config F] [--gripper-config F] [--camera-config F] [--per-batch]
+
+For each scene family and batch (world = scene_generator.generate_batch(family, seed, batch)):
+the true factors of every cluster (true_factors.cluster_true_factors; e24 from a label-only
+render at --render-width), the reference order (priority_oracle.oracle_order, from the world and
+the outcome model), the order of each method (improved FCE with each ordering rule, existing FCE,
+a seeded random order), then the picks of that order simulated with the outcome model (each pick
+changes the world; priority_oracle.simulate_order). Printed per family and method:
+  AP  = CO / (ER + CO) (article Eq 34-35): a cluster is correct (CO) when its priority equals the
+        oracle's, an error (ER) otherwise; mean AP over the families;
+  tau = Kendall's tau against the oracle order (mean over batches; a softer agreement measure);
+  first = share of batches whose first pick is the oracle's first pick;
+  ok %  = successful picks / attempts; dmg = clusters damaged; faults = failed picks whose cause
+        was removed later in the same order (the cluster came too early);
+  eval ms = evaluator time per frame (median).
+Reproducible: the same options give the same figures (the options are printed first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for _pkg in ("grasp_fce_robot_sim", "grasp_fce_perception", "grasp_fce_evaluator"):
+    sys.path.insert(0, str(ROOT / "src" / _pkg))
+
+from grasp_fce_evaluator.evaluator import FceEvaluator  # noqa: E402
+from grasp_fce_evaluator.model_config import load_parameter_file  # noqa: E402
+from grasp_fce_evaluator.settings import settings_from_mapping  # noqa: E402
+from grasp_fce_perception.factors import GripperGeometry, ToolPose  # noqa: E402
+from grasp_fce_perception.stereo_camera_model import StereoCameraModel  # noqa: E402
+from grasp_fce_robot_sim.priority_oracle import (  # noqa: E402
+    OracleConfig,
+    OrderOutcome,
+    oracle_order,
+    simulate_order,
+    true_grasp_poses,
+)
+from grasp_fce_robot_sim.renderer import RenderOptions, StereoRenderer  # noqa: E402
+from grasp_fce_robot_sim.robot_config import RobotConfig, load_robot_config  # noqa: E402
+from grasp_fce_robot_sim.scene_generator import generate_batch  # noqa: E402
+from grasp_fce_robot_sim.true_factors import cluster_true_factors  # noqa: E402
+
+FAMILIES = ("position_constraints", "cluster_features", "stalk_features", "robot_pose")
+ORDERINGS = ("expected_grade", "max_membership", "assignment")
+
+
+@dataclass
+class BenchContext:
+    """Everything a batch needs: evaluators per method name, robot, camera, oracle settings."""
+
+    evaluators: dict[str, FceEvaluator]
+    robot: RobotConfig
+    gripper: GripperGeometry
+    camera: StereoCameraModel
+    renderer: StereoRenderer
+    oracle: OracleConfig
+    tool: ToolPose
+    seed: int
+
+
+@dataclass
+class MethodRecord:
+    order: list[int]
+    outcome: OrderOutcome
+    eval_seconds: float = 0.0
+
+
+@dataclass
+class BatchRecord:
+    family: str
+    batch: int
+    ids: list[int]
+    oracle: MethodRecord
+    oracle_method: str
+    methods: dict[str, MethodRecord] = field(default_factory=dict)
+    nan_filled: int = 0
+
+
+def make_context(seed: int = 1, orderings: Sequence[str] = ORDERINGS, evaluator_config: Path | None = None,
+                 robot_files: Sequence[Path] = (), camera_config: Path | None = None,
+                 oracle: OracleConfig | None = None, render_width: int = 320,
+                 tool: ToolPose | None = None) -> BenchContext:
+    flat = load_parameter_file(evaluator_config or ROOT / "config" / "evaluator.yaml")
+    base = FceEvaluator.from_parameters(flat, settings_from_mapping(flat))
+    evaluators = {}
+    for rule in orderings:
+        evaluators[f"improved/{rule}"] = base.with_settings(base.settings.replace(method="improved_fce",
+                                                                                   ordering=rule, grades=0))
+    evaluators["existing"] = base.with_settings(base.settings.replace(method="existing_fce"))
+    robot = load_robot_config(*robot_files) if robot_files else RobotConfig()
+    g = robot.gripper
+    gripper = GripperGeometry(g.finger_width_mm, g.finger_length_mm, g.opening_width_mm, g.finger_height_mm)
+    camera = StereoCameraModel.load(camera_config) if camera_config else StereoCameraModel.default()
+    height = max(1, round(render_width * camera.height / camera.width))
+    renderer = StereoRenderer(camera, RenderOptions(width=render_width, height=height, shadows=False,
+                                                    ambient_occlusion=False, noise=False, lighting_variation=False,
+                                                    render_right=False))
+    home = robot.path.home
+    oracle = oracle or OracleConfig(start=tuple(home), match_tolerance=robot.cycle.grasp_match_tolerance,
+                                    match_mode=robot.cycle.match_mode, seed=seed)
+    return BenchContext(evaluators, robot, gripper, camera, renderer, oracle,
+                        tool or ToolPose(float(home[0]), float(home[1]), float(home[2]), 0.0), seed)
+
+
+def factor_table(world: object, ctx: BenchContext) -> tuple[list[int], np.ndarray, int]:
+    """True factors (rows: cluster ids ascending). A NaN (undefined: e21/e22 of a stalk seen end-on, e24 of
+    a cluster outside the view) becomes the frame's least desirable value of that factor, counted."""
+    frame = ctx.renderer.render(world)
+    ids = sorted(world.clusters)
+    rows = []
+    for cid in ids:
+        vis = float(frame.visible_area_px.get(cid, 0))
+        tot = float(frame.total_area_px.get(cid, 0))
+        rows.append(cluster_true_factors(world, cid, ctx.gripper, frame.camera, vis, tot or None, ctx.tool))
+    values = np.array(rows, dtype=float)
+    effects = next(iter(ctx.evaluators.values())).model.effects
+    bad = ~np.isfinite(values)
+    for col in np.nonzero(bad.any(axis=0))[0]:
+        good = values[~bad[:, col], col]
+        worst = 0.0 if good.size == 0 else (good.min() if effects[col] > 0 else good.max())
+        values[bad[:, col], col] = worst
+    return ids, values, int(bad.sum())
+
+
+def run_batch(family: str, batch: int, ctx: BenchContext) -> BatchRecord:
+    """One batch: world, true factors, oracle, each method's order and its simulated picks."""
+    world = generate_batch(family, ctx.seed, batch)
+    grasps = true_grasp_poses(world, ctx.gripper)
+    r = ctx.robot
+    oracle = oracle_order(world, r.gripper, r.outcome, grasps, ctx.oracle, r.path)
+    ids, values, nan_filled = factor_table(world, ctx)
+    rec = BatchRecord(family, batch, ids, MethodRecord(list(oracle.order), oracle), oracle.method,
+                      nan_filled=nan_filled)
+    for name, ev in ctx.evaluators.items():
+        t0 = time.perf_counter()
+        result = ev.evaluate(values)
+        dt = time.perf_counter() - t0
+        order = [ids[int(i)] for i in result.order]
+        rec.methods[name] = MethodRecord(order, simulate_order(world, order, grasps, r.gripper, r.outcome,
+                                                               ctx.oracle, r.path), dt)
+    rng = np.random.default_rng([ctx.seed & 0xFFFFFFFF, batch, 0x72616E64])
+    order = [int(c) for c in rng.permutation(ids)]
+    rec.methods["random"] = MethodRecord(order, simulate_order(world, order, grasps, r.gripper, r.outcome,
+                                                               ctx.oracle, r.path))
+    rec.methods["oracle"] = MethodRecord(list(oracle.order), simulate_order(world, oracle.order, grasps, r.gripper,
+                                                                            r.outcome, ctx.oracle, r.path))
+    return rec
+
+
+def correct_count(order: Sequence[int], reference: Sequence[int]) -> int:
+    """CO of Eq 34: clusters whose priority (position in the order) equals the reference's."""
+    if sorted(order) != sorted(reference):
+        raise ValueError(f"orders are not permutations of the same ids: {list(order)} vs {list(reference)}")
+    return sum(a == b for a, b in zip(order, reference, strict=True))
+
+
+def precision(records: Sequence[BatchRecord], method: str) -> float:
+    """AP_i = CO_i / (ER_i + CO_i) (Eq 35) over all clusters of the records."""
+    co = sum(correct_count(r.methods[method].order, r.oracle.order) for r in records)
+    total = sum(len(r.ids) for r in records)
+    return co / total if total else float("nan")
+
+
+def kendall_tau(order: Sequence[int], reference: Sequence[int]) -> float:
+    """Kendall's tau between two orders of the same ids (1 = identical, -1 = reversed)."""
+    pos = {cid: k for k, cid in enumerate(reference)}
+    ranks = [pos[c] for c in order]
+    n = len(ranks)
+    if n < 2:
+        return 1.0
+    s = sum(1 if ranks[i] < ranks[j] else -1 for i in range(n) for j in range(i + 1, n))
+    return s / (n * (n - 1) / 2)
+
+
+@dataclass
+class MethodSummary:
+    ap: float
+    tau: float
+    first: float
+    success_rate: float
+    successes: int
+    attempts: int
+    damaged: int
+    faults: int
+    eval_ms: float
+
+
+def summarise(records: Sequence[BatchRecord], method: str) -> MethodSummary:
+    outs = [r.methods[method].outcome for r in records]
+    attempts = sum(len(o.steps) for o in outs)
+    succ = sum(o.successes for o in outs)
+    times = [r.methods[method].eval_seconds for r in records if r.methods[method].eval_seconds > 0]
+    return MethodSummary(
+        ap=precision(records, method),
+        tau=statistics.fmean(kendall_tau(r.methods[method].order, r.oracle.order) for r in records),
+        first=statistics.fmean(float(r.methods[method].order[0] == r.oracle.order[0]) for r in records),
+        success_rate=succ / attempts if attempts else float("nan"),
+        successes=succ, attempts=attempts,
+        damaged=sum(len(o.damaged) for o in outs),
+        faults=sum(len(o.ordering_faults()) for o in outs),
+        eval_ms=1000.0 * statistics.median(times) if times else float("nan"),
+    )
+
+
+def _tool_pose(text: str) -> ToolPose:
+    parts = [float(v) for v in text.split(",")]
+    if len(parts) != 4:
+        raise argparse.ArgumentTypeError("tool pose is x,y,z,yaw (m, m, m, rad)")
+    return ToolPose(*parts)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--batches", type=int, default=20, help="batches per family (batch ids 0..N-1)")
+    p.add_argument("--seed", type=int, default=1, help="scene seed (generate_batch), also the random floor's")
+    p.add_argument("--families", default=",".join(FAMILIES))
+    p.add_argument("--orderings", default=",".join(ORDERINGS), help="improved-FCE ordering rules to compare")
+    p.add_argument("--exhaustive-max", type=int, default=OracleConfig.exhaustive_max)
+    p.add_argument("--noise-samples", type=int, default=OracleConfig.noise_samples)
+    p.add_argument("--render-width", type=int, default=320, help="label render width for e24 (4:3)")
+    p.add_argument("--tool-pose", type=_tool_pose, default=None, help="x,y,z,yaw for e211 (default: home)")
+    p.add_argument("--evaluator-config", type=Path, default=ROOT / "config" / "evaluator.yaml")
+    p.add_argument("--robot-config", type=Path, default=ROOT / "config" / "robot.yaml")
+    p.add_argument("--gripper-config", type=Path, default=ROOT / "config" / "gripper.yaml")
+    p.add_argument("--camera-config", type=Path, default=ROOT / "config" / "camera.yaml")
+    p.add_argument("--per-batch", action="store_true", help="print every batch's orders")
+    a = p.parse_args(argv)
+    families = [f for f in a.families.split(",") if f]
+    orderings = [o for o in a.orderings.split(",") if o]
+    print("bench_prioritization options: " + " ".join(f"--{k.replace('_', '-')}={v}" for k, v in vars(a).items()))
+    robot_files = [f for f in (a.robot_config, a.gripper_config) if f and f.exists()]
+    probe = make_context(a.seed, orderings, a.evaluator_config, robot_files,
+                         a.camera_config if a.camera_config.exists() else None, None, a.render_width, a.tool_pose)
+    oracle = OracleConfig(exhaustive_max=a.exhaustive_max, noise_samples=a.noise_samples, seed=a.seed,
+                          start=probe.oracle.start, match_tolerance=probe.oracle.match_tolerance,
+                          match_mode=probe.oracle.match_mode)
+    probe.oracle = oracle
+    ctx = probe
+    methods = [f"improved/{o}" for o in orderings] + ["existing", "random", "oracle"]
+    by_family: dict[str, list[BatchRecord]] = {}
+    t0 = time.perf_counter()
+    for fam in families:
+        recs = []
+        for b in range(a.batches):
+            rec = run_batch(fam, b, ctx)
+            recs.append(rec)
+            if a.per_batch:
+                print(f"{fam} batch {b} ({rec.oracle_method}, {len(rec.ids)} clusters, {rec.nan_filled} NaN): "
+                      f"oracle {rec.oracle.order} | improved {rec.methods[methods[0]].order} | "
+                      f"existing {rec.methods['existing'].order}")
+        by_family[fam] = recs
+    wall = time.perf_counter() - t0
+    head = f"{'family':22s} {'method':24s} {'AP %':>6s} {'tau':>6s} {'first':>6s} {'ok %':>6s} {'ok/att':>8s} " \
+           f"{'dmg':>4s} {'faults':>6s} {'eval ms':>8s}"
+    print()
+    print(head)
+    print("-" * len(head))
+    means: dict[str, list[float]] = {m: [] for m in methods}
+    for fam, recs in by_family.items():
+        n_ex = sum(r.oracle_method == "exhaustive" for r in recs)
+        nan = sum(r.nan_filled for r in recs)
+        for m in methods:
+            s = summarise(recs, m)
+            means[m].append(s.ap)
+            print(f"{fam:22s} {m:24s} {100 * s.ap:6.2f} {s.tau:6.3f} {s.first:6.2f} {100 * s.success_rate:6.1f} "
+                  f"{s.successes:>4d}/{s.attempts:<3d} {s.damaged:4d} {s.faults:6d} {s.eval_ms:8.3f}")
+        print(f"{'':22s} ({len(recs)} batches, {sum(len(r.ids) for r in recs)} clusters, oracle exhaustive in "
+              f"{n_ex}, NaN factors filled: {nan})")
+    print()
+    print("mean AP over the families (article Table 6: improved 96.17 %, existing 68.38 %):")
+    for m in methods:
+        vals = [v for v in means[m] if not math.isnan(v)]
+        print(f"  {m:24s} {100 * statistics.fmean(vals):6.2f} %")
+    print(f"\nwall time {wall:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
