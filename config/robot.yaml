@@ -51,7 +51,7 @@
       conveyor_transport_time: 1.0        # s, MOVING until the next batch is at the evaluation position
       resume_time: 0.5           # s, RESUMING
       target_timeout: 10.0       # s to wait for /fce/grasp_targets before the frame is published again
-      evaluation_retries: 1      # frames published again before the batch is given up
+      evaluation_retries: 2      # frames published again before the batch is given up
       grasp_match_tolerance: 0.03         # m, target grasp point to the cluster's true stalk
       match_mode: id             # id (target id = world id, + stalk check) | id_then_nearest | nearest_stalk
       max_attempts: 1            # grasp attempts per cluster and batch

@@ -101,7 +101,7 @@ class CycleConfig:
     conveyor_transport_time: float = 1.0   # s, MOVING: the next batch arrives
     resume_time: float = 0.5            # s, RESUMING: belt accelerating
     target_timeout: float = 10.0        # s to wait for /fce/grasp_targets before resuming the belt
-    evaluation_retries: int = 1         # publish the frame again this often when no targets came
+    evaluation_retries: int = 2         # publish the frame again this often when no targets came
     grasp_match_tolerance: float = 0.03 # m, grasp point to the true stalk segment
     match_mode: str = "id"              # id | id_then_nearest | nearest_stalk (docs/robot.md, outcome rule 1)
     max_attempts: int = 1               # attempts per cluster and batch (a failed grasp is not retried)

@@ -48,6 +48,7 @@ from grasp_fce_robot_sim.sorting_line import (
     SortingLine,
 )
 from grasp_fce_robot_sim.target_queue import Refusal, Target, TargetBatch
+from grasp_fce_robot_sim.truth_conversion import camera_info_msg, image_msg
 
 JOINT_NAMES = ["chain_1_actuator", "chain_2_actuator", "chain_3_actuator", "chain_4_actuator"]
 WORLD_FRAME = "world"
@@ -122,6 +123,9 @@ EXTRA_PARAMS: dict[str, tuple[Any, str]] = {
     "render.height": (0, "rendered height (px), 0 = the camera's"),
     "render.noise": (True, "sensor noise in the rendered images"),
     "render.shadows": (True, "shadows in the rendered images"),
+    "render.image_reliability": ("reliable", "images and camera_info: reliable (serves best-effort and "
+                                 "reliable readers) or best_effort (REP-2003 sensor data); read at start-up"),
+    "render.publish_gap": (0.1, "wall seconds between the left and the right image of a frame"),
     "render.wait_for_subscribers": (5.0, "wall seconds a rendered frame waits for an image or ground-truth "
                                     "subscriber before it is published anyway (images are best effort)"),
     "world_config_file": ("", "world.yaml for the scene generator; empty = $GRASP_FCE_ROOT/config/world.yaml "
@@ -184,6 +188,8 @@ class RobotSimNode(Node):
         self._render_job: Future | None = None
         self._render_queue: list[EvaluationRequest] = []
         self._render_done_wall: float | None = None
+        self._outbox: list[tuple[float, Any, Any]] = []
+        self._outbox_req: tuple[EvaluationRequest, bool] | None = None
         self._warned: set[str] = set()
 
         self.line = SortingLine(self._config, self._make_world)
@@ -191,8 +197,12 @@ class RobotSimNode(Node):
         latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        sensor = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
-                            reliability=qos_profile_sensor_data.reliability,
+        # Sensor-data history (keep last 5, volatile). Reliable by default: a reliable writer still serves
+        # best-effort readers, and reliable readers then get every frame; on this machine best-effort
+        # frames above ~256 KB were mostly lost (docs/robot.md).
+        image_rel = (ReliabilityPolicy.RELIABLE if self._param("render.image_reliability") == "reliable"
+                     else qos_profile_sensor_data.reliability)
+        sensor = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=image_rel,
                             durability=qos_profile_sensor_data.durability)
         self.pub_conveyor = self.create_publisher(ConveyorState, "/conveyor/state", latched)
         self.pub_truth = self.create_publisher(SceneTruth, "/sim/ground_truth", latched)
@@ -253,9 +263,13 @@ class RobotSimNode(Node):
                                                                and isinstance(p.value, int)):
                     return SetParametersResult(successful=False,
                                                reason=f"{p.name}: expected {type(default).__name__}")
+                if p.name == "render.image_reliability" and p.value not in ("reliable", "best_effort"):
+                    return SetParametersResult(successful=False,
+                                               reason="render.image_reliability: reliable or best_effort")
                 if p.name in ("render.width", "render.height") and not 0 <= p.value <= 8192:
                     return SetParametersResult(successful=False, reason=f"{p.name}: must be 0..8192")
-                if p.name in ("markers.rate", "diagnostics.period", "render.wait_for_subscribers") and p.value < 0:
+                if p.name in ("markers.rate", "diagnostics.period", "render.wait_for_subscribers",
+                                                  "render.publish_gap") and p.value < 0:
                     return SetParametersResult(successful=False, reason=f"{p.name}: must be >= 0")
         if not robot:
             return SetParametersResult(successful=True)
@@ -378,29 +392,42 @@ class RobotSimNode(Node):
             self.get_logger().error(f"batch {req.batch_id}: rendering failed: {exc!r}")
             frame, truth = None, None
         stamp = self.get_clock().now().to_msg()
-        if frame is not None:
-            from grasp_fce_robot_sim.truth_conversion import camera_info_msg, image_msg
-
-            cam = frame.camera
-            for pub, info_pub, rgb, pin in ((self.pub_left, self.pub_left_info, frame.left, cam.left),
-                                            (self.pub_right, self.pub_right_info, frame.right, cam.right)):
-                if rgb is None:
-                    continue
-                img = image_msg(rgb, 0, pin.frame_id)
-                img.header.stamp = stamp
-                info = camera_info_msg(pin, 0, pin.frame_id)
-                info.header.stamp = stamp
-                pub.publish(img)
-                info_pub.publish(info)
+        now = time.monotonic()
+        gap = float(self._param("render.publish_gap"))
         if isinstance(truth, Exception):
             self._warn_once("truth", f"ground truth not published: {truth}")
         elif truth is not None:
             truth.header.stamp = stamp
             truth.family = str(self._config.cycle.family)
-            self.pub_truth.publish(truth)
-        self.line.evaluation_published(time.monotonic())
-        self.get_logger().info(f"batch {req.batch_id}: {req.reason}: published frame {req.frame_index}"
-                               + (" (images + ground truth)" if frame is not None else " (ground truth only)"))
+            self._outbox.append((now, self.pub_truth, truth))
+        if frame is not None:
+            cam = frame.camera
+            sides = ((self.pub_left, self.pub_left_info, frame.left, cam.left),
+                     (self.pub_right, self.pub_right_info, frame.right, cam.right))
+            for k, (pub, info_pub, rgb, pin) in enumerate(sides):
+                if rgb is None:
+                    continue
+                info = camera_info_msg(pin, 0, pin.frame_id)
+                info.header.stamp = stamp
+                img = image_msg(rgb, 0, pin.frame_id)
+                img.header.stamp = stamp
+                self._outbox.append((now, info_pub, info))
+                # The two large best-effort images apart: a busy receiver loses fragments of back-to-back ones.
+                self._outbox.append((now + k * gap, pub, img))
+        self._outbox_req = (req, frame is not None)
+        self._flush_outbox()
+
+    def _flush_outbox(self) -> None:
+        now = time.monotonic()
+        while self._outbox and self._outbox[0][0] <= now:
+            _, pub, msg = self._outbox.pop(0)
+            pub.publish(msg)
+        if not self._outbox and self._outbox_req is not None:
+            req, with_images = self._outbox_req
+            self._outbox_req = None
+            self.line.evaluation_published(now)
+            self.get_logger().info(f"batch {req.batch_id}: {req.reason}: published frame {req.frame_index}"
+                                   + (" (images + ground truth)" if with_images else " (ground truth only)"))
 
     def _warn_once(self, key: str, text: str) -> None:
         if key not in self._warned:
@@ -440,7 +467,9 @@ class RobotSimNode(Node):
             self._drain()
             if self._render_queue or self._render_job is not None:
                 break
-        self._finish_render()
+        self._flush_outbox()
+        if self._outbox_req is None:
+            self._finish_render()
         self._start_render()
         self._publish_state(self.line.sample())
         rate = float(self._param("markers.rate"))
