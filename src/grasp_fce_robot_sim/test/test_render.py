@@ -60,6 +60,7 @@ def _berry_silhouettes(camera, cluster, window):
     return mask.reshape(H, W)
 
 
+@pytest.mark.slow
 def test_visible_area_equals_label_count_and_berry_silhouettes(camera, apart):
     world, frame = apart
     gt = scene_ground_truth(world, GripperGeometry(), camera, frame)
