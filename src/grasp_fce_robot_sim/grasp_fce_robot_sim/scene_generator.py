@@ -419,7 +419,11 @@ def generate_batch(
     """A reproducible conveyor batch of the given scene family.
 
     `seed` and `batch_id` together seed the generator, so batch k of a recording
-    is the same whatever was generated before it.
+    is the same whatever was generated before it. Each cluster gets 40 tries
+    at a pose meeting the family's gap (or, stacked, overlap) rule; failing
+    that, the best try is used, and a cluster none of whose tries fits inside
+    the belt area is left out (`world.scene_params` records how many were
+    requested and placed).
     """
     cfg = load_world_config(config)
     if family not in cfg.families:
@@ -476,5 +480,6 @@ def generate_batch(
     if not placed:
         raise RuntimeError(f"could not place any cluster for family {family!r}, seed {seed}")
     world = World(placed, batch_id=batch_id, family=family, seed=seed, settle_config=cfg.settle_config(),
-                  belt_half_width=cfg.belt_half_width, scene_params={"spec": spec})
+                  belt_half_width=cfg.belt_half_width,
+                  scene_params={"spec": spec, "requested_clusters": count, "placed_clusters": len(placed)})
     return world
