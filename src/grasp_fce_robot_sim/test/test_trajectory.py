@@ -138,3 +138,14 @@ def test_pick_path_fixed_place():
     pp = pick_path(GRASP, 0.0, path)
     assert (pp.c.x, pp.c.y, pp.c.z) == pytest.approx((0.2, -0.9, GRASP[2] + 0.4))
     assert pp.d.z == pytest.approx(GRASP[2])
+
+
+def test_samples_at_the_control_rate_stay_within_a_max():
+    # The positions the robot is commanded with (100 Hz): their second differences never exceed a_max.
+    traj, _ = pick_trajectory(HOME, GRASP, 0.3, CFG.path, motion("poly345"))
+    dt = 1.0 / CFG.motion.control_rate
+    ts = np.arange(0.0, traj.duration, dt)
+    pts = np.array([traj.sample(float(t)).position for t in ts])
+    acc = np.linalg.norm(np.diff(pts, 2, axis=0), axis=1) / dt**2
+    assert acc.max() <= CFG.motion.a_max * (1 + 1e-9)
+    assert acc.max() > 0.95 * CFG.motion.a_max
