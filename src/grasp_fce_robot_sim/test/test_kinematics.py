@@ -122,3 +122,19 @@ def test_config_file_bad_value(tmp_path):
     bad.write_text("/robot_sim_node:\n  ros__parameters:\n    path:\n      s_bc: -1.0\n")
     with pytest.raises(ConfigError, match=r"robot.yaml: path.s_bc"):
         load_robot_config(bad)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_KIN = ParallelRobotKinematics(RobotConfig().geometry, RobotConfig().limits)
+
+
+@settings(max_examples=150, deadline=None)
+@given(r=st.floats(0.0, 1.35), phi=st.floats(-math.pi, math.pi), z=st.floats(-2.0, -1.3),
+       yaw=st.floats(-math.pi / 2, math.pi / 2))
+def test_ik_fk_round_trip_anywhere_in_the_cylinder(r, phi, z, yaw):
+    pose = ToolPose(r * math.cos(phi), r * math.sin(phi), z, yaw)
+    back = _KIN.forward(_KIN.joint_angles(pose))
+    assert math.dist((pose.x, pose.y, pose.z), (back.x, back.y, back.z)) < 1e-6
+    assert abs(back.yaw - yaw) < 1e-6
