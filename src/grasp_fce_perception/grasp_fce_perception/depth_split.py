@@ -150,4 +150,17 @@ def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray 
     remap = np.zeros(k + 1, np.int32)
     for i in range(k):
         remap[i + 1] = roots.index(find(i)) + 1
-    return remap[pieces]
+    out = remap[pieces]
+    # pieces too small to be a cluster (a raised stalk cut off at its height jump, a loose
+    # berry) belong to the neighbour they touch, not to nothing
+    sizes = np.bincount(out.ravel(), minlength=len(roots) + 1)
+    small = [i for i in range(1, len(roots) + 1) if sizes[i] < seg_cfg.min_cluster_area_px]
+    if small and len(small) < len(roots):
+        keep = out.copy()
+        keep[np.isin(out, small)] = 0
+        out = nearest_label_fill(keep, mask.astype(bool))
+        used = np.unique(out[out > 0])
+        relabel = np.zeros(int(out.max()) + 1, np.int32)
+        relabel[used] = np.arange(1, len(used) + 1)
+        out = relabel[out]
+    return out
