@@ -62,6 +62,7 @@ class RenderOptions:
     belt_pitch: float = 0.37  # m the belt moves between batches (texture offset)
     berry_shininess: float = 70.0
     berry_specular: float = 1.6
+    berry_bloom: float = 0.10  # whitish wax-bloom sheen at grazing angles
     pedicel_radius: float = 0.0008
     rachis_radius: float = 0.0022
     render_right: bool = True
@@ -388,6 +389,10 @@ class StereoRenderer:
             nx[ke], ny[ke], nz[ke] = gx * inv, gy * inv, gz * inv
             berry = sc.e_part[pe] == PART_BERRY
             tip = f32(1.0) - f32(0.25) * np.clip(l0 - f32(0.6), 0, 1)  # darker blossom end
+            # Mottled skin: a smooth per-berry pattern in the berry's own coordinates (moves with it).
+            ph = (pe % 97).astype(f32) * f32(0.61)
+            mottle = np.sin(f32(5.0) * l0 + ph) * np.sin(f32(4.0) * l1 + f32(1.7) * ph) * np.cos(f32(4.5) * l2 + ph)
+            tip *= f32(1.0) + np.where(berry, f32(0.07), f32(0.0)) * mottle
             alb_obj[ke] = sc.e_albedo32[pe] * tip[:, None]
             spec_k[ke] = np.where(berry, o.berry_specular, 0.15)
             shin[ke] = np.where(berry, o.berry_shininess, 20.0)
@@ -420,9 +425,12 @@ class StereoRenderer:
         spec = spec_k * np.exp(shin * np.log(ndh)) * front
         ndv = np.minimum(np.abs(nx * vx + ny * vy + nz * vz), f32(1.0))
         rim = rim_k * (f32(1.0) - ndv) ** 2
+        # Wax bloom: a faint whitish sheen at grazing view angles on the berries.
+        bloom = f32(o.berry_bloom) * (rim_k > 0) * (f32(1.0) - ndv) ** 3
         ao_o, E_o = ao[io], E[io]
         shade = f32(light.ambient) * ao_o + E_o * diffuse * lit_o * (f32(0.35) + f32(0.65) * ao_o) + rim * ao_o
-        rad[io] = alb_obj * (shade[:, None] * colour[None, :]) + (E_o * spec * lit_o)[:, None] * colour[None, :]
+        white = E_o * spec * lit_o + bloom * ao_o * (f32(light.ambient) + E_o * f32(max(0.0, 0.5)))
+        rad[io] = alb_obj * (shade[:, None] * colour[None, :]) + white[:, None] * colour[None, :]
         img = rad.reshape(H, W, 3) * (f32(o.exposure) * self._vignette)[..., None]
         if o.blur_sigma > 0:
             img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma * max(self._px_scale, 0.5))

@@ -258,7 +258,9 @@ def make_cluster(
     radial = np.where(rn > 1e-6, radial / np.maximum(rn, 1e-9), rng.normal(size=radial.shape))
     axis_dir = radial + np.array([0.4, 0.0, 0.0]) + rng.normal(scale=0.25, size=radial.shape)
     axes = _frame_from_axis(axis_dir, rng)
-    roots = np.column_stack([np.maximum(local[:, 0] - 0.35 * rn[:, 0], 0.0), np.zeros(n), np.zeros(n)])
+    # Pedicels start on short laterals: 30 % of the way out from the rachis, a little towards the stalk.
+    axis_pt = np.column_stack([np.maximum(local[:, 0] - 0.25 * rn[:, 0], 0.0), np.zeros(n), np.zeros(n)])
+    roots = axis_pt + 0.3 * (local - axis_pt)
 
     # Lying on its side: random roll about the axis, then gravity flattens and spreads it.
     roll = rng.uniform(0, 2 * math.pi)
