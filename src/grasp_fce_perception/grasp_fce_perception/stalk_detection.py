@@ -164,7 +164,7 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     found = _appendages(m, cfg)
     if found is None:
         return None
-    body, _, cands = found
+    _, _, cands = found
     touch_px = 4.0
     best = max(cands, key=lambda c: c[0]) if cands else None
     if best is None:

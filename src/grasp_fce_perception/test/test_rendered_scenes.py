@@ -1,0 +1,71 @@
+"""The pipeline on scenes rendered by the simulated world, against the world's ground truth.
+
+Tolerances are the documented accuracy (docs/perception.md) with a margin; the
+scenes are batches of the separated-cluster families whose clusters do not touch
+(seed 11: stalk_features #1, robot_pose #3), where every cluster is expected to be
+found (stacked piles are measured by benchmarks/bench_perception.py).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+render = pytest.importorskip("grasp_fce_robot_sim.renderer")
+from grasp_fce_perception.factors import FACTOR_NAMES, GripperGeometry, ToolPose  # noqa: E402
+from grasp_fce_perception.pipeline import run_pipeline  # noqa: E402
+from grasp_fce_perception.stereo_camera_model import StereoCameraModel  # noqa: E402
+from grasp_fce_robot_sim.scene_generator import generate_batch  # noqa: E402
+from grasp_fce_robot_sim.true_factors import cluster_true_factors  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[3]
+IDX = {n: i for i, n in enumerate(FACTOR_NAMES)}
+
+
+@pytest.fixture(scope="module")
+def cam() -> StereoCameraModel:
+    return StereoCameraModel.load(ROOT / "config" / "camera.yaml")
+
+
+def _match(res, label):
+    out = {}
+    for o in res.observations:
+        ids, cnt = np.unique(label[res.labels == o.region_label], return_counts=True)
+        keep = ids > 0
+        if keep.any():
+            out[int(ids[keep][np.argmax(cnt[keep])])] = o
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("family", "batch"), [("stalk_features", 1), ("robot_pose", 3)])
+def test_rendered_scene_against_ground_truth(cam, family, batch):
+    world = generate_batch(family, 11, batch)
+    frame = render.StereoRenderer(cam).render(world)
+    gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.45, 0.0)
+    res = run_pipeline(frame.left, frame.right, cam, gripper, tool)
+    found = _match(res, frame.label_left)
+    visible = [cid for cid in world.clusters if frame.visible_area_px.get(cid, 0) > 5000]
+    assert len(found) >= len(visible) - 1, f"found {sorted(found)} of {visible}"
+    a_err, b_err, area_err, errs = [], [], [], {}
+    for cid, o in found.items():
+        cl = world.clusters[cid]
+        truth = cluster_true_factors(world, cid, gripper, cam, frame.visible_area_px[cid],
+                                     frame.total_area_px[cid], tool)
+        a_err.append(np.linalg.norm(o.stalk_a - cl.stalk_a) * 1000)
+        b_err.append(np.linalg.norm(o.stalk_b - cl.stalk_b) * 1000)
+        # region area against the label image (pixels of this cluster, stalk included)
+        area_err.append(abs(o.visible_area_px / frame.visible_area_px[cid] - 1.0))
+        for name in ("e23", "e25", "e27", "z211"):
+            errs.setdefault(name, []).append(abs(o.factor(name) - truth[IDX[name]]))
+    assert np.median(a_err) < 6.0 and np.median(b_err) < 12.0, (a_err, b_err)
+    assert np.median(area_err) < 0.12 and max(area_err) < 0.5, area_err
+    # median |error| (max |error|): stalk height mm, compactness px, Q grey, tool height change mm
+    limits = {"e23": (6.0, 40.0), "e25": (5.0, 12.0), "e27": (8.0, 15.0), "z211": (6.0, 40.0)}
+    for name, (med, worst) in limits.items():
+        assert np.median(errs[name]) < med and max(errs[name]) < worst, (name, errs[name])
+    e29 = [abs(o.factor("e29") - cluster_true_factors(world, c, gripper, cam, 1, 1, tool)[IDX["e29"]])
+           for c, o in found.items()]
+    assert np.median(e29) < 15.0
