@@ -53,7 +53,7 @@
       target_timeout: 10.0       # s to wait for /fce/grasp_targets before the frame is published again
       evaluation_retries: 2      # frames published again before the batch is given up
       grasp_match_tolerance: 0.03         # m, target grasp point to the cluster's true stalk
-      match_mode: id             # id (target id = world id, + stalk check) | id_then_nearest | nearest_stalk
+      match_mode: nearest_stalk  # perception ids are its own: match by grasp point | id (sim-only: id = world id) | id_then_nearest
       max_attempts: 1            # grasp attempts per cluster and batch
     outcome:                     # grasp outcome rules (docs/robot.md); gripper sizes: config/gripper.yaml
       collision_radius_scale: 1.0         # berry bounding sphere scale in the finger sweep test

@@ -123,8 +123,9 @@ EXTRA_PARAMS: dict[str, tuple[Any, str]] = {
     "render.height": (0, "rendered height (px), 0 = the camera's"),
     "render.noise": (True, "sensor noise in the rendered images"),
     "render.shadows": (True, "shadows in the rendered images"),
-    "render.image_reliability": ("reliable", "images and camera_info: reliable (serves best-effort and "
-                                 "reliable readers) or best_effort (REP-2003 sensor data); read at start-up"),
+    "render.image_reliability": ("best_effort", "images and camera_info: best_effort (REP-2003 sensor data; "
+                                 "large frames need config/fastdds_large_data.xml) or reliable (serves "
+                                 "best-effort and reliable readers); read at start-up"),
     "render.publish_gap": (0.1, "wall seconds between the left and the right image of a frame"),
     "render.wait_for_subscribers": (5.0, "wall seconds a rendered frame waits for an image or ground-truth "
                                     "subscriber before it is published anyway (images are best effort)"),
