@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import rclpy
+import yaml
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 
@@ -55,6 +56,16 @@ def _params(*names: str) -> list[str]:
     return args
 
 
+def _override_file(path: Path, node: str, params: dict) -> Path:
+    """The run's choices as a parameter file, given after the shipped ones.
+
+    `-p name:=value` binds to /** and loses to a /node_name section of a
+    parameter file (ROS precedence), so overrides go into a file of their own.
+    """
+    path.write_text(yaml.safe_dump({node: {"ros__parameters": params}}))
+    return path
+
+
 def _start(cmd: list[str], log_path: Path) -> subprocess.Popen:
     log = log_path.open("w")
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
@@ -62,10 +73,12 @@ def _start(cmd: list[str], log_path: Path) -> subprocess.Popen:
 
 def run_method(method: str, args: argparse.Namespace, log_dir: Path) -> dict[int, BatchRecord]:
     """One full run of `args.batches` batches with the evaluator set to `method`."""
+    evaluator_overrides = _override_file(log_dir / f"{method}_evaluator_overrides.yaml", "/evaluator_node",
+                                         {"method": method})
     procs = {
         "evaluator_node": _start(
             [_exe("grasp_fce_evaluator", "evaluator_node"), "--ros-args", *_params("evaluator.yaml"),
-             "-p", f"method:={method}"], log_dir / f"{method}_evaluator.log"),
+             "--params-file", str(evaluator_overrides)], log_dir / f"{method}_evaluator.log"),
         "perception_node": _start(
             [_exe("grasp_fce_perception", "perception_node"), "--ros-args",
              *_params("gripper.yaml", "camera.yaml", "perception.yaml")], log_dir / f"{method}_perception.log"),
@@ -107,11 +120,12 @@ def run_method(method: str, args: argparse.Namespace, log_dir: Path) -> dict[int
         if {"evaluator_node", "perception_node"} <= names:
             break
         executor.spin_once(timeout_sec=0.1)
+    overrides = _override_file(log_dir / "robot_sim_overrides.yaml", "/robot_sim_node", {"cycle": {
+        "batches": args.batches, "family": args.family, "seed": args.seed,
+        "n_clusters": args.clusters, "time_scale": args.time_scale}})
     procs["robot_sim_node"] = _start(
         [_exe("grasp_fce_robot_sim", "robot_sim_node"), "--ros-args",
-         *_params("gripper.yaml", "camera.yaml", "world.yaml", "robot.yaml"),
-         "-p", f"batches:={args.batches}", "-p", f"family:={args.family}", "-p", f"seed:={args.seed}",
-         "-p", f"n_clusters:={args.clusters}", "-p", f"time_scale:={args.time_scale}"],
+         *_params("gripper.yaml", "camera.yaml", "world.yaml", "robot.yaml"), "--params-file", str(overrides)],
         log_dir / f"{method}_robot_sim.log")
     deadline = time.monotonic() + args.timeout
     try:
