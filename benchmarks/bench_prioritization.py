@@ -4,7 +4,8 @@ Usage:
     python benchmarks/bench_prioritization.py [--batches N] [--seed S] [--families a,b,...]
         [--orderings expected_grade,max_membership,assignment] [--exhaustive-max K]
         [--noise-samples K] [--render-width W] [--tool-pose x,y,z,yaw] [--evaluator-config F]
-        [--robot-config F] [--gripper-config F] [--camera-config F] [--per-batch]
+        [--robot-config F] [--gripper-config F] [--camera-config F] [--travel-reference robot|start]
+        [--set OPTION=VALUE ...] [--factor-analysis] [--per-batch]
 
 For each scene family and batch (world = scene_generator.generate_batch(family, seed, batch)):
 the true factors of every cluster (true_factors.cluster_true_factors; e24 from a label-only
@@ -19,6 +20,11 @@ changes the world; priority_oracle.simulate_order). Printed per family and metho
   ok %  = successful picks / attempts; dmg = clusters damaged; faults = failed picks whose cause
         was removed later in the same order (the cluster came too early);
   eval ms = evaluator time per frame (median).
+--factor-analysis adds, per family and leaf, the mean within-frame agreement (Kendall tau over the
+pairs the factor separates) between sorting by that factor alone (effect-adjusted) and the oracle,
+beside the leaf's weight in each method: a heavy leaf with a low or negative agreement is what
+drives wrong orders. --set overrides an evaluator option for both FCE methods (e.g.
+--set pose_difference=magnitude) without touching config/evaluator.yaml.
 Reproducible: the same options give the same figures (the options are printed first).
 """
 
@@ -34,6 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 for _pkg in ("grasp_fce_robot_sim", "grasp_fce_perception", "grasp_fce_evaluator"):
@@ -90,13 +97,15 @@ class BatchRecord:
     oracle_method: str
     methods: dict[str, MethodRecord] = field(default_factory=dict)
     nan_filled: int = 0
+    values: np.ndarray | None = None      # true factors, rows in `ids` order
 
 
 def make_context(seed: int = 1, orderings: Sequence[str] = ORDERINGS, evaluator_config: Path | None = None,
                  robot_files: Sequence[Path] = (), camera_config: Path | None = None,
                  oracle: OracleConfig | None = None, render_width: int = 320,
-                 tool: ToolPose | None = None) -> BenchContext:
-    flat = load_parameter_file(evaluator_config or ROOT / "config" / "evaluator.yaml")
+                 tool: ToolPose | None = None, overrides: dict[str, object] | None = None) -> BenchContext:
+    flat = dict(load_parameter_file(evaluator_config or ROOT / "config" / "evaluator.yaml"))
+    flat.update(overrides or {})
     base = FceEvaluator.from_parameters(flat, settings_from_mapping(flat))
     evaluators = {}
     for rule in orderings:
@@ -146,7 +155,7 @@ def run_batch(family: str, batch: int, ctx: BenchContext) -> BatchRecord:
     oracle = oracle_order(world, r.gripper, r.outcome, grasps, ctx.oracle, r.path)
     ids, values, nan_filled = factor_table(world, ctx)
     rec = BatchRecord(family, batch, ids, MethodRecord(list(oracle.order), oracle), oracle.method,
-                      nan_filled=nan_filled)
+                      nan_filled=nan_filled, values=values)
     for name, ev in ctx.evaluators.items():
         t0 = time.perf_counter()
         result = ev.evaluate(values)
@@ -186,6 +195,45 @@ def kendall_tau(order: Sequence[int], reference: Sequence[int]) -> float:
         return 1.0
     s = sum(1 if ranks[i] < ranks[j] else -1 for i in range(n) for j in range(i + 1, n))
     return s / (n * (n - 1) / 2)
+
+
+def factor_agreement(values: np.ndarray, ids: Sequence[int], reference: Sequence[int], effect: float) -> float:
+    """Kendall tau over the pairs this factor separates: +1 when sorting by the factor's desirability
+    (larger first for effect +1, smaller first for -1) always agrees with the reference; NaN if it
+    separates no pair."""
+    pos = {cid: k for k, cid in enumerate(reference)}
+    u = effect * np.asarray(values, dtype=float)
+    conc = disc = 0
+    for i in range(len(ids)):
+        for j in range(i + 1, len(ids)):
+            if u[i] == u[j]:
+                continue
+            first_by_factor = i if u[i] > u[j] else j
+            other = j if first_by_factor == i else i
+            if pos[ids[first_by_factor]] < pos[ids[other]]:
+                conc += 1
+            else:
+                disc += 1
+    return (conc - disc) / (conc + disc) if conc + disc else float("nan")
+
+
+def print_factor_analysis(by_family: dict[str, list[BatchRecord]], ctx: BenchContext) -> None:
+    improved = next(ev for name, ev in ctx.evaluators.items() if name.startswith("improved/"))
+    existing = ctx.evaluators["existing"]
+    leaves = improved.leaves
+    effects = improved.model.effects
+    print("\nfactor agreement with the oracle (mean within-frame tau over separated pairs; weights: improved / "
+          "existing)")
+    fams = list(by_family)
+    print(f"{'leaf':9s} {'effect':>6s} {'w_impr':>7s} {'w_exist':>7s} " + " ".join(f"{f[:14]:>14s}" for f in fams))
+    for k, leaf in enumerate(leaves):
+        cells = []
+        for fam in fams:
+            taus = [factor_agreement(r.values[:, k], r.ids, r.oracle.order, effects[k]) for r in by_family[fam]]
+            taus = [t for t in taus if not math.isnan(t)]
+            cells.append(f"{statistics.fmean(taus):+14.3f}" if taus else f"{'-':>14s}")
+        w_i, w_e = improved.leaf_weights[k], existing.baseline_leaf_weights[k]
+        print(f"{leaf:9s} {int(effects[k]):+6d} {w_i:7.3f} {w_e:7.3f} " + " ".join(cells))
 
 
 @dataclass
@@ -239,17 +287,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--robot-config", type=Path, default=ROOT / "config" / "robot.yaml")
     p.add_argument("--gripper-config", type=Path, default=ROOT / "config" / "gripper.yaml")
     p.add_argument("--camera-config", type=Path, default=ROOT / "config" / "camera.yaml")
+    p.add_argument("--travel-reference", choices=("robot", "start"), default="robot",
+                   help="oracle travel tie-break from the robot after the previous pick, or from the evaluation pose")
+    p.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
+                   help="override an evaluator option (YAML value), e.g. pose_difference=magnitude")
+    p.add_argument("--factor-analysis", action="store_true", help="print per-factor agreement with the oracle")
     p.add_argument("--per-batch", action="store_true", help="print every batch's orders")
     a = p.parse_args(argv)
     families = [f for f in a.families.split(",") if f]
     orderings = [o for o in a.orderings.split(",") if o]
     print("bench_prioritization options: " + " ".join(f"--{k.replace('_', '-')}={v}" for k, v in vars(a).items()))
+    overrides = {}
+    for item in a.set:
+        key, sep, text = item.partition("=")
+        if not sep:
+            p.error(f"--set {item!r}: expected OPTION=VALUE")
+        overrides[key.strip()] = yaml.safe_load(text)
     robot_files = [f for f in (a.robot_config, a.gripper_config) if f and f.exists()]
     probe = make_context(a.seed, orderings, a.evaluator_config, robot_files,
-                         a.camera_config if a.camera_config.exists() else None, None, a.render_width, a.tool_pose)
+                         a.camera_config if a.camera_config.exists() else None, None, a.render_width, a.tool_pose,
+                         overrides)
     oracle = OracleConfig(exhaustive_max=a.exhaustive_max, noise_samples=a.noise_samples, seed=a.seed,
                           start=probe.oracle.start, match_tolerance=probe.oracle.match_tolerance,
-                          match_mode=probe.oracle.match_mode)
+                          match_mode=probe.oracle.match_mode, travel_reference=a.travel_reference)
     probe.oracle = oracle
     ctx = probe
     methods = [f"improved/{o}" for o in orderings] + ["existing", "random", "oracle"]
@@ -287,6 +347,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for m in methods:
         vals = [v for v in means[m] if not math.isnan(v)]
         print(f"  {m:24s} {100 * statistics.fmean(vals):6.2f} %")
+    if a.factor_analysis:
+        print_factor_analysis(by_family, ctx)
     print(f"\nwall time {wall:.1f} s")
     return 0
 

@@ -59,6 +59,7 @@ __all__ = [
 
 #: Tier of a pick: what happens if it is taken now.
 TIER_CLEAN, TIER_DAMAGING, TIER_FAILING = 0, 1, 2
+TRAVEL_REFERENCES = ("robot", "start")
 
 
 @dataclass(frozen=True)
@@ -82,8 +83,12 @@ class OracleConfig:
     start: tuple[float, float, float] = (0.0, 0.0, 0.45)   # tool position before the first pick (home)
     match_tolerance: float = 0.03    # m, as cycle.grasp_match_tolerance
     match_mode: str = "id"
+    travel_reference: str = "robot"  # robot: from the tool after the previous pick; start: from `start`
 
     def __post_init__(self) -> None:
+        if self.travel_reference not in TRAVEL_REFERENCES:
+            raise ValueError(f"OracleConfig.travel_reference = {self.travel_reference!r} is not one of "
+                             f"{list(TRAVEL_REFERENCES)}")
         if self.exhaustive_max < 0 or self.noise_samples < 0:
             raise ValueError("OracleConfig: exhaustive_max and noise_samples must be >= 0")
         for name in ("noise_xy_mm", "noise_z_mm", "noise_yaw_deg"):
@@ -288,7 +293,8 @@ def oracle_order(world: Any, gripper: GripperConfig | None = None, outcome: Outc
     exhaustive = len(ids) <= config.exhaustive_max
     removed: frozenset[int] = frozenset()
     attempted: frozenset[int] = frozenset()
-    position = np.asarray(config.start, dtype=float)
+    start = np.asarray(config.start, dtype=float)
+    position = start.copy()          # where the robot is
     result = OracleResult(order=[], steps=[], method="exhaustive" if exhaustive else "greedy")
     while attempted != ids:
         candidates = sorted(ids - attempted)
@@ -299,7 +305,8 @@ def oracle_order(world: Any, gripper: GripperConfig | None = None, outcome: Outc
         else:
             best_tier = min(search.tier(removed, cid) for cid in candidates)
             candidates = [cid for cid in candidates if search.tier(removed, cid) == best_tier]
-        chosen = min(candidates, key=lambda cid: search.choice_key(removed, cid, position))
+        reference = position if config.travel_reference == "robot" else start
+        chosen = min(candidates, key=lambda cid: search.choice_key(removed, cid, reference))
         s = search.step(removed, chosen)
         result.success_probability[chosen] = search.probability(removed, chosen)
         result.tiers[chosen] = search.tier(removed, chosen)
