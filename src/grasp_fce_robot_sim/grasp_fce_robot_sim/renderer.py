@@ -66,6 +66,7 @@ class RenderOptions:
     pedicel_radius: float = 0.0008
     rachis_radius: float = 0.0022
     render_right: bool = True
+    raw_images: bool = True  # a camera with distortion (D, R) gets raw, distorted images (areas stay rectified)
 
 
 @dataclass
@@ -80,7 +81,7 @@ class StereoFrame:
     label_right: np.ndarray | None = None
     part_right: np.ndarray | None = None
     depth_right: np.ndarray | None = None
-    visible_area_px: dict[int, int] = field(default_factory=dict)
+    visible_area_px: dict[int, int] = field(default_factory=dict)  # in the rectified left image
     total_area_px: dict[int, int] = field(default_factory=dict)
     camera: StereoCameraModel | None = None
 
@@ -243,7 +244,7 @@ class StereoRenderer:
         rng = np.random.default_rng([world.seed & 0xFFFFFFFF, world.batch_id & 0xFFFFFFFF, frame_index, 0x6E6F])
         left = self._render_view("left", sc, light, shadow, belt_offset, rng, want_area=True)
         right = self._render_view("right", sc, light, shadow, belt_offset, rng) if self.options.render_right else None
-        visible = np.bincount(left["label"].ravel(), minlength=1)
+        visible = np.bincount(left["label_rect"].ravel(), minlength=1)
         return StereoFrame(
             left=left["rgb"],
             right=None if right is None else right["rgb"],
@@ -431,18 +432,46 @@ class StereoRenderer:
         shade = f32(light.ambient) * ao_o + E_o * diffuse * lit_o * (f32(0.35) + f32(0.65) * ao_o) + rim * ao_o
         white = E_o * spec * lit_o + bloom * ao_o * (f32(light.ambient) + E_o * f32(max(0.0, 0.5)))
         rad[io] = alb_obj * (shade[:, None] * colour[None, :]) + white[:, None] * colour[None, :]
-        img = rad.reshape(H, W, 3) * (f32(o.exposure) * self._vignette)[..., None]
+        img = rad.reshape(H, W, 3)
+        label_rect = label.reshape(H, W)
+        part_img = part.reshape(H, W)
+        depth_img = depth.reshape(H, W).astype(f32)
+        maps = self._raw_maps(side)
+        if maps is not None:
+            # A distorted camera: resample the rectified render at each raw pixel's rectified position.
+            mx, my = maps
+            img = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            label_img = cv2.remap(label_rect, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            part_img = cv2.remap(part_img, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            depth_img = cv2.remap(depth_img, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        else:
+            label_img = label_rect
+        img = img * (f32(o.exposure) * self._vignette)[..., None]
         if o.blur_sigma > 0:
             img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma * max(self._px_scale, 0.5))
         if o.noise:
             img = sensor_noise(img, rng, o.read_noise, o.full_well_e)
         return {
             "rgb": linear_to_srgb8(img),
-            "label": label.reshape(H, W),
-            "part": part.reshape(H, W),
-            "depth": depth.reshape(H, W).astype(f32),
+            "label": label_img,
+            "label_rect": label_rect,
+            "part": part_img,
+            "depth": depth_img,
             "total": total,
         }
+
+    def _raw_maps(self, side: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """Rectified coordinates of every raw pixel (None for an undistorted camera or raw_images off)."""
+        cam = self.camera.left if side == "left" else self.camera.right
+        if not (self.options.raw_images and cam.is_distorted):
+            return None
+        key = "raw_" + side
+        if key not in self._belt_cache:
+            H, W = cam.height, cam.width
+            grid = np.column_stack([self._uu.ravel(), self._vv.ravel()])
+            rect = cam.rectify_pixels(grid).astype(np.float32)
+            self._belt_cache[key] = {"maps": (rect[:, 0].reshape(H, W), rect[:, 1].reshape(H, W))}
+        return self._belt_cache[key]["maps"]
 
     def _lamp_terms(self, side: str, light: LightSetup, L: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Lamp fall-off E and belt highlight lobes (n.h)^8, (n.h)^38 per pixel (cached per lamp)."""

@@ -249,3 +249,35 @@ def test_removal_shows_in_the_next_render(camera, clean_renderer, stacked):
     assert np.median(after.depth_left[both] - before.depth_left[both]) > 0.0
     for cid in world.clusters:
         assert after.visible_area_px[cid] == np.count_nonzero(now if cid == top else after.label_left == cid)
+
+
+def test_distorted_camera_gets_raw_images_that_rectify_back(camera):
+    from grasp_fce_perception.stereo_camera_model import PinholeCamera
+
+    D = [-0.12, 0.04, 0.0005, -0.0003, 0.0]
+
+    def distorted(c):
+        return PinholeCamera(c.width, c.height, c.K, D, c.R, c.P, frame_id=c.frame_id)
+
+    rig = StereoCameraModel(distorted(camera.left), distorted(camera.right), camera.world_from_left_optical)
+    opts = RenderOptions(width=640, height=480, noise=False, lighting_variation=False)
+    renderer = StereoRenderer(rig, opts)
+    world = generate_batch("stalk_features", 21, 1)
+    frame = renderer.render(world)
+    cam = renderer.camera
+    assert cam.left.is_distorted
+    # The stalk's free end A lands where the distorting projection (K, D) puts it.
+    hits = 0
+    for cl in world.clusters.values():
+        uv = cam.left.project_raw(cam.world_to_left_optical(cl.stalk_a[None, :]))[0]
+        hits += frame.label_left[round(uv[1]), round(uv[0])] == cl.id
+    assert hits >= len(world) - 1
+    # Rectifying the raw image (as a driver / perception would) gives the ideal camera's image back.
+    ideal = StereoRenderer(camera, opts).render(world)
+    mx, my = cv2.initUndistortRectifyMap(cam.left.K, cam.left.D, cam.left.R, cam.left.P[:, :3], (640, 480),
+                                         cv2.CV_32FC1)
+    back = cv2.remap(frame.left, mx, my, cv2.INTER_LINEAR).astype(float)
+    diff = np.abs(back - ideal.left.astype(float))[60:-60, 80:-80]
+    assert diff.mean() < 6.0
+    # And without the rectification they differ visibly (the distortion is real).
+    assert np.abs(frame.left.astype(float) - ideal.left.astype(float))[60:-60, 80:-80].mean() > diff.mean() + 2.0
