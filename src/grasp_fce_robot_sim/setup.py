@@ -19,7 +19,10 @@ setup(
     zip_safe=True,
     maintainer="grasp-fce maintainers",
     maintainer_email="maintainers@grasp-fce.example.org",
-    description="Simulated 4-R(2-SS) parallel robot, conveyor sorting cycle, simulated world of stacked clusters with stereo rendering, rosbag2 record and replay.",
+    description=(
+        "Simulated 4-R(2-SS) parallel robot, conveyor sorting cycle, simulated world of stacked "
+        "clusters with stereo rendering, rosbag2 record and replay."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
