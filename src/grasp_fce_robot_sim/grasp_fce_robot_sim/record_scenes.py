@@ -84,6 +84,16 @@ def _tool_pose(text: str) -> ToolPose:
     return ToolPose(x, y, z, yaw)
 
 
+def _srgb(text: str) -> tuple[float, float, float]:
+    try:
+        r, g, b = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"colour {text!r} must be R,G,B (0-255)") from None
+    if not all(0.0 <= c <= 255.0 for c in (r, g, b)):
+        raise argparse.ArgumentTypeError(f"colour {text!r}: components must be 0-255")
+    return r, g, b
+
+
 def build_arg_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="record_scenes",
@@ -116,6 +126,8 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-noise", action="store_true", help="no sensor noise")
     p.add_argument("--no-shadows", action="store_true", help="no cast shadows")
     p.add_argument("--no-lighting-variation", action="store_true", help="same lamp for every batch")
+    p.add_argument("--belt-colour", type=_srgb, default=RenderOptions.belt_srgb,
+                   help="belt sRGB colour R,G,B (default 62,72,70: dark grey-green)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     return p
 
@@ -143,7 +155,7 @@ def record(options: argparse.Namespace) -> dict[str, int]:
     gripper = load_gripper(grip_path)
     w, h = options.resolution or (camera.width, camera.height)
     render_opts = RenderOptions(width=w, height=h, noise=not options.no_noise, shadows=not options.no_shadows,
-                                lighting_variation=not options.no_lighting_variation)
+                                lighting_variation=not options.no_lighting_variation, belt_srgb=options.belt_colour)
     renderer = StereoRenderer(camera, render_opts)
     cam = renderer.camera
     t0_ns = round(options.start_time * 1e9)

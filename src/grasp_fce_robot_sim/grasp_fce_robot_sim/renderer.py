@@ -59,6 +59,8 @@ class RenderOptions:
     blur_sigma: float = 0.55  # optics point spread (px at 1280 x 960), also anti-aliases edges
     vignetting: float = 0.12  # relative darkening in the image corners
     belt_seed: int = 7
+    belt_srgb: tuple[float, float, float] = (62.0, 72.0, 70.0)  # dark grey-green PVC; e.g. (40, 70, 140) blue
+    belt_half_width: float = 0.30  # m; steel side guards beyond
     belt_pitch: float = 0.37  # m the belt moves between batches (texture offset)
     berry_shininess: float = 70.0
     berry_specular: float = 1.6
@@ -129,7 +131,7 @@ class StereoRenderer:
         self.R_ow = np.ascontiguousarray(self.camera.left_optical_from_world[:3, :3])
         self.t_ow = np.ascontiguousarray(self.camera.left_optical_from_world[:3, 3])
         self._R_wo32 = np.ascontiguousarray(self.R_ow.T, dtype=np.float32)  # optical -> world rotation
-        self.belt = BeltTexture.cached(o.belt_seed)
+        self.belt = BeltTexture.cached(o.belt_seed, o.belt_half_width, o.belt_srgb)
         self._rays = {
             "left": PinholeRays(self.camera.width, self.camera.height, self.camera.left.fx, self.camera.left.fy,
                                 self.camera.left.cx, self.camera.left.cy, 0.0),

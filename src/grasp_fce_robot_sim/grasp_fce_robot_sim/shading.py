@@ -191,10 +191,13 @@ class BeltTexture:
         self._static: dict[tuple, tuple] = {}
 
     @classmethod
-    def cached(cls, seed: int = 7, half_width: float = 0.30) -> BeltTexture:
-        key = (seed, half_width)
+    def cached(cls, seed: int = 7, half_width: float = 0.30,
+               base_srgb: tuple[float, float, float] = (62.0, 72.0, 70.0)) -> BeltTexture:
+        key = (seed, half_width, tuple(float(c) for c in base_srgb))
         if key not in cls._cache:
-            cls._cache[key] = cls(seed=seed, half_width=half_width)
+            if len(cls._cache) > 4:
+                cls._cache.clear()
+            cls._cache[key] = cls(seed=seed, half_width=half_width, base_srgb=tuple(base_srgb))
         return cls._cache[key]
 
     def sample(self, x: np.ndarray, y: np.ndarray, belt_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
