@@ -72,14 +72,6 @@ def true_factor_table(world: object, cam: StereoCameraModel, gripper: GripperGeo
     return out
 
 
-def visible_berries(world: object, cid: int, cam: StereoCameraModel, label: np.ndarray) -> int:
-    cl = world.clusters[cid]
-    uv = cam.project_left(cl.berry_centres + np.array([0.0, 0.0, 1.0]) * cl.vertical_half_extent[:, None])
-    ok = cam.left.in_image(uv)
-    uvi = uv[ok].round().astype(int)
-    return int((label[uvi[:, 1], uvi[:, 0]] == cid).sum())
-
-
 def evaluate(families: list[str], scenes: int, seed: int, cache: Path | None, verbose: bool) -> None:
     cam = StereoCameraModel.load(ROOT / "config" / "camera.yaml")
     gripper = GripperGeometry()
@@ -126,7 +118,7 @@ def evaluate(families: list[str], scenes: int, seed: int, cache: Path | None, ve
                     continue
                 n_found += 1
                 area_err.append(abs(o.visible_area_px - vis) / vis)
-                berry_err.append(o.berry_count - visible_berries(world, cid, cam, label))
+                berry_err.append(o.berry_count / max(cl.berry_count, 1))
                 a_err.append(float(np.linalg.norm(o.stalk_a - cl.stalk_a)) * 1000.0)
                 b_err.append(float(np.linalg.norm(o.stalk_b - cl.stalk_b)) * 1000.0)
                 node_ok.append(bool(o.has_node) == bool(cl.has_node))
@@ -146,8 +138,8 @@ def evaluate(families: list[str], scenes: int, seed: int, cache: Path | None, ve
               f"(detection rate {n_found / max(n_true, 1):.1%}, of stalk-visible {n_found / max(n_stalk, 1):.1%}),"
               f" false/duplicate: {n_false}")
         print(f"  visible area rel. error median {med(area_err):.1%}, p90 {p90(area_err):.1%}")
-        print(f"  berry count error (detected - visible) median {med(berry_err):+.1f}, "
-              f"mean |err| {np.mean(np.abs(berry_err)) if berry_err else float('nan'):.1f}")
+        print(f"  berries found / berries in the cluster (hidden ones included): median {med(berry_err):.2f}, "
+              f"p10-p90 {np.percentile(berry_err, 10) if berry_err else float('nan'):.2f}-{p90(berry_err):.2f}")
         print(f"  stalk A error median {med(a_err):.1f} mm, p90 {p90(a_err):.1f} mm; "
               f"B error median {med(b_err):.1f} mm, p90 {p90(b_err):.1f} mm")
         print(f"  node flag correct: {np.mean(node_ok) if node_ok else float('nan'):.1%}")

@@ -25,8 +25,8 @@ class BerryConfig:
     min_diameter_px: float = 14.0
     max_diameter_px: float = 45.0
     max_axis_ratio: float = 1.8
-    smooth_fraction: float = 0.18      # Gaussian sigma as a fraction of the nominal diameter
-    peak_fraction: float = 0.55        # maxima closer than this * nominal diameter merge
+    smooth_fraction: float = 0.12      # Gaussian sigma as a fraction of the nominal diameter
+    peak_fraction: float = 0.45        # maxima closer than this * nominal diameter merge
     min_prominence: float = 2.0        # grey levels above the local floor
 
     @property

@@ -125,6 +125,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stereo.samples", _ST.samples, "Stalk samples matched between A and B", 2, 50),
     ParamSpec("factors.centroid_weights", _CFG.centroid_weights, "f(x, y) of Eq 25: grey, saturation or "
               "uniform", choices=("grey", "saturation", "uniform")),
+    ParamSpec("factors.occlusion_line", _CFG.occlusion_line, "Eq 23: line splitting the cluster into halves: "
+              "stalk (the fitted stalk line, article) or cluster_axis (stalk foot B to the centroid)",
+              choices=("stalk", "cluster_axis")),
     ParamSpec("output.grasp_frame_id", "world", "Frame of grasp and stalk points in the published factors"),
     ParamSpec("output.publish_debug_image", True, "Publish the annotated left image on /perception/debug_image"),
     ParamSpec("watchdog.no_image_warn_s", 5.0, "Warn when no stereo set arrived for this long (s)", 0.5, 3600.0),
@@ -173,7 +176,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         berry_min_diameter_mm=float(v["berries.min_diameter_mm"]),
         berry_max_diameter_mm=float(v["berries.max_diameter_mm"]),
         berry_mean_weight_g=float(v["berries.mean_weight_g"]), max_height_mm=float(v["stereo.max_height_mm"]),
-        centroid_weights=v["factors.centroid_weights"],
+        centroid_weights=v["factors.centroid_weights"], occlusion_line=v["factors.occlusion_line"],
     )
     cfg.validate()
     return cfg

@@ -52,6 +52,7 @@ class PerceptionConfig:
     depth_split: DepthSplitConfig = field(default_factory=DepthSplitConfig)
     require_stalk: bool = True                # clusters without a visible stalk cannot be grasped
     centroid_weights: str = "grey"            # Eq 25 f(x, y): "grey" | "saturation" | "uniform"
+    occlusion_line: str = "cluster_axis"      # Eq 23 split line: "stalk" (article) | "cluster_axis" (B -> centroid)
 
     def validate(self) -> None:
         self.segmentation.validate()
@@ -65,6 +66,8 @@ class PerceptionConfig:
                 raise ValueError(f"{name} must be a positive number, got {v}")
         if self.berry_min_diameter_mm >= self.berry_max_diameter_mm:
             raise ValueError("berry_min_diameter_mm must be smaller than berry_max_diameter_mm")
+        if self.occlusion_line not in ("stalk", "cluster_axis"):
+            raise ValueError(f"occlusion_line must be stalk|cluster_axis, got {self.occlusion_line!r}")
         if self.centroid_weights not in ("grey", "saturation", "uniform"):
             raise ValueError(f"centroid_weights must be grey|saturation|uniform, got {self.centroid_weights!r}")
 
@@ -313,8 +316,11 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
                 obstacles_px.append(other.contour.astype(float))
         obstacles = stereo.ray_plane_world(np.vstack(obstacles_px), float(grasp[2]))[:, :2] * 1000.0
         d_mx, d_my = fx.free_distances(grasp[:2] * 1000.0, seg_dir, obstacles, gripper, lp_mm)
-        a1, a2 = fx.split_areas(st.body_mask, (region.x, region.y), st.p_b, st.direction)
         centroid = fx.weighted_centroid(region.mask, weights[crop], (region.x, region.y))
+        split_dir = st.direction
+        if cfg.occlusion_line == "cluster_axis" and np.linalg.norm(centroid - st.p_b) > 1.0:
+            split_dir = (centroid - st.p_b) / np.linalg.norm(centroid - st.p_b)
+        a1, a2 = fx.split_areas(st.body_mask, (region.x, region.y), st.p_b, split_dir)
         centres = np.array([b.centre for b in berries]).reshape(-1, 2)
         yaw = fx.grasp_yaw(seg_dir)
         q_vals = q[st.pixels[:, 1], st.pixels[:, 0]]
