@@ -22,13 +22,14 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
+from reference_data import ROSBAG2_SAMPLES  # noqa: E402
 
 from grasp_fce_robot_sim.bag_io import BagWriter, open_bag  # noqa: E402
 from grasp_fce_robot_sim.bag_play import BagPlayer, PlayerSetupError, import_message_class  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
-SAMPLES = Path("/work/shared/reference/rosbag2_samples")
+SAMPLES = ROSBAG2_SAMPLES
 needs_samples = pytest.mark.skipif(not SAMPLES.is_dir(), reason=f"{SAMPLES} not present")
 REPO = Path(__file__).resolve().parents[1]
 

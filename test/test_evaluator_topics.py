@@ -19,6 +19,7 @@ from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from reference_data import PAPER_TABLE1  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from grasp_fce_evaluator.evaluator import FceEvaluator  # noqa: E402
@@ -31,7 +32,7 @@ from grasp_fce_msgs.srv import EvaluateFactors  # noqa: E402
 pytestmark = pytest.mark.ros
 
 ROOT = Path(__file__).resolve().parents[1]
-TABLE1 = Path("/work/shared/reference/paper_table1.json")
+TABLE1 = PAPER_TABLE1
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reference_data import PAPER_TABLE1
 
 from grasp_fce_evaluator.evaluator import FceEvaluator
 from grasp_fce_evaluator.model_config import load_parameter_file
@@ -14,7 +15,7 @@ from grasp_fce_evaluator.settings import settings_from_mapping
 
 REPO = Path(__file__).resolve().parents[3]
 CONFIG = REPO / "config" / "evaluator.yaml"
-TABLE1 = Path("/work/shared/reference/paper_table1.json")
+TABLE1 = PAPER_TABLE1
 
 
 @pytest.fixture(scope="session")

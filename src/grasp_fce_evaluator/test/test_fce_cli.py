@@ -8,12 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reference_data import PAPER_TABLE1
 
 from grasp_fce_evaluator.cli import main
 
 REPO = Path(__file__).resolve().parents[3]
 CONFIG = REPO / "config" / "evaluator.yaml"
-TABLE1 = Path("/work/shared/reference/paper_table1.json")
+TABLE1 = PAPER_TABLE1
 
 
 def run(capsys, *args):

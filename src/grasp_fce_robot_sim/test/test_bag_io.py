@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from reference_data import ROSBAG2_SAMPLES
 
 from grasp_fce_robot_sim.bag_io import BagError, BagWriter, QosProfile, open_bag
 from grasp_fce_robot_sim.bag_msgdefs import installed_type_hash
@@ -22,7 +23,7 @@ rclpy_serialization = pytest.importorskip("rclpy.serialization")
 serialize_message = rclpy_serialization.serialize_message
 deserialize_message = rclpy_serialization.deserialize_message
 
-SAMPLES = Path("/work/shared/reference/rosbag2_samples")
+SAMPLES = ROSBAG2_SAMPLES
 TALKER_COUNTS = {"/topic": 10, "/rosout": 10, "/parameter_events": 0}
 CDR_TEST_COUNTS = {"/array_topic": 4, "/test_topic": 3}
 SAMPLE_BAGS = {

@@ -6,11 +6,12 @@ import shutil
 from pathlib import Path
 
 import pytest
+from reference_data import ROSBAG2_SAMPLES
 
 from grasp_fce_robot_sim.bag_io import BagError, BagWriter, open_bag
 from grasp_fce_robot_sim.bag_recover import main, recover_mcap
 
-SAMPLES = Path("/work/shared/reference/rosbag2_samples")
+SAMPLES = ROSBAG2_SAMPLES
 needs_samples = pytest.mark.skipif(not SAMPLES.is_dir(), reason=f"{SAMPLES} not present")
 
 
