@@ -45,6 +45,7 @@
       samples: 9
     factors:
       centroid_weights: grey # f(x, y) of Eq 25: grey | saturation | uniform
+      freshness_statistic: mean     # Eq 27: mean (article) | lit (see docs/perception.md)
       occlusion_line: cluster_axis  # Eq 23 halves: stalk (article's fitted stalk line) | cluster_axis (B -> centroid)
     output:
       grasp_frame_id: world

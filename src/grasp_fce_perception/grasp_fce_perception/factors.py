@@ -161,10 +161,18 @@ def e26_weight(berry_count: int, mean_berry_weight_g: float) -> float:
     return float(berry_count) * float(mean_berry_weight_g)
 
 
-def e27_freshness(q_values: np.ndarray) -> float:
-    """Eq 27: e27 = sum f(x,y) / n_R, mean Q grey value of the stalk region."""
+def e27_freshness(q_values: np.ndarray, statistic: str = "mean") -> float:
+    """Eq 27: e27 = sum f(x,y) / n_R, mean Q grey value of the stalk region.
+
+    statistic "lit": the 10th percentile of Q - 127.5 instead of the mean: shading pulls
+    a pixel's chroma towards neutral, the lit side keeps the stalk's own colour.
+    """
     q = np.asarray(q_values, float).ravel()
-    return float(q.mean()) if q.size else float("nan")
+    if not q.size:
+        return float("nan")
+    if statistic == "lit":
+        return float(127.5 + np.percentile(q - 127.5, 10.0))
+    return float(q.mean())
 
 
 # ---- Eq 28-30: stalk features -----------------------------------------------------------------

@@ -128,6 +128,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("factors.occlusion_line", _CFG.occlusion_line, "Eq 23: line splitting the cluster into halves: "
               "stalk (the fitted stalk line, article) or cluster_axis (stalk foot B to the centroid)",
               choices=("stalk", "cluster_axis")),
+    ParamSpec("factors.freshness_statistic", _CFG.freshness_statistic, "Eq 27 over the stalk region: mean "
+              "(article) or lit (10th percentile of Q - 127.5: the lit side, less pulled to neutral by shading)",
+              choices=("mean", "lit")),
     ParamSpec("output.grasp_frame_id", "world", "Frame of grasp and stalk points in the published factors"),
     ParamSpec("output.publish_debug_image", True, "Publish the annotated left image on /perception/debug_image"),
     ParamSpec("watchdog.no_image_warn_s", 5.0, "Warn when no stereo set arrived for this long (s)", 0.5, 3600.0),
@@ -177,6 +180,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         berry_max_diameter_mm=float(v["berries.max_diameter_mm"]),
         berry_mean_weight_g=float(v["berries.mean_weight_g"]), max_height_mm=float(v["stereo.max_height_mm"]),
         centroid_weights=v["factors.centroid_weights"], occlusion_line=v["factors.occlusion_line"],
+        freshness_statistic=v["factors.freshness_statistic"],
     )
     cfg.validate()
     return cfg

@@ -52,6 +52,7 @@ class PerceptionConfig:
     depth_split: DepthSplitConfig = field(default_factory=DepthSplitConfig)
     require_stalk: bool = True                # clusters without a visible stalk cannot be grasped
     centroid_weights: str = "grey"            # Eq 25 f(x, y): "grey" | "saturation" | "uniform"
+    freshness_statistic: str = "mean"         # Eq 27: "mean" (article) | "lit" (10th percentile of Q - 127.5)
     occlusion_line: str = "cluster_axis"      # Eq 23 split line: "stalk" (article) | "cluster_axis" (B -> centroid)
 
     def validate(self) -> None:
@@ -66,6 +67,8 @@ class PerceptionConfig:
                 raise ValueError(f"{name} must be a positive number, got {v}")
         if self.berry_min_diameter_mm >= self.berry_max_diameter_mm:
             raise ValueError("berry_min_diameter_mm must be smaller than berry_max_diameter_mm")
+        if self.freshness_statistic not in ("mean", "lit"):
+            raise ValueError(f"freshness_statistic must be mean|lit, got {self.freshness_statistic!r}")
         if self.occlusion_line not in ("stalk", "cluster_axis"):
             raise ValueError(f"occlusion_line must be stalk|cluster_axis, got {self.occlusion_line!r}")
         if self.centroid_weights not in ("grey", "saturation", "uniform"):
@@ -331,7 +334,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             fx.e24_occlusion(a1, a2),
             fx.e25_compactness(centres, centroid),
             fx.e26_weight(len(berries), cfg.berry_mean_weight_g),
-            fx.e27_freshness(q_vals),
+            fx.e27_freshness(q_vals, cfg.freshness_statistic),
             float(category),
             e29,
             *e210,

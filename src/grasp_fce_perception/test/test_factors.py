@@ -87,6 +87,8 @@ def test_weighted_centroid_eq25():
 def test_e26_e27():
     assert fx.e26_weight(85, 7.5) == pytest.approx(637.5)
     assert fx.e27_freshness(np.array([80.0, 90.0, 100.0])) == pytest.approx(90.0)
+    q = np.linspace(90.0, 110.0, 101)
+    assert fx.e27_freshness(q, "lit") == pytest.approx(92.0)
 
 
 @pytest.mark.parametrize(("l_ab", "node", "l_eb", "cat"), [
