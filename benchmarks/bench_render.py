@@ -9,6 +9,7 @@ without shadows/AO/noise, and the ground truth (true factors) per batch.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from pathlib import Path
@@ -23,11 +24,15 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _median_time(fn, repeats):
-    times = []
+    """(median wall, best wall) in s; the CPU time of the last call goes to _median_time.cpu."""
+    times, cpu = [], []
     for _ in range(repeats):
+        c = time.process_time()
         t = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    _median_time.cpu = statistics.median(cpu)
     return statistics.median(times), min(times)
 
 
@@ -45,7 +50,8 @@ def main() -> None:
     med, best = _median_time(lambda: generate_batch(opts.family, opts.seed, 1, opts.clusters), opts.repeats)
     world = generate_batch(opts.family, opts.seed, 1, opts.clusters)
     n_berries = sum(c.berry_count for c in world.clusters.values())
-    print(f"scene: family {opts.family}, {len(world)} clusters, {n_berries} berries")
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"scene: family {opts.family}, {len(world)} clusters, {n_berries} berries; load average {load}")
     print(f"generate_batch: median {med * 1000:.0f} ms (best {best * 1000:.0f} ms)")
     for res in opts.resolutions.split(","):
         w, h = (int(x) for x in res.split("x"))
@@ -55,9 +61,12 @@ def main() -> None:
         full.render(world)  # warm caches (belt texture, per-pixel rays)
         bare.render(world)
         m_full, b_full = _median_time(lambda r=full: r.render(world), opts.repeats)
+        c_full = _median_time.cpu
         m_bare, b_bare = _median_time(lambda r=bare: r.render(world), opts.repeats)
-        print(f"{w}x{h}: stereo pair {m_full * 1000:.0f} ms median (best {b_full * 1000:.0f}); "
-              f"no shadows/AO/noise {m_bare * 1000:.0f} ms (best {b_bare * 1000:.0f})")
+        c_bare = _median_time.cpu
+        print(f"{w}x{h}: stereo pair {m_full * 1000:.0f} ms median wall (best {b_full * 1000:.0f}, "
+              f"CPU {c_full * 1000:.0f}); no shadows/AO/noise {m_bare * 1000:.0f} ms (best {b_bare * 1000:.0f}, "
+              f"CPU {c_bare * 1000:.0f})")
     renderer = StereoRenderer(camera)
     frame = renderer.render(world)
     med, best = _median_time(lambda: scene_ground_truth(world, gripper, renderer.camera, frame, ToolPose()),
