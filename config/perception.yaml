@@ -35,6 +35,7 @@
       min_length_mm: 8.0
       branch_offset_mm: 8.0
       require: true
+      split_regions: false   # k visible stalks -> k clusters by nearest foot (measured worse, docs/perception.md)
     berries:
       min_diameter_mm: 12.0
       max_diameter_mm: 32.0

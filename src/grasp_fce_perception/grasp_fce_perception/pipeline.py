@@ -21,6 +21,7 @@ from grasp_fce_perception.berry_detection import BerryConfig, BerryFit, detect_b
 from grasp_fce_perception.cluster_segmentation import (
     ClusterRegion,
     SegmentationConfig,
+    nearest_label_fill,
     regions_from_labels,
     segment_clusters,
 )
@@ -50,6 +51,7 @@ class PerceptionConfig:
     max_height_mm: float = 300.0              # highest stalk point searched by stereo
     stereo: StereoMatchConfig = field(default_factory=StereoMatchConfig)
     depth_split: DepthSplitConfig = field(default_factory=DepthSplitConfig)
+    split_by_stalks: bool = False             # a region with k visible stalks is k clusters (nearest foot)
     require_stalk: bool = True                # clusters without a visible stalk cannot be grasped
     centroid_weights: str = "grey"            # Eq 25 f(x, y): "grey" | "saturation" | "uniform"
     freshness_statistic: str = "mean"         # Eq 27: "mean" (article) | "lit" (10th percentile of Q - 127.5)
@@ -235,6 +237,32 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         seg.labels = labels
         seg.regions = regions_from_labels(labels)
         timings["depth_split"] = time.perf_counter() - t
+
+    if cfg.split_by_stalks and seg.regions:
+        t = time.perf_counter()
+        labels = np.zeros_like(seg.labels)
+        nxt = 1
+        for r in seg.regions:
+            crop = (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))
+            feet = stalk_feet(r.mask, stalk_cfg)
+            if len(feet) < 2:
+                labels[crop][r.mask] = nxt
+                nxt += 1
+                continue
+            markers = np.zeros(r.mask.shape, np.int32)
+            for k, (u, v) in enumerate(feet, start=1):
+                iu = int(np.clip(round(float(u)), 0, r.w - 1))
+                iv = int(np.clip(round(float(v)), 0, r.h - 1))
+                markers[iv, iu] = k
+            parts = nearest_label_fill(markers, r.mask)
+            for k in range(1, len(feet) + 1):
+                piece = parts == k
+                if piece.sum() >= seg_cfg.min_cluster_area_px // 2:
+                    labels[crop][piece] = nxt
+                    nxt += 1
+        seg.labels = labels
+        seg.regions = regions_from_labels(labels)
+        timings["stalk_split"] = time.perf_counter() - t
 
     t = time.perf_counter()
     grey = grey_channel(left_rgb)
