@@ -86,6 +86,7 @@ class MethodRecord:
     order: list[int]
     outcome: OrderOutcome
     eval_seconds: float = 0.0
+    leaf_contributions: np.ndarray | None = None   # (clusters, leaves): weight x expected desirability
 
 
 @dataclass
@@ -161,8 +162,9 @@ def run_batch(family: str, batch: int, ctx: BenchContext) -> BatchRecord:
         result = ev.evaluate(values)
         dt = time.perf_counter() - t0
         order = [ids[int(i)] for i in result.order]
+        leaf_part = np.asarray(result.contributions)[:, -len(ev.leaves):]
         rec.methods[name] = MethodRecord(order, simulate_order(world, order, grasps, r.gripper, r.outcome,
-                                                               ctx.oracle, r.path), dt)
+                                                               ctx.oracle, r.path), dt, leaf_part)
     rng = np.random.default_rng([ctx.seed & 0xFFFFFFFF, batch, 0x72616E64])
     order = [int(c) for c in rng.permutation(ids)]
     rec.methods["random"] = MethodRecord(order, simulate_order(world, order, grasps, r.gripper, r.outcome,
@@ -218,14 +220,24 @@ def factor_agreement(values: np.ndarray, ids: Sequence[int], reference: Sequence
 
 
 def print_factor_analysis(by_family: dict[str, list[BatchRecord]], ctx: BenchContext) -> None:
-    improved = next(ev for name, ev in ctx.evaluators.items() if name.startswith("improved/"))
+    improved_name = next(name for name in ctx.evaluators if name.startswith("improved/"))
+    improved = ctx.evaluators[improved_name]
     existing = ctx.evaluators["existing"]
     leaves = improved.leaves
     effects = improved.model.effects
-    print("\nfactor agreement with the oracle (mean within-frame tau over separated pairs; weights: improved / "
-          "existing)")
+    records = [r for recs in by_family.values() for r in recs if len(r.ids) > 1]
+
+    def influence(method: str) -> np.ndarray:
+        spans = [np.ptp(r.methods[method].leaf_contributions, axis=0) for r in records]
+        return np.mean(spans, axis=0) if spans else np.full(len(leaves), np.nan)
+
+    infl_i, infl_e = influence(improved_name), influence("existing")
+    print("\nfactor agreement with the oracle (mean within-frame tau over the pairs the factor separates), "
+          "leaf weights, and influence\n(mean within-frame range of the leaf's contribution to the score, "
+          "all families) of the improved and existing FCE")
     fams = list(by_family)
-    print(f"{'leaf':9s} {'effect':>6s} {'w_impr':>7s} {'w_exist':>7s} " + " ".join(f"{f[:14]:>14s}" for f in fams))
+    print(f"{'leaf':9s} {'effect':>6s} {'w_impr':>7s} {'w_exist':>7s} {'inf_imp':>7s} {'inf_ex':>7s} "
+          + " ".join(f"{f[:14]:>14s}" for f in fams))
     for k, leaf in enumerate(leaves):
         cells = []
         for fam in fams:
@@ -233,7 +245,23 @@ def print_factor_analysis(by_family: dict[str, list[BatchRecord]], ctx: BenchCon
             taus = [t for t in taus if not math.isnan(t)]
             cells.append(f"{statistics.fmean(taus):+14.3f}" if taus else f"{'-':>14s}")
         w_i, w_e = improved.leaf_weights[k], existing.baseline_leaf_weights[k]
-        print(f"{leaf:9s} {int(effects[k]):+6d} {w_i:7.3f} {w_e:7.3f} " + " ".join(cells))
+        print(f"{leaf:9s} {int(effects[k]):+6d} {w_i:7.3f} {w_e:7.3f} {infl_i[k]:7.3f} {infl_e[k]:7.3f} "
+              + " ".join(cells))
+
+
+def ap_difference(records: Sequence[BatchRecord], method: str, baseline: str, resamples: int = 2000,
+                  seed: int = 0) -> tuple[float, float, float]:
+    """AP(method) - AP(baseline) over the records and a 95 % bootstrap interval (batches resampled,
+    paired: both methods see the same resampled batches)."""
+    co_m = np.array([correct_count(r.methods[method].order, r.oracle.order) for r in records], dtype=float)
+    co_b = np.array([correct_count(r.methods[baseline].order, r.oracle.order) for r in records], dtype=float)
+    n = np.array([len(r.ids) for r in records], dtype=float)
+    diff = float((co_m.sum() - co_b.sum()) / n.sum())
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(records), size=(resamples, len(records)))
+    boot = (co_m[idx].sum(axis=1) - co_b[idx].sum(axis=1)) / n[idx].sum(axis=1)
+    low, high = np.quantile(boot, [0.025, 0.975])
+    return diff, float(low), float(high)
 
 
 @dataclass
@@ -347,6 +375,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     for m in methods:
         vals = [v for v in means[m] if not math.isnan(v)]
         print(f"  {m:24s} {100 * statistics.fmean(vals):6.2f} %")
+    first_improved = methods[0]
+    print(f"\nAP({first_improved}) - AP(existing), 95 % paired bootstrap interval over batches:")
+    for fam, recs in by_family.items():
+        d, lo, hi = ap_difference(recs, first_improved, "existing", seed=a.seed)
+        print(f"  {fam:22s} {100 * d:+6.2f} pp  [{100 * lo:+6.2f}, {100 * hi:+6.2f}]")
+    allrecs = [r for recs in by_family.values() for r in recs]
+    d, lo, hi = ap_difference(allrecs, first_improved, "existing", seed=a.seed)
+    print(f"  {'all clusters':22s} {100 * d:+6.2f} pp  [{100 * lo:+6.2f}, {100 * hi:+6.2f}]")
     if a.factor_analysis:
         print_factor_analysis(by_family, ctx)
     print(f"\nwall time {wall:.1f} s")

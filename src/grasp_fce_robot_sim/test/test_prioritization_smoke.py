@@ -70,6 +70,9 @@ def test_precision_is_in_range_and_the_random_floor_is_below_the_oracle(records)
     assert bp.summarise(recs, "random").tau < 1.0
     for name in ("improved/expected_grade", "existing"):
         assert bp.summarise(recs, name).eval_ms > 0.0
+    assert bp.ap_difference(recs, "oracle", "oracle") == (0.0, 0.0, 0.0)
+    d, lo, hi = bp.ap_difference(recs, "random", "oracle")
+    assert d == pytest.approx(bp.precision(recs, "random") - 1.0) and lo <= d <= hi <= 0.0
 
 
 def test_precision_counts_equal_positions():
