@@ -213,3 +213,62 @@ def test_parameter_file_is_valid_and_typos_are_refused(tmp_path):
     bad.write_text("/perception_node:\n  ros__parameters:\n    berries:\n      mean_weight_g: -1.0\n")
     with pytest.raises(ValueError, match="mean_weight_g"):
         load_param_file(bad)
+
+
+@pytest.mark.slow
+def test_rendered_stereo_frame_through_topics(ros_context, spin):
+    """A pair rendered by the simulated world: one ClusterFactors per separated cluster."""
+    render = pytest.importorskip("grasp_fce_robot_sim.renderer")
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import CameraInfo, Image
+
+    from grasp_fce_perception.image_conversion import fill_image
+    from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+    from grasp_fce_robot_sim.scene_generator import generate_batch
+
+    root = Path(__file__).resolve().parents[1]
+    cam = StereoCameraModel.load(root / "config" / "camera.yaml")
+    world = generate_batch("stalk_features", 11, 1)
+    frame = render.StereoRenderer(cam).render(world)
+    h = _Harness(ros_context)
+    try:
+        results = h.node.set_parameters([
+            Parameter("camera.world_from_left_optical.translation",
+                      value=[float(v) for v in cam.world_from_left_optical[:3, 3]]),
+            Parameter("berries.min_diameter_mm", value=12.0), Parameter("berries.max_diameter_mm", value=32.0),
+            Parameter("clusters.min_area_mm2", value=2500.0), Parameter("stalk.max_width_mm", value=10.0)])
+        assert all(r.successful for r in results)
+        msgs = []
+        for img, pin, frame_id in ((frame.left, cam.left, "stereo_left_optical"),
+                                   (frame.right, cam.right, "stereo_right_optical")):
+            im = fill_image(Image(), img)
+            im.header.frame_id = frame_id
+            im.header.stamp.sec = 30
+            info = CameraInfo()
+            d = pin.to_camera_info_dict()
+            info.header = im.header
+            info.width, info.height, info.distortion_model = d["width"], d["height"], d["distortion_model"]
+            info.d, info.k, info.r, info.p = d["d"], d["k"], d["r"], d["p"]
+            msgs += [im, info]
+
+        def publish():
+            if not h.factors:
+                h.publish(msgs)
+            return bool(h.factors)
+
+        assert spin(h.ex, publish, timeout=30.0)
+        got = h.factors[-1]
+        assert got.header.stamp.sec == 30
+        assert len(got.clusters) == len(world.clusters) == 4
+        for c in got.clusters:
+            # each grasp point lies on a true stalk (within 15 mm of its A-B or B-E segment)
+            p = np.array([c.grasp_point.x, c.grasp_point.y, c.grasp_point.z])
+            dists = []
+            for cl in world.clusters.values():
+                b = cl.stalk_b
+                for a in (cl.stalk_a, cl.stalk_e if cl.stalk_e is not None else cl.stalk_a):
+                    t = np.clip((p - b) @ (a - b) / max((a - b) @ (a - b), 1e-12), 0, 1)
+                    dists.append(np.linalg.norm(p - (b + t * (a - b))))
+            assert min(dists) < 0.015
+    finally:
+        h.close()

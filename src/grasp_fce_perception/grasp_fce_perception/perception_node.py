@@ -177,7 +177,10 @@ class PerceptionNode(Node):
             return
         if out is not None:
             self._last_set_time = time.monotonic()
-            self._process(out)
+            try:
+                self._process(out)
+            except Exception as exc:  # a frame must never take the node down
+                self._skip(TOPICS["left_image"], f"processing failed: {type(exc).__name__}: {exc}")
 
     # ---- processing ------------------------------------------------------------------------
     def _skip(self, topic: str, problem: str) -> None:
