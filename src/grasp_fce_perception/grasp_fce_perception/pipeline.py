@@ -172,6 +172,15 @@ def _pixel_configs(cfg: PerceptionConfig, scale: _Scale) -> tuple[SegmentationCo
     return seg, stalk, berry
 
 
+def _rays_to_heights(stereo: StereoCameraModel, uv: np.ndarray, z_world: np.ndarray) -> np.ndarray:
+    """World points where the left rays through `uv` reach the heights `z_world` (m), one per ray."""
+    rays = stereo.left.rays(uv) @ stereo.world_from_left_optical[:3, :3].T
+    origin = stereo.world_from_left_optical[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (np.asarray(z_world, float) - origin[2]) / rays[:, 2]
+    return origin + rays * t[:, None]
+
+
 def _border_points(width: int, height: int, step: int = 8) -> np.ndarray:
     us = np.arange(0, width, step, dtype=float)
     vs = np.arange(0, height, step, dtype=float)
@@ -219,6 +228,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     t = time.perf_counter()
     seg = segment_clusters(left_rgb, seg_cfg)
     timings["segmentation"] = time.perf_counter() - t
+    heights = None
     if cfg.depth_split.enabled and seg.regions:
         t = time.perf_counter()
         heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split)
@@ -288,6 +298,12 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     d_lo = float(stereo.disparity_from_depth(z_belt)) - 4.0
     d_hi = float(stereo.disparity_from_depth(z_top)) + 4.0
     border = _border_points(stereo.width, stereo.height)
+    heights_med = None
+    if heights is not None:
+        # contour points sit on the region's edge: take the highest valid height within 5 px
+        hfill = np.nan_to_num(heights, nan=-1e3).astype(np.float32)
+        heights_med = cv2.dilate(hfill, np.ones((11, 11), np.uint8))
+        heights_med[heights_med < -100.0] = np.nan
 
     observations: list[ClusterObservation] = []
     rejected: list[RejectedRegion] = []
@@ -341,11 +357,20 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             grasp = 0.5 * (A + B)
             seg_dir = (A - B)[:2]
         lp_mm = float(np.linalg.norm(seg_dir)) * 1000.0
-        obstacles_px = [border]
-        for other in seg.regions:
-            if other.label != region.label:
-                obstacles_px.append(other.contour.astype(float))
-        obstacles = stereo.ray_plane_world(np.vstack(obstacles_px), float(grasp[2]))[:, :2] * 1000.0
+        others = [o.contour.astype(float) for o in seg.regions if o.label != region.label]
+        obstacles = stereo.ray_plane_world(border, float(grasp[2]))[:, :2] * 1000.0
+        if others:
+            opx = np.vstack(others)
+            if heights is not None:
+                # each contour point at its own height (stereo), so tall neighbours are not misplaced
+                iu = np.clip(opx[:, 0].astype(int), 0, heights.shape[1] - 1)
+                iv = np.clip(opx[:, 1].astype(int), 0, heights.shape[0] - 1)
+                hz = heights_med[iv, iu] / 1000.0
+                hz = np.where(np.isfinite(hz), hz, grasp[2])
+                ow = _rays_to_heights(stereo, opx, hz)
+            else:
+                ow = stereo.ray_plane_world(opx, float(grasp[2]))
+            obstacles = np.vstack([obstacles, ow[:, :2] * 1000.0])
         d_mx, d_my = fx.free_distances(grasp[:2] * 1000.0, seg_dir, obstacles, gripper, lp_mm)
         centroid = fx.weighted_centroid(region.mask, weights[crop], (region.x, region.y))
         split_dir = st.direction
