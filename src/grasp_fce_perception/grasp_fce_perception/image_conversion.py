@@ -37,10 +37,10 @@ def image_to_rgb(msg: Any) -> np.ndarray:
         raise ImageFormatError("image data is empty")
     if n != step * h:
         raise ImageFormatError(f"data has {n} bytes but step * height = {step} * {h} = {step * h}")
-    if getattr(msg, "is_bigendian", 0) not in (0, False):
-        pass  # 8-bit encodings have no byte order
-    buf = np.frombuffer(bytes(data) if not isinstance(data, bytes | bytearray | memoryview | np.ndarray)
-                        else data, dtype=np.uint8)
+    try:            # bytes, bytearray, array('B') (rclpy), ndarray: no copy
+        buf = np.frombuffer(memoryview(data).cast("B"), dtype=np.uint8)
+    except (TypeError, ValueError):
+        buf = np.frombuffer(bytes(data), dtype=np.uint8)
     rows = buf.reshape(h, step)[:, : w * ch].reshape(h, w, ch)
     if enc == "rgb8":
         return rows.copy()
