@@ -5,7 +5,7 @@ Usage:
         [--orderings expected_grade,max_membership,assignment] [--exhaustive-max K]
         [--noise-samples K] [--render-width W] [--tool-pose x,y,z,yaw] [--evaluator-config F]
         [--robot-config F] [--gripper-config F] [--camera-config F] [--travel-reference robot|start]
-        [--set OPTION=VALUE ...] [--factor-analysis] [--per-batch]
+        [--set OPTION=VALUE ...] [--factor-analysis] [--perceived N] [--perception-config F] [--per-batch]
 
 For each scene family and batch (world = scene_generator.generate_batch(family, seed, batch)):
 the true factors of every cluster (true_factors.cluster_true_factors; e24 from a label-only
@@ -25,6 +25,12 @@ pairs the factor separates) between sorting by that factor alone (effect-adjuste
 beside the leaf's weight in each method: a heavy leaf with a low or negative agreement is what
 drives wrong orders. --set overrides an evaluator option for both FCE methods (e.g.
 --set pose_difference=magnitude) without touching config/evaluator.yaml.
+--perceived N also runs the first N batches of each family through perception (full-resolution
+stereo render, grasp_fce_perception.pipeline.extract_factors): each FCE ranks what perception
+found, detections are assigned to world clusters by label overlap (duplicates and detections on
+the belt are false detections and are skipped: the robot would only fail to find them), the picks
+use the PERCEIVED grasp poses, clusters perception missed are never attempted (and ranked last, in id
+order, for the AP).
 Reproducible: the same options give the same figures (the options are printed first).
 """
 
@@ -174,6 +180,89 @@ def run_batch(family: str, batch: int, ctx: BenchContext) -> BatchRecord:
     return rec
 
 
+@dataclass
+class PerceivedRecord:
+    """One batch through perception: per method the order (world ids; missed clusters last) and picks."""
+
+    family: str
+    batch: int
+    ids: list[int]
+    oracle_order: list[int]
+    detected: int
+    false_detections: int
+    orders: dict[str, list[int]] = field(default_factory=dict)
+    outcomes: dict[str, OrderOutcome] = field(default_factory=dict)
+    perception_seconds: float = 0.0
+
+
+def run_perceived_batch(family: str, batch: int, ctx: BenchContext, perception_cfg: object) -> PerceivedRecord:
+    """Render the batch at full resolution, extract the factors with perception, rank and pick."""
+    import cv2
+
+    from grasp_fce_perception.pipeline import extract_factors
+    from grasp_fce_robot_sim.priority_oracle import GraspPose
+
+    world = generate_batch(family, ctx.seed, batch)
+    r = ctx.robot
+    oracle = oracle_order(world, r.gripper, r.outcome, true_grasp_poses(world, ctx.gripper), ctx.oracle, r.path)
+    frame = StereoRenderer(ctx.camera).render(world)
+    t0 = time.perf_counter()
+    obs = extract_factors(frame.left, frame.right, frame.camera, ctx.gripper, ctx.tool, perception_cfg)
+    dt = time.perf_counter() - t0
+    ids = sorted(world.clusters)
+    world_id: list[int] = []
+    seen: set[int] = set()
+    false_det = 0
+    for o in obs:   # the world cluster a detection is: the label it overlaps most (0 = belt, or a duplicate)
+        u, v = o.contour[:, 0], o.contour[:, 1]
+        box = frame.label_left[max(0, v.min()):v.max() + 1, max(0, u.min()):u.max() + 1]
+        inside = np.zeros_like(box, dtype=np.uint8)
+        cv2.fillPoly(inside, [np.stack([u - max(0, u.min()), v - max(0, v.min())], axis=1).astype(np.int32)], 1)
+        labels, counts = np.unique(box[(inside > 0) & (box > 0)], return_counts=True)
+        cid = int(labels[np.argmax(counts)]) if len(labels) else 0
+        if cid == 0 or cid in seen:
+            false_det += 1
+            cid = 0
+        seen.add(cid)
+        world_id.append(cid)
+    rec = PerceivedRecord(family, batch, ids, list(oracle.order), len(seen - {0}), false_det, perception_seconds=dt)
+    grasps = {cid: GraspPose(np.asarray(o.grasp_point, float), float(o.grasp_yaw))
+              for cid, o in zip(world_id, obs, strict=True) if cid}
+    missed = [cid for cid in ids if cid not in grasps]
+    for name in ("improved/expected_grade", "existing"):
+        if name not in ctx.evaluators:
+            continue
+        if obs:
+            values = np.array([o.values for o in obs], dtype=float)
+            result = ctx.evaluators[name].evaluate(values)
+            targeted = [world_id[int(i)] for i in result.order if world_id[int(i)]]
+        else:
+            targeted = []
+        rec.orders[name] = targeted + missed
+        rec.outcomes[name] = simulate_order(world, targeted, grasps, r.gripper, r.outcome, ctx.oracle, r.path,
+                                            partial=True)
+    return rec
+
+
+def print_perceived(records: dict[str, list[PerceivedRecord]]) -> None:
+    print("\non PERCEIVED factors (perception pipeline on full-resolution renders; perceived grasp poses):")
+    head = f"{'family':22s} {'method':24s} {'AP %':>6s} {'ok/clusters':>12s} {'dmg':>4s} {'found':>6s} {'false':>5s} " \
+           f"{'percept s':>9s}"
+    print(head)
+    print("-" * len(head))
+    for fam, recs in records.items():
+        total = sum(len(r.ids) for r in recs)
+        for name in recs[0].orders if recs else []:
+            co = sum(correct_count(r.orders[name], r.oracle_order) for r in recs)
+            ok = sum(r.outcomes[name].successes for r in recs)
+            dmg = sum(len(r.outcomes[name].damaged) for r in recs)
+            found = sum(r.detected for r in recs)
+            false = sum(r.false_detections for r in recs)
+            t = statistics.median(r.perception_seconds for r in recs)
+            print(f"{fam:22s} {name:24s} {100 * co / total:6.2f} {ok:>5d}/{total:<6d} {dmg:4d} {found:>3d}/{total:<3d}"
+                  f"{false:5d} {t:9.2f}")
+
+
 def correct_count(order: Sequence[int], reference: Sequence[int]) -> int:
     """CO of Eq 34: clusters whose priority (position in the order) equals the reference's."""
     if sorted(order) != sorted(reference):
@@ -320,6 +409,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
                    help="override an evaluator option (YAML value), e.g. pose_difference=magnitude")
     p.add_argument("--factor-analysis", action="store_true", help="print per-factor agreement with the oracle")
+    p.add_argument("--perceived", type=int, default=0, metavar="N",
+                   help="also run the first N batches per family through perception (slow: ~s per frame)")
+    p.add_argument("--perception-config", type=Path, default=ROOT / "config" / "perception.yaml")
     p.add_argument("--per-batch", action="store_true", help="print every batch's orders")
     a = p.parse_args(argv)
     families = [f for f in a.families.split(",") if f]
@@ -385,6 +477,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"  {'all clusters':22s} {100 * d:+6.2f} pp  [{100 * lo:+6.2f}, {100 * hi:+6.2f}]")
     if a.factor_analysis:
         print_factor_analysis(by_family, ctx)
+    if a.perceived > 0:
+        from grasp_fce_perception.perception_params import load_param_file as load_perception_params
+        from grasp_fce_perception.perception_params import perception_config
+
+        pcfg = perception_config(load_perception_params(a.perception_config)) if a.perception_config.exists() \
+            else None
+        perceived = {fam: [run_perceived_batch(fam, b, ctx, pcfg) for b in range(a.perceived)] for fam in families}
+        print_perceived(perceived)
     print(f"\nwall time {wall:.1f} s")
     return 0
 

@@ -323,14 +323,23 @@ def oracle_order(world: Any, gripper: GripperConfig | None = None, outcome: Outc
 
 def simulate_order(world: Any, order: Sequence[int], grasps: Mapping[int, GraspPose],
                    gripper: GripperConfig | None = None, outcome: OutcomeConfig | None = None,
-                   config: OracleConfig | None = None, path: PathConfig | None = None) -> OrderOutcome:
-    """Execute the picks of `order` on a copy of `world` (each pick changes it) with the outcome model."""
+                   config: OracleConfig | None = None, path: PathConfig | None = None,
+                   partial: bool = False) -> OrderOutcome:
+    """Execute the picks of `order` on a copy of `world` (each pick changes it) with the outcome model.
+
+    `order` must be a permutation of the world's ids, or with `partial` a subset of them without
+    repeats (clusters never targeted, e.g. not seen by perception, are simply not attempted)."""
     gripper = gripper or GripperConfig()
     outcome = outcome or OutcomeConfig()
     config = config or OracleConfig()
     path = path or PathConfig()
     ids = sorted(int(c) for c in world.clusters)
-    if sorted(int(c) for c in order) != ids:
+    given = sorted(int(c) for c in order)
+    if partial:
+        if len(set(given)) != len(given) or not set(given) <= set(ids):
+            raise ValueError(f"simulate_order: order {list(order)} repeats an id or names one that is not in the "
+                             f"batch {ids}")
+    elif given != ids:
         raise ValueError(f"simulate_order: order {list(order)} is not a permutation of the batch's ids {ids}")
     sim = copy.deepcopy(world)
     position = np.asarray(config.start, dtype=float)
