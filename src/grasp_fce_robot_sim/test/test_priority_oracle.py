@@ -155,8 +155,19 @@ def test_errors_name_what_is_wrong():
         oracle_order(world, G, OC, {1: grasp_mid(world.clusters[1])})
     with pytest.raises(ValueError, match="not a permutation"):
         simulate_order(world, [1, 1], grasps_of(world), G, OC)
+    with pytest.raises(ValueError, match="repeats an id"):
+        simulate_order(world, [2, 2], grasps_of(world), G, OC, partial=True)
+    with pytest.raises(ValueError, match="travel_reference"):
+        OracleConfig(travel_reference="tray")
     with pytest.raises(ValueError, match="noise_xy_mm"):
         OracleConfig(noise_xy_mm=-1.0)
+
+
+def test_a_partial_order_attempts_only_the_targeted_clusters():
+    world = pinned_pair()
+    out = simulate_order(world, [1], grasps_of(world), G, OC, partial=True)
+    assert [s.cluster_id for s in out.steps] == [1] and out.steps[0].result == PickResult.FAILED_PINNED
+    assert out.ordering_faults() == []          # nothing was removed after it
 
 
 scene_generator = pytest.importorskip("grasp_fce_robot_sim.scene_generator")
