@@ -49,30 +49,44 @@ class Hits:
     prim: np.ndarray
 
 
-def expand_boxes(
+def box_rows(
     u0: np.ndarray, u1: np.ndarray, v0: np.ndarray, v1: np.ndarray, width: int, height: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """All pixels inside integer boxes [u0,u1] x [v0,v1] (clipped): (prim, u, v) flat int32 arrays."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The rows of integer boxes [u0,u1] x [v0,v1] (clipped): (prim, v, u_first, u_last) per row, int32."""
     u0 = np.clip(u0, 0, width - 1).astype(np.int32)
     u1 = np.clip(u1, 0, width - 1).astype(np.int32)
     v0 = np.clip(v0, 0, height - 1).astype(np.int32)
     v1 = np.clip(v1, 0, height - 1).astype(np.int32)
-    w = np.maximum(u1 - u0 + 1, 0)
     h = np.maximum(v1 - v0 + 1, 0)
+    h[u1 < u0] = 0
     n_rows = int(h.sum())
-    if n_rows == 0 or not np.any(w * h):
+    row_prim = np.repeat(np.arange(len(h), dtype=np.int32), h)
+    row_start = (np.cumsum(h) - h).astype(np.int32)
+    row_v = v0[row_prim] + (np.arange(n_rows, dtype=np.int32) - row_start[row_prim])
+    return row_prim, row_v, u0[row_prim], u1[row_prim]
+
+
+def expand_rows(
+    row_prim: np.ndarray, row_v: np.ndarray, row_u0: np.ndarray, row_u1: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All pixels of row spans [row_u0, row_u1] (empty where u1 < u0): (prim, u, v) flat int32 arrays."""
+    row_w = np.maximum(row_u1 - row_u0 + 1, 0).astype(np.int32)
+    total = int(row_w.sum())
+    if total == 0:
         e = np.zeros(0, dtype=np.int32)
         return e, e, e
-    # Two levels of repeat (boxes -> rows -> pixels) avoid integer division per sample.
-    row_prim = np.repeat(np.arange(len(h), dtype=np.int32), h)
-    row_start = np.cumsum(h) - h
-    row_v = v0[row_prim] + (np.arange(n_rows, dtype=np.int32) - row_start[row_prim].astype(np.int32))
-    row_w = w[row_prim]
-    total = int(row_w.sum())
-    px_row = np.repeat(np.arange(n_rows, dtype=np.int32), row_w)
-    px_start = (np.cumsum(row_w) - row_w).astype(np.int32)
-    u = u0[row_prim][px_row] + (np.arange(total, dtype=np.int32) - px_start[px_row])
+    px_row = np.repeat(np.arange(len(row_w), dtype=np.int32), row_w)
+    # u = u0 of the row + position within the row, without integer division per sample.
+    offset = row_u0.astype(np.int32) - (np.cumsum(row_w) - row_w).astype(np.int32)
+    u = offset[px_row] + np.arange(total, dtype=np.int32)
     return row_prim[px_row], u, row_v[px_row]
+
+
+def expand_boxes(
+    u0: np.ndarray, u1: np.ndarray, v0: np.ndarray, v1: np.ndarray, width: int, height: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All pixels inside integer boxes [u0,u1] x [v0,v1] (clipped): (prim, u, v) flat int32 arrays."""
+    return expand_rows(*box_rows(u0, u1, v0, v1, width, height))
 
 
 def _boxes_from_spheres(cam: PinholeRays, centres: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -81,6 +95,42 @@ def _boxes_from_spheres(cam: PinholeRays, centres: np.ndarray, radii: np.ndarray
     hu = cam.fx * radii / z + 1.5
     hv = cam.fy * radii / z + 1.5
     return (np.floor(uv[:, 0] - hu), np.ceil(uv[:, 0] + hu), np.floor(uv[:, 1] - hv), np.ceil(uv[:, 1] + hv))
+
+
+def _ellipse_spans(cam: PinholeRays, table: np.ndarray, row_prim: np.ndarray, row_v: np.ndarray,
+                   row_u0: np.ndarray, row_u1: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Narrow each box row to the pixels whose ray can meet the ellipsoid (its silhouette's chord).
+
+    Why: the silhouette fills ~60 % of its box; testing only the chord halves the
+    per-sample work. Along a row (fixed yn) the discriminant is a quadratic in xn,
+    alpha xn^2 + beta xn + gamma, positive on one interval; it is widened by a
+    float32 error tolerance (1e-5 of the terms) and rounded outwards, so every
+    sample the per-pixel test would accept is kept (the hits are the same as over the box).
+    """
+    q = table.astype(np.float64)[row_prim]
+    yn = (row_v - cam.cy) / cam.fy
+    a1 = q[:, 3] * yn + q[:, 4]
+    a0 = q[:, 1] * yn * yn + q[:, 2] + q[:, 5] * yn
+    b0 = q[:, 7] * yn + q[:, 8]
+    c9 = q[:, 9]
+    alpha = q[:, 6] ** 2 - q[:, 0] * c9
+    beta = 2.0 * q[:, 6] * b0 - a1 * c9
+    gamma = b0 * b0 - a0 * c9
+    bounded = alpha < -1e-300
+    neg = np.where(bounded, alpha, -1.0)
+    xv = -beta / (2.0 * neg)
+    max_disc = gamma - beta * beta / (4.0 * neg)
+    bv = q[:, 6] * xv + b0
+    av = q[:, 0] * xv * xv + a1 * xv + a0
+    tol = 1e-5 * (bv * bv + np.abs(av * c9))
+    half = np.sqrt(np.maximum(max_disc + tol, 0.0) / -neg)
+    lo = np.floor(cam.cx + cam.fx * (xv - half))
+    hi = np.ceil(cam.cx + cam.fx * (xv + half))
+    empty = bounded & (max_disc + tol <= 0.0)
+    u0 = np.where(bounded, np.maximum(row_u0, np.clip(lo, -1, cam.width)), row_u0).astype(np.int32)
+    u1 = np.where(bounded, np.minimum(row_u1, np.clip(hi, -1, cam.width)), row_u1).astype(np.int32)
+    u1[empty] = u0[empty] - 1
+    return row_prim, row_v, u0, u1
 
 
 def ellipsoid_hits(
@@ -111,11 +161,12 @@ def ellipsoid_hits(
     uv = cam.project(c)
     du = cam.fx * (half[:, 0] + np.abs(c[:, 0] - cam.origin_x) * half[:, 2] / zc) / zc + 1.5
     dv = cam.fy * (half[:, 1] + np.abs(c[:, 1]) * half[:, 2] / zc) / zc + 1.5
-    prim, u, v = expand_boxes(np.floor(uv[:, 0] - du), np.ceil(uv[:, 0] + du), np.floor(uv[:, 1] - dv),
-                              np.ceil(uv[:, 1] + dv), cam.width, cam.height)
+    rows = box_rows(np.floor(uv[:, 0] - du), np.ceil(uv[:, 0] + du), np.floor(uv[:, 1] - dv),
+                    np.ceil(uv[:, 1] + dv), cam.width, cam.height)
     f32 = np.float32
     table = np.column_stack([Q[:, 0, 0], Q[:, 1, 1], Q[:, 2, 2], 2 * Q[:, 0, 1], 2 * Q[:, 0, 2], 2 * Q[:, 1, 2],
                              w, cc]).astype(f32)
+    prim, u, v = expand_rows(*_ellipse_spans(cam, table, *rows))
     xn = ((u.astype(f32) - f32(cam.cx)) * f32(1.0 / cam.fx))
     yn = ((v.astype(f32) - f32(cam.cy)) * f32(1.0 / cam.fy))
     q = table[prim]
@@ -128,6 +179,32 @@ def ellipsoid_hits(
     sel = ok[keep]
     pix = v[sel] * cam.width + u[sel]
     return Hits(pix, t[keep].astype(np.float64), idx_vis[prim[sel]])
+
+
+def _stadium_spans(uv0: np.ndarray, uv1: np.ndarray, pr: np.ndarray, row_prim: np.ndarray, row_v: np.ndarray,
+                   row_u0: np.ndarray, row_u1: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Narrow each box row of a capsule to its projected stadium (segment uv0-uv1 swept by a disc).
+
+    Why: a thin oblique stem fills a few % of its box. The stadium's radius is
+    the box margin `pr` (projected radius at the nearest depth + 1.5 px), so
+    it holds every pixel the box test could hit; a pixel more each side.
+    """
+    p0, p1 = uv0[row_prim], uv1[row_prim]
+    rad = pr[row_prim]
+    dy = p1[:, 1] - p0[:, 1]
+    flat = np.abs(dy) < 1e-9
+    sdy = np.where(flat, 1.0, dy)
+    sa = (row_v - rad - p0[:, 1]) / sdy
+    sb = (row_v + rad - p0[:, 1]) / sdy
+    s0 = np.where(flat, 0.0, np.clip(np.minimum(sa, sb), 0.0, 1.0))
+    s1 = np.where(flat, 1.0, np.clip(np.maximum(sa, sb), 0.0, 1.0))
+    xa = p0[:, 0] + s0 * (p1[:, 0] - p0[:, 0])
+    xb = p0[:, 0] + s1 * (p1[:, 0] - p0[:, 0])
+    lo = np.floor(np.minimum(xa, xb) - rad) - 1.0
+    hi = np.ceil(np.maximum(xa, xb) + rad) + 1.0
+    u0 = np.maximum(row_u0, np.clip(lo, -1, 1 << 30)).astype(np.int32)
+    u1 = np.minimum(row_u1, np.clip(hi, -1, 1 << 30)).astype(np.int32)
+    return row_prim, row_v, u0, u1
 
 
 def capsule_hits(cam: PinholeRays, p0: np.ndarray, p1: np.ndarray, radii: np.ndarray) -> Hits:
@@ -151,7 +228,8 @@ def capsule_hits(cam: PinholeRays, p0: np.ndarray, p1: np.ndarray, radii: np.nda
     u1 = np.ceil(np.maximum(uv0[:, 0], uv1[:, 0]) + pr)
     v0 = np.floor(np.minimum(uv0[:, 1], uv1[:, 1]) - pr)
     v1 = np.ceil(np.maximum(uv0[:, 1], uv1[:, 1]) + pr)
-    prim, u, v = expand_boxes(u0, u1, v0, v1, cam.width, cam.height)
+    rows = box_rows(u0, u1, v0, v1, cam.width, cam.height)
+    prim, u, v = expand_rows(*_stadium_spans(uv0, uv1, pr, *rows))
     f32 = np.float32
     xn = ((u.astype(f32) - f32(cam.cx)) * f32(1.0 / cam.fx))
     yn = ((v.astype(f32) - f32(cam.cy)) * f32(1.0 / cam.fy))
