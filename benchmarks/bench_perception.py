@@ -137,6 +137,9 @@ def evaluate(families: list[str], scenes: int, seed: int, cache: Path | None, ve
         print(f"  clusters (visible >= 2000 px): {n_true}, with a visible stalk: {n_stalk}, found: {n_found} "
               f"(detection rate {n_found / max(n_true, 1):.1%}, of stalk-visible {n_found / max(n_stalk, 1):.1%}),"
               f" false/duplicate: {n_false}")
+        right = int(sum(e < 15.0 for e in a_err))
+        print(f"  found with their own stalk (A within 15 mm): {right} ({right / max(n_stalk, 1):.1%} of the clusters "
+              f"with a visible stalk)")
         print(f"  visible area rel. error median {med(area_err):.1%}, p90 {p90(area_err):.1%}")
         print(f"  berries found / berries in the cluster (hidden ones included): median {med(berry_err):.2f}, "
               f"p10-p90 {np.percentile(berry_err, 10) if berry_err else float('nan'):.2f}-{p90(berry_err):.2f}")

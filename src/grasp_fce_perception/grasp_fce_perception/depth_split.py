@@ -26,7 +26,7 @@ class DepthSplitConfig:
     enabled: bool = True
     scale: float = 0.5                 # disparity map resolution relative to the image
     block_size: int = 5
-    jump_mm_per_px: float = 2.0        # height gradient (mm per full-res px) that marks an occlusion edge
+    jump_mm_per_px: float = 2.5        # height gradient (mm per full-res px) that marks an occlusion edge
     edge_dilate_px: int = 3
     merge_height_mm: float = 12.0      # adjacent pieces closer than this in height across their border merge
     merge_colour: float = 4.0          # ... and closer than this in mean Lab (a*, b*)
