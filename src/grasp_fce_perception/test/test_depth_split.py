@@ -39,7 +39,7 @@ def test_a_cluster_lying_on_another_is_cut_along_its_outline():
 
 def test_same_height_and_colour_stays_one_cluster():
     _, _, ab, _ = _two_ovals(30.0, 30.0)
-    one = np.zeros_like(mask)
+    one = np.zeros((160, 300), bool)
     cv2.ellipse(one.view(np.uint8), (150, 80), (120, 60), 0, 0, 360, 1, -1)
     h = np.where(one, 30.0, np.nan).astype(np.float32)
     assert split_by_height(one, h, ab, DepthSplitConfig(), SEG).max() == 1
