@@ -272,3 +272,51 @@ def test_rendered_stereo_frame_through_topics(ros_context, spin):
             assert min(dists) < 0.015
     finally:
         h.close()
+
+
+def test_robot_state_sets_the_tool_pose_of_e211(ros_context, spin):
+    import math
+
+    from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+
+    from grasp_fce_msgs.msg import ConveyorState, RobotState
+
+    h = _Harness(ros_context)
+    try:
+        reliable = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE,
+                             durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+        pub_state = h.io.create_publisher(RobotState, "/robot/state", reliable)
+        pub_conv = h.io.create_publisher(ConveyorState, "/conveyor/state", latched)
+        st = RobotState()
+        st.header.frame_id = "robot_base"                 # z in robot_base: world z - 2.0 m
+        st.tool_position.x, st.tool_position.y, st.tool_position.z = 0.10, -0.05, 0.40 - 2.0
+        st.tool_yaw = 0.5
+        conv = ConveyorState(state=ConveyorState.STOPPED_AT_EVALUATION, batch_id=7)
+        pub_conv.publish(conv)
+
+        def state_known():
+            pub_state.publish(st)
+            return h.node._tool is not None and h.node._batch_id == 7
+
+        assert spin(h.ex, state_known, timeout=10.0)
+        left, right = _scene_pair()
+        good = _messages(left, right, sec=40)
+
+        def publish_good():
+            if not h.factors:
+                h.publish(good)
+            return bool(h.factors)
+
+        assert spin(h.ex, publish_good, timeout=20.0)
+        msg = h.factors[-1]
+        assert msg.batch_id == 7
+        for c in msg.clusters:
+            g = c.grasp_point
+            assert c.values[12] == pytest.approx((0.10 - g.x) * 1000.0, abs=1e-6)
+            assert c.values[13] == pytest.approx((-0.05 - g.y) * 1000.0, abs=1e-6)
+            assert c.values[14] == pytest.approx((0.40 - g.z) * 1000.0, abs=1e-6)
+            dth = (math.degrees(0.5 - c.grasp_yaw) + 180.0) % 360.0 - 180.0
+            assert c.values[15] == pytest.approx(dth, abs=1e-6)
+    finally:
+        h.close()
