@@ -25,8 +25,7 @@ from grasp_fce_robot_sim.shading import (
     BeltTexture,
     LightSetup,
     ShadowMap,
-    linear_to_srgb8,
-    sensor_noise,
+    noisy_srgb8,
     srgb8_to_linear,
 )
 from grasp_fce_robot_sim.world import World
@@ -141,7 +140,7 @@ class StereoRenderer:
         H, W = self.camera.height, self.camera.width
         self._vv, self._uu = np.mgrid[0:H, 0:W].astype(np.float64)
         r2 = ((self._uu - W / 2) ** 2 + (self._vv - H / 2) ** 2) / ((W / 2) ** 2 + (H / 2) ** 2)
-        self._vignette = (1.0 - o.vignetting * r2).astype(np.float32)
+        self._vignette3 = np.repeat((o.exposure * (1.0 - o.vignetting * r2))[..., None], 3, axis=2).astype(np.float32)
         self._px_scale = W / 1280.0
         self._belt_cache: dict[str, dict] = {}
         self._lamp_cache: dict[tuple, tuple] = {}
@@ -284,6 +283,7 @@ class StereoRenderer:
             "n_o": n_belt_o,
             "x_map": p_w[:, 0].reshape(H, W).astype(np.float32), "y_map": p_w[:, 1].reshape(H, W).astype(np.float32),
         }
+        geo["guard"] = self.belt.sample(geo["x_map"], geo["y_map"], 0.0)[1].reshape(-1)
         self._belt_cache[side] = geo
         return geo
 
@@ -333,8 +333,8 @@ class StereoRenderer:
         if shadow is not None:
             bias = np.full(npx, 0.0015, f32)
             bias[io] = 0.006
-            lit = shadow.lit(p_w, bias=bias)
-            lit = cv2.GaussianBlur(lit.reshape(H, W), (0, 0), 1.4 * self._px_scale).ravel()
+            lit = shadow.lit(p_w.reshape(H, W, 3), bias=bias)
+            lit = cv2.GaussianBlur(lit, (0, 0), 1.4 * self._px_scale).ravel()
         ao = np.ones(npx, f32)
         if o.ambient_occlusion:
             h = np.ascontiguousarray(p_w[:, 2]).reshape(H, W)
@@ -348,23 +348,19 @@ class StereoRenderer:
                                                                                              0, 1)
             ao = (f32(1.0) - f32(0.6) * occl).ravel()
         # Smooth per-pixel lamp terms (fall-off, belt highlights) on a 1/4 grid of the belt, upsampled.
-        E, spec8, spec38 = self._lamp_terms(side, light, L)
-        ndl_b = float(geo["n_o"].astype(f32) @ L)
+        E, E_direct, E_white = self._lamp_terms(side, light, L)
 
         # Belt (and side guards): plane normal, texture from the belt's own coordinates.
-        alb_img, guard = self.belt.sample(geo["x_map"], geo["y_map"], belt_offset)
-        albedo = alb_img.reshape(-1, 3)
-        g = guard.reshape(-1)
-        spec_b = f32(0.06) * spec8
-        gi = np.nonzero(g > 0.01)[0]
-        if len(gi):
-            spec_b[gi] += f32(0.5) * g[gi] * spec38[gi]
-        if ndl_b <= 0:
-            spec_b[:] = 0.0
-        lit_s = lit if ndl_b > 0 else np.zeros(npx, f32)
-        base = f32(light.ambient) * ao + E * f32(max(ndl_b, 0.0)) * lit_s * (f32(0.35) + f32(0.65) * ao)
-        rad = albedo * (base[:, None] * colour[None, :])
-        rad += (E * spec_b * lit_s)[:, None] * colour[None, :]
+        # radiance = colour * (albedo * (ambient ao + E n.l lit (0.35 + 0.65 ao)) + E spec lit), in place.
+        alb_img, _ = self.belt.sample(geo["x_map"], geo["y_map"], belt_offset)
+        base = f32(0.65) * ao
+        base += f32(0.35)
+        base *= lit
+        base *= E_direct
+        base += f32(light.ambient) * ao
+        rad = alb_img.reshape(-1, 3) * base[:, None]
+        rad += (E_white * lit)[:, None]
+        rad *= colour[None, :]
 
         # Objects: per-pixel normals and materials (float32, component-wise), drawn over the belt.
         n_io = len(io)
@@ -448,13 +444,11 @@ class StereoRenderer:
             depth_img = cv2.remap(depth_img, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
         else:
             label_img = label_rect
-        img = img * (f32(o.exposure) * self._vignette)[..., None]
+        img *= self._vignette3
         if o.blur_sigma > 0:
             img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma * max(self._px_scale, 0.5))
-        if o.noise:
-            img = sensor_noise(img, rng, o.read_noise, o.full_well_e)
         return {
-            "rgb": linear_to_srgb8(img),
+            "rgb": noisy_srgb8(img, rng if o.noise else None, o.read_noise, o.full_well_e),
             "label": label_img,
             "label_rect": label_rect,
             "part": part_img,
@@ -476,11 +470,16 @@ class StereoRenderer:
         return self._belt_cache[key]["maps"]
 
     def _lamp_terms(self, side: str, light: LightSetup, L: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Lamp fall-off E and belt highlight lobes (n.h)^8, (n.h)^38 per pixel (cached per lamp)."""
+        """Per-pixel lamp terms of the belt plane, cached per lamp: fall-off E, direct irradiance
+        E max(n.l, 0) and the highlight E (0.06 (n.h)^8 + 0.5 guard (n.h)^38) (0 when the lamp is below the belt).
+
+        E and the lobes are smooth: computed on a 1/4 grid and upsampled.
+        """
         key = (side, tuple(np.round(light.direction, 9)), light.intensity, light.falloff, light.centre_xy)
         hit = self._lamp_cache.get(key)
         if hit is not None:
             return hit
+        f32 = np.float32
         geo = self._belt_geometry(side)
         H, W = self.camera.height, self.camera.width
         h4, w4 = max(4, H // 4), max(4, W // 4)
@@ -488,12 +487,21 @@ class StereoRenderer:
         big = lambda a: cv2.resize(a, (W, H), interpolation=cv2.INTER_LINEAR).ravel()  # noqa: E731
         x, y = small(geo["x_map"]), small(geo["y_map"])
         r2 = ((x - light.centre_xy[0]) ** 2 + (y - light.centre_xy[1]) ** 2) * 4.0
-        E = light.intensity * (1.0 - light.falloff * np.minimum(r2, 2.0))
-        n_o = geo["n_o"].astype(np.float32)
+        E = big((light.intensity * (1.0 - light.falloff * np.minimum(r2, 2.0))).astype(f32))
+        n_o = geo["n_o"].astype(f32)
         Vx, Vy, Vz = (small(c) for c in geo["V_o"])
         hx, hy, hz = Vx + L[0], Vy + L[1], Vz + L[2]
         ndh = np.clip((hx * n_o[0] + hy * n_o[1] + hz * n_o[2]) / np.sqrt(hx * hx + hy * hy + hz * hz), 0.0, 1.0)
-        out = (big(E.astype(np.float32)), big((ndh**8).astype(np.float32)), big((ndh**38).astype(np.float32)))
+        spec8, spec38 = big((ndh**8).astype(f32)), big((ndh**38).astype(f32))
+        ndl_b = float(n_o @ L)
+        if ndl_b > 0:
+            g = geo["guard"]
+            spec_b = f32(0.06) * spec8
+            gi = np.nonzero(g > 0.01)[0]
+            spec_b[gi] += f32(0.5) * g[gi] * spec38[gi]
+            out = (E, E * f32(ndl_b), E * spec_b)
+        else:
+            out = (E, np.zeros_like(E), np.zeros_like(E))
         if len(self._lamp_cache) > 8:
             self._lamp_cache.clear()
         self._lamp_cache[key] = out

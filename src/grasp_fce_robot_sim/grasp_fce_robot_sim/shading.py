@@ -22,6 +22,7 @@ __all__ = [
     "LightSetup",
     "ShadowMap",
     "linear_to_srgb8",
+    "noisy_srgb8",
     "sensor_noise",
     "srgb8_to_linear",
 ]
@@ -43,9 +44,11 @@ def linear_to_srgb8(lin: np.ndarray) -> np.ndarray:
         x = (np.arange(_SRGB_LUT_SIZE + 1) / _SRGB_LUT_SIZE) ** 2  # dense near black
         s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
         _SRGB_LUT = np.clip(s * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    x = np.sqrt(np.clip(lin, 0.0, 1.0, dtype=np.float32))
-    idx = (x * np.float32(_SRGB_LUT_SIZE) + np.float32(0.5)).astype(np.int32)
-    return _SRGB_LUT[idx]
+    x = np.clip(lin, 0.0, 1.0, dtype=np.float32)
+    np.sqrt(x, out=x)
+    x *= np.float32(_SRGB_LUT_SIZE)
+    x += np.float32(0.5)
+    return _SRGB_LUT[x.astype(np.uint16)]
 
 
 @dataclass
@@ -90,6 +93,7 @@ class ShadowMap:
         if len(centres) == 0:
             self.map = np.full((1, 1), -np.inf)
             self.origin = np.zeros(2)
+            self._map32 = np.full((1, 1), -3.0e38, np.float32)
             return
         lc = centres @ self.basis.T
         lo = lc[:, :2].min(axis=0) - radii.max() - 0.01
@@ -111,25 +115,34 @@ class ShadowMap:
         h = lc[prim[inside], 2] + np.sqrt(radii[prim[inside]] ** 2 - rho2[inside])
         flat = self.map.reshape(-1)
         np.maximum.at(flat, v[inside] * shape[0] + u[inside], h)
+        self._map32 = np.maximum(self.map, -3.0e38).astype(np.float32)
 
     def lit(self, points_world: np.ndarray, bias: float | np.ndarray = 0.004) -> np.ndarray:
-        """1 where the lamp sees the point, 0 where a caster is between them."""
+        """1 where the lamp sees the point, 0 where a caster is between them (same shape as the points' grid).
+
+        `points_world` is (..., 3); one cv2.transform gives the map coordinates
+        (nearest texel) and one cv2.remap reads the map: two passes instead of a
+        dozen numpy ones. Outside the map nothing casts: lit.
+        """
         p = np.asarray(points_world, dtype=np.float32)
-        b = self.basis.astype(np.float32)
-        px, py, pz = p[:, 0], p[:, 1], p[:, 2]
-        l0 = px * b[0, 0] + py * b[0, 1] + pz * b[0, 2]
-        l1 = px * b[1, 0] + py * b[1, 1] + pz * b[1, 2]
-        l2 = px * b[2, 0] + py * b[2, 1] + pz * b[2, 2]
-        inv = np.float32(1.0 / self.res)
-        u = ((l0 - np.float32(self.origin[0])) * inv + np.float32(0.5)).astype(np.int32)
-        v = ((l1 - np.float32(self.origin[1])) * inv + np.float32(0.5)).astype(np.int32)
-        H, W = self.map.shape
-        inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
-        out = np.ones(len(points_world), np.float32)
-        bias = np.broadcast_to(np.asarray(bias, dtype=np.float32), (len(points_world),))[inside]
-        occ = self.map[v[inside], u[inside]]
-        out[inside] = (occ <= l2[inside] + bias).astype(np.float32)
-        return out
+        grid = p.shape[:-1]
+        n = int(np.prod(grid))
+        cols = grid[-1] if len(grid) == 2 else 1024
+        rows = -(-n // cols)
+        flat = p.reshape(-1, 3)
+        if rows * cols != n:
+            flat = np.concatenate([flat, np.zeros((rows * cols - n, 3), np.float32)])
+        img = flat.reshape(rows, cols, 3)
+        inv = 1.0 / self.res
+        m = np.zeros((2, 4))
+        m[:, :3] = self.basis[:2] * inv
+        m[:, 3] = -self.origin * inv
+        uv = cv2.transform(img, m)  # map texel coordinates (2 channels, what remap reads)
+        occ = cv2.remap(self._map32, uv, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=-3.0e38).reshape(-1)[:n]
+        h = cv2.transform(img, np.append(self.basis[2], 0.0)[None, :]).reshape(-1)[:n]  # height towards the lamp
+        h += np.asarray(bias, dtype=np.float32).reshape(-1) if np.ndim(bias) else np.float32(bias)
+        return np.less_equal(occ, h).view(np.uint8).astype(np.float32).reshape(grid)
 
 
 def _value_noise(rng: np.random.Generator, shape: tuple[int, int], cell_px: float) -> np.ndarray:
@@ -201,9 +214,11 @@ class BeltTexture:
         return cls._cache[key]
 
     def sample(self, x: np.ndarray, y: np.ndarray, belt_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """Albedo (…,3) and guard mask at world points; the belt has moved `belt_offset` m downstream.
+        """Albedo (H,W,3) and guard mask at world points (H,W grids); the belt has moved `belt_offset` m downstream.
 
-        The side guards do not move; their part is sampled once per pixel grid and cached.
+        The side guards do not move: their rows are sampled once per pixel grid
+        and cached, and only the band of rows that shows belt is resampled per
+        frame (the texture wraps along x every `length`).
         """
         key = (x.shape, float(x.flat[0]), float(x.flat[-1]), float(y.flat[0]), float(y.flat[-1]))
         static = self._static.get(key)
@@ -212,16 +227,23 @@ class BeltTexture:
             mv = ((y - self.y0) / self.res).astype(np.float32)
             guard = cv2.remap(self.is_guard, ug, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             steel = cv2.remap(self.albedo, ug, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            rows = np.nonzero((guard > 0.5).any(axis=1))[0]
-            static = (mv, guard, steel, rows, guard[rows] > 0.5)
+            steel_px = guard > 0.5
+            belt_rows = np.nonzero(~steel_px.all(axis=1))[0]
+            r0, r1 = (int(belt_rows[0]), int(belt_rows[-1]) + 1) if len(belt_rows) else (0, 0)
+            band_mask = steel_px[r0:r1]
+            static = (np.mod(x[r0:r1], self.length).astype(np.float32), np.ascontiguousarray(mv[r0:r1]), guard,
+                      steel, r0, r1, band_mask if band_mask.any() else None)
             self._static[key] = static
-        mv, guard, steel, rows, gmask = static
-        mu = (np.mod(x - belt_offset, self.length) / self.res).astype(np.float32)
-        alb = cv2.remap(self.albedo, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-        if len(rows):
-            sub = alb[rows]
-            sub[gmask] = steel[rows][gmask]
-            alb[rows] = sub
+        xb, mv, guard, steel, r0, r1, band_mask = static
+        alb = steel.copy()
+        if r1 > r0:
+            mu = xb - np.float32(belt_offset % self.length)
+            np.add(mu, np.float32(self.length), out=mu, where=mu < 0)  # (x mod length) - offset, mod length
+            mu *= np.float32(1.0 / self.res)
+            band = cv2.remap(self.albedo, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+            if band_mask is not None:
+                np.copyto(band, steel[r0:r1], where=band_mask[..., None])
+            alb[r0:r1] = band
         return alb, guard
 
 
@@ -236,7 +258,7 @@ def sensor_noise(lin: np.ndarray, rng: np.random.Generator, read_sigma: float = 
     read at a random offset per frame: independent enough frame to frame, and
     ten times cheaper than drawing millions of normals per frame.
     """
-    lin = np.clip(lin, 0.0, None).astype(np.float32)
+    lin = np.maximum(lin, np.float32(0.0), dtype=np.float32)
     n = lin.size
     pool = _NOISE_POOL.get(n)
     if pool is None:
@@ -244,5 +266,49 @@ def sensor_noise(lin: np.ndarray, rng: np.random.Generator, read_sigma: float = 
         _NOISE_POOL[n] = pool
     off = int(rng.integers(0, 1_000_003))
     z = pool[off : off + n].reshape(lin.shape)
-    sigma = np.sqrt(lin * np.float32(1.0 / full_well_e) + np.float32(read_sigma**2))
-    return lin + z * sigma
+    sigma = lin * np.float32(1.0 / full_well_e)  # in place: one temporary instead of four
+    sigma += np.float32(read_sigma**2)
+    np.sqrt(sigma, out=sigma)
+    sigma *= z
+    sigma += lin
+    return sigma
+
+
+def noisy_srgb8(lin: np.ndarray, rng: np.random.Generator | None, read_sigma: float = 0.004,
+                full_well_e: float = 9000.0, rows_per_block: int = 48) -> np.ndarray:
+    """`linear_to_srgb8(sensor_noise(lin, ...))` (no noise when `rng` is None), bit for bit, in blocks of rows.
+
+    Why: the two are a dozen element-wise passes over a 15 MB image; done on
+    blocks that stay in the CPU cache they cost about half as much.
+    """
+    lin = np.asarray(lin, dtype=np.float32)
+    out = np.empty(lin.shape, np.uint8)
+    n = lin.size
+    if rng is not None:
+        pool = _NOISE_POOL.get(n)
+        if pool is None:
+            pool = np.random.default_rng(0x5E5).standard_normal(n + 1_000_003, dtype=np.float32)
+            _NOISE_POOL[n] = pool
+        off = int(rng.integers(0, 1_000_003))
+        z_all = pool[off : off + n].reshape(lin.shape)
+    linear_to_srgb8(np.zeros(1, np.float32))  # builds the LUT
+    gain, floor2 = np.float32(1.0 / full_well_e), np.float32(read_sigma**2)
+    rows = lin.shape[0]
+    for r0 in range(0, rows, rows_per_block):
+        x = lin[r0 : r0 + rows_per_block]
+        if rng is not None:
+            x = np.maximum(x, np.float32(0.0))
+            sigma = x * gain
+            sigma += floor2
+            np.sqrt(sigma, out=sigma)
+            sigma *= z_all[r0 : r0 + rows_per_block]
+            sigma += x
+            x = sigma
+            np.clip(x, 0.0, 1.0, out=x)
+        else:
+            x = np.clip(x, 0.0, 1.0)
+        np.sqrt(x, out=x)
+        x *= np.float32(_SRGB_LUT_SIZE)
+        x += np.float32(0.5)
+        np.take(_SRGB_LUT, x.astype(np.uint16), out=out[r0 : r0 + rows_per_block])
+    return out
