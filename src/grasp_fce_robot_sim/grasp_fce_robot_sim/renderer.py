@@ -13,6 +13,7 @@ pinhole shifted by the baseline along x (a rectified pair, config/camera.yaml).
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
@@ -25,6 +26,7 @@ from grasp_fce_robot_sim.shading import (
     BeltTexture,
     LightSetup,
     ShadowMap,
+    draw_noise_offset,
     noisy_srgb8,
     srgb8_to_linear,
 )
@@ -67,6 +69,7 @@ class RenderOptions:
     pedicel_radius: float = 0.0008
     rachis_radius: float = 0.0022
     render_right: bool = True
+    parallel_views: bool = True  # render the right view in a second thread (same images, ~2 cores)
     raw_images: bool = True  # a camera with distortion (D, R) gets raw, distorted images (areas stay rectified)
 
 
@@ -144,6 +147,7 @@ class StereoRenderer:
         self._px_scale = W / 1280.0
         self._belt_cache: dict[str, dict] = {}
         self._lamp_cache: dict[tuple, tuple] = {}
+        self._pool: ThreadPoolExecutor | None = None
 
     # ---- scene assembly ----------------------------------------------------
     def _to_optical(self, p: np.ndarray) -> np.ndarray:
@@ -243,8 +247,21 @@ class StereoRenderer:
         shadow = ShadowMap(light.direction, sc.caster_centres_w, sc.caster_radii) if self.options.shadows else None
         belt_offset = (world.batch_id * self.options.belt_pitch) % self.belt.length
         rng = np.random.default_rng([world.seed & 0xFFFFFFFF, world.batch_id & 0xFFFFFFFF, frame_index, 0x6E6F])
-        left = self._render_view("left", sc, light, shadow, belt_offset, rng, want_area=True)
-        right = self._render_view("right", sc, light, shadow, belt_offset, rng) if self.options.render_right else None
+        noise_left = draw_noise_offset(rng) if self.options.noise else None  # left first, as in sequence
+        noise_right = draw_noise_offset(rng) if self.options.noise else None
+        right_job = None
+        if self.options.render_right and self.options.parallel_views:
+            # numpy and cv2 release the GIL on whole-image work: the right view runs on the other core.
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="render_right")
+            right_job = self._pool.submit(self._render_view, "right", sc, light, shadow, belt_offset, noise_right)
+        left = self._render_view("left", sc, light, shadow, belt_offset, noise_left, want_area=True)
+        if right_job is not None:
+            right = right_job.result()
+        elif self.options.render_right:
+            right = self._render_view("right", sc, light, shadow, belt_offset, noise_right)
+        else:
+            right = None
         visible = np.bincount(left["label_rect"].ravel(), minlength=1)
         return StereoFrame(
             left=left["rgb"],
@@ -288,7 +305,7 @@ class StereoRenderer:
         return geo
 
     def _render_view(self, side: str, sc: _Scene, light: LightSetup, shadow: ShadowMap | None,
-                     belt_offset: float, rng: np.random.Generator, want_area: bool = False) -> dict:
+                     belt_offset: float, noise_offset: int | None, want_area: bool = False) -> dict:
         o = self.options
         f32 = np.float32
         cam = self._rays[side]
@@ -448,7 +465,7 @@ class StereoRenderer:
         if o.blur_sigma > 0:
             img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma * max(self._px_scale, 0.5))
         return {
-            "rgb": noisy_srgb8(img, rng if o.noise else None, o.read_noise, o.full_well_e),
+            "rgb": noisy_srgb8(img, noise_offset, o.read_noise, o.full_well_e),
             "label": label_img,
             "label_rect": label_rect,
             "part": part_img,

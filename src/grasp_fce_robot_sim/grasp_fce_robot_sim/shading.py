@@ -18,9 +18,11 @@ import cv2
 import numpy as np
 
 __all__ = [
+    "NOISE_POOL_SLACK",
     "BeltTexture",
     "LightSetup",
     "ShadowMap",
+    "draw_noise_offset",
     "linear_to_srgb8",
     "noisy_srgb8",
     "sensor_noise",
@@ -262,9 +264,9 @@ def sensor_noise(lin: np.ndarray, rng: np.random.Generator, read_sigma: float = 
     n = lin.size
     pool = _NOISE_POOL.get(n)
     if pool is None:
-        pool = np.random.default_rng(0x5E5).standard_normal(n + 1_000_003, dtype=np.float32)
+        pool = np.random.default_rng(0x5E5).standard_normal(n + NOISE_POOL_SLACK, dtype=np.float32)
         _NOISE_POOL[n] = pool
-    off = int(rng.integers(0, 1_000_003))
+    off = draw_noise_offset(rng)
     z = pool[off : off + n].reshape(lin.shape)
     sigma = lin * np.float32(1.0 / full_well_e)  # in place: one temporary instead of four
     sigma += np.float32(read_sigma**2)
@@ -274,29 +276,38 @@ def sensor_noise(lin: np.ndarray, rng: np.random.Generator, read_sigma: float = 
     return sigma
 
 
-def noisy_srgb8(lin: np.ndarray, rng: np.random.Generator | None, read_sigma: float = 0.004,
+NOISE_POOL_SLACK = 1_000_003  # the pool holds one image and this many spare normals
+
+
+def draw_noise_offset(rng: np.random.Generator) -> int:
+    """Where a frame reads the fixed pool of normals (`sensor_noise` draws it the same way)."""
+    return int(rng.integers(0, NOISE_POOL_SLACK))
+
+
+def noisy_srgb8(lin: np.ndarray, noise_offset: int | None, read_sigma: float = 0.004,
                 full_well_e: float = 9000.0, rows_per_block: int = 48) -> np.ndarray:
-    """`linear_to_srgb8(sensor_noise(lin, ...))` (no noise when `rng` is None), bit for bit, in blocks of rows.
+    """`linear_to_srgb8(sensor_noise(lin, ...))` bit for bit, in blocks of rows; no noise when `noise_offset` is None.
 
     Why: the two are a dozen element-wise passes over a 15 MB image; done on
-    blocks that stay in the CPU cache they cost about half as much.
+    blocks that stay in the CPU cache they cost about half as much. The pool
+    offset is drawn beforehand (`draw_noise_offset`) so that views rendered
+    in parallel get the same noise as in sequence.
     """
     lin = np.asarray(lin, dtype=np.float32)
     out = np.empty(lin.shape, np.uint8)
     n = lin.size
-    if rng is not None:
+    if noise_offset is not None:
         pool = _NOISE_POOL.get(n)
         if pool is None:
-            pool = np.random.default_rng(0x5E5).standard_normal(n + 1_000_003, dtype=np.float32)
+            pool = np.random.default_rng(0x5E5).standard_normal(n + NOISE_POOL_SLACK, dtype=np.float32)
             _NOISE_POOL[n] = pool
-        off = int(rng.integers(0, 1_000_003))
-        z_all = pool[off : off + n].reshape(lin.shape)
+        z_all = pool[noise_offset : noise_offset + n].reshape(lin.shape)
     linear_to_srgb8(np.zeros(1, np.float32))  # builds the LUT
     gain, floor2 = np.float32(1.0 / full_well_e), np.float32(read_sigma**2)
     rows = lin.shape[0]
     for r0 in range(0, rows, rows_per_block):
         x = lin[r0 : r0 + rows_per_block]
-        if rng is not None:
+        if noise_offset is not None:
             x = np.maximum(x, np.float32(0.0))
             sigma = x * gain
             sigma += floor2
