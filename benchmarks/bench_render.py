@@ -2,7 +2,9 @@
 
     python benchmarks/bench_render.py [--repeats 5] [--family mixed] [--clusters 12]
 
-Times: world generation, one stereo pair (both images, label, depth), the same
+Times: world generation, one stereo pair (both images, label, depth) with the
+right view in a second thread (the default) and in one thread, a new batch per
+pair (lamp and belt position change: nothing cached but the rig), the pair
 without shadows/AO/noise, and the ground truth (true factors) per batch.
 """
 
@@ -53,19 +55,28 @@ def main() -> None:
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"scene: family {opts.family}, {len(world)} clusters, {n_berries} berries; load average {load}")
     print(f"generate_batch: median {med * 1000:.0f} ms (best {best * 1000:.0f} ms)")
+    batches = [generate_batch(opts.family, opts.seed, b, opts.clusters) for b in range(2, 2 + opts.repeats)]
     for res in opts.resolutions.split(","):
         w, h = (int(x) for x in res.split("x"))
         full = StereoRenderer(camera, RenderOptions(width=w, height=h))
+        seq = StereoRenderer(camera, RenderOptions(width=w, height=h, parallel_views=False))
         bare = StereoRenderer(camera, RenderOptions(width=w, height=h, shadows=False, ambient_occlusion=False,
                                                     noise=False))
-        full.render(world)  # warm caches (belt texture, per-pixel rays)
-        bare.render(world)
+        for r in (full, seq, bare):
+            r.render(world)  # warm caches (belt texture, per-pixel rays, this batch's lamp terms)
         m_full, b_full = _median_time(lambda r=full: r.render(world), opts.repeats)
         c_full = _median_time.cpu
+        m_seq, b_seq = _median_time(lambda r=seq: r.render(world), opts.repeats)
+        c_seq = _median_time.cpu
+        fresh = iter(batches)
+        m_new, b_new = _median_time(lambda r=full, it=fresh: r.render(next(it)), opts.repeats)
+        c_new = _median_time.cpu
         m_bare, b_bare = _median_time(lambda r=bare: r.render(world), opts.repeats)
         c_bare = _median_time.cpu
         print(f"{w}x{h}: stereo pair {m_full * 1000:.0f} ms median wall (best {b_full * 1000:.0f}, "
-              f"CPU {c_full * 1000:.0f}); no shadows/AO/noise {m_bare * 1000:.0f} ms (best {b_bare * 1000:.0f}, "
+              f"CPU {c_full * 1000:.0f}); one thread {m_seq * 1000:.0f} ms (best {b_seq * 1000:.0f}, "
+              f"CPU {c_seq * 1000:.0f}); new batch each pair {m_new * 1000:.0f} ms (best {b_new * 1000:.0f}, "
+              f"CPU {c_new * 1000:.0f}); no shadows/AO/noise {m_bare * 1000:.0f} ms (best {b_bare * 1000:.0f}, "
               f"CPU {c_bare * 1000:.0f})")
     renderer = StereoRenderer(camera)
     frame = renderer.render(world)
