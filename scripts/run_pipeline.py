@@ -23,7 +23,7 @@ import yaml
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 
-from grasp_fce_msgs.msg import ConveyorState, GraspTargetArray, PickOutcome
+from grasp_fce_msgs.msg import ConveyorState, GraspTargetArray, PickOutcome, SceneTruth
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -40,6 +40,7 @@ class BatchRecord:
     eval_time: float = float("nan")
     outcomes: list[PickOutcome] = field(default_factory=list)
     states: list[int] = field(default_factory=list)
+    clusters_in_world: int = 0
 
 
 def _exe(package: str, name: str) -> str:
@@ -107,6 +108,11 @@ def run_method(method: str, args: argparse.Namespace, log_dir: Path) -> dict[int
         rec.targets = [(t.priority, t.cluster_id) for t in msg.targets]
         rec.eval_time = msg.evaluation_time
 
+    def on_truth(msg: SceneTruth) -> None:
+        rec = record(msg.batch_id)
+        rec.clusters_in_world = max(rec.clusters_in_world, len(msg.clusters))
+
+    node.create_subscription(SceneTruth, "/sim/ground_truth", on_truth, latched)
     node.create_subscription(ConveyorState, "/conveyor/state", on_state, latched)
     node.create_subscription(GraspTargetArray, "/fce/grasp_targets", on_targets, reliable)
     node.create_subscription(PickOutcome, "/robot/pick_outcome", lambda m: record(m.batch_id).outcomes.append(m),
@@ -122,7 +128,8 @@ def run_method(method: str, args: argparse.Namespace, log_dir: Path) -> dict[int
         executor.spin_once(timeout_sec=0.1)
     overrides = _override_file(log_dir / "robot_sim_overrides.yaml", "/robot_sim_node", {"cycle": {
         "batches": args.batches, "family": args.family, "seed": args.seed,
-        "n_clusters": args.clusters, "time_scale": args.time_scale}})
+        "n_clusters": args.clusters, "time_scale": args.time_scale,
+        "reevaluate_after_each_pick": args.reevaluate}})
     procs["robot_sim_node"] = _start(
         [_exe("grasp_fce_robot_sim", "robot_sim_node"), "--ros-args",
          *_params("gripper.yaml", "camera.yaml", "world.yaml", "robot.yaml"), "--params-file", str(overrides)],
@@ -165,13 +172,16 @@ def summarise(method: str, records: dict[int, BatchRecord]) -> dict[str, float]:
         order = " ".join(f"{cid}" for _p, cid in sorted(rec.targets))
         results = ", ".join(
             f"{o.cluster_id}:{'ok' if o.success else RESULT_NAMES.get(o.result, o.result)}" for o in rec.outcomes)
-        print(f"batch {batch_id}: order [{order}] eval {rec.eval_time * 1000:.1f} ms; picks {results}")
+        print(f"batch {batch_id}: {rec.clusters_in_world} clusters on the belt, {len(rec.targets)} ranked "
+              f"[{order}] in {rec.eval_time * 1000:.1f} ms; picks {results}")
     rate = ok / len(picks) if picks else float("nan")
     cycle = [o.cycle_time for o in picks if o.cycle_time > 0]
     mean_cycle = sum(cycle) / len(cycle) if cycle else float("nan")
-    print(f"picks: {len(picks)}, successful: {ok} ({rate:.1%}), clusters damaged: {damaged}, "
-          f"mean pick cycle {mean_cycle:.2f} s")
-    return {"picks": len(picks), "success_rate": rate, "damaged": damaged, "cycle": mean_cycle}
+    on_belt = sum(r.clusters_in_world for r in records.values())
+    print(f"clusters on the belt: {on_belt}, picks: {len(picks)}, successful: {ok} ({rate:.1%}), "
+          f"clusters damaged: {damaged}, mean pick cycle {mean_cycle:.2f} s")
+    return {"on_belt": on_belt, "picks": len(picks), "success_rate": rate, "damaged": damaged,
+            "cycle": mean_cycle, "sorted": ok / on_belt if on_belt else float("nan")}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -183,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--clusters", type=int, default=0, help="clusters per batch, 0 = family default")
     parser.add_argument("--time-scale", type=float, default=0.0,
                         help="robot motion time scale: 1 = real time, 0 = as fast as possible (default 0)")
+    parser.add_argument("--reevaluate", action="store_true",
+                        help="evaluate again after every pick (default: once per batch, as the article)")
     parser.add_argument("--methods", default="improved_fce,existing_fce", help="comma-separated methods")
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds per method (default 300)")
     parser.add_argument("--log-dir", default=str(ROOT / "log" / "pipeline"), help="node logs go here")
@@ -196,9 +208,11 @@ def main(argv: list[str] | None = None) -> int:
         summaries[method] = summarise(method, run_method(method, args, log_dir))
     if len(summaries) > 1:
         print("\n=== comparison ===")
-        print(f"{'method':<14} {'picks':>5} {'success':>8} {'damaged':>7} {'cycle s':>7}")
+        print(f"{'method':<14} {'on belt':>7} {'picks':>5} {'success':>8} {'sorted':>7} {'damaged':>7} {'cycle s':>7}")
         for method, s in summaries.items():
-            print(f"{method:<14} {s['picks']:>5} {s['success_rate']:>8.1%} {s['damaged']:>7} {s['cycle']:>7.2f}")
+            print(f"{method:<14} {s['on_belt']:>7} {s['picks']:>5} {s['success_rate']:>8.1%} {s['sorted']:>7.1%} "
+                  f"{s['damaged']:>7} {s['cycle']:>7.2f}")
+        print("success = successful picks / picks; sorted = successful picks / clusters on the belt")
     return 0 if all(s["picks"] > 0 for s in summaries.values()) else 1
 
 
