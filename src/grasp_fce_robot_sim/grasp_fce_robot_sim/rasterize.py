@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+_BLOCK = 32768  # samples per block of the per-sample intersection maths (~130 kB per float32 array)
+
 __all__ = ["Hits", "PinholeRays", "capsule_hits", "ellipsoid_hits", "expand_boxes", "resolve_zbuffer"]
 
 
@@ -167,18 +169,25 @@ def ellipsoid_hits(
     table = np.column_stack([Q[:, 0, 0], Q[:, 1, 1], Q[:, 2, 2], 2 * Q[:, 0, 1], 2 * Q[:, 0, 2], 2 * Q[:, 1, 2],
                              w, cc]).astype(f32)
     prim, u, v = expand_rows(*_ellipse_spans(cam, table, *rows))
-    xn = ((u.astype(f32) - f32(cam.cx)) * f32(1.0 / cam.fx))
-    yn = ((v.astype(f32) - f32(cam.cy)) * f32(1.0 / cam.fy))
-    q = table[prim]
-    a = q[:, 0] * xn * xn + q[:, 1] * yn * yn + q[:, 2] + q[:, 3] * xn * yn + q[:, 4] * xn + q[:, 5] * yn
-    b = q[:, 6] * xn + q[:, 7] * yn + q[:, 8]
-    disc = b * b - a * q[:, 9]
-    ok = np.nonzero(disc > 0.0)[0]
-    t = (-b[ok] - np.sqrt(disc[ok])) / a[ok]
-    keep = t > 1e-3
-    sel = ok[keep]
+    cols = np.ascontiguousarray(table.T)
+    sels, ts = [], []
+    for s0 in range(0, len(prim), _BLOCK):  # blocks that stay in the CPU cache
+        pb, ub, vb = prim[s0 : s0 + _BLOCK], u[s0 : s0 + _BLOCK], v[s0 : s0 + _BLOCK]
+        xn = ((ub.astype(f32) - f32(cam.cx)) * f32(1.0 / cam.fx))
+        yn = ((vb.astype(f32) - f32(cam.cy)) * f32(1.0 / cam.fy))
+        q = [cols[k].take(pb) for k in range(10)]
+        a = q[0] * xn * xn + q[1] * yn * yn + q[2] + q[3] * xn * yn + q[4] * xn + q[5] * yn
+        b = q[6] * xn + q[7] * yn + q[8]
+        disc = b * b - a * q[9]
+        ok = np.nonzero(disc > 0.0)[0]
+        t = (-b[ok] - np.sqrt(disc[ok])) / a[ok]
+        keep = t > 1e-3
+        sels.append(ok[keep] + s0)
+        ts.append(t[keep])
+    sel = np.concatenate(sels) if sels else np.zeros(0, np.int64)
+    t = np.concatenate(ts) if ts else np.zeros(0, f32)
     pix = v[sel] * cam.width + u[sel]
-    return Hits(pix, t[keep].astype(np.float64), idx_vis[prim[sel]])
+    return Hits(pix, t.astype(np.float64), idx_vis[prim[sel]])
 
 
 def _stadium_spans(uv0: np.ndarray, uv1: np.ndarray, pr: np.ndarray, row_prim: np.ndarray, row_v: np.ndarray,
@@ -231,33 +240,44 @@ def capsule_hits(cam: PinholeRays, p0: np.ndarray, p1: np.ndarray, radii: np.nda
     rows = box_rows(u0, u1, v0, v1, cam.width, cam.height)
     prim, u, v = expand_rows(*_stadium_spans(uv0, uv1, pr, *rows))
     f32 = np.float32
-    xn = ((u.astype(f32) - f32(cam.cx)) * f32(1.0 / cam.fx))
-    yn = ((v.astype(f32) - f32(cam.cy)) * f32(1.0 / cam.fy))
     e = (a1 - a0).astype(f32)
     w0 = (np.array([cam.origin_x, 0.0, 0.0])[None, :] - a0).astype(f32)
-    ex, ey, ez = e[prim, 0], e[prim, 1], e[prim, 2]
-    wx, wy, wz = w0[prim, 0], w0[prim, 1], w0[prim, 2]
-    A = xn * xn + yn * yn + f32(1.0)
-    B = xn * ex + yn * ey + ez
-    C = np.maximum(ex * ex + ey * ey + ez * ez, f32(1e-12))
-    D = xn * wx + yn * wy + wz
-    E = ex * wx + ey * wy + ez * wz
-    denom = A * C - B * B
-    good = denom > f32(1e-12)
-    s = np.where(good, (A * E - B * D) / np.where(good, denom, f32(1.0)), f32(0.0))
-    s = np.clip(s, f32(0.0), f32(1.0))
-    t = (B * s - D) / A
-    cx_ = wx + t * xn - s * ex
-    cy_ = wy + t * yn - s * ey
-    cz_ = wz + t - s * ez
-    dist2 = cx_ * cx_ + cy_ * cy_ + cz_ * cz_
-    rr = (r.astype(f32) ** 2)[prim]
-    hit = np.nonzero(dist2 < rr)[0]
-    t_hit = t[hit] - np.sqrt((rr[hit] - dist2[hit]) / A[hit])
-    keep = t_hit > 1e-3
-    sel = hit[keep]
+    pex, pey, pez = (np.ascontiguousarray(e[:, k]) for k in range(3))
+    pwx, pwy, pwz = (np.ascontiguousarray(w0[:, k]) for k in range(3))
+    # Per-capsule terms (the same float32 operations as per sample, done once per capsule).
+    pC = np.maximum(pex * pex + pey * pey + pez * pez, f32(1e-12))
+    pE = pex * pwx + pey * pwy + pez * pwz
+    prr = r.astype(f32) ** 2
+    sels, ts = [], []
+    for s0 in range(0, len(prim), _BLOCK):  # blocks that stay in the CPU cache
+        pb, ub, vb = prim[s0 : s0 + _BLOCK], u[s0 : s0 + _BLOCK], v[s0 : s0 + _BLOCK]
+        xn = ((ub.astype(f32) - f32(cam.cx)) * f32(1.0 / cam.fx))
+        yn = ((vb.astype(f32) - f32(cam.cy)) * f32(1.0 / cam.fy))
+        ex, ey, ez, wx, wy, wz = (c.take(pb) for c in (pex, pey, pez, pwx, pwy, pwz))
+        A = xn * xn + yn * yn + f32(1.0)
+        B = xn * ex + yn * ey + ez
+        C = pC.take(pb)
+        D = xn * wx + yn * wy + wz
+        E = pE.take(pb)
+        denom = A * C - B * B
+        good = denom > f32(1e-12)
+        sp = np.where(good, (A * E - B * D) / np.where(good, denom, f32(1.0)), f32(0.0))
+        sp = np.clip(sp, f32(0.0), f32(1.0))
+        t = (B * sp - D) / A
+        cx_ = wx + t * xn - sp * ex
+        cy_ = wy + t * yn - sp * ey
+        cz_ = wz + t - sp * ez
+        dist2 = cx_ * cx_ + cy_ * cy_ + cz_ * cz_
+        rr = prr.take(pb)
+        hit = np.nonzero(dist2 < rr)[0]
+        t_hit = t[hit] - np.sqrt((rr[hit] - dist2[hit]) / A[hit])
+        keep = t_hit > 1e-3
+        sels.append(hit[keep] + s0)
+        ts.append(t_hit[keep])
+    sel = np.concatenate(sels) if sels else np.zeros(0, np.int64)
+    t_all = np.concatenate(ts) if ts else np.zeros(0, f32)
     pix = v[sel] * cam.width + u[sel]
-    return Hits(pix, t_hit[keep].astype(np.float64), idx[prim[sel]])
+    return Hits(pix, t_all.astype(np.float64), idx[prim[sel]])
 
 
 def resolve_zbuffer(n_pixels: int, hits: list[Hits]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
