@@ -262,7 +262,7 @@ class StereoRenderer:
             right = self._render_view("right", sc, light, shadow, belt_offset, noise_right)
         else:
             right = None
-        visible = np.bincount(left["label_rect"].ravel(), minlength=1)
+        visible = left["visible"]
         return StereoFrame(
             left=left["rgb"],
             right=None if right is None else right["rgb"],
@@ -329,7 +329,7 @@ class StereoRenderer:
         total: dict[int, int] = {}
         if want_area:
             total = self._total_areas(eh, ch, sc, npx)
-        depth = np.where(kind >= 0, depth, geo["t_belt"])
+        np.copyto(depth, geo["t_belt"], where=kind < 0)
         L = (self.R_ow @ light.direction).astype(f32)
         colour = light.colour.astype(f32)
 
@@ -361,9 +361,15 @@ class StereoRenderer:
                                 interpolation=cv2.INTER_LINEAR)
             fine = cv2.resize(cv2.GaussianBlur(half, (0, 0), 2.0 * self._px_scale), (W, H),
                               interpolation=cv2.INTER_LINEAR)
-            occl = f32(0.55) * np.clip((coarse - h) * f32(25.0), 0, 1) + f32(0.45) * np.clip((fine - h) * f32(125.0),
-                                                                                             0, 1)
-            ao = (f32(1.0) - f32(0.6) * occl).ravel()
+            # occlusion = 0.55 clip(25 (coarse - h)) + 0.45 clip(125 (fine - h)); ao = 1 - 0.6 occlusion (in place)
+            for img, gain, weight in ((coarse, 25.0, 0.55), (fine, 125.0, 0.45)):
+                img -= h
+                img *= f32(gain)
+                np.clip(img, 0, 1, out=img)
+                img *= f32(weight)
+            coarse += fine
+            coarse *= f32(0.6)
+            ao = np.subtract(f32(1.0), coarse, out=coarse).ravel()
         # Smooth per-pixel lamp terms (fall-off, belt highlights) on a 1/4 grid of the belt, upsampled.
         E, E_direct, E_white = self._lamp_terms(side, light, L)
 
@@ -471,6 +477,7 @@ class StereoRenderer:
             "rgb": noisy_srgb8(img, noise_offset, o.read_noise, o.full_well_e),
             "label": label_img,
             "label_rect": label_rect,
+            "visible": np.bincount(label[io], minlength=1),  # pixels per cluster id (object pixels only)
             "part": part_img,
             "depth": depth_img,
             "total": total,
@@ -539,7 +546,7 @@ class StereoRenderer:
         lookup[ids] = np.arange(len(ids))
         covered = np.zeros(len(ids) * npx, bool)
         covered[lookup[cl] * npx + pix] = True
-        counts = covered.reshape(len(ids), npx).sum(axis=1)
+        counts = np.count_nonzero(covered.reshape(len(ids), npx), axis=1)
         return {int(i): int(c) for i, c in zip(ids, counts, strict=True) if c > 0}
 
 
