@@ -114,9 +114,11 @@ class _Scene:
         self.e_inv32 = np.ascontiguousarray(self.e_inv.reshape(-1, 9), dtype=f32)
         self.e_centres32 = np.ascontiguousarray(self.e_centres, dtype=f32)
         self.e_albedo32 = np.ascontiguousarray(self.e_albedo, dtype=f32)
+        self.e_albedo32T = np.ascontiguousarray(self.e_albedo32.T)  # planar (3, P): long inner loops
         self.c_p0_32 = np.ascontiguousarray(self.c_p0, dtype=f32)
         self.c_e32 = np.ascontiguousarray(self.c_p1 - self.c_p0, dtype=f32)
         self.c_albedo32 = np.ascontiguousarray(self.c_albedo, dtype=f32)
+        self.c_albedo32T = np.ascontiguousarray(self.c_albedo32.T)
 
 
 class StereoRenderer:
@@ -393,7 +395,7 @@ class StereoRenderer:
         nx = np.zeros(n_io, f32)
         ny = np.zeros(n_io, f32)
         nz = np.ones(n_io, f32)
-        alb_obj = np.zeros((n_io, 3), f32)
+        alb_obj = np.zeros((3, n_io), f32)  # planar: numpy is slow on a trailing axis of 3
         spec_k = np.full(n_io, 0.12, f32)
         shin = np.full(n_io, 25.0, f32)
         wrap = np.full(n_io, 0.1, f32)
@@ -418,7 +420,7 @@ class StereoRenderer:
             ph = (pe % 97).astype(f32) * f32(0.61)
             mottle = np.sin(f32(5.0) * l0 + ph) * np.sin(f32(4.0) * l1 + f32(1.7) * ph) * np.cos(f32(4.5) * l2 + ph)
             tip *= f32(1.0) + np.where(berry, f32(0.07), f32(0.0)) * mottle
-            alb_obj[ke] = sc.e_albedo32[pe] * tip[:, None]
+            alb_obj[:, np.nonzero(ke)[0]] = sc.e_albedo32T[:, pe] * tip[None, :]
             spec_k[ke] = np.where(berry, o.berry_specular, 0.15)
             shin[ke] = np.where(berry, o.berry_shininess, 20.0)
             wrap[ke] = np.where(berry, 0.35, 0.1)
@@ -437,7 +439,7 @@ class StereoRenderer:
             nx[kc] = np.where(ok, gx * inv, 0.0)
             ny[kc] = np.where(ok, gy * inv, 0.0)
             nz[kc] = np.where(ok, gz * inv, -1.0)
-            alb_obj[kc] = sc.c_albedo32[pc]
+            alb_obj[:, np.nonzero(kc)[0]] = sc.c_albedo32T[:, pc]
         vx, vy, vz = origin[0] - px_o, -py_o, -pz_o
         inv = f32(1.0) / np.sqrt(vx * vx + vy * vy + vz * vz)
         vx, vy, vz = vx * inv, vy * inv, vz * inv
@@ -455,7 +457,11 @@ class StereoRenderer:
         ao_o, E_o = ao[io], E[io]
         shade = f32(light.ambient) * ao_o + E_o * diffuse * lit_o * (f32(0.35) + f32(0.65) * ao_o) + rim * ao_o
         white = E_o * spec * lit_o + bloom * ao_o * (f32(light.ambient) + E_o * f32(max(0.0, 0.5)))
-        rad[io] = alb_obj * (shade[:, None] * colour[None, :]) + white[:, None] * colour[None, :]
+        obj = np.empty((n_io, 3), f32)
+        for c in range(3):  # albedo x shade x lamp colour + white x lamp colour
+            np.multiply(alb_obj[c], shade * colour[c], out=obj[:, c])
+            obj[:, c] += white * colour[c]
+        rad[io] = obj
         img = rad.reshape(H, W, 3)
         label_rect = label.reshape(H, W)
         part_img = part.reshape(H, W)
