@@ -385,7 +385,7 @@ class StereoRenderer:
         base += f32(light.ambient) * ao
         # cv2 for the 3-channel products: numpy's broadcast over a trailing axis of 3 is 4x slower.
         gray3 = lambda a: cv2.cvtColor(a.reshape(H, W), cv2.COLOR_GRAY2BGR)  # noqa: E731
-        rad = cv2.multiply(alb_img, gray3(base))
+        rad = cv2.multiply(alb_img, gray3(base), dst=alb_img)  # in place: fresh 15 MB arrays cost page faults
         cv2.add(rad, gray3(E_white * lit), dst=rad)
         cv2.multiply(rad, (float(colour[0]), float(colour[1]), float(colour[2]), 0.0), dst=rad)
         rad = rad.reshape(-1, 3)
@@ -476,7 +476,7 @@ class StereoRenderer:
             depth_img = cv2.remap(depth_img, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
         else:
             label_img = label_rect
-        img = cv2.multiply(img, self._vignette3)
+        img = cv2.multiply(img, self._vignette3, dst=img)
         if o.blur_sigma > 0:
             img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma * max(self._px_scale, 0.5))
         return {
