@@ -1,9 +1,11 @@
 """Vectorised ray casting of ellipsoids and capsules into a z-buffer (numpy only).
 
 Why: a 1280 x 960 stereo pair of ~1000 oval berries must render well under a
-second in Python. Each primitive's screen bounding box is expanded into one
-flat array of (primitive, pixel) samples; the exact ray-primitive intersection
-is solved for all samples at once and the nearest hit per pixel wins
+second in Python. Each primitive's screen bounding box is cut, row by row, to
+the span its silhouette can cover (the chord of an ellipsoid's outline, the
+stadium of a capsule) and expanded into one flat array of (primitive, pixel)
+samples; the exact ray-primitive intersection is solved for all samples at
+once (in cache-sized blocks) and the nearest hit per pixel wins
 (`np.minimum.at`). Rays are those of a rectified pinhole camera in the LEFT
 optical frame with the camera centre at (cx_world, 0, 0): direction
 d = ((u - cx)/fx, (v - cy)/fy, 1), so the ray parameter t is the depth Z.
