@@ -106,10 +106,19 @@ class ShadowMap:
         cu = (lc[:, 0] - lo[0]) / self.res
         cv = (lc[:, 1] - lo[1]) / self.res
         rp = radii / self.res
-        from grasp_fce_robot_sim.rasterize import expand_boxes
+        from grasp_fce_robot_sim.rasterize import box_rows, expand_rows
 
-        prim, u, v = expand_boxes(np.floor(cu - rp), np.ceil(cu + rp), np.floor(cv - rp), np.ceil(cv + rp),
-                                  shape[0], shape[1])
+        # Each box row cut to the disc's chord (+1 texel): the same texels pass the test below.
+        row_prim, row_v, row_u0, row_u1 = box_rows(np.floor(cu - rp), np.ceil(cu + rp), np.floor(cv - rp),
+                                                   np.ceil(cv + rp), shape[0], shape[1])
+        dv_row = (row_v - cv[row_prim]) * self.res
+        chord2 = radii[row_prim] ** 2 - dv_row * dv_row
+        half = np.sqrt(np.maximum(chord2, 0.0)) / self.res
+        c_row = cu[row_prim]
+        u0 = np.maximum(row_u0, np.floor(c_row - half) - 1).astype(np.int32)
+        u1 = np.minimum(row_u1, np.ceil(c_row + half) + 1).astype(np.int32)
+        u1[chord2 <= 0.0] = -1
+        prim, u, v = expand_rows(row_prim, row_v, u0, u1)
         du = (u - cu[prim]) * self.res
         dv = (v - cv[prim]) * self.res
         rho2 = du * du + dv * dv
@@ -285,7 +294,7 @@ def draw_noise_offset(rng: np.random.Generator) -> int:
 
 
 def noisy_srgb8(lin: np.ndarray, noise_offset: int | None, read_sigma: float = 0.004,
-                full_well_e: float = 9000.0, rows_per_block: int = 48) -> np.ndarray:
+                full_well_e: float = 9000.0, rows_per_block: int = 24) -> np.ndarray:
     """`linear_to_srgb8(sensor_noise(lin, ...))` bit for bit, in blocks of rows; no noise when `noise_offset` is None.
 
     Why: the two are a dozen element-wise passes over a 15 MB image; done on
