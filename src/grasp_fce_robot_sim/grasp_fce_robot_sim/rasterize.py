@@ -19,7 +19,8 @@ import numpy as np
 
 _BLOCK = 32768  # samples per block of the per-sample intersection maths (~130 kB per float32 array)
 
-__all__ = ["Hits", "PinholeRays", "capsule_hits", "ellipsoid_hits", "expand_boxes", "resolve_zbuffer"]
+__all__ = ["Hits", "PinholeRays", "box_rows", "capsule_hits", "ellipsoid_hits", "expand_boxes", "expand_rows",
+           "resolve_zbuffer"]
 
 
 @dataclass(frozen=True)
