@@ -281,3 +281,14 @@ def test_distorted_camera_gets_raw_images_that_rectify_back(camera):
     assert diff.mean() < 6.0
     # And without the rectification they differ visibly (the distortion is real).
     assert np.abs(frame.left.astype(float) - ideal.left.astype(float))[60:-60, 80:-80].mean() > diff.mean() + 2.0
+
+
+def test_parallel_views_render_exactly_what_one_thread_renders(camera):
+    """The right view in a second thread (RenderOptions.parallel_views) changes nothing, noise included."""
+    world = generate_batch("mixed", 3, 1)
+    small = camera.scaled(640, 480)
+    frames = [StereoRenderer(small, RenderOptions(parallel_views=p)).render(world, frame_index=2)
+              for p in (False, True)]
+    for name in ("left", "right", "label_left", "label_right", "depth_left", "depth_right", "part_left"):
+        assert np.array_equal(getattr(frames[0], name), getattr(frames[1], name)), name
+    assert frames[0].visible_area_px == frames[1].visible_area_px
