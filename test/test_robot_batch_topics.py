@@ -178,3 +178,22 @@ def test_parameters_validated(ros_context):
         assert ok.successful and sim.line.config.motion.profile == "ruckig_blended"
     finally:
         sim.destroy_node()
+
+
+def test_bad_start_up_values_are_refused_by_name_and_the_node_runs(ros_context):
+    """A wrong value in a parameter file (out of range, wrong type, or failing the config check) must
+    not kill the node with rclpy's traceback: it is refused, named, and the default is used."""
+    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{
+        "render.enabled": False, "motion.a_max": -6.0, "cycle.family": 3, "path.place_mode": "catapult",
+        "render.width": -5}))
+    try:
+        assert sorted(sim._refused_at_start) == ["cycle.family", "motion.a_max", "path.place_mode",
+                                                 "render.width"]
+        assert sim.get_parameter("motion.a_max").value == 6.0
+        assert sim.line.config.motion.a_max == 6.0
+        assert sim.get_parameter("path.place_mode").value == "offset"
+        assert sim.get_parameter("render.width").value == 0
+        # The values that were fine are kept.
+        assert sim.line.config.cycle.seed == 3 and sim.line.config.motion.control_rate == 50.0
+    finally:
+        sim.destroy_node()

@@ -28,6 +28,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -135,6 +136,16 @@ EXTRA_PARAMS: dict[str, tuple[Any, str]] = {
     "diagnostics.period": (1.0, "wall seconds between /diagnostics reports"),
 }
 
+# Ranges of the node's own parameters (descriptor ranges; the on-set callback checks the same).
+EXTRA_RANGES: dict[str, tuple[float, float]] = {
+    "render.width": (0, 8192),
+    "render.height": (0, 8192),
+    "render.publish_gap": (0.0, 60.0),
+    "render.wait_for_subscribers": (0.0, 3600.0),
+    "markers.rate": (0.0, 1000.0),
+    "diagnostics.period": (0.0, 3600.0),
+}
+
 
 def _flat(tree: dict[str, Any], prefix: str) -> dict[str, Any]:
     out: dict[str, Any] = {}
@@ -172,6 +183,7 @@ class RobotSimNode(Node):
         """kwargs go to rclpy Node (context, parameter_overrides: how the tests start it in-process)."""
         super().__init__("robot_sim_node", **kwargs)
         self._declaring = True
+        self._refused_at_start: list[str] = []
         self._config = RobotConfig()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._declare_all()
@@ -242,12 +254,36 @@ class RobotSimNode(Node):
                 desc.floating_point_range = [FloatingPointRange(from_value=0.0, to_value=1.0e4, step=0.0)]
             elif isinstance(default, int) and not isinstance(default, bool):
                 desc.integer_range = [IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]
-            self.declare_parameter(name, default, desc)
+            self._declare(name, default, desc)
         for name, (default, text) in EXTRA_PARAMS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=text))
+            desc = ParameterDescriptor(description=text)
+            if name in EXTRA_RANGES:
+                lo, hi = EXTRA_RANGES[name]
+                if isinstance(default, int):
+                    desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+                else:
+                    desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
+                                                                    step=0.0)]
+            self._declare(name, default, desc)
         for name, default in _camera_defaults().items():
-            self.declare_parameter(name, default, ParameterDescriptor(
+            self._declare(name, default, ParameterDescriptor(
                 description="stereo rig (config/camera.yaml), used by the renderer", read_only=True))
+
+    def _declare(self, name: str, default: Any, desc: ParameterDescriptor) -> None:
+        """Declare one parameter; a refused override (parameter file, -p) is logged and the default kept.
+
+        rclpy raises when the on-set callback or the descriptor's range refuses an override at
+        declaration, which would kill the node with a traceback; a bad value in a parameter file must
+        instead name the parameter and let the line run (house rule).
+        """
+        try:
+            self.declare_parameter(name, default, desc)
+        except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+            reason = exc.args[0] if exc.args else str(exc)
+            self.get_logger().error(f"parameter {name}: refused the value given at start-up ({reason}); "
+                                    f"using the default {default!r}")
+            self._refused_at_start.append(name)
+            self.declare_parameter(name, default, desc, ignore_override=True)
 
     def _param(self, name: str) -> Any:
         v = self.get_parameter(name).value
