@@ -63,3 +63,28 @@ def test_entry_point_starts_and_exits_on_sigint(ros_context, package, executable
             proc.kill()
             proc.wait()
         observer.destroy_node()
+
+
+BROKEN_EVALUATOR_FILES = [
+    ("not_yaml", "/evaluator_node:\n  ros__parameters:\n    model: [\n", "Couldn't parse params file"),
+    ("out_of_range", "/evaluator_node:\n  ros__parameters:\n    sigma: -1.0\n", "sigma out of range"),
+    ("wrong_type", "/evaluator_node:\n  ros__parameters:\n    sigma: abc\n", "expecting type 'DOUBLE'"),
+    ("bad_choice", "/evaluator_node:\n  ros__parameters:\n    operator: bogus\n", "operator = 'bogus' is not one of"),
+    ("inconsistent", "/evaluator_node:\n  ros__parameters:\n    sigma: 0.05\n",
+     "subtree 'e12' (order 4) is inconsistent"),
+]
+
+
+@pytest.mark.parametrize(("case", "content", "message"), BROKEN_EVALUATOR_FILES,
+                         ids=[c[0] for c in BROKEN_EVALUATOR_FILES])
+def test_evaluator_refuses_a_broken_params_file_with_a_message(tmp_path, case, content, message):
+    """A broken parameter file stops the node with a clear message and exit code 2, no traceback."""
+    exe = ROOT / "install" / "grasp_fce_evaluator" / "lib" / "grasp_fce_evaluator" / "evaluator_node"
+    path = tmp_path / f"{case}.yaml"
+    path.write_text(content)
+    proc = subprocess.run([str(exe), "--ros-args", "--params-file", str(path)], capture_output=True, text=True,
+                          timeout=60, env=os.environ.copy(), check=False)
+    output = proc.stdout + proc.stderr
+    assert proc.returncode == 2, output
+    assert "Traceback" not in output, output
+    assert message in output, output

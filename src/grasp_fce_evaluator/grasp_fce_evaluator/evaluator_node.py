@@ -9,12 +9,14 @@ evaluator in force stays.
 
 from __future__ import annotations
 
+import sys
 import time
 from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -224,15 +226,20 @@ class EvaluatorNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as error:  # rclpy's RCLError, e.g. a --params-file that is not valid YAML
+        print(f"evaluator_node: cannot start: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
     node = None
     try:
         node = EvaluatorNode()
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ModelError, SettingsError) as error:
-        print(f"evaluator_node: invalid configuration: {error}")
+    except (ModelError, SettingsError, ParameterException) as error:
+        # an option out of range or of the wrong type in the parameter file, or an invalid model
+        print(f"evaluator_node: invalid configuration: {error}", file=sys.stderr)
         raise SystemExit(2) from None
     finally:
         if node is not None:
