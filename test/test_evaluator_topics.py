@@ -193,3 +193,44 @@ def test_refused_parameter_change_keeps_old_model(rig, spin):
     assert result.successful and node.evaluator.settings.ordering == "max_membership"
     targets = publish_until(spin, executor, publisher, table1_message(batch_id=11), received)
     assert targets.ordering == "max_membership" and len(targets.targets) == 5
+
+
+def test_nan_in_a_parameter_is_refused_over_the_service(rig, spin):
+    node, probe, _publisher, _received, executor = rig
+    client = probe.create_client(SetParameters, "/evaluator_node/set_parameters")
+    assert spin(executor, client.service_is_ready, timeout=10.0)
+    before = node.evaluator
+    result = _set(spin, executor, client, "sigma", float("nan"), ParameterType.PARAMETER_DOUBLE)
+    assert not result.successful and "sigma" in result.reason
+    matrix = [1.0, float("nan"), 2.0, 1.0, 1.0, 2.0, 0.5, 0.5, 1.0]
+    result = _set(spin, executor, client, "model.e11.matrix", matrix, ParameterType.PARAMETER_DOUBLE_ARRAY)
+    assert not result.successful and "subtree 'e11': matrix has a non-finite entry" in result.reason
+    assert node.evaluator is before and node.get_parameter("sigma").value == 0.5
+
+
+SPECIFIED = {"method": "choices", "sigma": "float", "operator": "choices", "membership": "choices",
+             "ordering": "choices", "grades": "int", "weight_method": "choices", "consistency_rule": "choices",
+             "calibration_quantile": "float", "degenerate_value": "float"}
+
+
+def test_parameters_have_descriptions_and_ranges(rig):
+    """Method, sigma, operator, membership and ordering (and the other options) say what they are and
+    which values they take; rclpy's own range check refuses a value outside it."""
+    node = rig[0]
+    for name, kind in SPECIFIED.items():
+        descriptor = node.describe_parameter(name)
+        assert len(descriptor.description) > 20, name
+        if kind == "choices":
+            choices = descriptor.additional_constraints.removeprefix("one of: ").split(", ")
+            assert node.get_parameter(name).value in choices and len(choices) >= 2, name
+        elif kind == "float":
+            (span,) = descriptor.floating_point_range
+            assert span.from_value < node.get_parameter(name).value <= span.to_value, name
+        else:
+            (span,) = descriptor.integer_range
+            assert span.from_value <= node.get_parameter(name).value < span.to_value, name
+    assert node.describe_parameter("sigma").floating_point_range[0].from_value > 0.0
+    for name in ("model.e11.matrix", "model.leaves", "baseline.range_low"):
+        assert node.describe_parameter(name).description, name
+    result = node.set_parameters([rclpy.parameter.Parameter("sigma", value=2.5)])[0]
+    assert not result.successful and "out of range" in result.reason
