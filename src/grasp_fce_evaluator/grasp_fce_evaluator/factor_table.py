@@ -124,7 +124,7 @@ def read_factor_table(path: str | os.PathLike[str], leaves: Sequence[str]) -> Fa
     """Read a .csv or .json factor table (by extension; content sniffed otherwise)."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # -sig: spreadsheets often start a CSV with a BOM
     except OSError as error:
         raise FactorTableError(f"cannot read {path}: {error.strerror}") from None
     except UnicodeDecodeError:

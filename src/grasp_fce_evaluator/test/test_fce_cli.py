@@ -54,6 +54,17 @@ def test_csv_input_same_result_as_json(capsys, tmp_path, table1):
     assert json.loads(out)["order"] == json.loads(out_json)["order"]
 
 
+def test_csv_with_byte_order_mark_is_read(capsys, tmp_path, table1):
+    """Spreadsheets save CSV with a UTF-8 byte order mark; the first header name must still match."""
+    path = tmp_path / "excel.csv"
+    lines = [",".join(table1["leaves"])] + [",".join(repr(float(v)) for v in row) for row in table1["absolute"]]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8-sig")
+    code, out, err = run(capsys, path, "--json")
+    assert code == 0, err
+    _, out_json, _ = run(capsys, TABLE1, "--json")
+    assert json.loads(out)["order"] == json.loads(out_json)["order"]
+
+
 def test_readable_report_and_options(capsys):
     code, out, _ = run(capsys, TABLE1, "--method", "existing_fce", "--ordering", "max_membership")
     assert code == 0
