@@ -152,11 +152,21 @@ def test_stale_and_unknown_frame_targets_refused(ros_context, spin):
         pub.publish(old)
         odd = GraspTargetArray(batch_id=1)
         odd.targets.append(GraspTarget(cluster_id=2, priority=1, grasp_frame_id="camera"))
+        far = GraspTarget(cluster_id=3, priority=2, grasp_frame_id="world")
+        far.grasp_point.x = 5.0  # 5 m from the robot axis: outside the workspace
+        odd.targets.append(far)
+        odd.targets.append(GraspTarget(cluster_id=3, priority=3, grasp_frame_id="world"))  # same cluster again
         pub.publish(odd)
-        assert spin(ex, lambda: len(outcomes) >= 2, 10.0)
+        assert spin(ex, lambda: len(outcomes) >= 4, 10.0)
         by_id = {o.cluster_id: o for o in outcomes}
         assert by_id[1].result == PickOutcome.REFUSED_STALE and "newer" in by_id[1].detail
         assert by_id[2].result == PickOutcome.REFUSED_UNREACHABLE and "frame" in by_id[2].detail
+        threes = sorted((o.result, o.detail) for o in outcomes if o.cluster_id == 3)
+        assert [r for r, _ in threes] == sorted([PickOutcome.REFUSED_UNREACHABLE, PickOutcome.REFUSED_DUPLICATE])
+        dup = next(d for r, d in threes if r == PickOutcome.REFUSED_DUPLICATE)
+        unreachable = next(d for r, d in threes if r == PickOutcome.REFUSED_UNREACHABLE)
+        assert "twice" in dup and "workspace" in unreachable, threes
+        assert all(o.cycle_time == 0.0 for o in outcomes)
         # The batch got no usable target: the belt resumes once the array is applied (empty plan).
         assert spin(ex, lambda: any(s.state == ConveyorState.RESUMING for s in states), 10.0)
     finally:
