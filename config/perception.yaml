@@ -35,7 +35,9 @@
       min_length_mm: 8.0
       branch_offset_mm: 8.0
       require: true
-      split_regions: false   # k visible stalks -> k clusters by nearest foot (measured worse, docs/perception.md)
+      split_regions: false   # k visible stalks -> k clusters (both methods measured worse, docs/perception.md)
+      split_method: seeded   # seeded (stalk seeds grow geodesically around height jumps) | nearest_foot
+      seed_depth_mm: 30.0    # seeded: the seed runs this far past the stalk foot into the cluster
     berries:
       min_diameter_mm: 12.0
       max_diameter_mm: 32.0

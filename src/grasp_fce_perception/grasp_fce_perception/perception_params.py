@@ -112,7 +112,12 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stalk.branch_offset_mm", _CFG.stalk_branch_offset_mm, "Least length of the two arms of a "
               "node (mm)", 0.5, 100.0),
     ParamSpec("stalk.split_regions", _CFG.split_by_stalks, "Cut a region with k visible stalks into k "
-              "clusters (nearest stalk foot); off by default, see docs/perception.md"),
+              "clusters (method: stalk.split_method); off by default, see docs/perception.md"),
+    ParamSpec("stalk.split_method", _CFG.stalk_split_method, "With split_regions: seeded (each stalk plus "
+              "a seed running stalk.seed_depth_mm into the body grows geodesically, walking around height "
+              "jumps) or nearest_foot (straight-line nearest stalk foot)", choices=("seeded", "nearest_foot")),
+    ParamSpec("stalk.seed_depth_mm", _CFG.stalk_seed_depth_mm, "seeded split: how far the seed runs past the "
+              "stalk foot into the cluster (mm)", 0.0, 300.0),
     ParamSpec("stalk.require", _CFG.require_stalk, "Publish only clusters whose stalk was found (the "
               "factors need it)"),
     ParamSpec("berries.min_diameter_mm", _CFG.berry_min_diameter_mm, "Smallest berry ellipse kept (mm)",
@@ -178,7 +183,8 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         split_min_distance_mm=float(v["clusters.split_min_distance_mm"]),
         stalk_max_width_mm=float(v["stalk.max_width_mm"]), stalk_min_length_mm=float(v["stalk.min_length_mm"]),
         stalk_branch_offset_mm=float(v["stalk.branch_offset_mm"]), require_stalk=bool(v["stalk.require"]),
-        split_by_stalks=bool(v["stalk.split_regions"]),
+        split_by_stalks=bool(v["stalk.split_regions"]), stalk_split_method=v["stalk.split_method"],
+        stalk_seed_depth_mm=float(v["stalk.seed_depth_mm"]),
         berry_min_diameter_mm=float(v["berries.min_diameter_mm"]),
         berry_max_diameter_mm=float(v["berries.max_diameter_mm"]),
         berry_mean_weight_g=float(v["berries.mean_weight_g"]), max_height_mm=float(v["stereo.max_height_mm"]),

@@ -28,6 +28,7 @@ from grasp_fce_perception.cluster_segmentation import (
 from grasp_fce_perception.depth_split import DepthSplitConfig, height_map, split_by_height
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_channel, saturation_channel
 from grasp_fce_perception.stalk_detection import StalkConfig, StalkObservation, detect_stalk, stalk_feet
+from grasp_fce_perception.stalk_split import StalkSplitConfig, split_by_stalk_seeds
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 from grasp_fce_perception.stereo_depth import StereoMatchConfig, match_disparity, stalk_disparities
 
@@ -51,7 +52,9 @@ class PerceptionConfig:
     max_height_mm: float = 300.0              # highest stalk point searched by stereo
     stereo: StereoMatchConfig = field(default_factory=StereoMatchConfig)
     depth_split: DepthSplitConfig = field(default_factory=DepthSplitConfig)
-    split_by_stalks: bool = False             # a region with k visible stalks is k clusters (nearest foot)
+    split_by_stalks: bool = False             # a region with k visible stalks is k clusters (measured worse)
+    stalk_split_method: str = "seeded"        # "seeded" (geodesic growth around height jumps) | "nearest_foot"
+    stalk_seed_depth_mm: float = 30.0         # seeded: the seed runs this far past the stalk foot into the body
     require_stalk: bool = True                # clusters without a visible stalk cannot be grasped
     centroid_weights: str = "grey"            # Eq 25 f(x, y): "grey" | "saturation" | "uniform"
     freshness_statistic: str = "mean"         # Eq 27: "mean" (article) | "lit" (10th percentile of Q - 127.5)
@@ -69,6 +72,10 @@ class PerceptionConfig:
                 raise ValueError(f"{name} must be a positive number, got {v}")
         if self.berry_min_diameter_mm >= self.berry_max_diameter_mm:
             raise ValueError("berry_min_diameter_mm must be smaller than berry_max_diameter_mm")
+        if self.stalk_split_method not in ("seeded", "nearest_foot"):
+            raise ValueError(f"stalk_split_method must be seeded|nearest_foot, got {self.stalk_split_method!r}")
+        if not np.isfinite(self.stalk_seed_depth_mm) or self.stalk_seed_depth_mm < 0:
+            raise ValueError(f"stalk_seed_depth_mm must be >= 0, got {self.stalk_seed_depth_mm}")
         if self.freshness_statistic not in ("mean", "lit"):
             raise ValueError(f"freshness_statistic must be mean|lit, got {self.freshness_statistic!r}")
         if self.occlusion_line not in ("stalk", "cluster_axis"):
@@ -250,10 +257,20 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
 
     if cfg.split_by_stalks and seg.regions:
         t = time.perf_counter()
+        split_cfg = StalkSplitConfig(seed_depth_px=scale.px(cfg.stalk_seed_depth_mm),
+                                     jump_mm_per_px=cfg.depth_split.jump_mm_per_px,
+                                     min_piece_px=seg_cfg.min_cluster_area_px // 2)
         labels = np.zeros_like(seg.labels)
         nxt = 1
         for r in seg.regions:
             crop = (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))
+            if cfg.stalk_split_method == "seeded":
+                parts = split_by_stalk_seeds(r.mask, None if heights is None else heights[crop], stalk_cfg,
+                                             split_cfg)
+                for k in range(1, int(parts.max()) + 1):
+                    labels[crop][parts == k] = nxt
+                    nxt += 1
+                continue
             feet = stalk_feet(r.mask, stalk_cfg)
             if len(feet) < 2:
                 labels[crop][r.mask] = nxt

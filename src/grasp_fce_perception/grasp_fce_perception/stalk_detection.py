@@ -148,6 +148,36 @@ def stalk_feet(mask: np.ndarray, cfg: StalkConfig | None = None) -> list[np.ndar
     return feet
 
 
+@dataclass
+class StalkCandidate:
+    """A thin appendage of a region that qualifies as a stalk (crop pixels, (u, v))."""
+
+    pixels: np.ndarray         # (N, 2) int u, v
+    foot: np.ndarray           # where it meets the body
+    inward: np.ndarray         # unit vector from the free end to the foot (into the cluster)
+    reach_px: float            # how far it reaches from the body
+
+
+def stalk_candidates(mask: np.ndarray, cfg: StalkConfig | None = None) -> list[StalkCandidate]:
+    """Every stalk candidate of a region (bool crop): its pixels, foot and direction into the body."""
+    cfg = cfg or StalkConfig()
+    pad = int(cfg.max_width_px) + 2
+    found = _appendages(np.pad(mask.astype(bool), pad), cfg)
+    if found is None:
+        return []
+    out = []
+    for reach, _, pts, db in found[2]:
+        foot = pts[db <= np.percentile(db, 5) + 1.0].mean(axis=0)
+        tip = pts[db >= np.percentile(db, 95) - 1.0].mean(axis=0)
+        d = foot - tip
+        n = float(np.linalg.norm(d))
+        inward = d / n if n > 1e-6 else np.zeros(2)
+        px = (pts - pad).astype(np.int32)
+        ok = (px[:, 0] >= 0) & (px[:, 1] >= 0) & (px[:, 0] < mask.shape[1]) & (px[:, 1] < mask.shape[0])
+        out.append(StalkCandidate(pixels=px[ok], foot=foot - pad, inward=inward, reach_px=float(reach)))
+    return out
+
+
 def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
                  cfg: StalkConfig | None = None) -> StalkObservation | None:
     """Find the stalk of one cluster region (bool crop at `offset` = (x, y) in the image).
