@@ -47,3 +47,52 @@ def test_every_python_package_is_standard_ament_python():
         assert f"$base/lib/{pkg}" in cfg
         xml = (base / "package.xml").read_text()
         assert 'format="3"' in xml and "<build_type>ament_python</build_type>" in xml
+
+
+@pytest.mark.ros
+def test_runs_on_other_domain_ids_do_not_hear_each_other(ros_context, spin):
+    """Issue 2: the conftest gives each run its own ROS_DOMAIN_ID and keeps discovery on localhost.
+    A listener on this run's domain hears a talker on the same domain (control) but not one on another."""
+    import os
+
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+    from std_msgs.msg import String
+
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    own = int(os.environ["ROS_DOMAIN_ID"])
+    assert ros_context.get_domain_id() == own
+    other_id = own % 100 + 1  # another valid id, different from ours
+    other = rclpy.context.Context()
+    rclpy.init(context=other, domain_id=other_id)
+    qos = QoSProfile(depth=5, reliability=QoSReliabilityPolicy.RELIABLE,
+                     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+    listener = rclpy.create_node("isolation_listener", context=ros_context)
+    same_talker = rclpy.create_node("isolation_talker_same", context=ros_context)
+    other_talker = rclpy.create_node("isolation_talker_other", context=other)
+    heard: list[str] = []
+    listener.create_subscription(String, "/test/isolation", lambda m: heard.append(m.data), qos)
+    same_pub = same_talker.create_publisher(String, "/test/isolation", qos)
+    other_pub = other_talker.create_publisher(String, "/test/isolation", qos)
+    executor = SingleThreadedExecutor(context=ros_context)
+    other_executor = SingleThreadedExecutor(context=other)
+    executor.add_node(listener)
+    executor.add_node(same_talker)
+    other_executor.add_node(other_talker)
+    try:
+        other_pub.publish(String(data="other domain"))  # transient local: a late joiner would still get it
+        same_pub.publish(String(data="same domain"))
+        assert spin(executor, lambda: "same domain" in heard, timeout=10.0), "control message never arrived"
+        for _ in range(20):  # give the other domain every chance to leak in
+            other_executor.spin_once(timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
+        assert heard == ["same domain"]
+        assert "isolation_talker_other" not in {n for n, _ in listener.get_node_names_and_namespaces()}
+    finally:
+        executor.shutdown()
+        other_executor.shutdown()
+        listener.destroy_node()
+        same_talker.destroy_node()
+        other_talker.destroy_node()
+        rclpy.try_shutdown(context=other)
