@@ -38,6 +38,10 @@ def test_message_round_trip_over_dds(ros_context, spin, name):
     cls = message_class(f"grasp_fce_msgs/{name}")
     sent = filled_message(cls, random.Random(hash(name) & 0xFFFF))
     assert sent != cls(), "the factory must change every field"
+    for field in cls.get_fields_and_field_types():  # each field on its own, so a lost one shows
+        probe = cls()
+        setattr(probe, field, getattr(sent, field))
+        assert probe != cls(), f"{name}.{field} left at its default by the factory"
 
     qos = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
                      durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
