@@ -120,3 +120,32 @@ def test_wrong_shapes_refused(evaluator, table1):
         evaluator.evaluate(table1["absolute"][:, :15])
     with pytest.raises(FrameError, match="no clusters"):
         evaluator.evaluate(np.zeros((0, 16)))
+
+
+@pytest.mark.parametrize("grades", [2, 3, 7])
+def test_fixed_number_of_grades(evaluator, table1, grades):
+    """grades = N gives J over N grades; the triangular partition reproduces u exactly, so under
+    M(., +) the score (and with it the expected-grade order) does not depend on N."""
+    default = evaluator.evaluate(table1["absolute"])
+    ev = evaluator.with_settings(evaluator.settings.replace(grades=grades))
+    result = ev.evaluate(table1["absolute"])
+    assert result.membership.shape == (5, grades)
+    assert np.allclose(result.membership.sum(axis=1), 1.0)
+    assert np.allclose(result.scores, default.scores)
+    assert result.order.tolist() == default.order.tolist()
+    assert np.all((result.grades >= 1) & (result.grades <= grades))
+
+
+def test_gaussian_membership_through_the_evaluator(evaluator, table1):
+    ev = evaluator.with_settings(evaluator.settings.replace(membership="gaussian", gaussian_spread=0.5))
+    result = ev.evaluate(table1["absolute"])
+    assert np.allclose(result.membership.sum(axis=1), 1.0)
+    assert not np.allclose(result.membership, evaluator.evaluate(table1["absolute"]).membership)
+    assert sorted(result.priorities.tolist()) == [1, 2, 3, 4, 5]
+
+
+def test_assignment_needs_one_grade_per_cluster(evaluator):
+    from grasp_fce_evaluator.settings import SettingsError
+
+    with pytest.raises(SettingsError, match="assignment needs grades = 0"):
+        evaluator.settings.replace(ordering="assignment", grades=3)
