@@ -39,6 +39,16 @@ def test_json_output_on_paper_table(capsys, table1):
     assert sorted(data["order"]) == [0, 1, 2, 3, 4]
     assert np.allclose([sum(j) for j in data["membership"]], 1.0)
     assert data["difference_ratios"]["e21"] == pytest.approx(1.344, abs=6e-4)
+    # the shapes issue 3 names: leaf -> weight, per subtree every index and threshold, J per cluster
+    assert list(data["weights"]) == table1["leaves"]
+    assert all(list(row) == table1["leaves"] for row in data["relative"])
+    figures = {"order", "lambda_max", "saaty_ci", "random_index", "saaty_cr", "saaty_limit", "mu", "expected_mu",
+               "article_threshold", "calibrated_threshold", "sigma", "saaty_ok", "article_ok", "calibrated_ok"}
+    for subtree, report in data["consistency"].items():
+        assert figures <= set(report), subtree
+    assert [len(j) for j in data["membership"]] == [5] * 5  # grades = 0: one grade per cluster
+    scores = [data["scores"][i] for i in data["order"]]
+    assert scores == sorted(scores, reverse=True)  # first grasp first
 
 
 def test_csv_input_same_result_as_json(capsys, tmp_path, table1):
