@@ -4,23 +4,23 @@
 /evaluator_node:
   ros__parameters:
     method: improved_fce            # improved_fce | existing_fce
-    sigma: 0.5                      # Eq 7 perturbation spread for the consistency thresholds
+    sigma: 0.5                      # 0.01..2: Eq 7 perturbation spread for the consistency thresholds
     operator: weighted_average      # weighted_average | min_max | product_max | min_bounded_sum
     membership: triangular          # triangular | gaussian
-    gaussian_spread: 0.5
-    grades: 0                       # 0 = one grade per cluster of the frame
+    gaussian_spread: 0.5            # 0.1..2: gaussian membership width in grade steps
+    grades: 0                       # 0..100; 0 = one grade per cluster of the frame
     ordering: expected_grade        # expected_grade | max_membership | assignment
     weight_method: geometric_mean   # geometric_mean (Eq 9-10) | eigenvector
     consistency_rule: all           # all | saaty | article | calibrated
     ri_table: saaty1980             # saaty1980 | saaty2005 | donegan_dodd
-    calibration_quantile: 0.9
-    calibration_samples: 20000
-    calibration_seed: 20220311
-    reciprocal_tolerance: 0.001
-    degenerate_value: 0.5
+    calibration_quantile: 0.9       # 0.5..0.999: quantile of the real CI distribution (calibrated check)
+    calibration_samples: 20000      # 1000..200000 Monte-Carlo matrices per order
+    calibration_seed: 20220311      # 0..2^31-1
+    reciprocal_tolerance: 0.001     # 1e-9..0.1: allowed |a_ij a_ji - 1| of the matrices below
+    degenerate_value: 0.5           # 0..1: e' of a factor equal in every cluster of a frame
     pose_difference: signed         # signed (article) | magnitude
-    pose_leaves: [x211, y211, z211, theta211]
-    explanation_leaves: 3
+    pose_leaves: [x211, y211, z211, theta211]   # leaves that are pose differences
+    explanation_leaves: 3           # 1..16 leaves named in each explanation
     model_file: ""                  # a YAML with model.* / baseline.* keys overrides those below
 
     # Hierarchical tree model without a cross (article Figure 7, METHOD.md 2.1).
