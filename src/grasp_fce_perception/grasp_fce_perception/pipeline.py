@@ -46,6 +46,7 @@ class PerceptionConfig:
     stalk_max_width_mm: float = 10.0
     stalk_min_length_mm: float = 8.0
     stalk_branch_offset_mm: float = 8.0
+    stalk_min_darkening: float = 20.0         # stalk candidates darker than the berries by this (Lab L); 0 = off
     berry_min_diameter_mm: float = 12.0
     berry_max_diameter_mm: float = 32.0
     berry_mean_weight_g: float = 7.5          # k_a of Eq 26
@@ -72,6 +73,8 @@ class PerceptionConfig:
                 raise ValueError(f"{name} must be a positive number, got {v}")
         if self.berry_min_diameter_mm >= self.berry_max_diameter_mm:
             raise ValueError("berry_min_diameter_mm must be smaller than berry_max_diameter_mm")
+        if not np.isfinite(self.stalk_min_darkening) or self.stalk_min_darkening < 0:
+            raise ValueError(f"stalk_min_darkening must be >= 0, got {self.stalk_min_darkening}")
         if self.stalk_split_method not in ("seeded", "nearest_foot"):
             raise ValueError(f"stalk_split_method must be seeded|nearest_foot, got {self.stalk_split_method!r}")
         if not np.isfinite(self.stalk_seed_depth_mm) or self.stalk_seed_depth_mm < 0:
@@ -173,10 +176,15 @@ def _pixel_configs(cfg: PerceptionConfig, scale: _Scale) -> tuple[SegmentationCo
     seg.split_min_peak_px = scale.px(cfg.split_min_peak_mm)
     stalk = StalkConfig(max_width_px=max(scale.px(cfg.stalk_max_width_mm), 3.0),
                         min_length_px=max(scale.px(cfg.stalk_min_length_mm), 2.0),
-                        branch_min_offset_px=scale.px(cfg.stalk_branch_offset_mm))
+                        branch_min_offset_px=scale.px(cfg.stalk_branch_offset_mm),
+                        min_darkening=cfg.stalk_min_darkening)
     berry = BerryConfig(min_diameter_px=scale.px(cfg.berry_min_diameter_mm),
                         max_diameter_px=scale.px(cfg.berry_max_diameter_mm))
     return seg, stalk, berry
+
+
+def _crop(img: np.ndarray | None, crop: tuple[slice, slice]) -> np.ndarray | None:
+    return None if img is None else img[crop]
 
 
 def _rays_to_heights(stereo: StereoCameraModel, uv: np.ndarray, z_world: np.ndarray) -> np.ndarray:
@@ -234,6 +242,9 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
 
     t = time.perf_counter()
     seg = segment_clusters(left_rgb, seg_cfg)
+    # Lab L of the left image: stalks are darker than the berries (the stalk darkness test)
+    light = (cv2.cvtColor(cv2.GaussianBlur(left_rgb, (0, 0), 1.0), cv2.COLOR_RGB2Lab)[:, :, 0]
+             if cfg.stalk_min_darkening > 0 else None)
     timings["segmentation"] = time.perf_counter() - t
     heights = None
     if cfg.depth_split.enabled and seg.regions:
@@ -244,7 +255,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         nxt = 1
         for r in seg.regions:
             crop = (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))
-            feet = stalk_feet(r.mask, stalk_cfg) if cfg.depth_split.stalk_anchors else []
+            feet = stalk_feet(r.mask, stalk_cfg, _crop(light, crop)) if cfg.depth_split.stalk_anchors else []
             parts = split_by_height(r.mask, heights[crop], ab[crop], cfg.depth_split, seg_cfg, feet)
             for k in range(1, int(parts.max()) + 1):
                 piece = parts == k
@@ -265,13 +276,13 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         for r in seg.regions:
             crop = (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))
             if cfg.stalk_split_method == "seeded":
-                parts = split_by_stalk_seeds(r.mask, None if heights is None else heights[crop], stalk_cfg,
-                                             split_cfg)
+                parts = split_by_stalk_seeds(r.mask, _crop(heights, crop), stalk_cfg, split_cfg,
+                                             _crop(light, crop))
                 for k in range(1, int(parts.max()) + 1):
                     labels[crop][parts == k] = nxt
                     nxt += 1
                 continue
-            feet = stalk_feet(r.mask, stalk_cfg)
+            feet = stalk_feet(r.mask, stalk_cfg, _crop(light, crop))
             if len(feet) < 2:
                 labels[crop][r.mask] = nxt
                 nxt += 1
@@ -297,7 +308,9 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     weights = {"grey": grey, "saturation": saturation_channel(left_rgb),
                "uniform": np.ones_like(grey)}[cfg.centroid_weights]
     stalks: dict[int, StalkObservation | None] = {
-        r.label: detect_stalk(r.mask, (r.x, r.y), stalk_cfg) for r in seg.regions}
+        r.label: detect_stalk(r.mask, (r.x, r.y), stalk_cfg,
+                              _crop(light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))))
+        for r in seg.regions}
     timings["stalks"] = time.perf_counter() - t
 
     # stereo inputs: float colour images and a mask of all stalk pixels

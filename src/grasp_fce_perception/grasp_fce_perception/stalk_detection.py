@@ -27,12 +27,15 @@ class StalkConfig:
     min_elongation: float = 2.5       # length / mean width of a stalk candidate
     branch_min_offset_px: float = 6.0  # a side arm must leave the stalk line by this to be a node
     branch_min_pixels: int = 25
+    min_darkening: float = 0.0        # a stalk is darker than the berries by this (Lab L, 0-255); 0 = off
 
     def validate(self) -> None:
         if self.max_width_px < 3:
             raise ValueError(f"stalk max_width_px must be >= 3, got {self.max_width_px}")
         if self.min_length_px < 2:
             raise ValueError(f"stalk min_length_px must be >= 2, got {self.min_length_px}")
+        if not np.isfinite(self.min_darkening) or self.min_darkening < 0:
+            raise ValueError(f"stalk min_darkening must be >= 0, got {self.min_darkening}")
         if self.min_elongation < 1:
             raise ValueError(f"stalk min_elongation must be >= 1, got {self.min_elongation}")
 
@@ -103,10 +106,15 @@ def _arm_end(pts: np.ndarray, db: np.ndarray) -> np.ndarray:
     return pts[np.argsort(db)[:k]].mean(axis=0)
 
 
-def _appendages(m: np.ndarray, cfg: StalkConfig) -> tuple[np.ndarray, np.ndarray, list] | None:
+def _appendages(m: np.ndarray, cfg: StalkConfig,
+                light: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list] | None:
     """Body, distance-to-body map and the thin parts touching the body that qualify as stalks.
 
     Each candidate: (reach px, component mask, pixels (N, 2) u v, distance to the body per pixel).
+    With `light` (Lab L of the same padded crop) and `cfg.min_darkening` > 0, a candidate must
+    be darker than the body's median by that much: peduncles (green to brown) are darker than
+    the berries, while a thin sliver of berries cut off by a neighbour or the image border is
+    not (measured on rendered scenes: stalks 27-140 L units darker, slivers of berries -1..+13).
     """
     body = body_of(m, cfg)
     if not body.any():
@@ -131,14 +139,25 @@ def _appendages(m: np.ndarray, cfg: StalkConfig) -> tuple[np.ndarray, np.ndarray
         if reach < cfg.min_length_px or reach / max(width, 1.0) < cfg.min_elongation / 2.0:
             continue
         cands.append((reach, comp, np.column_stack([us, vs]).astype(np.float64), db))
+    if light is not None and cfg.min_darkening > 0 and cands:
+        body_l = float(np.median(light[body]))
+        cands = [c for c in cands if float(np.median(light[c[2][:, 1].astype(int), c[2][:, 0].astype(int)]))
+                 <= body_l - cfg.min_darkening]
     return body, dist_body, cands
 
 
-def stalk_feet(mask: np.ndarray, cfg: StalkConfig | None = None) -> list[np.ndarray]:
-    """(u, v) crop pixels where each stalk candidate of a region meets its body: one per visible stalk."""
+def _pad_light(light: np.ndarray | None, pad: int) -> np.ndarray | None:
+    return None if light is None else np.pad(np.asarray(light, np.float32), pad, mode="edge")
+
+
+def stalk_feet(mask: np.ndarray, cfg: StalkConfig | None = None,
+               light: np.ndarray | None = None) -> list[np.ndarray]:
+    """(u, v) crop pixels where each stalk candidate of a region meets its body: one per visible stalk.
+
+    `light`: Lab L of the crop, for the darkness test (`cfg.min_darkening`)."""
     cfg = cfg or StalkConfig()
     pad = int(cfg.max_width_px) + 2
-    found = _appendages(np.pad(mask.astype(bool), pad), cfg)
+    found = _appendages(np.pad(mask.astype(bool), pad), cfg, _pad_light(light, pad))
     if found is None:
         return []
     feet = []
@@ -158,11 +177,12 @@ class StalkCandidate:
     reach_px: float            # how far it reaches from the body
 
 
-def stalk_candidates(mask: np.ndarray, cfg: StalkConfig | None = None) -> list[StalkCandidate]:
+def stalk_candidates(mask: np.ndarray, cfg: StalkConfig | None = None,
+                     light: np.ndarray | None = None) -> list[StalkCandidate]:
     """Every stalk candidate of a region (bool crop): its pixels, foot and direction into the body."""
     cfg = cfg or StalkConfig()
     pad = int(cfg.max_width_px) + 2
-    found = _appendages(np.pad(mask.astype(bool), pad), cfg)
+    found = _appendages(np.pad(mask.astype(bool), pad), cfg, _pad_light(light, pad))
     if found is None:
         return []
     out = []
@@ -179,7 +199,7 @@ def stalk_candidates(mask: np.ndarray, cfg: StalkConfig | None = None) -> list[S
 
 
 def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
-                 cfg: StalkConfig | None = None) -> StalkObservation | None:
+                 cfg: StalkConfig | None = None, light: np.ndarray | None = None) -> StalkObservation | None:
     """Find the stalk of one cluster region (bool crop at `offset` = (x, y) in the image).
 
     Candidates are thin parts touching the body; the one reaching furthest from the
@@ -191,7 +211,7 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     cfg = cfg or StalkConfig()
     pad = int(cfg.max_width_px) + 2
     m = np.pad(mask.astype(bool), pad)
-    found = _appendages(m, cfg)
+    found = _appendages(m, cfg, _pad_light(light, pad))
     if found is None:
         return None
     _, _, cands = found

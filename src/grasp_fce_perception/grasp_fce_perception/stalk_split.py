@@ -107,15 +107,16 @@ def distinct_stalks(cands: list[StalkCandidate], same_px: float) -> list[StalkCa
 
 
 def split_by_stalk_seeds(mask: np.ndarray, height: np.ndarray | None, stalk_cfg: StalkConfig,
-                         cfg: StalkSplitConfig) -> np.ndarray:
+                         cfg: StalkSplitConfig, light: np.ndarray | None = None) -> np.ndarray:
     """Label image (0 = outside, 1..k) of one region (bool crop), one label per visible stalk.
 
     Regions with fewer than two stalks come back as one label. `height` (mm, NaN where
     unmatched, same crop) adds the occlusion edges as barriers; None uses necks only.
+    `light` (Lab L of the crop) lets the darkness test drop slivers of berries.
     """
     cfg.validate()
     m = mask.astype(bool)
-    cands = distinct_stalks(stalk_candidates(m, stalk_cfg), cfg.same_stalk_px)
+    cands = distinct_stalks(stalk_candidates(m, stalk_cfg, light), cfg.same_stalk_px)
     if len(cands) < 2:
         return m.astype(np.int32)
     markers = np.zeros(m.shape, np.int32)

@@ -69,3 +69,35 @@ def test_rendered_scene_against_ground_truth(cam, family, batch):
     e29 = [abs(o.factor("e29") - cluster_true_factors(world, c, gripper, cam, 1, 1, tool)[IDX["e29"]])
            for c, o in found.items()]
     assert np.median(e29) < 15.0
+
+
+def _own_stalk(res, frame, world) -> set[int]:
+    """True clusters found (majority of a published region) with their own stalk (A within 15 mm)."""
+    out = set()
+    for o in res.observations:
+        ids, cnt = np.unique(frame.label_left[res.labels == o.region_label], return_counts=True)
+        cnt, ids = cnt[ids > 0], ids[ids > 0]
+        if len(ids):
+            cid = int(ids[np.argmax(cnt)])
+            if np.linalg.norm(o.stalk_a - world.clusters[cid].stalk_a) * 1000 < 15.0:
+                out.add(cid)
+    return out
+
+
+@pytest.mark.slow
+def test_stalk_darkness_test_gives_a_cluster_back_its_own_stalk(cam):
+    """stalk_features #4 (seed 11): cluster 5 has a thin part no darker than its berries that reaches
+    further than its stalk; without the darkness test that part is taken as the stalk (docs/perception.md)."""
+    from grasp_fce_perception.pipeline import PerceptionConfig
+
+    world = generate_batch("stalk_features", 11, 4)
+    frame = render.StereoRenderer(cam).render(world)
+    gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
+    with_test = _own_stalk(run_pipeline(frame.left, frame.right, cam, gripper, tool), frame, world)
+    without = _own_stalk(run_pipeline(frame.left, frame.right, cam, gripper, tool,
+                                      PerceptionConfig(stalk_min_darkening=0.0)), frame, world)
+    stalk_visible = {cid for cid in world.clusters
+                     if ((frame.label_left == cid) & (frame.part_left == 3)).sum() > 150
+                     and (frame.label_left == cid).sum() >= 2000}
+    assert stalk_visible <= with_test
+    assert 5 in with_test and 5 not in without

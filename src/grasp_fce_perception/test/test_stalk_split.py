@@ -8,7 +8,7 @@ import pytest
 
 from grasp_fce_perception.perception_params import check_params, perception_config
 from grasp_fce_perception.pipeline import PerceptionConfig
-from grasp_fce_perception.stalk_detection import StalkConfig, stalk_candidates
+from grasp_fce_perception.stalk_detection import StalkConfig, detect_stalk, stalk_candidates, stalk_feet
 from grasp_fce_perception.stalk_split import (
     StalkSplitConfig,
     distinct_stalks,
@@ -123,3 +123,24 @@ def test_config_option_is_validated() -> None:
         PerceptionConfig(stalk_split_method="x").validate()
     with pytest.raises(ValueError, match="seed_depth_px"):
         StalkSplitConfig(seed_depth_px=-1).validate()
+
+
+def test_darkness_test_drops_a_sliver_of_berries_that_reaches_further() -> None:
+    shape = (220, 260)
+    body = _disc(shape, (130, 140), 60)
+    stalk = _stalk(shape, (130, 80), (130, 40))                 # 40 px, dark
+    sliver = _stalk(shape, (190, 140), (250, 140), 7)           # 60 px, berry-coloured
+    mask = body | stalk | sliver
+    light = np.where(stalk, 90.0, 200.0).astype(np.float32)
+    plain = StalkConfig(max_width_px=14.0, min_length_px=12.0)
+    dark = StalkConfig(max_width_px=14.0, min_length_px=12.0, min_darkening=20.0)
+    assert len(stalk_candidates(mask, plain, light)) == 2        # off: both thin parts qualify
+    only = stalk_candidates(mask, dark, light)
+    assert len(only) == 1 and abs(only[0].foot[1] - 80) < 6
+    st_plain = detect_stalk(mask, (0, 0), plain, light)
+    st_dark = detect_stalk(mask, (0, 0), dark, light)
+    assert st_plain is not None and st_plain.p_a[0] > 230        # the sliver reaches further: wrong stalk
+    assert st_dark is not None and abs(st_dark.p_a[1] - 40) < 4 and abs(st_dark.p_a[0] - 130) < 4
+    assert stalk_feet(mask, dark, light) and len(stalk_feet(mask, dark, light)) == 1
+    assert check_params({"stalk.min_darkening": -1.0})
+    assert perception_config({"stalk.min_darkening": 0.0}).stalk_min_darkening == 0.0
