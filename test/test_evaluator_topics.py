@@ -234,3 +234,15 @@ def test_parameters_have_descriptions_and_ranges(rig):
         assert node.describe_parameter(name).description, name
     result = node.set_parameters([rclpy.parameter.Parameter("sigma", value=2.5)])[0]
     assert not result.successful and "out of range" in result.reason
+
+
+def test_misspelt_parameter_is_reported_not_silently_dropped(ros_context):
+    from rclpy.parameter import Parameter
+
+    node = EvaluatorNode(context=ros_context, parameter_overrides=[
+        Parameter("sigm", value=0.3), Parameter("model.e11.matrixx", value=[1.0]), Parameter("sigma", value=0.6)])
+    try:
+        assert node.ignored_parameters == ["model.e11.matrixx", "sigm"]
+        assert node.get_parameter("sigma").value == 0.6
+    finally:
+        node.destroy_node()

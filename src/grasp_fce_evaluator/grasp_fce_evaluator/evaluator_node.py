@@ -75,6 +75,14 @@ class EvaluatorNode(Node):
                 default = list(default)
             self.declare_parameter(spec.name, default, _descriptor(spec))
         self._declare_model_parameters()
+        # A misspelt key in the parameter file would otherwise be dropped without a word.
+        overrides = getattr(self, "_parameter_overrides", {})  # rclpy keeps no public list of them
+        self.ignored_parameters = sorted(name for name in overrides if not self.has_parameter(name))
+        if self.ignored_parameters:
+            self.get_logger().warning(
+                "parameters given for this node but not known to it (misspelt?), ignored: "
+                + ", ".join(self.ignored_parameters)
+            )
         flat = self._current_flat()
         self.evaluator = self._build(flat)  # raises on an invalid start-up configuration
         self._ready = True
