@@ -118,8 +118,10 @@ class FceEvaluator:
         self.model = model
         self.baseline = baseline
         self.leaves = model.leaves
+        # pose_leaves only matter in magnitude mode; a model without the article's leaves
+        # must not need them set to run with the default (signed) mode
         unknown = [p for p in settings.pose_leaves if p not in model.leaves]
-        if unknown:
+        if unknown and settings.pose_difference == "magnitude":
             raise ModelError(f"pose_leaves names {unknown[0]!r}, which is not a model leaf")
         self.local_weights = {
             name: local_weights(sub.matrix, settings.weight_method) for name, sub in model.subtrees.items()

@@ -104,3 +104,37 @@ def test_hierarchical_equals_flat_with_global_weights(case, method):
     flat = np.einsum("l,bln->bn", np.array([g[leaf] for leaf in model.leaves]), rows)
     assert np.allclose(j, flat, atol=1e-12)
     assert np.allclose(j.sum(axis=1), 1.0)
+
+
+def test_a_deeper_tree_from_configuration_keys_evaluates_end_to_end():
+    """Any depth from the flat configuration keys (here three layers below the root), through FceEvaluator."""
+    from grasp_fce_evaluator.evaluator import FceEvaluator
+    from grasp_fce_evaluator.relative_factors import desirability
+    from grasp_fce_evaluator.settings import settings_from_mapping
+
+    flat = {
+        "model.root": "r", "model.leaves": ["l0", "l1", "l2", "l3"], "model.effects": [1, -1, 1, -1],
+        "model.subtrees": ["r", "a", "b"],
+        "model.r.children": ["a", "l3"], "model.r.matrix": [1.0, 3.0, 1 / 3, 1.0],
+        "model.a.children": ["b", "l2"], "model.a.matrix": [1.0, 1.0, 1.0, 1.0],
+        "model.b.children": ["l0", "l1"], "model.b.matrix": [1.0, 4.0, 0.25, 1.0],
+        "baseline.criteria": ["c"], "baseline.criteria_matrix": [1.0],
+        "baseline.c.leaves": ["l0", "l1", "l2", "l3"], "baseline.c.matrix": [1.0] * 16,
+        "baseline.range_low": [0.0] * 4, "baseline.range_high": [10.0] * 4,
+    }
+    evaluator = FceEvaluator.from_parameters(flat, settings_from_mapping({}))
+    g = evaluator.factor_weights
+    assert g["l0"] == pytest.approx(0.75 * 0.5 * 0.8) and g["l3"] == pytest.approx(0.25)
+    assert evaluator.model.category_of("l0") == "a" and evaluator.model.categories == ("a", "l3")
+    values = np.random.default_rng(4).uniform(0, 10, (6, 4))
+    result = evaluator.evaluate(values)
+    u = desirability(result.relative, evaluator.model.effects)
+    assert np.allclose(result.scores, u @ evaluator.leaf_weights)
+    assert sorted(result.priorities.tolist()) == [1, 2, 3, 4, 5, 6]
+    with pytest.raises(ModelError, match="pose_leaves names 'x211', which is not a model leaf"):
+        FceEvaluator.from_parameters(flat, settings_from_mapping({"pose_difference": "magnitude"}))
+    magnitude = settings_from_mapping({"pose_difference": "magnitude", "pose_leaves": ["l3"]})
+    assert FceEvaluator.from_parameters(flat, magnitude).evaluate(values).order.shape == (6,)
+    flat["model.b.children"] = ["l0", "l2"]  # l2 now has two parents: a cross
+    with pytest.raises(ModelError, match="'l2' has two parents"):
+        FceEvaluator.from_parameters(flat, settings_from_mapping({}))
