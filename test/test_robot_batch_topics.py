@@ -207,3 +207,85 @@ def test_bad_start_up_values_are_refused_by_name_and_the_node_runs(ros_context):
         assert sim.line.config.cycle.seed == 3 and sim.line.config.motion.control_rate == 50.0
     finally:
         sim.destroy_node()
+
+
+def test_targets_of_a_frame_before_the_last_pick_are_refused_as_stale(ros_context, spin):
+    """With re-evaluation after each pick, an array stamped with the frame before the pick answers a
+    world that has changed: refused (REFUSED_STALE, saying so); the fresh answer is used."""
+    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{
+        "render.enabled": False, "cycle.reevaluate_after_each_pick": True}))
+    node = rclpy.create_node("late_evaluator", context=ros_context)
+    outcomes, truths, arrays = [], [], []
+    pub = node.create_publisher(GraspTargetArray, "/fce/grasp_targets", RELIABLE)
+
+    def answer(msg: SceneTruth) -> None:
+        truths.append(msg)
+        out = GraspTargetArray(header=msg.header, batch_id=msg.batch_id, method="test")
+        for prio, c in enumerate(sorted(msg.clusters, key=lambda c: -c.id), start=1):
+            out.targets.append(GraspTarget(cluster_id=c.id, priority=prio, grasp_frame_id="world",
+                                           grasp_point=c.grasp_point, grasp_yaw=c.grasp_yaw))
+        if arrays:
+            pub.publish(arrays[0])        # the answer to the first frame, arriving late
+        arrays.append(out)
+        pub.publish(out)
+
+    node.create_subscription(SceneTruth, "/sim/ground_truth", answer, LATCHED)
+    node.create_subscription(PickOutcome, "/robot/pick_outcome", outcomes.append, RELIABLE)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(sim)
+    ex.add_node(node)
+    try:
+        def stale():
+            return [o for o in outcomes if o.result == PickOutcome.REFUSED_STALE]
+        assert spin(ex, lambda: arrays and len(stale()) >= len(arrays[0].targets), 60.0), (
+            f"truths {len(truths)}, outcomes {[(o.cluster_id, o.result) for o in outcomes]}")
+        assert len(truths) >= 2 and truths[1].header.stamp != truths[0].header.stamp
+        assert sorted(o.cluster_id for o in stale()) == sorted(t.cluster_id for t in arrays[0].targets)
+        assert all("older frame" in o.detail and "changed" in o.detail for o in stale()), stale()
+        # The pick that changed the world (it triggered the second frame) ends as a success, and the
+        # fresh answer to the second frame is used: the next pick is reported too.
+        assert spin(ex, lambda: sum(o.result not in (PickOutcome.REFUSED_STALE,) for o in outcomes) >= 2, 60.0), (
+            [(o.cluster_id, o.result, o.detail) for o in outcomes])
+        judged = [o for o in outcomes if o.result != PickOutcome.REFUSED_STALE]
+        assert judged[0].result == PickOutcome.SUCCESS
+        assert judged[1].cluster_id != judged[0].cluster_id
+    finally:
+        ex.shutdown()
+        sim.destroy_node()
+        node.destroy_node()
+
+
+def test_a_late_answer_to_a_repeated_frame_of_the_same_world_is_used(ros_context, spin):
+    """No targets within target_timeout: the frame is published again (new stamp, same world). An
+    answer to the first publication still describes the world and is accepted, not refused as stale."""
+    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{
+        "render.enabled": False, "cycle.target_timeout": 0.3, "cycle.evaluation_retries": 2}))
+    node = rclpy.create_node("slow_evaluator", context=ros_context)
+    outcomes, truths = [], []
+    pub = node.create_publisher(GraspTargetArray, "/fce/grasp_targets", RELIABLE)
+
+    def answer_late(msg: SceneTruth) -> None:
+        truths.append(msg)
+        if len(truths) != 2:
+            return
+        first = truths[0]                 # answer the FIRST frame, after the repeat went out
+        out = GraspTargetArray(header=first.header, batch_id=first.batch_id, method="test")
+        for prio, c in enumerate(sorted(first.clusters, key=lambda c: c.id), start=1):
+            out.targets.append(GraspTarget(cluster_id=c.id, priority=prio, grasp_frame_id="world",
+                                           grasp_point=c.grasp_point, grasp_yaw=c.grasp_yaw))
+        pub.publish(out)
+
+    node.create_subscription(SceneTruth, "/sim/ground_truth", answer_late, LATCHED)
+    node.create_subscription(PickOutcome, "/robot/pick_outcome", outcomes.append, RELIABLE)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(sim)
+    ex.add_node(node)
+    try:
+        assert spin(ex, lambda: len(outcomes) >= 1, 60.0), f"truths {len(truths)}"
+        assert len(truths) >= 2 and truths[1].header.stamp != truths[0].header.stamp
+        assert outcomes[0].result != PickOutcome.REFUSED_STALE, outcomes[0].detail
+        assert outcomes[0].cycle_time > 1.0  # a real pick ran
+    finally:
+        ex.shutdown()
+        sim.destroy_node()
+        node.destroy_node()

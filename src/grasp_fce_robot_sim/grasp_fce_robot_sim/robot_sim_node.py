@@ -204,6 +204,10 @@ class RobotSimNode(Node):
         self._outbox: list[tuple[float, Any, Any]] = []
         self._outbox_req: tuple[EvaluationRequest, bool] | None = None
         self._warned: set[str] = set()
+        # Stamp of the first frame that shows the world as it is now (new batch or after a pick); an
+        # array stamped before it answers a world that has changed since (re-evaluation) -> stale.
+        self._world_key: tuple[int, tuple[int, ...]] | None = None
+        self._world_stamp_ns = 0
 
         self.line = SortingLine(self._config, self._make_world)
 
@@ -408,6 +412,7 @@ class RobotSimNode(Node):
         s = self.line.sample()
         self._render_job = self._render_pool.submit(self._render, req, snapshot, s.position, s.yaw)
         self._render_req = req
+        self._render_key = (int(req.batch_id), tuple(getattr(snapshot, "removed", ())))
 
     def _finish_render(self) -> None:
         job = self._render_job
@@ -429,6 +434,10 @@ class RobotSimNode(Node):
             self.get_logger().error(f"batch {req.batch_id}: rendering failed: {exc!r}")
             frame, truth = None, None
         stamp = self.get_clock().now().to_msg()
+        key = self._render_key
+        if key != self._world_key:       # a repeated frame of an unchanged world keeps the older stamp
+            self._world_key = key
+            self._world_stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         now = time.monotonic()
         gap = float(self._param("render.publish_gap"))
         if isinstance(truth, Exception):
@@ -473,6 +482,8 @@ class RobotSimNode(Node):
 
     # --- targets ------------------------------------------------------------------------------------
     def _on_targets(self, msg: GraspTargetArray) -> None:
+        if self._stale_frame(msg):
+            return
         base_h = self._config.geometry.base_height
         targets = []
         refused = []
@@ -494,6 +505,27 @@ class RobotSimNode(Node):
         batch = TargetBatch(int(msg.batch_id), tuple(targets), float(msg.evaluation_time), time.monotonic())
         self.line.submit_targets(batch, time.monotonic())
         self._drain()
+
+    def _stale_frame(self, msg: GraspTargetArray) -> bool:
+        """Refuse an array of the current batch stamped before the frame of the world as it is now.
+
+        With cycle.reevaluate_after_each_pick a pick changes the world within one batch; targets
+        computed from the frame before it name clusters that have moved or gone. The header stamp
+        (copied from the images by perception and the evaluator) says which frame an array answers;
+        stamp 0 (not set) is not checked, and a repeated frame of an unchanged world keeps the older
+        stamp valid.
+        """
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if (stamp_ns == 0 or self._world_key is None or int(msg.batch_id) not in (0, self._world_key[0])
+                or stamp_ns >= self._world_stamp_ns):
+            return False
+        why = (f"array stamped {stamp_ns * 1e-9:.3f} s answers an older frame of batch {self._world_key[0]}: "
+               f"the world changed (pick) before the frame stamped {self._world_stamp_ns * 1e-9:.3f} s")
+        for t in msg.targets:
+            self._publish_outcome(PickReport(int(msg.batch_id), int(t.cluster_id), int(t.priority),
+                                             PickResult.REFUSED_STALE, why))
+        self.get_logger().warning(f"targets refused: {why}")
+        return True
 
     # --- time -----------------------------------------------------------------------------------------
     def _on_tick(self) -> None:
