@@ -141,6 +141,12 @@ def test_bad_frames_give_partial_or_empty_results(rig, spin):
     out = publish_until(spin, executor, publisher, empty, received)
     assert out.batch_id == 10 and out.targets == []
     assert spin(executor, lambda: any(d.status[0].level == b"\x01" for d in received["diagnostics"]), 5.0)
+    # the warnings name the cluster and the factor (or what is wrong with the names)
+    messages = lambda: " | ".join(d.status[0].message for d in received["diagnostics"])  # noqa: E731
+    assert spin(executor, lambda: "cluster 102: factor e25 is nan; dropped" in messages(), 5.0), messages()
+    assert "cluster 103: 10 values for 16 factor names; dropped" in messages()
+    assert spin(executor, lambda: "frame has no clusters" in messages(), 5.0), messages()
+    assert "factor_names lacks e23" in messages()
 
 
 def test_evaluate_service_with_method_override(rig, spin):
