@@ -44,7 +44,7 @@
       max_diameter_mm: 32.0
       mean_weight_g: 7.5     # k_a of Eq 26
     stereo:
-      max_height_mm: 300.0
+      max_height_mm: 450.0   # stereo search range; stacked piles reach 320 mm (docs/perception.md)
       patch_radius_px: 7
       samples: 9
     factors:

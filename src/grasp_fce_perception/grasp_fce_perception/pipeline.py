@@ -50,7 +50,7 @@ class PerceptionConfig:
     berry_min_diameter_mm: float = 12.0
     berry_max_diameter_mm: float = 32.0
     berry_mean_weight_g: float = 7.5          # k_a of Eq 26
-    max_height_mm: float = 300.0              # highest stalk point searched by stereo
+    max_height_mm: float = 450.0              # highest point searched by stereo (piles reach 320 mm)
     stereo: StereoMatchConfig = field(default_factory=StereoMatchConfig)
     depth_split: DepthSplitConfig = field(default_factory=DepthSplitConfig)
     split_by_stalks: bool = False             # a region with k visible stalks is k clusters (measured worse)

@@ -101,3 +101,20 @@ def test_stalk_darkness_test_gives_a_cluster_back_its_own_stalk(cam):
                      and (frame.label_left == cid).sum() >= 2000}
     assert stalk_visible <= with_test
     assert 5 in with_test and 5 not in without
+
+
+@pytest.mark.slow
+def test_the_top_of_a_tall_pile_is_inside_the_stereo_range(cam):
+    """position_constraints #1 (seed 11): cluster 8 lies on top of a pile, its stalk 308-318 mm above
+    the belt. The default search range (450 mm) finds it with its own stalk; the former 300 mm did not."""
+    from grasp_fce_perception.pipeline import PerceptionConfig
+
+    world = generate_batch("position_constraints", 11, 1)
+    frame = render.StereoRenderer(cam).render(world)
+    gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
+    res = run_pipeline(frame.left, frame.right, cam, gripper, tool)
+    assert 8 in _own_stalk(res, frame, world)
+    top = [o for o in res.observations if np.linalg.norm(o.stalk_a - world.clusters[8].stalk_a) < 0.015]
+    assert abs(top[0].stalk_b[2] - world.clusters[8].stalk_b[2]) < 0.015
+    low = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig(max_height_mm=300.0))
+    assert 8 not in _own_stalk(low, frame, world)
