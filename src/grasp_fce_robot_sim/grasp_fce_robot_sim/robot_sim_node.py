@@ -253,8 +253,11 @@ class RobotSimNode(Node):
         for name, default in flat_defaults().items():
             desc = ParameterDescriptor(description=DESCRIPTIONS.get(name, name),
                                        read_only=name.startswith(READ_ONLY_PREFIXES))
-            if isinstance(default, float) and not name.startswith(("geometry.chain", "limits.workspace_z",
-                                                                   "limits.actuator")):
+            if isinstance(default, float) and name.startswith("limits.actuator"):
+                desc.floating_point_range = [FloatingPointRange(from_value=-180.0, to_value=180.0, step=0.0)]
+            elif isinstance(default, float) and name.startswith("limits.workspace_z"):
+                desc.floating_point_range = [FloatingPointRange(from_value=-100.0, to_value=100.0, step=0.0)]
+            elif isinstance(default, float) and not name.startswith("geometry.chain"):
                 desc.floating_point_range = [FloatingPointRange(from_value=0.0, to_value=1.0e4, step=0.0)]
             elif isinstance(default, int) and not isinstance(default, bool):
                 desc.integer_range = [IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]
