@@ -236,8 +236,13 @@ def test_parameters_have_descriptions_and_ranges(rig):
             (span,) = descriptor.integer_range
             assert span.from_value <= node.get_parameter(name).value < span.to_value, name
     assert node.describe_parameter("sigma").floating_point_range[0].from_value > 0.0
-    for name in ("model.e11.matrix", "model.leaves", "baseline.range_low"):
-        assert node.describe_parameter(name).description, name
+    for name, meaning in (("model.e11.matrix", "comparison matrix of the children of e11, row-major"),
+                          ("model.e11.children", "children of e11 in matrix order"),
+                          ("model.leaves", "factor order of the messages"),
+                          ("baseline.e13.leaves", "compared under criterion e13"),
+                          ("baseline.range_low", "fixed range per leaf")):
+        description = node.describe_parameter(name).description
+        assert meaning in description and "validated as a whole" in description, (name, description)
     result = node.set_parameters([rclpy.parameter.Parameter("sigma", value=2.5)])[0]
     assert not result.successful and "out of range" in result.reason
 

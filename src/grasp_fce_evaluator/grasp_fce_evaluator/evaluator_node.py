@@ -40,6 +40,35 @@ from grasp_fce_msgs.srv import EvaluateFactors
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 MODEL_PREFIXES = ("model.", "baseline.")
 MODEL_DESCRIPTION = "part of the evaluation model (validated as a whole, see docs/fce.md)"
+MODEL_KEY_MEANING = {
+    "model.root": "root factor of the hierarchy",
+    "model.leaves": "leaf order, the factor order of the messages",
+    "model.effects": "+1 / -1 per leaf (Eq 5's PN)",
+    "model.subtrees": "internal factors; each has .children, .matrix and .rationale",
+    "baseline.criteria": "criteria layer of the existing FCE",
+    "baseline.criteria_matrix": "comparison matrix of the baseline criteria, row-major",
+    "baseline.criteria_rationale": "why these criteria judgements",
+    "baseline.range_low": "lower end of the fixed range per leaf (leaf order), existing FCE",
+    "baseline.range_high": "upper end of the fixed range per leaf (leaf order), existing FCE",
+}
+PER_FACTOR_MEANING = {
+    "children": "children of {0} in matrix order",
+    "leaves": "scheme factors compared under criterion {0}",
+    "matrix": "pairwise comparison matrix of the children of {0}, row-major",
+    "rationale": "why these judgements for {0}",
+}
+
+
+def model_parameter_description(name: str) -> str:
+    """What a model.* / baseline.* parameter holds, for its descriptor."""
+    meaning = MODEL_KEY_MEANING.get(name)
+    if meaning is None:
+        prefix, factor, key = name.split(".", 2) if name.count(".") >= 2 else ("", name, "")
+        if prefix == "baseline" and key == "matrix":
+            meaning = f"comparison matrix of the scheme factors under criterion {factor}, row-major"
+        else:
+            meaning = PER_FACTOR_MEANING.get(key, "").format(factor)
+    return f"{meaning}; {MODEL_DESCRIPTION}" if meaning else MODEL_DESCRIPTION
 
 
 def _descriptor(spec: OptionSpec) -> ParameterDescriptor:
@@ -102,7 +131,7 @@ class EvaluatorNode(Node):
     # ----- parameters -------------------------------------------------------------
     def _declare_one(self, name: str, kind: Parameter.Type) -> None:
         default = self._shipped.get(name)
-        descriptor = ParameterDescriptor(description=MODEL_DESCRIPTION)
+        descriptor = ParameterDescriptor(description=model_parameter_description(name))
         if default is None:
             self.declare_parameter(name, kind, descriptor)
         else:
