@@ -24,7 +24,8 @@ import numpy as np
 
 from grasp_fce_robot_sim.world import Cluster, SettleConfig, Stalk, World
 
-__all__ = ["FAMILIES", "FamilySpec", "WorldConfig", "generate_batch", "load_world_config", "make_cluster"]
+__all__ = ["FAMILIES", "FamilySpec", "WorldConfig", "check_family", "generate_batch", "load_world_config",
+           "make_cluster"]
 
 #: Density of grape berries (g/cm^3); White Rosa berries weigh about 4-7 g.
 BERRY_DENSITY = 1.08
@@ -136,12 +137,56 @@ def load_world_config(source: str | Path | Mapping[str, Any] | None = None) -> W
                     raise ValueError(f"world config: family {fam!r}: unknown keys {sorted(bad)}")
                 conv = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
                 fams[fam] = replace(base, **conv)
+                check_family(fam, fams[fam], keys=sorted(conv))
             cfg.families = fams
         elif key in names:
             setattr(cfg, key, tuple(value) if isinstance(value, list) else value)
         else:
             raise ValueError(f"world config: unknown key {key!r} (known: {sorted(names)})")
     return cfg
+
+
+# Bounds of the FamilySpec fields: (low, high, low inclusive, integers). A (lo, hi) range must also
+# have lo <= hi. Values outside would make numpy's generator fail far from the cause ("low >= high").
+_FAMILY_BOUNDS: dict[str, tuple[float, float, bool, bool]] = {
+    "n_clusters": (1, 1000, True, True),
+    "berries": (1, 10000, True, True),
+    "berry_length_mm": (0.0, 1000.0, False, False),
+    "packing": (0.0, 1.0, False, False),
+    "stack_probability": (0.0, 1.0, True, False),
+    "stack_overlap": (0.0, 10.0, True, False),
+    "node_probability": (0.0, 1.0, True, False),
+    "stalk_ab_mm": (0.0, 1000.0, False, False),
+    "stalk_eb_mm": (0.0, 1000.0, False, False),
+    "stalk_bend_deg": (-180.0, 180.0, True, False),
+    "stalk_elevation_deg": (-90.0, 90.0, True, False),
+    "stalk_radius_mm": (0.0, 100.0, False, False),
+    "freshness": (0.0, 1.0, True, False),
+    "spread": (0.0, 1.0, False, False),
+    "min_gap_mm": (0.0, 1000.0, True, False),
+}
+
+
+def check_family(name: str, spec: FamilySpec, keys: list[str] | None = None) -> None:
+    """Refuse family values the generator cannot draw from, naming the family, key and value."""
+    for key in keys if keys is not None else list(_FAMILY_BOUNDS):
+        lo_b, hi_b, lo_incl, integer = _FAMILY_BOUNDS[key]
+        value = getattr(spec, key)
+        where = f"world config: family {name!r}: {key}"
+        pair = isinstance(getattr(FamilySpec(), key), tuple)
+        vals = value if pair else (value,)
+        if pair and (not isinstance(value, tuple) or len(value) != 2):
+            raise ValueError(f"{where}: expected [low, high], got {value!r}")
+        for v in vals:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"{where}: expected numbers, got {value!r}")
+            if integer and float(v) != int(v):
+                raise ValueError(f"{where}: expected integers, got {value!r}")
+            if not ((v >= lo_b if lo_incl else v > lo_b) and v <= hi_b):
+                bracket = "[" if lo_incl else "("
+                raise ValueError(f"{where}: {v!r} outside {bracket}{lo_b}, {hi_b}]")
+        if pair and vals[0] > vals[1]:
+            raise ValueError(f"{where}: low {vals[0]!r} > high {vals[1]!r}")
 
 
 def _srgb_to_linear(c: np.ndarray) -> np.ndarray:

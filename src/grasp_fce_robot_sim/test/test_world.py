@@ -153,3 +153,17 @@ def test_world_yaml_loads_and_overrides():
         load_world_config({"families": {"mixed": {"bogus": 1}}})
     w = generate_batch("mixed", 1, 1, n_clusters=3, config={"families": {"mixed": {"berries": [30, 30]}}})
     assert len(w) == 3 and all(c.berry_count == 30 for c in w.clusters.values())
+
+
+@pytest.mark.parametrize("override, message", [
+    ({"berries": [200, 10]}, "family 'mixed': berries: low 200 > high 10"),
+    ({"n_clusters": [0, 3]}, "family 'mixed': n_clusters: 0 outside"),
+    ({"packing": [0.4, 1.5]}, "family 'mixed': packing: 1.5 outside"),
+    ({"stack_probability": -0.1}, "family 'mixed': stack_probability: -0.1 outside"),
+    ({"freshness": [0.2]}, r"family 'mixed': freshness: expected \[low, high\]"),
+    ({"berries": [20.5, 40]}, "family 'mixed': berries: expected integers"),
+    ({"stalk_ab_mm": ["a", 3]}, "family 'mixed': stalk_ab_mm: expected numbers"),
+])
+def test_world_yaml_family_values_are_checked_by_name(override, message):
+    with pytest.raises(ValueError, match=message):
+        load_world_config({"families": {"mixed": override}})
