@@ -100,6 +100,10 @@ class PinholeCamera:
             raise CameraModelError(f"width/height must be positive, got {self.width} x {self.height}")
         self.width, self.height = int(self.width), int(self.height)
         self.K = _as_matrix(self.K, (3, 3), "K")
+        if self.K[0, 0] <= 0 or self.K[1, 1] <= 0 or self.K[2, 2] == 0:
+            # K drives raw projection and rectification (rays divide by fx, fy): a zero would give inf.
+            raise CameraModelError(f"K: focal lengths must be positive and K[2,2] non-zero, got fx={self.K[0, 0]}, "
+                                   f"fy={self.K[1, 1]}, K[2,2]={self.K[2, 2]}")
         self.D = np.asarray(self.D, dtype=float).reshape(-1)
         self.R = _as_matrix(self.R, (3, 3), "R")
         if self.P is None:

@@ -134,6 +134,8 @@ def test_rpy_round_trip():
 def test_bad_inputs_name_the_problem(rig, tmp_path):
     with pytest.raises(CameraModelError, match="K"):
         PinholeCamera(100, 100, K=[1, 2, 3])
+    with pytest.raises(CameraModelError, match="K: focal lengths must be positive"):
+        PinholeCamera(100, 100, K=[0, 0, 50, 0, 100, 50, 0, 0, 1])
     with pytest.raises(CameraModelError, match="N x 3"):
         rig.project_left(np.zeros((4, 2)))
     with pytest.raises(CameraModelError, match="baseline"):
