@@ -397,11 +397,16 @@ def test_cli_errors_are_one_clear_line(tmp_path):
     (damaged / "metadata.yaml").write_text((SAMPLES / "mcap_talker" / "metadata.yaml").read_text())
     data = (SAMPLES / "mcap_talker" / "talker.mcap").read_bytes()
     (damaged / "talker.mcap").write_bytes(data[: len(data) // 2])
+    not_yaml = tmp_path / "not_yaml"
+    not_yaml.mkdir()
+    (not_yaml / "metadata.yaml").write_text(": : [\n")
+    (not_yaml / "talker.mcap").write_bytes(data)
     cases = [
         ([str(tmp_path / "missing")], "does not exist"),
         ([str(damaged)], "truncated or damaged"),
         ([str(SAMPLES / "sqlite3_talker"), "--expect-stereo"], "cannot feed the stereo pipeline"),
         ([str(SAMPLES / "sqlite3_talker"), "--remap", "/topic"], "expected old_topic:=new_topic"),
+        ([str(not_yaml)], "metadata.yaml: not valid YAML"),
     ]
     procs = [(_run_cli(args), text) for args, text in cases]
     for proc, text in procs:
@@ -409,6 +414,8 @@ def test_cli_errors_are_one_clear_line(tmp_path):
         assert proc.returncode == 1, (text, out, errtext)
         assert "bag_play: error: " in errtext and text in errtext
         assert "Traceback" not in errtext
+        errors = [line for line in errtext.splitlines() if line.strip() and not line.startswith("[")]
+        assert len(errors) == 1, (text, errtext)  # one line (ROS log lines aside)
 
 
 def test_topic_recorded_with_another_definition_is_skipped(ros_context, tmp_path):

@@ -20,6 +20,7 @@ import sys
 import threading
 import time
 from collections import Counter
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -277,7 +278,8 @@ class BagPlayer(Node):
         try:
             self._reader = open_bag(bag_path, on_warning=lambda text: self.get_logger().warning(f"{bag_path}: {text}"))
         except BagError as exc:
-            raise PlayerSetupError(f"cannot play {bag_path}: {exc.problem}") from None
+            inside = exc.path.name if exc.path.resolve() != Path(bag_path).resolve() else ""
+            raise PlayerSetupError(f"cannot play {bag_path}: {inside + ': ' if inside else ''}{exc.problem}") from None
         reader = self._reader
         overrides: dict[str, QosProfile] = {}
         if path := self._param("qos_profile_overrides_path"):

@@ -62,6 +62,15 @@ SQLITE_MAGIC = b"SQLite format 3\x00"
 STORAGE_SUFFIXES = {".mcap": "mcap", ".db3": "sqlite3"}
 
 
+
+def _one_line_yaml_error(exc: Exception) -> str:
+    """PyYAML's message spans several lines (with a source excerpt); users get one line."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None)
+    if problem and mark is not None:
+        return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+    return " ".join(str(exc).split())
+
 class BagTopic(tuple):
     """One topic of a bag: a 3-tuple (msgtype, count, offered QoS list), so it unpacks as
     `msgtype, count, qos = bag.topics[name]`; `.serialization_format` and `.type_hash`
@@ -214,7 +223,7 @@ class BagReader:
         except OSError as exc:
             raise BagError(meta, f"cannot read: {exc.strerror}") from None
         except (yaml.YAMLError, UnicodeDecodeError) as exc:
-            raise BagError(meta, f"not valid YAML: {exc}") from None
+            raise BagError(meta, f"not valid YAML: {_one_line_yaml_error(exc)}") from None
         if not isinstance(doc, dict) or not isinstance(doc.get("rosbag2_bagfile_information"), dict):
             raise BagError(meta, "not rosbag2 metadata: no 'rosbag2_bagfile_information' mapping")
         info = doc["rosbag2_bagfile_information"]
