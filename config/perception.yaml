@@ -23,7 +23,8 @@
       pre_blur_sigma: 1.0    # px, on RGB before S
       median_ksize: 5
       smoothing: none        # none | coherence | bilateral (see docs/perception.md for the measured effect)
-      split: watershed       # watershed | none
+      split: watershed       # watershed | contour (article's segmentation points) | both | none (measured: docs/perception.md)
+      contour_min_turn_deg: 35.0   # contour/both: least inward turn of a segmentation point
       split_saddle_ratio: 0.75
     clusters:
       min_area_mm2: 2500.0

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from grasp_fce_perception.contour_split import ContourSplitConfig, split_at_segmentation_points
 from grasp_fce_perception.image_channels import saturation_channel
 
 
@@ -40,10 +41,19 @@ class SegmentationConfig:
     open_px: int = 3                      # opening kernel (drops speckle), 0 = off
     max_hole_area_px: int = 600           # enclosed background pockets up to this are filled
     min_cluster_area_px: int = 1500
-    split: str = "watershed"              # "watershed" | "none"
+    split: str = "watershed"              # "watershed" | "contour" (article) | "both" (contour, then necks) | "none"
     split_min_distance_px: int = 25       # min spacing of two cluster cores
     split_saddle_ratio: float = 0.75      # neck depth that separates two cores
     split_min_peak_px: float = 12.0       # cores thinner than this are not clusters
+    contour_window_px: int = 9            # "contour"/"both": tangent window of the direction-change curve
+    contour_arc_px: int = 25              # half length of the arc fitted by an ellipse around a candidate
+    contour_max_cut_px: float = 110.0     # longest segment joining two segmentation points
+    contour_min_turn_deg: float = 35.0    # a segmentation point turns inwards by at least this
+
+    def contour_config(self) -> ContourSplitConfig:
+        return ContourSplitConfig(window_px=self.contour_window_px, arc_px=self.contour_arc_px,
+                                  max_cut_px=self.contour_max_cut_px, min_turn_deg=self.contour_min_turn_deg,
+                                  min_piece_px=self.min_cluster_area_px)
 
     def validate(self) -> None:
         """Raise ValueError naming the first invalid field."""
@@ -57,8 +67,9 @@ class SegmentationConfig:
             raise ValueError(f"local_block_px must be odd and >= 3, got {self.local_block_px}")
         if not 0 <= self.s_threshold <= 255:
             raise ValueError(f"s_threshold must be in 0..255, got {self.s_threshold}")
-        if self.split not in ("watershed", "none"):
-            raise ValueError(f"split must be watershed|none, got {self.split!r}")
+        if self.split not in ("watershed", "contour", "both", "none"):
+            raise ValueError(f"split must be watershed|contour|both|none, got {self.split!r}")
+        self.contour_config().validate()
         if not 0.0 < self.split_saddle_ratio < 1.0:
             raise ValueError(f"split_saddle_ratio must be in (0, 1), got {self.split_saddle_ratio}")
         if self.min_cluster_area_px < 1:
@@ -195,6 +206,29 @@ def _cluster_cores(dist: np.ndarray, cfg: SegmentationConfig) -> list[tuple[int,
 
 
 def split_region(mask: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
+    """Label image (0 = background, 1..k) of one region split by `cfg.split`.
+
+    watershed: at distance-map necks; contour: at the article's matched segmentation
+    points (contour_split.py); both: segmentation points first, then necks in each piece.
+    """
+    if cfg.split == "none":
+        return mask.astype(np.int32)
+    if cfg.split == "watershed":
+        return split_at_necks(mask, cfg)
+    pieces = split_at_segmentation_points(mask, cfg.contour_config())
+    if cfg.split == "contour":
+        return pieces
+    out = np.zeros(mask.shape, np.int32)
+    nxt = 1
+    for k in range(1, int(pieces.max()) + 1):
+        sub = split_at_necks(pieces == k, cfg)
+        for j in range(1, int(sub.max()) + 1):
+            out[sub == j] = nxt
+            nxt += 1
+    return out
+
+
+def split_at_necks(mask: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
     """Label image (0 = background, 1..k) of one connected region split at its necks."""
     m8 = mask.astype(np.uint8)
     dist = cv2.distanceTransform(m8, cv2.DIST_L2, 5)
@@ -291,7 +325,7 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None) -> 
         if area < cfg.min_cluster_area_px:
             continue
         crop = comp[y:y + h, x:x + w] == i
-        sub = split_region(crop, cfg) if cfg.split == "watershed" else crop.astype(np.int32)
+        sub = split_region(crop, cfg)
         for k in range(1, int(sub.max()) + 1):
             part = sub == k
             if part.sum() < cfg.min_cluster_area_px:

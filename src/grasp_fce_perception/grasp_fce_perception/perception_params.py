@@ -94,7 +94,11 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("segmentation.smoothing", _SEG.smoothing, "Edge-preserving smoothing of S: none, coherence "
               "(coherence-enhancing shock filter), bilateral", choices=("none", "coherence", "bilateral")),
     ParamSpec("segmentation.split", _SEG.split, "Split touching clusters: watershed (distance-map necks), "
-              "none", choices=("watershed", "none")),
+              "contour (the article's matched segmentation points of the direction-change curve, purified by "
+              "ellipse fits), both (segmentation points, then necks), none",
+              choices=("watershed", "contour", "both", "none")),
+    ParamSpec("segmentation.contour_min_turn_deg", _SEG.contour_min_turn_deg, "contour/both: a segmentation "
+              "point turns inwards by at least this over the tangent window (deg)", 1.0, 179.0),
     ParamSpec("segmentation.split_saddle_ratio", _SEG.split_saddle_ratio, "Two cores are separate clusters "
               "when the neck between them is thinner than this fraction", 0.05, 0.99),
     ParamSpec("clusters.min_area_mm2", _CFG.min_cluster_area_mm2, "Smaller regions are not clusters (mm^2 "
@@ -176,6 +180,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
                              pre_blur_sigma=float(v["segmentation.pre_blur_sigma"]),
                              median_ksize=int(v["segmentation.median_ksize"]), smoothing=v["segmentation.smoothing"],
                              split=v["segmentation.split"],
+                             contour_min_turn_deg=float(v["segmentation.contour_min_turn_deg"]),
                              split_saddle_ratio=float(v["segmentation.split_saddle_ratio"]))
     stereo = StereoMatchConfig(patch_radius_px=int(v["stereo.patch_radius_px"]), samples=int(v["stereo.samples"]))
     cfg = PerceptionConfig(

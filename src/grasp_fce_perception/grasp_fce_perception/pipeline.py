@@ -174,6 +174,9 @@ def _pixel_configs(cfg: PerceptionConfig, scale: _Scale) -> tuple[SegmentationCo
     seg.close_px = max(round(scale.px(cfg.close_mm)), 0)
     seg.split_min_distance_px = max(round(scale.px(cfg.split_min_distance_mm)), 2)
     seg.split_min_peak_px = scale.px(cfg.split_min_peak_mm)
+    seg.contour_window_px = max(round(scale.px(6.0)), 2)
+    seg.contour_arc_px = max(round(scale.px(18.0)), 3)
+    seg.contour_max_cut_px = scale.px(80.0)
     stalk = StalkConfig(max_width_px=max(scale.px(cfg.stalk_max_width_mm), 3.0),
                         min_length_px=max(scale.px(cfg.stalk_min_length_mm), 2.0),
                         branch_min_offset_px=scale.px(cfg.stalk_branch_offset_mm),
