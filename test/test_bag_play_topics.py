@@ -445,3 +445,37 @@ def test_topic_recorded_with_another_definition_is_skipped(ros_context, tmp_path
         assert player.skipped == {} and "/sim/ground_truth" in player._topic_pubs
     finally:
         player.destroy_node()
+
+
+@needs_samples
+def test_diagnostics_report_progress_and_skipped_topics(ros_context, spin):
+    """/diagnostics: OK and the published count for a bag that plays whole; WARN naming the skipped
+    topics for a bag whose types are not installed."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    h = Harness(ros_context, spin, bag=str(SAMPLES / "mcap_talker"), rate=20.0, diagnostics_period=0.05)
+    skipping = BagPlayer([Parameter("bag", value=str(SAMPLES / "mcap_cdr_test")),
+                          Parameter("diagnostics_period", value=0.05)], context=ros_context, enable_rosout=False)
+    reports: list = []
+    h.node.create_subscription(DiagnosticArray, "/diagnostics", reports.append, 10)
+    h.executor.add_node(skipping)
+    try:
+        h.play()
+
+        def status(name_part, pred):
+            return [st for d in reports for st in d.status if name_part in st.name and pred(st)]
+
+        def values(st):
+            return {kv.key: kv.value for kv in st.values}
+        assert spin(h.executor, lambda: status("mcap_talker", lambda st: st.message == "finished")
+                    and status("mcap_cdr_test", lambda st: True), timeout=5.0)
+        done = status("mcap_talker", lambda st: st.message == "finished")[-1]
+        assert done.level == DiagnosticStatus.OK
+        assert values(done)["published"] == "20" and values(done)["messages_per_pass"] == "20"
+        warn = status("mcap_cdr_test", lambda st: True)[-1]
+        assert warn.level == DiagnosticStatus.WARN and "skipped 2 topic(s)" in warn.message
+        assert values(warn)["skipped /array_topic"].startswith("test_msgs/msg/Arrays")
+    finally:
+        skipping.stop()
+        skipping.destroy_node()
+        h.close()
