@@ -88,3 +88,24 @@ def test_evaluator_refuses_a_broken_params_file_with_a_message(tmp_path, case, c
     assert proc.returncode == 2, output
     assert "Traceback" not in output, output
     assert message in output, output
+
+
+BROKEN_PARAMS = "/{node}:\n  ros__parameters:\n    some_list: [1, 2\n"  # not YAML: unclosed list
+
+
+@pytest.mark.parametrize(("package", "executable"), [
+    *[(p, e) for p, e, _ in NODES],
+    ("grasp_fce_robot_sim", "bag_play"),
+])
+def test_unparsable_params_file_gives_one_clear_error(tmp_path, package, executable):
+    """A parameter file that is not YAML stops the program with the reason, not a traceback."""
+    bad = tmp_path / "broken.yaml"
+    bad.write_text(BROKEN_PARAMS.format(node=executable))
+    exe = ROOT / "install" / package / "lib" / package / executable
+    extra = [str(ROOT / "no_such_bag")] if executable == "bag_play" else []
+    result = subprocess.run([str(exe), *extra, "--ros-args", "--params-file", str(bad)],
+                            capture_output=True, text=True, timeout=60, check=False)
+    out = result.stdout + result.stderr
+    assert result.returncode == 2, out
+    assert "Traceback" not in out, out
+    assert "broken.yaml" in out and "cannot start" in out, out

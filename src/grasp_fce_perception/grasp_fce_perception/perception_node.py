@@ -10,6 +10,7 @@ Bad input is reported with the topic and the problem, and the frame is skipped.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from typing import Any
 
@@ -326,7 +327,11 @@ class PerceptionNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as error:  # rclpy's RCLError, e.g. a --params-file that is not valid YAML
+        print(f"perception_node: cannot start: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
     node = None
     try:
         node = PerceptionNode()

@@ -538,7 +538,11 @@ def main(args: list[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
     cli, ros_args = split_ros_args(argv)
     options = build_arg_parser().parse_args(cli)
-    rclpy.init(args=argv[:1] + ros_args)
+    try:
+        rclpy.init(args=argv[:1] + ros_args)
+    except RuntimeError as error:  # rclpy's RCLError, e.g. a --params-file that is not valid YAML
+        print(f"bag_play: error: cannot start: {error}", file=sys.stderr, flush=True)
+        return 2
     if options.info:
         rclpy.try_shutdown()
         return _print_info(options.bag or "")

@@ -18,6 +18,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import sys
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -692,7 +693,11 @@ class RobotSimNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as error:  # rclpy's RCLError, e.g. a --params-file that is not valid YAML
+        print(f"robot_sim_node: cannot start: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
     node = None
     try:
         node = RobotSimNode()
