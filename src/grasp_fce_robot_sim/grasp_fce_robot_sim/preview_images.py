@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+from grasp_fce_robot_sim.record_scenes import parse_resolution
 from grasp_fce_robot_sim.renderer import RenderOptions, StereoFrame, StereoRenderer
 from grasp_fce_robot_sim.scene_generator import FAMILIES, generate_batch
 from grasp_fce_robot_sim.world import World
@@ -107,22 +108,12 @@ def write_previews(out_dir: Path, seed: int = 3, resolution: tuple[int, int] | N
     return written
 
 
-def _resolution(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"resolution {text!r} must look like 1280x960") from None
-    if not (16 <= w <= 8192 and 16 <= h <= 8192):
-        raise argparse.ArgumentTypeError(f"resolution {w}x{h} out of range (16..8192 per side)")
-    return w, h
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="preview_images", description=__doc__.split("\n\n")[0])
     parser.add_argument("out_dir", type=Path, help="directory for the PNG files (created; files of the same "
                                                    "name are replaced)")
     parser.add_argument("--seed", type=int, default=3, help="world seed (batch 1 of each family)")
-    parser.add_argument("--resolution", type=_resolution, default=None,
+    parser.add_argument("--resolution", type=parse_resolution, default=None,
                         help="render resolution WxH (default: the camera's, 1280x960)")
     parser.add_argument("--preview-width", type=int, default=640, help="width of each half of a pair picture")
     args = parser.parse_args(argv)

@@ -56,7 +56,8 @@ def _find_config(name: str) -> Path | None:
     return None
 
 
-def _resolution(text: str) -> tuple[int, int]:
+def parse_resolution(text: str) -> tuple[int, int]:
+    """argparse type for WIDTHxHEIGHT (16..8192 per side)."""
     try:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
@@ -106,7 +107,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1, help="random seed of the recording (default 1)")
     p.add_argument("--first-batch-id", type=_positive_int, default=1, help="batch id of the first batch (default 1)")
     p.add_argument("--clusters", type=int, default=None, help="clusters per batch (default: the family's range)")
-    p.add_argument("--resolution", type=_resolution, default=None,
+    p.add_argument("--resolution", type=parse_resolution, default=None,
                    help="image size WxH (default: the camera file's, 1280x960)")
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage (default mcap)")
     p.add_argument("--compress", action="store_true", help="zstd-compress MCAP chunks")
