@@ -33,13 +33,14 @@ def _value(type_str: str, rnd: random.Random) -> object:
     if arr:
         return [_value(arr.group(1), rnd) for _ in range(int(arr.group(2)))]
     if type_str in ("double", "float"):
-        return rnd.randint(-4000, 4000) / 8.0  # exact in float32 too
+        # exact in float32 too, and never 0.0 (the default, which would hide a lost field)
+        return rnd.choice((-1, 1)) * rnd.randint(1, 4000) / 8.0
     if type_str == "boolean":
         return True
     if type_str in _INT_RANGES:
         lo, hi = _INT_RANGES[type_str]
         if type_str in ("byte", "octet"):
-            return bytes([rnd.randint(lo, hi)])
+            return bytes([rnd.randint(1, hi)])
         if type_str == "char":
             return rnd.randint(65, 90)
         return rnd.randint(max(lo, -1000), min(hi, 100000)) or 1

@@ -8,6 +8,7 @@ covered without touching this test.
 from __future__ import annotations
 
 import random
+import zlib
 from pathlib import Path
 
 import pytest
@@ -36,7 +37,7 @@ def test_all_messages_are_listed():
 @pytest.mark.parametrize("name", _message_names())
 def test_message_round_trip_over_dds(ros_context, spin, name):
     cls = message_class(f"grasp_fce_msgs/{name}")
-    sent = filled_message(cls, random.Random(hash(name) & 0xFFFF))
+    sent = filled_message(cls, random.Random(zlib.crc32(name.encode())))  # stable across runs
     assert sent != cls(), "the factory must change every field"
     for field in cls.get_fields_and_field_types():  # each field on its own, so a lost one shows
         probe = cls()
