@@ -14,6 +14,7 @@ from typing import Any
 
 from grasp_fce_perception.cluster_segmentation import SegmentationConfig
 from grasp_fce_perception.factors import GripperGeometry, ToolPose
+from grasp_fce_perception.parameter_file import flatten
 from grasp_fce_perception.pipeline import PerceptionConfig
 from grasp_fce_perception.stereo_depth import StereoMatchConfig
 
@@ -216,17 +217,6 @@ def home_tool_pose(values: Mapping[str, Any]) -> ToolPose:
     return ToolPose(x, y, z, float(v["tool.home_yaw_rad"]))
 
 
-def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, val in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(val, Mapping):
-            out.update(_flatten(val, key + "."))
-        else:
-            out[key] = val
-    return out
-
-
 def load_param_file(path: str | Path, node_name: str = "perception_node") -> dict[str, Any]:
     """Parameters for this node from a ROS parameter file, validated; ValueError naming the problem.
 
@@ -250,7 +240,7 @@ def load_param_file(path: str | Path, node_name: str = "perception_node") -> dic
             continue
         if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
             raise ValueError(f"{path}: section {key!r} needs a 'ros__parameters' mapping")
-        flat = _flatten(section["ros__parameters"])
+        flat = flatten(section["ros__parameters"])
         if key != "/**":
             found = True
             unknown = sorted(set(flat) - set(SPECS))

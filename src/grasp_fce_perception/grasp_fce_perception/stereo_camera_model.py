@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from grasp_fce_perception.parameter_file import find_parameter_block
+
 try:  # cv2 only for distortion; the rectified model is pure numpy.
     import cv2
 except ImportError:  # pragma: no cover - opencv is a project requirement
@@ -424,17 +426,7 @@ class StereoCameraModel:
             raise CameraModelError(f"{path}: cannot read camera YAML ({exc})") from exc
         if not isinstance(data, dict):
             raise CameraModelError(f"{path}: not a YAML mapping")
-        block = None
-        if "camera" in data:
-            block = data["camera"]
-        else:
-            keys = [node_key] if node_key else list(data)
-            for key in keys:
-                section = data.get(key)
-                if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
-                    block = section["ros__parameters"].get("camera")
-                    if block is not None:
-                        break
+        block = find_parameter_block(data, "camera", [node_key] if node_key else None)
         if not isinstance(block, dict):
             raise CameraModelError(f"{path}: no 'camera' parameter block found")
         return cls.from_params(block)

@@ -16,6 +16,8 @@ from typing import Any
 
 import yaml
 
+from grasp_fce_perception.parameter_file import flatten
+
 PROFILES = ("poly345", "ruckig", "ruckig_blended")
 PLACE_MODES = ("offset", "fixed")
 
@@ -207,17 +209,6 @@ def config_from_flat(values: dict[str, Any], base: RobotConfig | None = None) ->
     return config
 
 
-def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in tree.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            out.update(_flatten(value, name + "."))
-        else:
-            out[name] = value
-    return out
-
-
 def _read_params(path: Path, node_name: str) -> dict[str, Any]:
     """Flattened parameters of `node_name` (and of `/**`) in a ROS parameter file."""
     try:
@@ -231,7 +222,7 @@ def _read_params(path: Path, node_name: str) -> dict[str, Any]:
     for key in ("/**", node_name.lstrip("/"), node_name):
         section = doc.get(key)
         if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
-            flat.update(_flatten(section["ros__parameters"]))
+            flat.update(flatten(section["ros__parameters"]))
             found = True
     if not found:
         raise ConfigError(f"{path}: no '{node_name}: ros__parameters:' mapping")

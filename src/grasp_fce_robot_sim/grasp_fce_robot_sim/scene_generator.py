@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from grasp_fce_perception.parameter_file import find_parameter_block
 from grasp_fce_robot_sim.world import Cluster, SettleConfig, Stalk, World
 
 __all__ = ["FAMILIES", "FamilySpec", "WorldConfig", "check_family", "generate_batch", "load_world_config",
@@ -111,16 +112,7 @@ def load_world_config(source: str | Path | Mapping[str, Any] | None = None) -> W
         import yaml
 
         data = yaml.safe_load(Path(source).read_text())
-        block = None
-        if isinstance(data, dict):
-            if "world" in data:
-                block = data["world"]
-            else:
-                for section in data.values():
-                    if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
-                        block = section["ros__parameters"].get("world")
-                        if block is not None:
-                            break
+        block = find_parameter_block(data, "world")
         if not isinstance(block, dict):
             raise ValueError(f"{source}: no 'world' parameter block")
         source = block

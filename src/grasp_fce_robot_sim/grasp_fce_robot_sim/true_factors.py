@@ -25,15 +25,14 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from grasp_fce_perception import factors as fx
 from grasp_fce_perception.factors import FACTOR_NAMES, GripperGeometry, ToolPose
+from grasp_fce_perception.parameter_file import find_parameter_block
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 from grasp_fce_robot_sim.scene_generator import stalk_colour_srgb
 from grasp_fce_robot_sim.world import Cluster, World
@@ -58,16 +57,7 @@ def load_gripper(path: str | Path | None = None) -> GripperGeometry:
     import yaml
 
     data = yaml.safe_load(Path(path).read_text())
-    block: Mapping[str, Any] | None = None
-    if isinstance(data, dict):
-        if "gripper" in data:
-            block = data["gripper"]
-        else:
-            for section in data.values():
-                if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
-                    block = section["ros__parameters"].get("gripper")
-                    if block is not None:
-                        break
+    block = find_parameter_block(data, "gripper")
     if not isinstance(block, dict):
         raise ValueError(f"{path}: no 'gripper' parameter block")
     return GripperGeometry.from_mapping(block)
