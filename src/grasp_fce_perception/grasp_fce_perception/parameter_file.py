@@ -7,7 +7,9 @@ with; one implementation keeps their lookup rules identical.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 
@@ -41,3 +43,18 @@ def find_parameter_block(data: object, name: str, node_keys: Iterable[str] | Non
             if block is not None:
                 return block
     return None
+
+
+def find_config(name: str, package: str) -> Path | None:
+    """config/<name> of this checkout ($GRASP_FCE_ROOT, or above the module), else of `package`'s share."""
+    candidates = []
+    if os.environ.get("GRASP_FCE_ROOT"):
+        candidates.append(Path(os.environ["GRASP_FCE_ROOT"]) / "config" / name)
+    candidates += [parent / "config" / name for parent in Path(__file__).resolve().parents]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory(package)) / "config" / name)
+    except Exception:  # not installed (plain source tree) or no ament index
+        pass
+    return next((c for c in candidates if c.is_file()), None)

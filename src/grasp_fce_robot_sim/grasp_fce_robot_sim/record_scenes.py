@@ -20,8 +20,8 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
+from grasp_fce_perception.parameter_file import find_config
 from grasp_fce_perception.stereo_camera_model import CameraModelError, StereoCameraModel
 from grasp_fce_robot_sim.ground_truth import scene_ground_truth
 from grasp_fce_robot_sim.renderer import RenderOptions, StereoRenderer
@@ -36,24 +36,6 @@ TOPIC_RIGHT_INFO = "/stereo/right/camera_info"
 TOPIC_TRUTH = "/sim/ground_truth"
 #: Default first stamp (s since the epoch): fixed so that a recording is reproducible.
 DEFAULT_START_S = 1_700_000_000.0
-
-
-def _find_config(name: str) -> Path | None:
-    """config/<name> of the source tree, or of the installed package share."""
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        cand = parent / "config" / name
-        if cand.is_file():
-            return cand
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        cand = Path(get_package_share_directory("grasp_fce_robot_sim")) / "config" / name
-        if cand.is_file():
-            return cand
-    except Exception:
-        pass
-    return None
 
 
 def parse_resolution(text: str) -> tuple[int, int]:
@@ -148,11 +130,11 @@ def record(options: argparse.Namespace) -> dict[str, int]:
     from grasp_fce_robot_sim.bag_io import BagWriter
     from grasp_fce_robot_sim.truth_conversion import camera_info_msg, image_msg, scene_truth_msg
 
-    cam_path = options.camera or _find_config("camera.yaml")
+    cam_path = options.camera or find_config("camera.yaml", "grasp_fce_robot_sim")
     camera = StereoCameraModel.load(cam_path) if cam_path else StereoCameraModel.default()
-    world_cfg_path = options.world_config or _find_config("world.yaml")
+    world_cfg_path = options.world_config or find_config("world.yaml", "grasp_fce_robot_sim")
     world_cfg = load_world_config(world_cfg_path) if world_cfg_path else load_world_config(None)
-    grip_path = options.gripper or _find_config("gripper.yaml")
+    grip_path = options.gripper or find_config("gripper.yaml", "grasp_fce_robot_sim")
     gripper = load_gripper(grip_path)
     w, h = options.resolution or (camera.width, camera.height)
     render_opts = RenderOptions(width=w, height=h, noise=not options.no_noise, shadows=not options.no_shadows,

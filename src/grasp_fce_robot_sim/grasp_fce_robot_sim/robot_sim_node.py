@@ -17,11 +17,9 @@ from __future__ import annotations
 
 import copy
 import math
-import os
 import sys
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,6 +36,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from grasp_fce_msgs.msg import ConveyorState, GraspTargetArray, PickOutcome, RobotState, SceneTruth
+from grasp_fce_perception.parameter_file import find_config
 from grasp_fce_robot_sim.grasp_outcome import PickResult
 from grasp_fce_robot_sim.robot_config import ConfigError, RobotConfig, config_from_flat, flat_defaults
 from grasp_fce_robot_sim.sorting_line import (
@@ -351,17 +350,9 @@ class RobotSimNode(Node):
 
     def _load_world_config(self) -> Any:
         path = self._param("world_config_file")
-        if not path:
-            candidates = []
-            if os.environ.get("GRASP_FCE_ROOT"):
-                candidates.append(Path(os.environ["GRASP_FCE_ROOT"]) / "config" / "world.yaml")
-            try:
-                from ament_index_python.packages import get_package_share_directory
-
-                candidates.append(Path(get_package_share_directory("grasp_fce_robot_sim")) / "config" / "world.yaml")
-            except Exception:  # not installed (source tree): the checkout's file or the generator's defaults
-                pass
-            path = next((str(c) for c in candidates if c.is_file()), "")
+        if not path:  # the checkout's file, the installed one, or the generator's defaults
+            found = find_config("world.yaml", "grasp_fce_robot_sim")
+            path = str(found) if found else ""
         if not path:
             return None
         try:
