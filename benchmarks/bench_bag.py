@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from rclpy.serialization import serialize_message
 
-from grasp_fce_robot_sim.bag_io import BagWriter, open_bag
+from grasp_fce_robot_sim.bags.bag_io import BagWriter, open_bag
 
 
 def _payloads(width: int, height: int) -> dict[str, bytes]:

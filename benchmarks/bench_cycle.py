@@ -1,6 +1,6 @@
 """Cycle time per cluster and per batch for the 3-4-5 profile (Eq 36) and the faster options.
 
-Runs the pure sorting line (grasp_fce_robot_sim.sorting_line) in simulated time on generated
+Runs the pure sorting line (grasp_fce_robot_sim.robot.sorting_line) in simulated time on generated
 batches, with targets at the true grasp points (stacking order: upper clusters first) and an
 instant evaluation, once per profile, and prints one table. Also prints the article's A -> D time.
 
@@ -16,14 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from grasp_fce_robot_sim.grasp_outcome import PickResult
-from grasp_fce_robot_sim.kinematics import ToolPose
-from grasp_fce_robot_sim.robot_config import load_robot_config
-from grasp_fce_robot_sim.scene_generator import generate_batch
-from grasp_fce_robot_sim.sorting_line import BatchDone, EvaluationRequest, PickReport, SortingLine
-from grasp_fce_robot_sim.target_queue import Target, TargetBatch
-from grasp_fce_robot_sim.trajectory import pick_trajectory, poly345_path_time, segment_time_a_to_d
-from grasp_fce_robot_sim.true_factors import GripperGeometry, stalk_truth
+from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
+from grasp_fce_robot_sim.robot.kinematics import ToolPose
+from grasp_fce_robot_sim.robot.robot_config import load_robot_config
+from grasp_fce_robot_sim.robot.sorting_line import BatchDone, EvaluationRequest, PickReport, SortingLine
+from grasp_fce_robot_sim.robot.target_queue import Target, TargetBatch
+from grasp_fce_robot_sim.robot.trajectory import pick_trajectory, poly345_path_time, segment_time_a_to_d
+from grasp_fce_robot_sim.world.scene_generator import generate_batch
+from grasp_fce_robot_sim.world.true_factors import GripperGeometry, stalk_truth
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILES = [

@@ -34,14 +34,14 @@ FAMILIES = ("position_constraints", "cluster_features", "stalk_features", "robot
 
 def render_scene(family: str, seed: int, batch: int, cam: StereoCameraModel, cache: Path | None) -> dict:
     """Rendered pair + ground truth for one batch (cached as .npz, the world is regenerated cheaply)."""
-    from grasp_fce_robot_sim.renderer import StereoRenderer
-    from grasp_fce_robot_sim.scene_generator import generate_batch
+    from grasp_fce_robot_sim.world.renderer import StereoRenderer
+    from grasp_fce_robot_sim.world.scene_generator import generate_batch
 
     world = generate_batch(family, seed, batch)
     key = None
     if cache is not None:
-        src = (ROOT / "src/grasp_fce_robot_sim/grasp_fce_robot_sim/renderer.py").read_bytes()
-        src += (ROOT / "src/grasp_fce_robot_sim/grasp_fce_robot_sim/scene_generator.py").read_bytes()
+        src = (ROOT / "src/grasp_fce_robot_sim/grasp_fce_robot_sim/world/renderer.py").read_bytes()
+        src += (ROOT / "src/grasp_fce_robot_sim/grasp_fce_robot_sim/world/scene_generator.py").read_bytes()
         key = cache / f"{family}_{seed}_{batch}_{hashlib.sha1(src).hexdigest()[:10]}_v2.npz"
         if key.exists():
             d = np.load(key)
@@ -62,8 +62,8 @@ def render_scene(family: str, seed: int, batch: int, cam: StereoCameraModel, cac
 
 def true_factor_table(world: object, cam: StereoCameraModel, gripper: GripperGeometry, tool: ToolPose,
                       frame: dict) -> dict[int, np.ndarray]:
-    """True factors of every cluster (grasp_fce_robot_sim.true_factors), same gripper and tool pose."""
-    from grasp_fce_robot_sim.true_factors import cluster_true_factors
+    """True factors of every cluster (grasp_fce_robot_sim.world.true_factors), same gripper and tool pose."""
+    from grasp_fce_robot_sim.world.true_factors import cluster_true_factors
 
     out = {}
     for cid in world.clusters:

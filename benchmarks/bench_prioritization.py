@@ -57,17 +57,17 @@ from grasp_fce_evaluator.model_config import load_parameter_file  # noqa: E402
 from grasp_fce_evaluator.settings import settings_from_mapping  # noqa: E402
 from grasp_fce_perception.factors import GripperGeometry, ToolPose  # noqa: E402
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel  # noqa: E402
-from grasp_fce_robot_sim.priority_oracle import (  # noqa: E402
+from grasp_fce_robot_sim.robot.priority_oracle import (  # noqa: E402
     OracleConfig,
     OrderOutcome,
     oracle_order,
     simulate_order,
     true_grasp_poses,
 )
-from grasp_fce_robot_sim.renderer import RenderOptions, StereoRenderer  # noqa: E402
-from grasp_fce_robot_sim.robot_config import RobotConfig, load_robot_config  # noqa: E402
-from grasp_fce_robot_sim.scene_generator import generate_batch  # noqa: E402
-from grasp_fce_robot_sim.true_factors import cluster_true_factors  # noqa: E402
+from grasp_fce_robot_sim.robot.robot_config import RobotConfig, load_robot_config  # noqa: E402
+from grasp_fce_robot_sim.world.renderer import RenderOptions, StereoRenderer  # noqa: E402
+from grasp_fce_robot_sim.world.scene_generator import generate_batch  # noqa: E402
+from grasp_fce_robot_sim.world.true_factors import cluster_true_factors  # noqa: E402
 
 FAMILIES = ("position_constraints", "cluster_features", "stalk_features", "robot_pose")
 ORDERINGS = ("expected_grade", "max_membership", "assignment")
@@ -200,7 +200,7 @@ def run_perceived_batch(family: str, batch: int, ctx: BenchContext, perception_c
     import cv2
 
     from grasp_fce_perception.pipeline import extract_factors
-    from grasp_fce_robot_sim.priority_oracle import GraspPose
+    from grasp_fce_robot_sim.robot.priority_oracle import GraspPose
 
     world = generate_batch(family, ctx.seed, batch)
     r = ctx.robot

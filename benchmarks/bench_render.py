@@ -17,10 +17,10 @@ import time
 from pathlib import Path
 
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
-from grasp_fce_robot_sim.ground_truth import scene_ground_truth
-from grasp_fce_robot_sim.renderer import RenderOptions, StereoRenderer
-from grasp_fce_robot_sim.scene_generator import generate_batch
-from grasp_fce_robot_sim.true_factors import ToolPose, load_gripper
+from grasp_fce_robot_sim.world.ground_truth import scene_ground_truth
+from grasp_fce_robot_sim.world.renderer import RenderOptions, StereoRenderer
+from grasp_fce_robot_sim.world.scene_generator import generate_batch
+from grasp_fce_robot_sim.world.true_factors import ToolPose, load_gripper
 
 REPO = Path(__file__).resolve().parents[1]
 

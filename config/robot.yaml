@@ -1,5 +1,5 @@
 # Simulated 4-R(2-SS) parallel robot (Par4 / Adept Quattro family) and the sorting-line cycle.
-# Validated on load (grasp_fce_robot_sim.robot_config): a wrong value is refused with its name.
+# Validated on load (grasp_fce_robot_sim.robot.robot_config): a wrong value is refused with its name.
 # Geometry: METHOD.md's illustrative sizes (R_b 0.20, L1 0.30, L2 0.53 m) scaled up so that the
 # article's transfer S_BC = 1.0 m fits from anywhere on the belt area under the cameras
 # (world.yaml area: |x| <= 0.40 m, |y| <= 0.26 m) to the tray beside the belt; see docs/robot.md.

@@ -1,4 +1,4 @@
-# Simulated world of the sorting line (grasp_fce_robot_sim.scene_generator, docs/world.md).
+# Simulated world of the sorting line (grasp_fce_robot_sim.world.scene_generator, docs/world.md).
 # Lengths in metres unless the key says _mm; families override the scene-family
 # ranges (see FAMILIES in scene_generator.py for every key and its default).
 /**:

@@ -24,8 +24,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E
 from rclpy.serialization import serialize_message  # noqa: E402
 from reference_data import ROSBAG2_SAMPLES  # noqa: E402
 
-from grasp_fce_robot_sim.bag_io import BagWriter, open_bag  # noqa: E402
-from grasp_fce_robot_sim.bag_play import BagPlayer, PlayerSetupError, import_message_class  # noqa: E402
+from grasp_fce_robot_sim.bags.bag_io import BagWriter, open_bag  # noqa: E402
+from grasp_fce_robot_sim.bags.bag_play import BagPlayer, PlayerSetupError, import_message_class  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -304,7 +304,7 @@ INSTALLED = REPO / "install" / "grasp_fce_robot_sim" / "lib" / "grasp_fce_robot_
 
 def _run_cli(args: list[str], **kw) -> subprocess.Popen:
     """The colcon-installed entry point (what `ros2 run` starts), else the module."""
-    command = [str(INSTALLED)] if INSTALLED.is_file() else [sys.executable, "-m", "grasp_fce_robot_sim.bag_play"]
+    command = [str(INSTALLED)] if INSTALLED.is_file() else [sys.executable, "-m", "grasp_fce_robot_sim.bags.bag_play"]
     return subprocess.Popen(
         [*command, *args],
         stdout=subprocess.PIPE,

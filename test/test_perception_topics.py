@@ -218,13 +218,13 @@ def test_parameter_file_is_valid_and_typos_are_refused(tmp_path):
 @pytest.mark.slow
 def test_rendered_stereo_frame_through_topics(ros_context, spin):
     """A pair rendered by the simulated world: one ClusterFactors per separated cluster."""
-    render = pytest.importorskip("grasp_fce_robot_sim.renderer")
+    render = pytest.importorskip("grasp_fce_robot_sim.world.renderer")
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import CameraInfo, Image
 
     from grasp_fce_perception.image_conversion import fill_image
     from grasp_fce_perception.stereo_camera_model import StereoCameraModel
-    from grasp_fce_robot_sim.scene_generator import generate_batch
+    from grasp_fce_robot_sim.world.scene_generator import generate_batch
 
     root = Path(__file__).resolve().parents[1]
     cam = StereoCameraModel.load(root / "config" / "camera.yaml")

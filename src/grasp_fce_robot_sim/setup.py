@@ -28,7 +28,7 @@ setup(
         "console_scripts": [
             "robot_sim_node = grasp_fce_robot_sim.robot_sim_node:main",
             "record_scenes = grasp_fce_robot_sim.record_scenes:main",
-            "bag_play = grasp_fce_robot_sim.bag_play:main",
+            "bag_play = grasp_fce_robot_sim.bags.bag_play:main",
         ],
     },
 )

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from reference_data import PAPER_TABLE1
 
 from grasp_fce_evaluator.evaluator import FceEvaluator
 from grasp_fce_evaluator.model_config import load_parameter_file
@@ -15,6 +14,7 @@ from grasp_fce_evaluator.settings import settings_from_mapping
 
 REPO = Path(__file__).resolve().parents[3]
 CONFIG = REPO / "config" / "evaluator.yaml"
+PAPER_TABLE1 = Path(__file__).resolve().parent / "data" / "paper_table1.json"  # the article's Table 1
 TABLE1 = PAPER_TABLE1
 
 

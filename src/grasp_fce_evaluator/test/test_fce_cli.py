@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from reference_data import PAPER_TABLE1
 
 from grasp_fce_evaluator.cli import main
 
 REPO = Path(__file__).resolve().parents[3]
 CONFIG = REPO / "config" / "evaluator.yaml"
+PAPER_TABLE1 = Path(__file__).resolve().parent / "data" / "paper_table1.json"  # the article's Table 1
 TABLE1 = PAPER_TABLE1
 
 

@@ -23,9 +23,9 @@ import numpy as np
 
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 from grasp_fce_robot_sim.record_scenes import parse_resolution
-from grasp_fce_robot_sim.renderer import RenderOptions, StereoFrame, StereoRenderer
-from grasp_fce_robot_sim.scene_generator import FAMILIES, generate_batch
-from grasp_fce_robot_sim.world import World
+from grasp_fce_robot_sim.world.renderer import RenderOptions, StereoFrame, StereoRenderer
+from grasp_fce_robot_sim.world.scene_generator import FAMILIES, generate_batch
+from grasp_fce_robot_sim.world.world import World
 
 GAP_PX = 6  # white gap between the two halves of a side-by-side picture
 

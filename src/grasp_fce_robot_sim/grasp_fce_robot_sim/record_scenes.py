@@ -23,11 +23,11 @@ import time
 
 from grasp_fce_perception.parameter_file import find_config
 from grasp_fce_perception.stereo_camera_model import CameraModelError, StereoCameraModel
-from grasp_fce_robot_sim.ground_truth import scene_ground_truth
-from grasp_fce_robot_sim.renderer import RenderOptions, StereoRenderer
-from grasp_fce_robot_sim.scene_generator import FAMILIES, generate_batch, load_world_config
-from grasp_fce_robot_sim.true_factors import ToolPose, load_gripper
-from grasp_fce_robot_sim.world import World
+from grasp_fce_robot_sim.world.ground_truth import scene_ground_truth
+from grasp_fce_robot_sim.world.renderer import RenderOptions, StereoRenderer
+from grasp_fce_robot_sim.world.scene_generator import FAMILIES, generate_batch, load_world_config
+from grasp_fce_robot_sim.world.true_factors import ToolPose, load_gripper
+from grasp_fce_robot_sim.world.world import World
 
 TOPIC_LEFT = "/stereo/left/image_raw"
 TOPIC_RIGHT = "/stereo/right/image_raw"
@@ -127,8 +127,8 @@ def record(options: argparse.Namespace) -> dict[str, int]:
     """Write the bag; returns message counts per topic."""
     from rclpy.serialization import serialize_message
 
-    from grasp_fce_robot_sim.bag_io import BagWriter
-    from grasp_fce_robot_sim.truth_conversion import camera_info_msg, image_msg, scene_truth_msg
+    from grasp_fce_robot_sim.bags.bag_io import BagWriter
+    from grasp_fce_robot_sim.world.truth_conversion import camera_info_msg, image_msg, scene_truth_msg
 
     cam_path = options.camera or find_config("camera.yaml", "grasp_fce_robot_sim")
     camera = StereoCameraModel.load(cam_path) if cam_path else StereoCameraModel.default()
@@ -185,7 +185,7 @@ def main(args: list[str] | None = None) -> int:
         parser.error("--period and --frame-interval must be positive")
     if options.clusters is not None and not 1 <= options.clusters <= 30:
         parser.error(f"--clusters {options.clusters} out of range 1..30")
-    from grasp_fce_robot_sim.bag_io import BagError
+    from grasp_fce_robot_sim.bags.bag_io import BagError
 
     try:
         counts = record(options)

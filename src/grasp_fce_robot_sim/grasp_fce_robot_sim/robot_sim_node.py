@@ -1,6 +1,6 @@
 """robot_sim_node: the simulated sorting line (world, conveyor, 4-R(2-SS) robot) on ROS topics.
 
-Thin glue around grasp_fce_robot_sim.sorting_line.SortingLine: parameters (config/robot.yaml,
+Thin glue around grasp_fce_robot_sim.robot.sorting_line.SortingLine: parameters (config/robot.yaml,
 gripper.yaml, camera.yaml), a timer that advances simulated time (`cycle.time_scale` wall
 seconds per simulated second; 0 = as fast as possible), rendering in a worker thread, and
 conversion of events to messages. Topics (docs/interfaces.md, docs/robot.md):
@@ -37,9 +37,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from grasp_fce_msgs.msg import ConveyorState, GraspTargetArray, PickOutcome, RobotState, SceneTruth
 from grasp_fce_perception.parameter_file import find_config
-from grasp_fce_robot_sim.grasp_outcome import PickResult
-from grasp_fce_robot_sim.robot_config import ConfigError, RobotConfig, config_from_flat, flat_defaults
-from grasp_fce_robot_sim.sorting_line import (
+from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
+from grasp_fce_robot_sim.robot.robot_config import ConfigError, RobotConfig, config_from_flat, flat_defaults
+from grasp_fce_robot_sim.robot.sorting_line import (
     BatchDone,
     ConveyorEvent,
     EvaluationRequest,
@@ -48,8 +48,8 @@ from grasp_fce_robot_sim.sorting_line import (
     RobotSample,
     SortingLine,
 )
-from grasp_fce_robot_sim.target_queue import Refusal, Target, TargetBatch
-from grasp_fce_robot_sim.truth_conversion import camera_info_msg, image_msg
+from grasp_fce_robot_sim.robot.target_queue import Refusal, Target, TargetBatch
+from grasp_fce_robot_sim.world.truth_conversion import camera_info_msg, image_msg
 
 JOINT_NAMES = ["chain_1_actuator", "chain_2_actuator", "chain_3_actuator", "chain_4_actuator"]
 WORLD_FRAME = "world"
@@ -356,7 +356,7 @@ class RobotSimNode(Node):
         if not path:
             return None
         try:
-            from grasp_fce_robot_sim.scene_generator import load_world_config
+            from grasp_fce_robot_sim.world.scene_generator import load_world_config
 
             return load_world_config(path)
         except Exception as exc:
@@ -364,7 +364,7 @@ class RobotSimNode(Node):
             return None
 
     def _make_world(self, batch_id: int) -> Any:
-        from grasp_fce_robot_sim.scene_generator import generate_batch
+        from grasp_fce_robot_sim.world.scene_generator import generate_batch
 
         c = self._config.cycle
         return generate_batch(c.family, c.seed, batch_id, c.n_clusters or None, config=self._world_config)
@@ -374,7 +374,7 @@ class RobotSimNode(Node):
         """Images (or None) and the SceneTruth of a world snapshot; runs in the worker thread."""
         frame = None
         if self._param("render.enabled"):
-            from grasp_fce_robot_sim.renderer import RenderOptions, StereoRenderer
+            from grasp_fce_robot_sim.world.renderer import RenderOptions, StereoRenderer
 
             if self._renderer is None:
                 w, h = int(self._param("render.width")), int(self._param("render.height"))
@@ -384,9 +384,9 @@ class RobotSimNode(Node):
             frame = self._renderer.render(world, req.frame_index)
         truth = None
         try:
-            from grasp_fce_robot_sim import true_factors
-            from grasp_fce_robot_sim.ground_truth import scene_ground_truth
-            from grasp_fce_robot_sim.truth_conversion import scene_truth_msg
+            from grasp_fce_robot_sim.world import true_factors
+            from grasp_fce_robot_sim.world.ground_truth import scene_ground_truth
+            from grasp_fce_robot_sim.world.truth_conversion import scene_truth_msg
 
             g = self._config.gripper
             gripper = true_factors.GripperGeometry(g.finger_width_mm, g.finger_length_mm, g.opening_width_mm,

@@ -1,4 +1,4 @@
-"""A tiny world with the same attributes as grasp_fce_robot_sim.world (World / Cluster), for rule tests
+"""A tiny world with the same attributes as grasp_fce_robot_sim.world.world (World / Cluster), for rule tests
 whose geometry must be exact (one berry here, one stalk there)."""
 
 from __future__ import annotations

@@ -14,16 +14,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from reference_data import ROSBAG2_SAMPLES
 
-from grasp_fce_robot_sim.bag_io import BagError, BagWriter, QosProfile, open_bag
-from grasp_fce_robot_sim.bag_msgdefs import installed_type_hash
+from grasp_fce_robot_sim.bags.bag_io import BagError, BagWriter, QosProfile, open_bag
+from grasp_fce_robot_sim.bags.bag_msgdefs import installed_type_hash
 
 rclpy_serialization = pytest.importorskip("rclpy.serialization")
 serialize_message = rclpy_serialization.serialize_message
 deserialize_message = rclpy_serialization.deserialize_message
 
-SAMPLES = ROSBAG2_SAMPLES
+SAMPLES = Path(__file__).resolve().parent / "data" / "rosbag2_samples"  # ros2/rosbag2 test resources
 TALKER_COUNTS = {"/topic": 10, "/rosout": 10, "/parameter_events": 0}
 CDR_TEST_COUNTS = {"/array_topic": 4, "/test_topic": 3}
 SAMPLE_BAGS = {

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from grasp_fce_robot_sim.bag_playback import (
+from grasp_fce_robot_sim.bags.bag_playback import (
     PlaybackClock,
     PlaybackError,
     missing_stereo_topics,
@@ -12,7 +12,7 @@ from grasp_fce_robot_sim.bag_playback import (
     plan_topics,
     start_time_ns,
 )
-from grasp_fce_robot_sim.bag_qos import (
+from grasp_fce_robot_sim.bags.bag_qos import (
     QOS_PRESETS,
     QosError,
     QosProfile,

@@ -6,12 +6,11 @@ import shutil
 from pathlib import Path
 
 import pytest
-from reference_data import ROSBAG2_SAMPLES
 
-from grasp_fce_robot_sim.bag_io import BagError, BagWriter, open_bag
-from grasp_fce_robot_sim.bag_recover import main, recover_mcap
+from grasp_fce_robot_sim.bags.bag_io import BagError, BagWriter, open_bag
+from grasp_fce_robot_sim.bags.bag_recover import main, recover_mcap
 
-SAMPLES = ROSBAG2_SAMPLES
+SAMPLES = Path(__file__).resolve().parent / "data" / "rosbag2_samples"  # ros2/rosbag2 test resources
 needs_samples = pytest.mark.skipif(not SAMPLES.is_dir(), reason=f"{SAMPLES} not present")
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from grasp_fce_robot_sim.conveyor_cycle import BatchTiming, BeltState, ConveyorCycle, CycleError, eq37_check
-from grasp_fce_robot_sim.trajectory import poly345_duration
+from grasp_fce_robot_sim.robot.conveyor_cycle import BatchTiming, BeltState, ConveyorCycle, CycleError, eq37_check
+from grasp_fce_robot_sim.robot.trajectory import poly345_duration
 
 
 def test_full_cycle_order():

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from fake_world import FakeWorld, blob
 
-from grasp_fce_robot_sim.grasp_outcome import (
+from grasp_fce_robot_sim.robot.grasp_outcome import (
     PickResult,
     distance_to_polyline,
     evaluate_grasp,
     execute_grasp,
     match_cluster,
 )
-from grasp_fce_robot_sim.robot_config import GripperConfig, OutcomeConfig
+from grasp_fce_robot_sim.robot.robot_config import GripperConfig, OutcomeConfig
 
 G = GripperConfig()          # g 8, l 40, w 24, h 30 mm (config/gripper.yaml)
 OC = OutcomeConfig()
@@ -144,7 +144,7 @@ def test_distance_to_polyline():
 
 
 # --- against the real simulated world ------------------------------------------------------------
-scene_generator = pytest.importorskip("grasp_fce_robot_sim.scene_generator")
+scene_generator = pytest.importorskip("grasp_fce_robot_sim.world.scene_generator")
 
 
 def _stalk_grasp(cl):

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from grasp_fce_robot_sim.kinematics import ParallelRobotKinematics, ToolPose, UnreachableError, wrap_grasp_yaw
-from grasp_fce_robot_sim.robot_config import ConfigError, RobotConfig, config_from_flat, load_robot_config
+from grasp_fce_robot_sim.robot.kinematics import ParallelRobotKinematics, ToolPose, UnreachableError, wrap_grasp_yaw
+from grasp_fce_robot_sim.robot.robot_config import ConfigError, RobotConfig, config_from_flat, load_robot_config
 
 ROOT = Path(__file__).resolve().parents[3]
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from grasp_fce_robot_sim.preview_images import label_colours, main, supporting_cluster, write_previews
-from grasp_fce_robot_sim.scene_generator import FAMILIES, generate_batch
+from grasp_fce_robot_sim.world.scene_generator import FAMILIES, generate_batch
 
 
 def test_previews_are_written_and_show_what_they_say(tmp_path):

@@ -37,7 +37,7 @@ def records():
 @pytest.mark.slow
 def test_oracle_is_a_permutation_and_its_own_order_is_perfect(records):
     bp, recs = records
-    from grasp_fce_robot_sim.scene_generator import generate_batch
+    from grasp_fce_robot_sim.world.scene_generator import generate_batch
 
     for seed, rec in zip((1, 2), recs, strict=True):
         world = generate_batch("robot_pose", seed, 0)

@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 from fake_world import FakeWorld, blob
 
-from grasp_fce_robot_sim.grasp_outcome import PickResult
-from grasp_fce_robot_sim.priority_oracle import (
+from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
+from grasp_fce_robot_sim.robot.priority_oracle import (
     GraspPose,
     OracleConfig,
     oracle_order,
     simulate_order,
 )
-from grasp_fce_robot_sim.robot_config import GripperConfig, OutcomeConfig
+from grasp_fce_robot_sim.robot.robot_config import GripperConfig, OutcomeConfig
 
 G = GripperConfig()
 OC = OutcomeConfig()
@@ -170,7 +170,7 @@ def test_a_partial_order_attempts_only_the_targeted_clusters():
     assert out.ordering_faults() == []          # nothing was removed after it
 
 
-scene_generator = pytest.importorskip("grasp_fce_robot_sim.scene_generator")
+scene_generator = pytest.importorskip("grasp_fce_robot_sim.world.scene_generator")
 
 
 def test_on_a_generated_batch_the_oracle_is_a_valid_and_reproducible_order():

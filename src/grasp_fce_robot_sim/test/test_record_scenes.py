@@ -9,11 +9,11 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from grasp_fce_msgs.msg import SceneTruth
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
-from grasp_fce_robot_sim.bag_io import open_bag
+from grasp_fce_robot_sim.bags.bag_io import open_bag
 from grasp_fce_robot_sim.record_scenes import main
-from grasp_fce_robot_sim.renderer import RenderOptions, StereoRenderer
-from grasp_fce_robot_sim.scene_generator import generate_batch
-from grasp_fce_robot_sim.truth_conversion import scene_truth_from_msg
+from grasp_fce_robot_sim.world.renderer import RenderOptions, StereoRenderer
+from grasp_fce_robot_sim.world.scene_generator import generate_batch
+from grasp_fce_robot_sim.world.truth_conversion import scene_truth_from_msg
 
 REPO = Path(__file__).resolve().parents[3]
 TYPES = {

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
-from grasp_fce_robot_sim.ground_truth import scene_ground_truth
-from grasp_fce_robot_sim.renderer import PART_BERRY, PART_STALK, RenderOptions, StereoRenderer
-from grasp_fce_robot_sim.scene_generator import generate_batch
-from grasp_fce_robot_sim.true_factors import GripperGeometry
+from grasp_fce_robot_sim.world.ground_truth import scene_ground_truth
+from grasp_fce_robot_sim.world.renderer import PART_BERRY, PART_STALK, RenderOptions, StereoRenderer
+from grasp_fce_robot_sim.world.scene_generator import generate_batch
+from grasp_fce_robot_sim.world.true_factors import GripperGeometry
 
 REPO = Path(__file__).resolve().parents[3]
 

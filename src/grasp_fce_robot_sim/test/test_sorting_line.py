@@ -8,18 +8,18 @@ from dataclasses import replace
 import numpy as np
 from fake_world import FakeWorld, blob
 
-from grasp_fce_robot_sim.conveyor_cycle import BeltState
-from grasp_fce_robot_sim.grasp_outcome import PickResult
-from grasp_fce_robot_sim.robot_config import RobotConfig
-from grasp_fce_robot_sim.sorting_line import (
+from grasp_fce_robot_sim.robot.conveyor_cycle import BeltState
+from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
+from grasp_fce_robot_sim.robot.robot_config import RobotConfig
+from grasp_fce_robot_sim.robot.sorting_line import (
     BatchDone,
     ConveyorEvent,
     EvaluationRequest,
     PickReport,
     SortingLine,
 )
-from grasp_fce_robot_sim.target_queue import Target, TargetBatch
-from grasp_fce_robot_sim.trajectory import Phase
+from grasp_fce_robot_sim.robot.target_queue import Target, TargetBatch
+from grasp_fce_robot_sim.robot.trajectory import Phase
 
 
 def three_clusters(batch_id: int) -> FakeWorld:

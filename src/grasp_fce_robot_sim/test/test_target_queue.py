@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from grasp_fce_robot_sim.grasp_outcome import PickResult
-from grasp_fce_robot_sim.target_queue import Target, TargetBatch, TargetQueue
+from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
+from grasp_fce_robot_sim.robot.target_queue import Target, TargetBatch, TargetQueue
 
 
 def t(cid: int, prio: int, x: float = 0.0) -> Target:

@@ -8,9 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from grasp_fce_robot_sim.kinematics import ParallelRobotKinematics, ToolPose, UnreachableError
-from grasp_fce_robot_sim.robot_config import RobotConfig
-from grasp_fce_robot_sim.trajectory import (
+from grasp_fce_robot_sim.robot.kinematics import ParallelRobotKinematics, ToolPose, UnreachableError
+from grasp_fce_robot_sim.robot.robot_config import RobotConfig
+from grasp_fce_robot_sim.robot.trajectory import (
     Phase,
     Poly345Segment,
     eq37_window,

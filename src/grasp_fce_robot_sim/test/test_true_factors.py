@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
-from grasp_fce_robot_sim.ground_truth import scene_ground_truth
-from grasp_fce_robot_sim.scene_generator import FAMILIES, WorldConfig, generate_batch, make_cluster
-from grasp_fce_robot_sim.true_factors import (
+from grasp_fce_robot_sim.world.ground_truth import scene_ground_truth
+from grasp_fce_robot_sim.world.scene_generator import FAMILIES, WorldConfig, generate_batch, make_cluster
+from grasp_fce_robot_sim.world.true_factors import (
     FACTOR_NAMES,
     GripperGeometry,
     ToolPose,
@@ -18,7 +18,7 @@ from grasp_fce_robot_sim.true_factors import (
     q_grey_of_srgb,
     stalk_truth,
 )
-from grasp_fce_robot_sim.world import World
+from grasp_fce_robot_sim.world.world import World
 
 REPO = Path(__file__).resolve().parents[3]
 GRIP = GripperGeometry(finger_width_mm=8.0, finger_length_mm=40.0, opening_width_mm=24.0, finger_height_mm=30.0)

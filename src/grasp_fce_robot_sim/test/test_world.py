@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from grasp_fce_robot_sim.scene_generator import FAMILIES, generate_batch, load_world_config
-from grasp_fce_robot_sim.world import CONTACT_TOL
+from grasp_fce_robot_sim.world.scene_generator import FAMILIES, generate_batch, load_world_config
+from grasp_fce_robot_sim.world.world import CONTACT_TOL
 
 REPO = Path(__file__).resolve().parents[3]
 

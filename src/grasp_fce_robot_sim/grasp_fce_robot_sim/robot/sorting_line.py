@@ -25,12 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from grasp_fce_robot_sim.conveyor_cycle import BatchTiming, BeltState, ConveyorCycle, Eq37Check, Transition
-from grasp_fce_robot_sim.grasp_outcome import GraspOutcome, PickResult, execute_grasp
-from grasp_fce_robot_sim.kinematics import ParallelRobotKinematics, ToolPose, UnreachableError, wrap_grasp_yaw
-from grasp_fce_robot_sim.robot_config import RobotConfig
-from grasp_fce_robot_sim.target_queue import Decision, Refusal, Target, TargetBatch, TargetQueue
-from grasp_fce_robot_sim.trajectory import (
+from grasp_fce_robot_sim.robot.conveyor_cycle import BatchTiming, BeltState, ConveyorCycle, Eq37Check, Transition
+from grasp_fce_robot_sim.robot.grasp_outcome import GraspOutcome, PickResult, execute_grasp
+from grasp_fce_robot_sim.robot.kinematics import ParallelRobotKinematics, ToolPose, UnreachableError, wrap_grasp_yaw
+from grasp_fce_robot_sim.robot.robot_config import RobotConfig
+from grasp_fce_robot_sim.robot.target_queue import Decision, Refusal, Target, TargetBatch, TargetQueue
+from grasp_fce_robot_sim.robot.trajectory import (
     JointTrajectory,
     Phase,
     PickPath,

@@ -31,9 +31,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
-from grasp_fce_robot_sim.bag_errors import BagError
-from grasp_fce_robot_sim.bag_msgdefs import installed_type_hash
-from grasp_fce_robot_sim.bag_playback import (
+from grasp_fce_robot_sim.bags.bag_errors import BagError
+from grasp_fce_robot_sim.bags.bag_msgdefs import installed_type_hash
+from grasp_fce_robot_sim.bags.bag_playback import (
     PlaybackClock,
     PlaybackError,
     TopicPlan,
@@ -43,8 +43,8 @@ from grasp_fce_robot_sim.bag_playback import (
     plan_topics,
     start_time_ns,
 )
-from grasp_fce_robot_sim.bag_qos import QosError, QosProfile, load_qos_overrides
-from grasp_fce_robot_sim.bag_reader import BagReader, open_bag
+from grasp_fce_robot_sim.bags.bag_qos import QosError, QosProfile, load_qos_overrides
+from grasp_fce_robot_sim.bags.bag_reader import BagReader, open_bag
 
 NODE_NAME = "bag_play"
 RELIABILITIES = ("", "reliable", "best_effort")

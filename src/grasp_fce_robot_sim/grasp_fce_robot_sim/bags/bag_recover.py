@@ -9,7 +9,7 @@ Writer (which builds chunk indexes, statistics and the summary), stops at the
 first incomplete or corrupt record, and writes a standard metadata.yaml for
 the result. Nothing is re-serialised: messages keep their exact bytes.
 
-    python -m grasp_fce_robot_sim.bag_recover DAMAGED_BAG_OR_MCAP NEW_BAG_DIR
+    python -m grasp_fce_robot_sim.bags.bag_recover DAMAGED_BAG_OR_MCAP NEW_BAG_DIR
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
-from grasp_fce_robot_sim.bag_errors import BagError
-from grasp_fce_robot_sim.bag_qos import QosError, parse_offered_qos
-from grasp_fce_robot_sim.bag_reader import MCAP_MAGIC, open_bag
+from grasp_fce_robot_sim.bags.bag_errors import BagError
+from grasp_fce_robot_sim.bags.bag_qos import QosError, parse_offered_qos
+from grasp_fce_robot_sim.bags.bag_reader import MCAP_MAGIC, open_bag
 
 
 @dataclass
@@ -97,7 +97,7 @@ def recover_mcap(src: str | Path, dst: str | Path, compress: bool = False) -> Re
     channels: dict[int, tuple[int, Channel]] = {}
     with src_file.open("rb") as fh, out_file.open("wb") as out:
         writer = McapWriter(out, compression=CompressionType.ZSTD if compress else CompressionType.NONE)
-        writer.start(profile="ros2", library="grasp_fce_robot_sim.bag_recover")
+        writer.start(profile="ros2", library="grasp_fce_robot_sim.bags.bag_recover")
         try:
             for record in StreamReader(fh, validate_crcs=True).records:
                 if isinstance(record, Schema) and record.id not in schema_ids:
@@ -165,7 +165,7 @@ def _write_metadata(dst: Path, out_file: Path, channels: dict[int, tuple[int, Ch
                     "message_count": bag.message_count,
                 }
             ],
-            "custom_data": {"recovered_by": "grasp_fce_robot_sim.bag_recover"},
+            "custom_data": {"recovered_by": "grasp_fce_robot_sim.bags.bag_recover"},
             "ros_distro": "jazzy",
         }
     (dst / "metadata.yaml").write_text(
@@ -174,7 +174,7 @@ def _write_metadata(dst: Path, out_file: Path, channels: dict[int, tuple[int, Ch
 
 
 def main(args: list[str] | None = None) -> int:
-    """`python -m grasp_fce_robot_sim.bag_recover SRC DST`; exit 0 when the new bag was written."""
+    """`python -m grasp_fce_robot_sim.bags.bag_recover SRC DST`; exit 0 when the new bag was written."""
     p = argparse.ArgumentParser(prog="bag_recover", description=__doc__.splitlines()[0])
     p.add_argument("src", help="damaged bag directory or .mcap file")
     p.add_argument("dst", help="new bag directory to create")

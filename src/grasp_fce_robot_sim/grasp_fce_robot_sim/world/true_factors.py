@@ -34,8 +34,8 @@ from grasp_fce_perception import factors as fx
 from grasp_fce_perception.factors import FACTOR_NAMES, GripperGeometry, ToolPose
 from grasp_fce_perception.parameter_file import find_parameter_block
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
-from grasp_fce_robot_sim.scene_generator import stalk_colour_srgb
-from grasp_fce_robot_sim.world import Cluster, World
+from grasp_fce_robot_sim.world.scene_generator import stalk_colour_srgb
+from grasp_fce_robot_sim.world.world import Cluster, World
 
 __all__ = [
     "FACTOR_NAMES",

@@ -20,9 +20,9 @@ import cv2
 import numpy as np
 
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
-from grasp_fce_robot_sim.rasterize import Hits, PinholeRays, capsule_hits, ellipsoid_hits, resolve_zbuffer
-from grasp_fce_robot_sim.scene_generator import stalk_colour_srgb
-from grasp_fce_robot_sim.shading import (
+from grasp_fce_robot_sim.world.rasterize import Hits, PinholeRays, capsule_hits, ellipsoid_hits, resolve_zbuffer
+from grasp_fce_robot_sim.world.scene_generator import stalk_colour_srgb
+from grasp_fce_robot_sim.world.shading import (
     BeltTexture,
     LightSetup,
     ShadowMap,
@@ -30,7 +30,7 @@ from grasp_fce_robot_sim.shading import (
     noisy_srgb8,
     srgb8_to_linear,
 )
-from grasp_fce_robot_sim.world import World
+from grasp_fce_robot_sim.world.world import World
 
 __all__ = ["PART_BELT", "PART_BERRY", "PART_RACHIS", "PART_STALK", "RenderOptions", "StereoFrame", "StereoRenderer"]
 

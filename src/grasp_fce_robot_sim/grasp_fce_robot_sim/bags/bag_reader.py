@@ -31,8 +31,8 @@ import yaml
 from rosbags.rosbag2 import Reader as RosbagsFileReader
 from rosbags.rosbag2 import ReaderError as RosbagsReaderError
 
-from grasp_fce_robot_sim.bag_errors import BagError
-from grasp_fce_robot_sim.bag_qos import QosError, QosProfile, parse_offered_qos
+from grasp_fce_robot_sim.bags.bag_errors import BagError
+from grasp_fce_robot_sim.bags.bag_qos import QosError, QosProfile, parse_offered_qos
 
 try:  # the zstd rosbags itself uses
     from backports import zstd as _zstd
@@ -446,7 +446,7 @@ class BagReader:
 
 
 def _from_rosbags_qos(q: Any) -> QosProfile:
-    from grasp_fce_robot_sim.bag_qos import qos_from_dict
+    from grasp_fce_robot_sim.bags.bag_qos import qos_from_dict
 
     return qos_from_dict(
         {
@@ -471,7 +471,7 @@ def _damage_text(kind: str, exc: BaseException) -> str:
     if kind == "mcap":
         return (
             f"MCAP storage file is truncated or damaged ({text}); a recording that was cut off "
-            "has no footer and summary: `python -m grasp_fce_robot_sim.bag_recover BAG NEW_BAG` "
+            "has no footer and summary: `python -m grasp_fce_robot_sim.bags.bag_recover BAG NEW_BAG` "
             "rescues the complete part"
         )
     return f"SQLite storage file is truncated or damaged ({text})"

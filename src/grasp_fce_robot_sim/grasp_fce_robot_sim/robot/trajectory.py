@@ -20,8 +20,8 @@ from enum import IntEnum
 
 import numpy as np
 
-from grasp_fce_robot_sim.kinematics import ParallelRobotKinematics, ToolPose, UnreachableError
-from grasp_fce_robot_sim.robot_config import MotionConfig, PathConfig
+from grasp_fce_robot_sim.robot.kinematics import ParallelRobotKinematics, ToolPose, UnreachableError
+from grasp_fce_robot_sim.robot.robot_config import MotionConfig, PathConfig
 
 POLY345_PEAK_ACC = 10.0 / math.sqrt(3.0)   # 5.7735: max of s''(tau) for the 3-4-5 polynomial (Eq 36)
 

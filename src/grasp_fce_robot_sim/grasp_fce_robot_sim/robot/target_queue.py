@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from grasp_fce_robot_sim.grasp_outcome import PickResult
+from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
 
 
 @dataclass(frozen=True)

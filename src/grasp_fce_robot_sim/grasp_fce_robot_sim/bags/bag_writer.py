@@ -21,12 +21,12 @@ from rosbags.rosbag2 import Writer as RosbagsWriter
 from rosbags.rosbag2 import WriterError as RosbagsWriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 
-from grasp_fce_robot_sim.bag_errors import BagError
-from grasp_fce_robot_sim.bag_msgdefs import MessageDefinitions, MsgdefError
-from grasp_fce_robot_sim.bag_qos import QOS_PRESETS, QosProfile
+from grasp_fce_robot_sim.bags.bag_errors import BagError
+from grasp_fce_robot_sim.bags.bag_msgdefs import MessageDefinitions, MsgdefError
+from grasp_fce_robot_sim.bags.bag_qos import QOS_PRESETS, QosProfile
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
-RECORDED_BY = "grasp_fce_robot_sim.bag_writer"
+RECORDED_BY = "grasp_fce_robot_sim.bags.bag_writer"
 
 
 def normalize_msgtype(msgtype: str) -> str:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from grasp_fce_robot_sim.robot_config import JointLimits, RobotGeometry
+from grasp_fce_robot_sim.robot.robot_config import JointLimits, RobotGeometry
 
 E_Z = np.array([0.0, 0.0, 1.0])
 

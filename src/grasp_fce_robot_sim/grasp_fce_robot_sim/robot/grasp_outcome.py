@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from grasp_fce_robot_sim.robot_config import GripperConfig, OutcomeConfig
+from grasp_fce_robot_sim.robot.robot_config import GripperConfig, OutcomeConfig
 
 
 class PickResult(IntEnum):

@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
 
-from grasp_fce_robot_sim.bag_qos import QosProfile, adapt_recorded_offers
+from grasp_fce_robot_sim.bags.bag_qos import QosProfile, adapt_recorded_offers
 
 STEREO_TOPICS: dict[str, str] = {
     "/stereo/left/image_raw": "sensor_msgs/msg/Image",

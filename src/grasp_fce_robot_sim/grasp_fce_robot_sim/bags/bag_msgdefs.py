@@ -21,7 +21,7 @@ from pathlib import Path
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import TypesysError
 
-SRC_DIR = Path(__file__).resolve().parents[2]  # <repo>/src when run from the source tree
+SRC_DIR = Path(__file__).resolve().parents[3]  # <repo>/src when run from the source tree
 
 
 class MsgdefError(LookupError):

@@ -18,7 +18,7 @@ from std_msgs.msg import Header
 
 from grasp_fce_msgs.msg import ClusterTruth, SceneTruth
 from grasp_fce_perception.stereo_camera_model import PinholeCamera
-from grasp_fce_robot_sim.ground_truth import ClusterGroundTruth, SceneGroundTruth
+from grasp_fce_robot_sim.world.ground_truth import ClusterGroundTruth, SceneGroundTruth
 
 __all__ = [
     "camera_info_msg",

@@ -13,15 +13,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
-from grasp_fce_robot_sim.renderer import StereoFrame
-from grasp_fce_robot_sim.true_factors import (
+from grasp_fce_robot_sim.world.renderer import StereoFrame
+from grasp_fce_robot_sim.world.true_factors import (
     FACTOR_NAMES,
     GripperGeometry,
     ToolPose,
     cluster_true_factors,
     stalk_truth,
 )
-from grasp_fce_robot_sim.world import World
+from grasp_fce_robot_sim.world.world import World
 
 __all__ = ["ClusterGroundTruth", "SceneGroundTruth", "scene_ground_truth"]
 

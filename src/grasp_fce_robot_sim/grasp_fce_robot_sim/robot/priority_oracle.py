@@ -43,8 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from grasp_fce_robot_sim.grasp_outcome import PickResult, evaluate_grasp, execute_grasp
-from grasp_fce_robot_sim.robot_config import GripperConfig, OutcomeConfig, PathConfig
+from grasp_fce_robot_sim.robot.grasp_outcome import PickResult, evaluate_grasp, execute_grasp
+from grasp_fce_robot_sim.robot.robot_config import GripperConfig, OutcomeConfig, PathConfig
 
 __all__ = [
     "GraspPose",
@@ -161,7 +161,7 @@ class OracleResult(OrderOutcome):
 
 def true_grasp_poses(world: Any, gripper: Any) -> dict[int, GraspPose]:
     """The true grasp pose of every present cluster (true_factors.stalk_truth: midpoint of A-B or E-B)."""
-    from grasp_fce_robot_sim.true_factors import stalk_truth
+    from grasp_fce_robot_sim.world.true_factors import stalk_truth
 
     out = {}
     for cid, cl in world.clusters.items():

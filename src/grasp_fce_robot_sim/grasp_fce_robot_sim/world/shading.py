@@ -106,7 +106,7 @@ class ShadowMap:
         cu = (lc[:, 0] - lo[0]) / self.res
         cv = (lc[:, 1] - lo[1]) / self.res
         rp = radii / self.res
-        from grasp_fce_robot_sim.rasterize import box_rows, expand_rows
+        from grasp_fce_robot_sim.world.rasterize import box_rows, expand_rows
 
         # Each box row cut to the disc's chord (+1 texel): the same texels pass the test below.
         row_prim, row_v, row_u0, row_u1 = box_rows(np.floor(cu - rp), np.ceil(cu + rp), np.floor(cv - rp),

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from grasp_fce_perception.parameter_file import find_parameter_block
-from grasp_fce_robot_sim.world import Cluster, SettleConfig, Stalk, World
+from grasp_fce_robot_sim.world.world import Cluster, SettleConfig, Stalk, World
 
 __all__ = ["FAMILIES", "FamilySpec", "WorldConfig", "check_family", "generate_batch", "load_world_config",
            "make_cluster"]

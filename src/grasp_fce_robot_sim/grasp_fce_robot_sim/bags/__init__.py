@@ -1,0 +1,1 @@
+"""rosbag2 reading, writing, replay and recovery; imports nothing else of the simulator."""
