@@ -14,6 +14,7 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>grasp_fce_msgs</exec_depend>
+  <exec_depend>grasp_fce_common</exec_depend>
   <exec_depend>grasp_fce_perception</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>

@@ -1,0 +1,1 @@
+"""What the grasp-fce packages share, so that each rule and each default is written once."""

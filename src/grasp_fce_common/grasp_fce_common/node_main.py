@@ -1,0 +1,47 @@
+"""The nodes' `main()`: the Jazzy pattern plus one policy for a bad start-up value.
+
+Every node refuses to start on a parameter that is wrong at start-up (a file
+that is not YAML, a value out of range, an unknown name in its own section):
+one line naming the problem on stderr, exit status 2. A node that kept its
+default instead would run with a configuration nobody wrote.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import Any
+
+STARTUP_EXIT_CODE = 2
+
+
+class StartupError(Exception):
+    """Raised by a node's constructor for a configuration it must not start with."""
+
+
+def run_node(name: str, factory: Callable[[], Any], args: list[str] | None = None,
+             refusals: tuple[type[BaseException], ...] = ()) -> None:
+    """rclpy.init, spin the node `factory()` builds, shut down; exit 2 on a bad start-up value."""
+    import rclpy
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, ParameterException
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as error:  # rclpy's RCLError, e.g. a --params-file that is not valid YAML
+        print(f"{name}: cannot start: {error}", file=sys.stderr)
+        raise SystemExit(STARTUP_EXIT_CODE) from None
+    node = None
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (StartupError, InvalidParameterValueException, InvalidParameterTypeException, ParameterException,
+            *refusals) as error:
+        print(f"{name}: refusing to start: {error}", file=sys.stderr)
+        raise SystemExit(STARTUP_EXIT_CODE) from None
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,25 @@
+"""ament_python package grasp_fce_common."""
+
+from setuptools import find_packages, setup
+
+package_name = "grasp_fce_common"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="grasp-fce maintainers",
+    maintainer_email="maintainers@grasp-fce.example.org",
+    description=(
+        "One ROS parameter-file reader, one parameter-spec class, the gripper geometry and the "
+        "nodes' start-up policy, shared by the grasp-fce packages."
+    ),
+    license="Apache-2.0",
+    entry_points={"console_scripts": []},
+)
