@@ -1,0 +1,389 @@
+"""Where on the stalk to close the gripper: the grasp-pose planner (issue 10, item 2).
+
+Why: the article grasps at the midpoint of the graspable segment (A-B, or E-B for
+stalk categories 5-6). On short stalks the jaw then reaches the cluster's own
+berries, and next to a neighbour its fingers sweep through the neighbour's
+berries: the robot's outcome model (grasp_fce_robot_sim.robot.grasp_outcome)
+calls these FAILED_STALK_TOO_SHORT and FAILED_FINGER_COLLISION. This planner
+scores candidate poses along the visible stalk with the SAME geometric margins
+that judge applies, from geometry alone (it never calls the judge), and picks the
+pose whose tightest margin is widest.
+
+The jaw at a pose (point p on the stalk, yaw = heading of the jaw's long axis t,
+n across it, z up) is, as in the outcome model:
+
+- held stalk: the length of stalk centre line inside the closed jaw,
+  |t| <= l/2 and |n| <= w/2 (l finger length, w opening);
+- finger sweep: the open fingers descend vertically to the grasp and close, so
+  the footprint |t| <= l/2, |n| <= w/2 + g (g finger width), from the fingertips
+  (stalk underside minus finger_tip_margin) upwards, is swept; a berry (bounding
+  sphere, radius x collision_radius_scale) is touched when its distance to that
+  prism is below its radius;
+- stalk height: the stalk's underside above the belt, where the fingertips go.
+
+Margins (mm, larger is safer): held - min_held_stalk, clearance to the cluster's
+own berries, clearance to the neighbours' berries, underside - min_stalk_clearance.
+A pose is acceptable when every margin is at least its safety allowance (the
+planner works on measured geometry: a pose that only just keeps a margin fails
+under a few mm of error). Among the candidates the planner maximises
+min_k(weight_k * min(excess_k, margin_cap)) - the tightest weighted margin, each
+capped so that clearance beyond the cap buys nothing - then the sum of the capped
+weighted excesses, then the smallest yaw offset, then the nearest to the stalk's
+middle (docs/perception.md, "Grasp-pose planner").
+
+Pure module: numpy only; every candidate is scored at once (arrays of shape
+candidates x samples / berries).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "MARGIN_NAMES",
+    "PLANNER_PARAMETERS",
+    "GraspPlan",
+    "GraspPlannerConfig",
+    "JawDims",
+    "PoseMargins",
+    "plan_grasp",
+]
+
+#: The four margins, in the order of PoseMargins and of the score's terms.
+MARGIN_NAMES = ("held", "own_berries", "neighbour_berries", "belt")
+
+
+@dataclass(frozen=True)
+class GraspPlannerConfig:
+    """Planner settings (config/perception.yaml, section grasp_planner). Lengths in mm."""
+
+    candidates_along_stalk: int = 17          # grasp points spread evenly from A to the end of the stalk
+    yaw_offsets_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)   # added to the local stalk heading
+    min_held_stalk_mm: float = 10.0           # as outcome.min_held_stalk_mm of config/robot.yaml
+    min_stalk_clearance_mm: float = 3.0       # as outcome.min_stalk_clearance_mm
+    finger_tip_margin_mm: float = 1.0         # as outcome.finger_tip_margin_mm
+    collision_radius_scale: float = 1.0       # as outcome.collision_radius_scale
+    check_own_berries: bool = True            # as outcome.check_own_berries
+    stalk_radius_mm: float = 2.1              # stalk radius when the caller does not know it (stereo does not)
+    held_safety_mm: float = 3.0               # acceptable: held >= min_held_stalk + this
+    berry_safety_mm: float = 2.0              # acceptable: clearance to every berry >= this
+    belt_safety_mm: float = 1.0               # acceptable: underside >= min_stalk_clearance + this
+    weight_held: float = 1.0
+    weight_own_berries: float = 1.0
+    weight_neighbour_berries: float = 1.0
+    weight_belt: float = 1.0
+    margin_cap_mm: float = 10.0               # an excess beyond this adds nothing to the score
+    sample_spacing_mm: float = 1.0            # stalk centre-line sampling for the held length
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "yaw_offsets_deg", tuple(float(v) for v in self.yaw_offsets_deg))
+        if isinstance(self.candidates_along_stalk, bool) or not isinstance(self.candidates_along_stalk, int):
+            raise ValueError(f"grasp_planner.candidates_along_stalk must be an integer, "
+                             f"got {self.candidates_along_stalk!r}")
+        for spec in PLANNER_PARAMETERS:
+            value = getattr(self, spec[0])
+            low, high = spec[3], spec[4]
+            if spec[0] == "yaw_offsets_deg":
+                if not value:
+                    raise ValueError("grasp_planner.yaw_offsets_deg must list at least one offset")
+                bad = [v for v in value if not (math.isfinite(v) and low <= v <= high)]
+                if bad:
+                    raise ValueError(f"grasp_planner.yaw_offsets_deg: {bad} outside [{low}, {high}] deg")
+                continue
+            if isinstance(value, bool) or low is None:
+                continue
+            if not (isinstance(value, int | float) and math.isfinite(value) and low <= value <= high):
+                raise ValueError(f"grasp_planner.{spec[0]} = {value!r} is outside [{low}, {high}]")
+        if self.weights().max() <= 0.0:
+            raise ValueError("grasp_planner: at least one margin weight must be > 0")
+
+    def weights(self) -> np.ndarray:
+        return np.array([self.weight_held, self.weight_own_berries, self.weight_neighbour_berries,
+                         self.weight_belt], dtype=float)
+
+    def safety(self) -> np.ndarray:
+        """Least acceptable excess of each margin (mm)."""
+        return np.array([self.held_safety_mm, self.berry_safety_mm, self.berry_safety_mm, self.belt_safety_mm])
+
+    @classmethod
+    def from_values(cls, values: dict[str, Any], prefix: str = "grasp_planner.") -> GraspPlannerConfig:
+        """From flat parameter values (`grasp_planner.<field>`); missing names keep their defaults."""
+        kwargs = {}
+        for f in fields(cls):
+            key = prefix + f.name
+            if key in values:
+                v = values[key]
+                kwargs[f.name] = tuple(v) if f.name == "yaw_offsets_deg" else v
+        return cls(**kwargs)
+
+
+_D = GraspPlannerConfig.__dataclass_fields__
+
+#: (name, default, description, low, high): the ROS parameters grasp_planner.<name> (perception_params).
+PLANNER_PARAMETERS: tuple[tuple[str, Any, str, float | None, float | None], ...] = (
+    ("candidates_along_stalk", _D["candidates_along_stalk"].default,
+     "Grasp points tried, spread evenly along the visible stalk from A to its end", 2, 401),
+    ("yaw_offsets_deg", list(_D["yaw_offsets_deg"].default),
+     "Jaw yaws tried at each point, added to the local stalk heading (deg, each within +-90)", -90.0, 90.0),
+    ("min_held_stalk_mm", _D["min_held_stalk_mm"].default,
+     "Stalk length that must lie between the closed fingers (mm; outcome.min_held_stalk_mm of the robot)",
+     0.0, 500.0),
+    ("min_stalk_clearance_mm", _D["min_stalk_clearance_mm"].default,
+     "Stalk underside height above the belt the fingertips need (mm; outcome.min_stalk_clearance_mm)",
+     0.0, 200.0),
+    ("finger_tip_margin_mm", _D["finger_tip_margin_mm"].default,
+     "Fingertips close this far below the stalk's underside (mm; outcome.finger_tip_margin_mm)", 0.0, 100.0),
+    ("collision_radius_scale", _D["collision_radius_scale"].default,
+     "Berry bounding-sphere scale in the finger sweep test (outcome.collision_radius_scale)", 0.1, 5.0),
+    ("check_own_berries", _D["check_own_berries"].default,
+     "Fingers must also clear the cluster's own berries (outcome.check_own_berries)", None, None),
+    ("stalk_radius_mm", _D["stalk_radius_mm"].default,
+     "Stalk radius assumed where it is not measured (mm; the world draws 1.6-2.6)", 0.1, 50.0),
+    ("held_safety_mm", _D["held_safety_mm"].default,
+     "A pose is acceptable when the held stalk exceeds min_held_stalk_mm by at least this (mm)", 0.0, 200.0),
+    ("berry_safety_mm", _D["berry_safety_mm"].default,
+     "A pose is acceptable when the finger sweep clears every berry by at least this (mm)", 0.0, 200.0),
+    ("belt_safety_mm", _D["belt_safety_mm"].default,
+     "A pose is acceptable when the stalk underside exceeds min_stalk_clearance_mm by at least this (mm)",
+     0.0, 200.0),
+    ("weight_held", _D["weight_held"].default,
+     "Weight of the held-stalk margin in the score (0 = only its acceptance test)", 0.0, 100.0),
+    ("weight_own_berries", _D["weight_own_berries"].default,
+     "Weight of the clearance to the cluster's own berries in the score", 0.0, 100.0),
+    ("weight_neighbour_berries", _D["weight_neighbour_berries"].default,
+     "Weight of the clearance to the neighbours' berries in the score", 0.0, 100.0),
+    ("weight_belt", _D["weight_belt"].default,
+     "Weight of the stalk height above the belt in the score", 0.0, 100.0),
+    ("margin_cap_mm", _D["margin_cap_mm"].default,
+     "A margin's excess beyond this adds nothing to the score (mm)", 0.1, 1000.0),
+    ("sample_spacing_mm", _D["sample_spacing_mm"].default,
+     "Sampling of the stalk centre line for the held length (mm)", 0.05, 10.0),
+)
+
+
+@dataclass(frozen=True)
+class JawDims:
+    """The jaw in metres: finger length l, opening w, finger width g (config/gripper.yaml is in mm)."""
+
+    length: float
+    opening: float
+    finger: float
+
+    @staticmethod
+    def of(gripper: Any) -> JawDims:
+        """From any gripper geometry with finger_length_mm, opening_width_mm, finger_width_mm (the one
+        place that reads the gripper type, so it can follow a shared gripper class)."""
+        try:
+            dims = JawDims(float(gripper.finger_length_mm) / 1000.0, float(gripper.opening_width_mm) / 1000.0,
+                           float(gripper.finger_width_mm) / 1000.0)
+        except AttributeError as exc:
+            raise ValueError(f"plan_grasp: gripper {gripper!r} lacks a finger/opening dimension ({exc})") from exc
+        if not all(math.isfinite(v) and v > 0 for v in (dims.length, dims.opening, dims.finger)):
+            raise ValueError(f"plan_grasp: gripper dimensions must be positive, got {dims}")
+        return dims
+
+
+@dataclass(frozen=True)
+class PoseMargins:
+    """Predicted margins of one pose (mm): what the outcome model would measure."""
+
+    held_mm: float                   # stalk length between the fingers
+    own_clearance_mm: float          # finger sweep to the nearest own berry surface (inf: none)
+    neighbour_clearance_mm: float    # ... to the nearest neighbour berry surface
+    underside_mm: float              # stalk underside above the belt
+
+    def as_dict(self) -> dict[str, float]:
+        return {"held_mm": self.held_mm, "own_clearance_mm": self.own_clearance_mm,
+                "neighbour_clearance_mm": self.neighbour_clearance_mm, "underside_mm": self.underside_mm}
+
+
+@dataclass(frozen=True)
+class GraspPlan:
+    """The chosen pose, its predicted margins, and whether it is acceptable (else why not).
+
+    When no candidate is acceptable, point/yaw are still the best-scoring candidate (the least
+    bad), so a caller that must try something can; `acceptable` is False and `reason` says why."""
+
+    acceptable: bool
+    point: np.ndarray                # world, m
+    yaw: float                       # rad, heading of the jaw's long axis, wrapped to (-pi/2, pi/2]
+    margins: PoseMargins
+    score: float                     # mm: the tightest weighted, capped excess (< 0: not acceptable)
+    reason: str = ""
+    arc_mm: float = 0.0              # distance of the point from A along the stalk
+    yaw_offset_deg: float = 0.0      # offset from the local stalk heading
+    predicted_failure: str = ""      # what the outcome model is expected to say, "" = success
+    candidates: int = 0
+    stalk_length_mm: float = 0.0
+    all_margins: np.ndarray = field(default=None, repr=False)   # (candidates, 4) mm, MARGIN_NAMES order
+
+
+def _wrap_half_turn(yaw: np.ndarray) -> np.ndarray:
+    """Yaw wrapped to (-pi/2, pi/2]: the two-finger jaw is symmetric (factors.grasp_yaw's convention)."""
+    y = np.mod(np.asarray(yaw, dtype=float) + math.pi / 2, math.pi) - math.pi / 2
+    return np.where(y <= -math.pi / 2 + 1e-12, y + math.pi, y)
+
+
+def _as_points(name: str, value: Any, min_rows: int = 0) -> np.ndarray:
+    arr = np.asarray(value if value is not None else np.zeros((0, 3)), dtype=float)
+    if arr.size == 0:
+        arr = arr.reshape(0, 3)
+    if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) < min_rows:
+        raise ValueError(f"plan_grasp: {name} must be an (n, 3) array of points (n >= {min_rows}), "
+                         f"got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"plan_grasp: {name} has non-finite values")
+    return arr
+
+
+def _as_radii(name: str, value: Any, n: int) -> np.ndarray:
+    arr = np.asarray(value if value is not None else np.zeros(0), dtype=float).reshape(-1)
+    if len(arr) != n:
+        raise ValueError(f"plan_grasp: {name} has {len(arr)} radii for {n} centres")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"plan_grasp: {name} must be finite radii >= 0")
+    return arr
+
+
+def _point_at(line: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Points at arc lengths `s` along the polyline (cum: arc length at each vertex)."""
+    return np.column_stack([np.interp(s, cum, line[:, k]) for k in range(3)])
+
+
+def _sweep_clearance(px: np.ndarray, py: np.ndarray, tip_z: np.ndarray, cos_y: np.ndarray, sin_y: np.ndarray,
+                     centres: np.ndarray, radii: np.ndarray, half_len: float, half_across: float) -> np.ndarray:
+    """Per candidate: least distance from a berry sphere's surface to the swept finger prism (m);
+    inf without berries. Same test as JawGeometry.swept_hits (hit when the distance is < 0)."""
+    if len(centres) == 0:
+        return np.full(len(px), np.inf)
+    dx = centres[None, :, 0] - px[:, None]
+    dy = centres[None, :, 1] - py[:, None]
+    u = dx * cos_y[:, None] + dy * sin_y[:, None]
+    v = -dx * sin_y[:, None] + dy * cos_y[:, None]
+    du = np.maximum(np.abs(u) - half_len, 0.0)
+    dv = np.maximum(np.abs(v) - half_across, 0.0)
+    dz = np.maximum(tip_z[:, None] - centres[None, :, 2], 0.0)
+    return (np.sqrt(du**2 + dv**2 + dz**2) - radii[None, :]).min(axis=1)
+
+
+def plan_grasp(stalk: Any, gripper: Any, *, own_centres: Any = None, own_radii: Any = None,
+               neighbour_centres: Any = None, neighbour_radii: Any = None, belt_z: float = 0.0,
+               stalk_radius: float | None = None, config: GraspPlannerConfig | None = None) -> GraspPlan:
+    """The grasp pose along `stalk` that best keeps the gripper's margins.
+
+    stalk: (k, 3) centre-line polyline in the belt/world frame (m), A (free end) first, then to B
+    (and on to E for a stalk with a node). own_* / neighbour_*: berry bounding spheres (centres (n, 3)
+    m, radii (n,) m) of this cluster and of the others. belt_z: belt height (m). stalk_radius: m
+    (default config.stalk_radius_mm). gripper: anything with finger_length_mm, opening_width_mm,
+    finger_width_mm. Raises ValueError naming a malformed input."""
+    cfg = config or GraspPlannerConfig()
+    jaw = JawDims.of(gripper)
+    line = _as_points("stalk", stalk, min_rows=2)
+    own_c = _as_points("own_centres", own_centres)
+    own_r = _as_radii("own_radii", own_radii, len(own_c)) * cfg.collision_radius_scale
+    nb_c = _as_points("neighbour_centres", neighbour_centres)
+    nb_r = _as_radii("neighbour_radii", neighbour_radii, len(nb_c)) * cfg.collision_radius_scale
+    if not math.isfinite(float(belt_z)):
+        raise ValueError(f"plan_grasp: belt_z must be finite, got {belt_z!r}")
+    r_s = cfg.stalk_radius_mm / 1000.0 if stalk_radius is None else float(stalk_radius)
+    if not (math.isfinite(r_s) and r_s >= 0):
+        raise ValueError(f"plan_grasp: stalk_radius must be a finite number >= 0, got {stalk_radius!r}")
+
+    seg = np.linalg.norm(np.diff(line, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    total = float(cum[-1])
+    if total < 1e-6:
+        mid = line.mean(axis=0)
+        empty = PoseMargins(0.0, math.inf, math.inf, (float(mid[2]) - r_s - belt_z) * 1000.0)
+        return GraspPlan(False, mid, 0.0, empty, -math.inf, "the stalk has no length: nothing to hold",
+                         predicted_failure="stalk_too_short", stalk_length_mm=0.0)
+
+    # candidates: n points along the stalk x m yaw offsets, flattened point-major
+    s = np.linspace(0.0, total, cfg.candidates_along_stalk)
+    pts = _point_at(line, cum, s)
+    quarter = jaw.length / 4.0
+    ahead = _point_at(line, cum, np.minimum(s + quarter, total))
+    behind = _point_at(line, cum, np.maximum(s - quarter, 0.0))
+    chord = ahead[:, :2] - behind[:, :2]
+    heading = np.arctan2(chord[:, 1], chord[:, 0])      # local stalk heading over the middle half of the jaw
+    offsets = np.radians(np.asarray(cfg.yaw_offsets_deg, dtype=float))
+    n_pts, n_yaw = len(s), len(offsets)
+    yaw = (heading[:, None] + offsets[None, :]).reshape(-1)
+    p = np.repeat(pts, n_yaw, axis=0)
+    cos_y, sin_y = np.cos(yaw), np.sin(yaw)
+    half_len, gap_half = jaw.length / 2.0, jaw.opening / 2.0
+
+    # held: stalk samples inside the closed jaw's rectangle (the judge's held_length)
+    spacing = cfg.sample_spacing_mm / 1000.0
+    k = max(2, math.ceil(total / spacing) + 1)
+    ss = np.linspace(0.0, total, k)
+    samples = _point_at(line, cum, ss)
+    w_s = np.full(k, total / (k - 1))
+    w_s[[0, -1]] *= 0.5                                   # trapezoid weights: the samples sum to the length
+    dx = samples[None, :, 0] - p[:, 0:1]
+    dy = samples[None, :, 1] - p[:, 1:2]
+    u = dx * cos_y[:, None] + dy * sin_y[:, None]
+    v = -dx * sin_y[:, None] + dy * cos_y[:, None]
+    held = ((np.abs(u) <= half_len) & (np.abs(v) <= gap_half)) @ w_s
+
+    tip_z = p[:, 2] - r_s - cfg.finger_tip_margin_mm / 1000.0
+    half_across = gap_half + jaw.finger
+    own = (_sweep_clearance(p[:, 0], p[:, 1], tip_z, cos_y, sin_y, own_c, own_r, half_len, half_across)
+           if cfg.check_own_berries else np.full(len(p), np.inf))
+    nb = _sweep_clearance(p[:, 0], p[:, 1], tip_z, cos_y, sin_y, nb_c, nb_r, half_len, half_across)
+    underside = p[:, 2] - r_s - belt_z
+
+    margins = np.column_stack([held, own, nb, underside]) * 1000.0          # mm
+    excess = margins - np.array([cfg.min_held_stalk_mm, 0.0, 0.0, cfg.min_stalk_clearance_mm])
+    safety = cfg.safety()
+    ok = excess >= safety                                                     # per margin
+    weights = cfg.weights()
+    capped = weights * np.minimum(excess - safety, cfg.margin_cap_mm)
+    capped = np.where(weights > 0, capped, np.where(ok, 0.0, -1.0))           # weight 0: pass/fail only
+    score = capped.min(axis=1)
+    total_capped = capped.sum(axis=1)
+    arc = np.repeat(s, n_yaw)
+    off = np.tile(offsets, n_pts)
+    order = np.lexsort((np.abs(arc - total / 2.0), np.abs(off), -np.round(total_capped, 6), -np.round(score, 6)))
+    best = int(order[0])
+
+    m = margins[best]
+    pose_margins = PoseMargins(float(m[0]), float(m[1]), float(m[2]), float(m[3]))
+    acceptable = bool(ok[best].all())
+    reason = "" if acceptable else _why_not(margins, ok, best, cfg)
+    failure = ""
+    if m[2] < 0.0:
+        failure = "finger_collision"
+    elif m[3] < cfg.min_stalk_clearance_mm:
+        failure = "stalk_too_low"
+    elif m[0] < cfg.min_held_stalk_mm or m[1] < 0.0:
+        failure = "stalk_too_short"
+    return GraspPlan(
+        acceptable=acceptable, point=p[best].copy(), yaw=float(_wrap_half_turn(yaw[best])), margins=pose_margins,
+        score=float(score[best]), reason=reason, arc_mm=float(arc[best]) * 1000.0,
+        yaw_offset_deg=float(math.degrees(off[best])), predicted_failure=failure, candidates=len(p),
+        stalk_length_mm=total * 1000.0, all_margins=margins,
+    )
+
+
+def _why_not(margins: np.ndarray, ok: np.ndarray, best: int, cfg: GraspPlannerConfig) -> str:
+    """One sentence: the margins no candidate keeps, else those the best candidate misses."""
+    need = [cfg.min_held_stalk_mm + cfg.held_safety_mm, cfg.berry_safety_mm, cfg.berry_safety_mm,
+            cfg.min_stalk_clearance_mm + cfg.belt_safety_mm]
+    texts = [
+        lambda v, n: f"the stalk is too short: at most {v:.1f} mm of it fits between the fingers, {n:.1f} mm needed",
+        lambda v, n: f"the fingers reach the cluster's own berries (best clearance {v:.1f} mm, {n:.1f} mm needed)",
+        lambda v, n: f"the fingers sweep through a neighbour's berries (best clearance {v:.1f} mm, "
+                     f"{n:.1f} mm needed)",
+        lambda v, n: f"the stalk lies too low (underside at most {v:.1f} mm above the belt, {n:.1f} mm needed)",
+    ]
+    nowhere = [k for k in range(4) if not ok[:, k].any()]
+    if nowhere:
+        return "; ".join(texts[k](float(margins[:, k].max()), need[k]) for k in nowhere)
+    missed = [k for k in range(4) if not ok[best, k]]
+    return ("no pose keeps every margin at once; the best one misses: "
+            + "; ".join(texts[k](float(margins[best, k]), need[k]) for k in missed))
