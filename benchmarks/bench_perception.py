@@ -1,24 +1,45 @@
 """Perception accuracy and speed on rendered scenes of every family, against the world's ground truth.
 
 Usage:
-    python benchmarks/bench_perception.py [--scenes N] [--families a,b] [--seed S] [--cache DIR]
+    python benchmarks/bench_perception.py [--scenes N] [--families a,b] [--seed S] [--belt COLOUR]
+                                          [--threads N] [--factors] [--json] [-v]
 
-Prints per-frame processing time (median, max) and, per family: detection rate
-(true clusters whose stalk is visible and that were found), false detections,
-cluster-count error, visible-area error, berry count error (against the berries
-visible in the left image), stalk end point errors in mm (A, B, world frame),
-node flag accuracy, and per-factor errors against true_factors (when the world
-package provides it).
+Renders `--scenes` batches per family with the world's renderer (cached in
+--cache), runs the perception pipeline on one core by default (OpenCV
+threads = --threads, 1), and compares every published cluster with the world:
+
+- own_stalk_recall: share of the clusters with a visible stalk (visible area
+  >= 2000 px, stalk >= 150 px in the left image) that are published with their
+  own stalk (A within 15 mm of the true A);
+- false_detection_rate: share of the published clusters that are not a true
+  cluster carrying its own stalk (no true cluster under the region, a second
+  detection of the same cluster, or a stalk A farther than 15 mm from the
+  matched cluster's A: a wrong stalk, which would send the gripper astray);
+- stalk A / B errors (world, mm) of every found cluster (a published region
+  matched to the true cluster it overlaps most; a wrong stalk counts with its error);
+- grasp_on_stalk_rate: share of the found clusters whose published grasp point
+  lies within --on-stalk-mm (3-D) of their own stalk's centre line;
+- seen but not graspable: regions reported with a hidden stalk, and how many
+  true clusters with a hidden stalk were published anyway (a wrong stalk);
+- per-stage times (median over the frames) and the frame time.
+
+Ground truth is used here only, never by the pipeline. With --json the last
+stdout line is one JSON object:
+{"families": {name: {"own_stalk_recall", "false_detection_rate", "stalk_a_p90_mm",
+"stalk_b_p90_mm", "grasp_on_stalk_rate", "time_median_ms", ...}}, "time_median_ms": ...,
+"stage_median_ms": {...}, "belt": ..., "seed": ..., "scenes": ...}.
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,19 +51,29 @@ from grasp_fce_perception.pipeline import PerceptionConfig, run_pipeline  # noqa
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel  # noqa: E402
 
 FAMILIES = ("position_constraints", "cluster_features", "stalk_features", "robot_pose")
+MIN_VISIBLE_PX = 2000      # a true cluster counts when this much of it is visible (1280 x 960)
+MIN_STALK_PX = 150         # ... and its stalk is "visible" with this many stalk pixels
+OWN_STALK_MM = 15.0        # a detection carries its own stalk when A is this close to the true A
 
 
-def render_scene(family: str, seed: int, batch: int, cam: StereoCameraModel, cache: Path | None) -> dict:
+def _belt_colours() -> dict[str, tuple[float, float, float]]:
+    from grasp_fce_robot_sim.world.shading import BELT_COLOURS
+
+    return BELT_COLOURS
+
+
+def render_scene(family: str, seed: int, batch: int, cam: StereoCameraModel, cache: Path | None,
+                 belt: str) -> dict:
     """Rendered pair + ground truth for one batch (cached as .npz, the world is regenerated cheaply)."""
     from grasp_fce_robot_sim.world.renderer import StereoRenderer
     from grasp_fce_robot_sim.world.scene_generator import generate_batch
 
-    world = generate_batch(family, seed, batch)
+    world = generate_batch(family, seed, batch, config={"belt_colour": belt})
     key = None
     if cache is not None:
-        src = (ROOT / "src/grasp_fce_robot_sim/grasp_fce_robot_sim/world/renderer.py").read_bytes()
-        src += (ROOT / "src/grasp_fce_robot_sim/grasp_fce_robot_sim/world/scene_generator.py").read_bytes()
-        key = cache / f"{family}_{seed}_{batch}_{hashlib.sha1(src).hexdigest()[:10]}_v2.npz"
+        src = b"".join((ROOT / "src/grasp_fce_robot_sim/grasp_fce_robot_sim/world" / f).read_bytes()
+                       for f in ("renderer.py", "scene_generator.py", "shading.py"))
+        key = cache / f"{family}_{seed}_{batch}_{belt}_{hashlib.sha1(src).hexdigest()[:10]}_v3.npz"
         if key.exists():
             d = np.load(key)
             areas = {int(i): (float(v), float(t)) for i, v, t in d["areas"]}
@@ -72,97 +103,186 @@ def true_factor_table(world: object, cam: StereoCameraModel, gripper: GripperGeo
     return out
 
 
-def evaluate(families: list[str], scenes: int, seed: int, cache: Path | None, verbose: bool) -> None:
-    cam = StereoCameraModel.load(ROOT / "config" / "camera.yaml")
-    gripper = GripperGeometry()
-    tool = ToolPose(0.0, 0.0, 0.30, 0.0)
-    cfg = PerceptionConfig()
-    all_times = []
-    print(f"perception benchmark: {scenes} scene(s) per family, seed {seed}, {cam.width}x{cam.height}")
-    for fam in families:
-        times, n_true, n_found, n_false, area_err, berry_err, a_err, b_err, node_ok, n_stalk = (
-            [], 0, 0, 0, [], [], [], [], [], 0)
-        fac_err: dict[str, list[float]] = {n: [] for n in FACTOR_NAMES}
-        for k in range(scenes):
-            fr = render_scene(fam, seed, k + 1, cam, cache)
-            world, label, part = fr["world"], fr["label"], fr["part"]
-            t0 = time.perf_counter()
-            res = run_pipeline(fr["left"], fr["right"], cam, gripper, tool, cfg)
-            times.append(time.perf_counter() - t0)
-            truth_tab = true_factor_table(world, cam, gripper, tool, fr)
-            # which truth cluster each detection is (most overlapping label)
-            matched: dict[int, object] = {}
-            for o in res.observations:
-                m = res.labels == o.region_label
-                ids, cnt = np.unique(label[m], return_counts=True)
-                cnt = cnt[ids > 0]
-                ids = ids[ids > 0]
-                if len(ids) == 0:
-                    n_false += 1
-                    continue
-                cid = int(ids[np.argmax(cnt)])
-                if cid in matched:
-                    n_false += 1
-                    continue
-                matched[cid] = o
-            for cid, cl in world.clusters.items():
-                vis = int((label == cid).sum())
-                stalk_vis = int(((label == cid) & (part == 3)).sum())
-                if vis < 2000:
-                    continue
-                n_true += 1
-                if stalk_vis > 150:
-                    n_stalk += 1
-                o = matched.get(cid)
-                if o is None:
-                    continue
-                n_found += 1
-                area_err.append(abs(o.visible_area_px - vis) / vis)
-                berry_err.append(o.berry_count / max(cl.berry_count, 1))
-                a_err.append(float(np.linalg.norm(o.stalk_a - cl.stalk_a)) * 1000.0)
-                b_err.append(float(np.linalg.norm(o.stalk_b - cl.stalk_b)) * 1000.0)
-                node_ok.append(bool(o.has_node) == bool(cl.has_node))
-                if truth_tab is not None and cid in truth_tab:
-                    tv = truth_tab[cid]
-                    for i, n in enumerate(FACTOR_NAMES):
-                        if i < len(tv) and np.isfinite(tv[i]):
-                            fac_err[n].append(abs(o.values[i] - tv[i]))
-            if verbose:
-                print(f"  {fam} #{k + 1}: {len(world.clusters)} clusters, found {len(res.observations)}, "
-                      f"rejected {[r.reason for r in res.rejected]}, {times[-1] * 1000:.0f} ms")
-        all_times += times
-        med = lambda v: float(np.median(v)) if len(v) else float("nan")  # noqa: E731
-        p90 = lambda v: float(np.percentile(v, 90)) if len(v) else float("nan")  # noqa: E731
-        print(f"\n[{fam}] time/frame median {med(times) * 1000:.0f} ms, max {max(times) * 1000:.0f} ms")
-        print(f"  clusters (visible >= 2000 px): {n_true}, with a visible stalk: {n_stalk}, found: {n_found} "
-              f"(detection rate {n_found / max(n_true, 1):.1%}, of stalk-visible {n_found / max(n_stalk, 1):.1%}),"
-              f" false/duplicate: {n_false}")
-        right = int(sum(e < 15.0 for e in a_err))
-        print(f"  found with their own stalk (A within 15 mm): {right} ({right / max(n_stalk, 1):.1%} of the clusters "
-              f"with a visible stalk)")
-        print(f"  visible area rel. error median {med(area_err):.1%}, p90 {p90(area_err):.1%}")
-        print(f"  berries found / berries in the cluster (hidden ones included): median {med(berry_err):.2f}, "
-              f"p10-p90 {np.percentile(berry_err, 10) if berry_err else float('nan'):.2f}-{p90(berry_err):.2f}")
-        print(f"  stalk A error median {med(a_err):.1f} mm, p90 {p90(a_err):.1f} mm; "
-              f"B error median {med(b_err):.1f} mm, p90 {p90(b_err):.1f} mm")
-        print(f"  node flag correct: {np.mean(node_ok) if node_ok else float('nan'):.1%}")
-        if any(fac_err.values()):
-            print("  factor |error| median / p90: " + ", ".join(
-                f"{n} {med(v):.2f}/{p90(v):.2f}" for n, v in fac_err.items() if v))
-    print(f"\nall families: time/frame median {np.median(all_times) * 1000:.0f} ms "
-          f"(mean {np.mean(all_times) * 1000:.0f} ms) over {len(all_times)} frames")
+def distance_to_polyline(p: np.ndarray, poly: np.ndarray) -> float:
+    """Shortest 3-D distance (m) from point p to a polyline (k, 3)."""
+    poly = np.asarray(poly, float).reshape(-1, 3)
+    if len(poly) == 1:
+        return float(np.linalg.norm(p - poly[0]))
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(a + t[:, None] * ab - p, axis=1)))
+
+
+def distance_to_stalk(p: np.ndarray, stalk: object) -> float:
+    """Distance from p to the stalk's centre line, its node branches included."""
+    d = distance_to_polyline(p, stalk.points)
+    for br in getattr(stalk, "branches", []) or []:
+        d = min(d, distance_to_polyline(p, br))
+    return d
+
+
+def _stats(v: list[float], q: float) -> float:
+    return float(np.percentile(v, q)) if len(v) else float("nan")
+
+
+def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg: PerceptionConfig,
+                    gripper: GripperGeometry, tool: ToolPose, cache: Path | None) -> dict:
+    """Run the pipeline on the family's scenes and score it against the world."""
+    times: list[float] = []
+    stages: dict[str, list[float]] = {}
+    n_true = n_stalk = n_det = n_false = n_wrong = n_dup = n_nothing = n_own = n_grasp_on = 0
+    n_seen_hidden = n_hidden_published = 0
+    a_err, b_err, area_err, node_ok = [], [], [], []
+    fac_err: dict[str, list[float]] = {n: [] for n in FACTOR_NAMES}
+    for k in range(a.scenes):
+        fr = render_scene(fam, a.seed, k + 1, cam, cache, a.belt)
+        world, label, part = fr["world"], fr["label"], fr["part"]
+        t0 = time.perf_counter()
+        res = run_pipeline(fr["left"], fr["right"], cam, gripper, tool, cfg)
+        times.append(time.perf_counter() - t0)
+        for name, sec in res.timings.items():
+            stages.setdefault(name, []).append(sec * 1000.0)
+        truth_tab = true_factor_table(world, cam, gripper, tool, fr) if a.factors else {}
+        visible = {cid: int((label == cid).sum()) for cid in world.clusters}
+        stalk_visible = {cid: int(((label == cid) & (part == 3)).sum()) for cid in world.clusters}
+        matched: dict[int, object] = {}
+        n_det += len(res.observations)
+        for o in res.observations:
+            m = res.labels == o.region_label
+            ids, cnt = np.unique(label[m], return_counts=True)
+            cnt, ids = cnt[ids > 0], ids[ids > 0]
+            if len(ids) == 0:
+                n_false += 1
+                n_nothing += 1
+                continue
+            cid = int(ids[np.argmax(cnt)])
+            if cid in matched:
+                n_false += 1
+                n_dup += 1
+                continue
+            matched[cid] = o
+            cl = world.clusters[cid]
+            ea = float(np.linalg.norm(o.stalk_a - cl.stalk_a)) * 1000.0
+            if ea >= OWN_STALK_MM:
+                n_false += 1
+                n_wrong += 1
+            if stalk_visible[cid] <= MIN_STALK_PX:
+                n_hidden_published += 1
+            # errors over every found (matched) cluster: a wrong stalk shows as a large error
+            a_err.append(ea)
+            b_err.append(float(np.linalg.norm(o.stalk_b - cl.stalk_b)) * 1000.0)
+            area_err.append(abs(o.visible_area_px - visible[cid]) / max(visible[cid], 1))
+            node_ok.append(bool(o.has_node) == bool(cl.has_node))
+            n_grasp_on += distance_to_stalk(np.asarray(o.grasp_point, float), cl.stalk) * 1000.0 <= a.on_stalk_mm
+            tv = truth_tab.get(cid)
+            if tv is not None:
+                for i, n in enumerate(FACTOR_NAMES):
+                    if i < len(tv) and np.isfinite(tv[i]):
+                        fac_err[n].append(abs(o.values[i] - tv[i]))
+        n_seen_hidden += sum(1 for r in res.rejected if r.reason.startswith("no stalk visible"))
+        for cid, cl in world.clusters.items():
+            if visible[cid] < MIN_VISIBLE_PX:
+                continue
+            n_true += 1
+            has_stalk = stalk_visible[cid] > MIN_STALK_PX
+            n_stalk += has_stalk
+            o = matched.get(cid)
+            if o is not None and has_stalk:
+                n_own += float(np.linalg.norm(o.stalk_a - cl.stalk_a)) * 1000.0 < OWN_STALK_MM
+        if a.verbose:
+            print(f"  {fam} #{k + 1}: {len(world.clusters)} clusters, published {len(res.observations)}, "
+                  f"rejected {[r.reason for r in res.rejected]}, {times[-1] * 1000:.0f} ms", flush=True)
+    n_found = len(a_err)
+    return {
+        "own_stalk_recall": n_own / n_stalk if n_stalk else float("nan"),
+        "false_detection_rate": n_false / n_det if n_det else 0.0,
+        "stalk_a_p90_mm": _stats(a_err, 90), "stalk_b_p90_mm": _stats(b_err, 90),
+        "stalk_a_median_mm": _stats(a_err, 50), "stalk_b_median_mm": _stats(b_err, 50),
+        "grasp_on_stalk_rate": n_grasp_on / n_found if n_found else float("nan"),
+        "time_median_ms": float(np.median(times)) * 1000.0, "time_max_ms": float(np.max(times)) * 1000.0,
+        "clusters": n_true, "with_visible_stalk": n_stalk, "found_own_stalk": n_own, "found": n_found,
+        "detections": n_det, "false_detections": n_false, "wrong_stalk": n_wrong, "duplicates": n_dup,
+        "no_cluster": n_nothing, "seen_not_graspable": n_seen_hidden, "hidden_stalk_published": n_hidden_published,
+        "visible_area_error_median": _stats(area_err, 50),
+        "node_flag_correct": float(np.mean(node_ok)) if node_ok else float("nan"),
+        "stage_median_ms": {s: float(np.median(v)) for s, v in stages.items()},
+        "_times": times, "_stages": stages,
+        "factor_error_median_p90": {n: (_stats(v, 50), _stats(v, 90)) for n, v in fac_err.items() if v},
+    }
+
+
+def print_family(fam: str, r: dict) -> None:
+    print(f"\n[{fam}] time/frame median {r['time_median_ms']:.0f} ms, max {r['time_max_ms']:.0f} ms")
+    print(f"  clusters (visible >= {MIN_VISIBLE_PX} px): {r['clusters']}, with a visible stalk: "
+          f"{r['with_visible_stalk']}, found with their own stalk: {r['found_own_stalk']} "
+          f"(own_stalk_recall {r['own_stalk_recall']:.1%})")
+    print(f"  detections {r['detections']}: false {r['false_detections']} ({r['false_detection_rate']:.1%}: "
+          f"wrong stalk {r['wrong_stalk']}, duplicate {r['duplicates']}, no cluster {r['no_cluster']})")
+    print(f"  seen but not graspable (stalk hidden): {r['seen_not_graspable']} regions; true clusters with a "
+          f"hidden stalk published anyway: {r['hidden_stalk_published']}")
+    print(f"  stalk A error median {r['stalk_a_median_mm']:.1f} mm, p90 {r['stalk_a_p90_mm']:.1f} mm; "
+          f"B median {r['stalk_b_median_mm']:.1f} mm, p90 {r['stalk_b_p90_mm']:.1f} mm")
+    print(f"  grasp point on the own stalk: {r['grasp_on_stalk_rate']:.1%} of the found; "
+          f"visible area error median {r['visible_area_error_median']:.1%}; node flag correct "
+          f"{r['node_flag_correct']:.1%}")
+    if r["factor_error_median_p90"]:
+        print("  factor |error| median / p90: " + ", ".join(
+            f"{n} {m:.2f}/{p:.2f}" for n, (m, p) in r["factor_error_median_p90"].items()))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenes", type=int, default=5)
+    ap.add_argument("--scenes", type=int, default=4, help="batches per family")
     ap.add_argument("--families", default=",".join(FAMILIES))
-    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--belt", default="grey", help="belt colour of the rendered world (grasp_fce_robot_sim "
+                    "world.shading.BELT_COLOURS)")
+    ap.add_argument("--threads", type=int, default=1, help="OpenCV threads (1 = the one-core figure)")
+    ap.add_argument("--on-stalk-mm", type=float, default=10.0,
+                    help="a grasp point within this 3-D distance of the true stalk line is on the stalk")
+    ap.add_argument("--factors", action="store_true", help="also compare the 16 factors with true_factors")
     ap.add_argument("--cache", default="/tmp/grasp_fce_bench_cache", help="rendered-scene cache ('' = none)")
+    ap.add_argument("--json", action="store_true", help="one JSON object as the last stdout line")
     ap.add_argument("-v", "--verbose", action="store_true")
     a = ap.parse_args()
-    evaluate([f for f in a.families.split(",") if f], a.scenes, a.seed, Path(a.cache) if a.cache else None,
-             a.verbose)
+    families = [f for f in a.families.split(",") if f]
+    bad = [f for f in families if f not in FAMILIES and f != "mixed"]
+    if bad or a.scenes < 1 or a.threads < 0 or a.belt not in _belt_colours():
+        what = (f"unknown family {bad[0]!r}" if bad else f"--scenes must be >= 1, got {a.scenes}" if a.scenes < 1
+                else f"--threads must be >= 0, got {a.threads}" if a.threads < 0
+                else f"unknown belt {a.belt!r} (one of {', '.join(_belt_colours())})")
+        print(f"bench_perception: {what}", file=sys.stderr)
+        sys.exit(2)
+    cv2.setNumThreads(a.threads)
+    cam = StereoCameraModel.load(ROOT / "config" / "camera.yaml")
+    gripper = GripperGeometry()
+    tool = ToolPose(0.0, 0.0, 0.30, 0.0)
+    cfg = PerceptionConfig()
+    cache = Path(a.cache) if a.cache else None
+    print(f"perception benchmark: {a.scenes} scene(s) per family, seed {a.seed}, belt {a.belt}, "
+          f"{cam.width}x{cam.height}, OpenCV threads {cv2.getNumThreads()}")
+    results = {}
+    for fam in families:
+        results[fam] = evaluate_family(fam, a, cam, cfg, gripper, tool, cache)
+        print_family(fam, results[fam])
+    all_times = [t for r in results.values() for t in r.pop("_times")]
+    stage_all: dict[str, list[float]] = {}
+    for r in results.values():
+        for s, v in r.pop("_stages").items():
+            stage_all.setdefault(s, []).extend(v)
+    stage_med = {s: float(np.median(v)) for s, v in stage_all.items()}
+    print(f"\nall families: time/frame median {np.median(all_times) * 1000:.0f} ms "
+          f"(mean {np.mean(all_times) * 1000:.0f} ms) over {len(all_times)} frames")
+    print("per-stage time, median over all frames (ms):")
+    print("| " + " | ".join(stage_med) + " |")
+    print("| " + " | ".join(f"{v:.1f}" for v in stage_med.values()) + " |")
+    if a.json:
+        for r in results.values():
+            r.pop("factor_error_median_p90", None)
+        print(json.dumps({"families": results, "time_median_ms": float(np.median(all_times)) * 1000.0,
+                          "stage_median_ms": stage_med, "belt": a.belt, "seed": a.seed, "scenes": a.scenes,
+                          "threads": a.threads}))
 
 
 if __name__ == "__main__":

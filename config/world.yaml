@@ -7,6 +7,7 @@
       area_x: [-0.37, 0.37]          # belt area both cameras see (config/camera.yaml), m
       area_y: [-0.25, 0.25]
       belt_half_width: 0.30          # m; brushed-steel side guards beyond
+      belt_colour: grey              # grey | green | blue | white (world.shading.BELT_COLOURS)
       berry_colour_srgb: [205.0, 208.0, 128.0]   # White Rosa yellow-green
       berry_colour_jitter: 0.06      # per-cluster colour spread (relative)
       drape_slope: 0.55              # how steeply a cluster drapes over one below it (m/m)

@@ -110,7 +110,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-shadows", action="store_true", help="no cast shadows")
     p.add_argument("--no-lighting-variation", action="store_true", help="same lamp for every batch")
     p.add_argument("--belt-colour", type=_srgb, default=RenderOptions.belt_srgb,
-                   help="belt sRGB colour R,G,B (default 62,72,70: dark grey-green)")
+                   help="belt sRGB colour R,G,B (default: the world's belt_colour, grey = 62,72,70)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     return p
 

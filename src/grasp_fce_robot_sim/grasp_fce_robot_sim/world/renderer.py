@@ -23,6 +23,7 @@ from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 from grasp_fce_robot_sim.world.rasterize import Hits, PinholeRays, capsule_hits, ellipsoid_hits, resolve_zbuffer
 from grasp_fce_robot_sim.world.scene_generator import stalk_colour_srgb
 from grasp_fce_robot_sim.world.shading import (
+    BELT_COLOURS,
     BeltTexture,
     LightSetup,
     ShadowMap,
@@ -60,7 +61,8 @@ class RenderOptions:
     blur_sigma: float = 0.55  # optics point spread (px at 1280 x 960), also anti-aliases edges
     vignetting: float = 0.12  # relative darkening in the image corners
     belt_seed: int = 7
-    belt_srgb: tuple[float, float, float] = (62.0, 72.0, 70.0)  # dark grey-green PVC; e.g. (40, 70, 140) blue
+    # None: the world's belt colour (scene_generator `belt_colour`, grey by default); a value overrides it
+    belt_srgb: tuple[float, float, float] | None = None
     belt_half_width: float = 0.30  # m; steel side guards beyond
     belt_pitch: float = 0.37  # m the belt moves between batches (texture offset)
     berry_shininess: float = 70.0
@@ -135,7 +137,7 @@ class StereoRenderer:
         self.R_ow = np.ascontiguousarray(self.camera.left_optical_from_world[:3, :3])
         self.t_ow = np.ascontiguousarray(self.camera.left_optical_from_world[:3, 3])
         self._R_wo32 = np.ascontiguousarray(self.R_ow.T, dtype=np.float32)  # optical -> world rotation
-        self.belt = BeltTexture.cached(o.belt_seed, o.belt_half_width, o.belt_srgb)
+        self.belt = BeltTexture.cached(o.belt_seed, o.belt_half_width, o.belt_srgb or BELT_COLOURS["grey"])
         self._rays = {
             "left": PinholeRays(self.camera.width, self.camera.height, self.camera.left.fx, self.camera.left.fy,
                                 self.camera.left.cx, self.camera.left.cy, 0.0),
@@ -246,6 +248,11 @@ class StereoRenderer:
         """Render both cameras; `frame_index` only changes the sensor noise."""
         sc = self._scene(world)
         light = self._light(world)
+        # the belt in the world's colour (scene_generator `belt_colour`) unless the options fix one
+        belt_srgb = self.options.belt_srgb or world.scene_params.get("belt_srgb", BELT_COLOURS["grey"])
+        belt_srgb = tuple(float(c) for c in belt_srgb)
+        if belt_srgb != self.belt.base_srgb:
+            self.belt = BeltTexture.cached(self.options.belt_seed, self.options.belt_half_width, belt_srgb)
         shadow = ShadowMap(light.direction, sc.caster_centres_w, sc.caster_radii) if self.options.shadows else None
         belt_offset = (world.batch_id * self.options.belt_pitch) % self.belt.length
         rng = np.random.default_rng([world.seed & 0xFFFFFFFF, world.batch_id & 0xFFFFFFFF, frame_index, 0x6E6F])

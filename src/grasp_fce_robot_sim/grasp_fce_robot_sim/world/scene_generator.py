@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from grasp_fce_perception.parameter_file import find_parameter_block
+from grasp_fce_robot_sim.world.shading import BELT_COLOURS
 from grasp_fce_robot_sim.world.world import Cluster, SettleConfig, Stalk, World
 
 __all__ = ["FAMILIES", "FamilySpec", "WorldConfig", "check_family", "generate_batch", "load_world_config",
@@ -91,6 +92,7 @@ class WorldConfig:
     area_x: tuple[float, float] = (-0.37, 0.37)  # m, belt area both cameras see (config/camera.yaml)
     area_y: tuple[float, float] = (-0.25, 0.25)
     belt_half_width: float = 0.30
+    belt_colour: str = "grey"  # a name of shading.BELT_COLOURS; the renderer draws the belt in it
     berry_colour_srgb: tuple[float, float, float] = (205.0, 208.0, 128.0)  # White Rosa yellow-green
     berry_colour_jitter: float = 0.06  # relative per-cluster spread of the berry colour
     drape_slope: float = 0.55
@@ -135,6 +137,8 @@ def load_world_config(source: str | Path | Mapping[str, Any] | None = None) -> W
             setattr(cfg, key, tuple(value) if isinstance(value, list) else value)
         else:
             raise ValueError(f"world config: unknown key {key!r} (known: {sorted(names)})")
+    if cfg.belt_colour not in BELT_COLOURS:
+        raise ValueError(f"world config: belt_colour {cfg.belt_colour!r} is not one of {sorted(BELT_COLOURS)}")
     return cfg
 
 
@@ -520,5 +524,6 @@ def generate_batch(
         raise RuntimeError(f"could not place any cluster for family {family!r}, seed {seed}")
     world = World(placed, batch_id=batch_id, family=family, seed=seed, settle_config=cfg.settle_config(),
                   belt_half_width=cfg.belt_half_width,
-                  scene_params={"spec": spec, "requested_clusters": count, "placed_clusters": len(placed)})
+                  scene_params={"spec": spec, "requested_clusters": count, "placed_clusters": len(placed),
+                                "belt_srgb": BELT_COLOURS[cfg.belt_colour]})
     return world

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 __all__ = [
+    "BELT_COLOURS",
     "NOISE_POOL_SLACK",
     "BeltTexture",
     "LightSetup",
@@ -166,6 +167,17 @@ def _value_noise(rng: np.random.Generator, shape: tuple[int, int], cell_px: floa
     return (out - out.mean()) / (out.std() + 1e-6)
 
 
+# Belt colours of sorting lines (sRGB 0-255 of the clean belt under white light): the default dark
+# grey-green PVC, and the green, blue and white food-grade belts lines also run on, so that
+# perception can be measured on each (`world.belt_colour` in config/world.yaml).
+BELT_COLOURS: dict[str, tuple[float, float, float]] = {
+    "grey": (62.0, 72.0, 70.0),
+    "green": (48.0, 112.0, 66.0),
+    "blue": (40.0, 78.0, 150.0),
+    "white": (214.0, 216.0, 210.0),
+}
+
+
 class BeltTexture:
     """Albedo of a dark grey-green PVC belt with a fine embossed texture, wear and stains,
     and brushed-steel side guards beyond the belt edges (world x, y -> linear RGB)."""
@@ -175,6 +187,7 @@ class BeltTexture:
     def __init__(self, seed: int = 7, resolution: float = 0.0006, length: float = 1.6, half_width: float = 0.30,
                  view_half_width: float = 0.45, base_srgb: tuple[float, float, float] = (62.0, 72.0, 70.0)):
         self.res = resolution
+        self.base_srgb = tuple(float(c) for c in base_srgb)
         self.length = length
         self.half_width = half_width
         self.y0 = -view_half_width
