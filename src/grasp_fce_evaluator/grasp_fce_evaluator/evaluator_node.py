@@ -9,20 +9,18 @@ evaluator in force stays.
 
 from __future__ import annotations
 
-import sys
 import time
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import MarkerArray
 
+from grasp_fce_common.node_main import run_node
+from grasp_fce_common.ros_parameters import descriptor
 from grasp_fce_evaluator.evaluator import FceEvaluator, FrameError
 from grasp_fce_evaluator.hierarchy import ModelError
 from grasp_fce_evaluator.model_config import default_config_path, load_parameter_file
@@ -33,7 +31,7 @@ from grasp_fce_evaluator.ros_messages import (
     markers_message,
     targets_message,
 )
-from grasp_fce_evaluator.settings import METHODS, OPTION_SPECS, OptionSpec, SettingsError, settings_from_mapping
+from grasp_fce_evaluator.settings import METHODS, OPTION_SPECS, SettingsError, check_option, settings_from_mapping
 from grasp_fce_msgs.msg import ClusterFactorArray, GraspTargetArray
 from grasp_fce_msgs.srv import EvaluateFactors
 
@@ -71,17 +69,6 @@ def model_parameter_description(name: str) -> str:
     return f"{meaning}; {MODEL_DESCRIPTION}" if meaning else MODEL_DESCRIPTION
 
 
-def _descriptor(spec: OptionSpec) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=spec.description)
-    if spec.choices:
-        descriptor.additional_constraints = "one of: " + ", ".join(spec.choices)
-    if spec.low is not None and isinstance(spec.default, float):
-        descriptor.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))]
-    elif spec.low is not None and isinstance(spec.default, int):
-        descriptor.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
-    return descriptor
-
-
 class EvaluatorNode(Node):
     """ROS face of the FCE evaluator."""
 
@@ -102,7 +89,7 @@ class EvaluatorNode(Node):
             default = self._shipped.get(spec.name, spec.default)
             if isinstance(default, tuple):
                 default = list(default)
-            self.declare_parameter(spec.name, default, _descriptor(spec))
+            self.declare_parameter(spec.name, default, descriptor(spec))
         self._declare_model_parameters()
         # A misspelt key in the parameter file would otherwise be dropped without a word.
         overrides = getattr(self, "_parameter_overrides", {})  # rclpy keeps no public list of them
@@ -184,7 +171,7 @@ class EvaluatorNode(Node):
             for name, value in changes.items():
                 spec = next((s for s in OPTION_SPECS if s.name == name), None)
                 if spec is not None:
-                    spec.check(value)
+                    check_option(spec, value)
             if not self._ready:
                 return SetParametersResult(successful=True)
             candidate = self._build(self._current_flat(changes))
@@ -263,25 +250,8 @@ class EvaluatorNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    try:
-        rclpy.init(args=args)
-    except RuntimeError as error:  # rclpy's RCLError, e.g. a --params-file that is not valid YAML
-        print(f"evaluator_node: cannot start: {error}", file=sys.stderr)
-        raise SystemExit(2) from None
-    node = None
-    try:
-        node = EvaluatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ModelError, SettingsError, ParameterException) as error:
-        # an option out of range or of the wrong type in the parameter file, or an invalid model
-        print(f"evaluator_node: invalid configuration: {error}", file=sys.stderr)
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    # an option out of range or of the wrong type in the parameter file, or an invalid model: exit 2
+    run_node("evaluator_node", EvaluatorNode, args, refusals=(ModelError, SettingsError))
 
 
 if __name__ == "__main__":

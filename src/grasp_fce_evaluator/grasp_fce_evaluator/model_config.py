@@ -27,8 +27,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
+from grasp_fce_common.parameter_file import ParameterFileError, load_yaml, node_parameters
 from grasp_fce_evaluator.ahp import ComparisonMatrixError, validate_comparison_matrix
 from grasp_fce_evaluator.hierarchy import HierarchyModel, ModelError, build_hierarchy
 
@@ -46,18 +46,6 @@ class BaselineModel:
     schemes: dict[str, tuple[tuple[str, ...], np.ndarray, str]]
     range_low: np.ndarray
     range_high: np.ndarray
-
-
-def flatten(nested: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """{'model': {'root': 'x'}} -> {'model.root': 'x'} (ROS parameter naming)."""
-    flat: dict[str, Any] = {}
-    for key, value in nested.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            flat.update(flatten(value, name + "."))
-        else:
-            flat[name] = value
-    return flat
 
 
 def _require(flat: Mapping[str, Any], key: str, kind: type, what: str) -> Any:
@@ -154,33 +142,28 @@ def model_parameter_names(flat: Mapping[str, Any]) -> list[str]:
     return sorted(k for k in flat if k.startswith(("model.", "baseline.")))
 
 
-def node_parameters_from_yaml(document: Mapping[str, Any], node_name: str = NODE_NAME) -> dict[str, Any]:
-    """Flat ros__parameters of `node_name` from a parameter-file document ('/node', 'node' or '/**')."""
-    if not isinstance(document, Mapping):
-        raise ModelError("parameter file is not a mapping of node names")
-    for key in (f"/{node_name}", node_name, "/**"):
-        section = document.get(key)
-        if isinstance(section, Mapping) and isinstance(section.get("ros__parameters"), Mapping):
-            return flatten(section["ros__parameters"])
-    if "model" in document:  # a bare model file (model_file parameter)
-        return flatten(document)
-    raise ModelError(f"parameter file has no '/{node_name}: ros__parameters:' section")
+def node_parameters_from_yaml(document: Any, node_name: str = NODE_NAME, where: str = "<document>") -> dict[str, Any]:
+    """Flat ros__parameters of `node_name` from a parsed parameter file, or a bare model file.
+
+    The section rule is grasp_fce_common.parameter_file's (rcl's): `/**`, `/evaluator_node`,
+    `/**/evaluator_node`, ... in file order, later overriding earlier.
+    """
+    try:
+        found = node_parameters(document, node_name, where=where, allow_bare=True)
+    except ParameterFileError as error:
+        raise ModelError(str(error)) from None
+    if not found.sections:
+        raise ModelError(f"{where}: no section for {node_name} ('/{node_name}: ros__parameters:' or '/**:')")
+    return found.values
 
 
 def load_parameter_file(path: str | os.PathLike[str], node_name: str = NODE_NAME) -> dict[str, Any]:
-    """Read a ROS parameter file (or a bare model file) with PyYAML; ModelError on any problem."""
-    path = Path(path)
+    """Read a ROS parameter file (or a bare model file), bounded and without aliases; ModelError on any problem."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise ModelError(f"cannot read configuration {path}: {error.strerror}") from error
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ModelError(f"configuration {path} is not valid YAML{where}") from error
-    return node_parameters_from_yaml(document or {}, node_name)
+        document = load_yaml(path)
+    except ParameterFileError as error:
+        raise ModelError(f"configuration {error}") from None
+    return node_parameters_from_yaml(document or {}, node_name, where=str(path))
 
 
 def default_config_path() -> Path:
