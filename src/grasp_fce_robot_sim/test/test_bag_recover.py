@@ -49,7 +49,7 @@ def test_cut_image_recording_gives_back_a_prefix_of_exact_messages(tmp_path):
     from sensor_msgs.msg import Image
 
     written = []
-    with BagWriter(tmp_path / "rec", "mcap") as bag:
+    with BagWriter(tmp_path / "rec", "mcap", flush_messages=1) as bag:  # one chunk per message
         bag.add_topic("/stereo/left/image_raw", "sensor_msgs/msg/Image", qos="sensor_data")
         for i in range(8):
             img = Image(height=300, width=400, encoding="rgb8", step=1200, data=bytes([i]) * 360_000)
@@ -61,7 +61,7 @@ def test_cut_image_recording_gives_back_a_prefix_of_exact_messages(tmp_path):
     with open_bag(tmp_path / "fixed") as fixed:
         got = [(m.topic, m.timestamp_ns, m.data) for m in fixed.messages()]
         assert fixed.warnings == []
-    assert 0 < len(got) < len(written)
+    assert len(got) == 4  # the cut at 60 % of 8 equal chunks leaves 4 complete ones
     assert got == written[: len(got)]
 
 

@@ -32,6 +32,7 @@ from rosbags.rosbag2 import Reader as RosbagsFileReader
 from rosbags.rosbag2 import ReaderError as RosbagsReaderError
 
 from grasp_fce_robot_sim.bags.bag_errors import BagError
+from grasp_fce_robot_sim.bags.bag_mcap_chunks import DamagedChunk, McapChunkReader
 from grasp_fce_robot_sim.bags.bag_qos import QosError, QosProfile, parse_offered_qos
 
 try:  # the zstd rosbags itself uses
@@ -125,6 +126,7 @@ class _Storage:
     path: Path
     reader: Any  # rosbags.rosbag2.Reader opened on one file
     topic_by_conn_id: dict[int, str] = field(default_factory=dict)
+    chunks: McapChunkReader | None = None  # indexed MCAP: messages read chunk by chunk, CRCs checked
 
 
 def sniff_storage(path: Path) -> str | None:
@@ -171,6 +173,7 @@ class BagReader:
         self.compression_mode = ""
         self.files: list[Path] = []
         self.warnings: list[str] = []
+        self.damaged_chunks: list[DamagedChunk] = []
         self._storages: list[_Storage] = []
         self._tmpdir: tempfile.TemporaryDirectory[str] | None = None
         try:
@@ -299,6 +302,8 @@ class BagReader:
                 raise BagError(file, f"metadata says storage {storage!r} but the file is {kind}")
             if file.suffix not in STORAGE_SUFFIXES:
                 raise BagError(file, f"storage file name must end in .mcap or .db3 (is {kind})")
+            if kind == "sqlite3":
+                self._finish_cut_sqlite(file)
             reader = RosbagsFileReader(file)
             try:
                 reader.open()
@@ -309,8 +314,55 @@ class BagReader:
             entry = _Storage(file, reader)
             entry.topic_by_conn_id = {c.id: c.topic for c in reader.connections}
             self._storages.append(entry)
+            if kind == "mcap":
+                chunks = McapChunkReader(file)
+                if chunks.usable:
+                    entry.chunks = chunks
+                else:
+                    chunks.close()
         self.storage_identifier = storage
         self.files = list(files)
+
+    def _finish_cut_sqlite(self, file: Path) -> None:
+        """A recording cut by SIGKILL leaves a hot rollback journal (or a WAL): let sqlite roll it back
+        / check it in, as any read-write open would, so the file shows its last commit exactly."""
+        leftovers = [p for p in (Path(f"{file}-journal"), Path(f"{file}-wal")) if p.is_file() and p.stat().st_size]
+        if not leftovers:
+            return
+        try:
+            conn = sqlite3.connect(file)
+            try:
+                conn.execute("SELECT count(*) FROM sqlite_master").fetchone()
+                if Path(f"{file}-wal").exists():
+                    conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+            finally:
+                conn.close()
+        except sqlite3.Error as exc:
+            raise BagError(file, f"the recording was cut off and its unfinished transaction cannot be "
+                                 f"rolled back ({exc}); is the bag directory writable?") from None
+        self._warn(
+            f"{file.name}: the recording was cut off during a write ({', '.join(p.name for p in leftovers)} left); "
+            "sqlite rolled the unfinished transaction back, the bag holds what was committed before"
+        )
+
+    def check_chunks(self) -> list[DamagedChunk]:
+        """Read and check every MCAP chunk once (what --info does); the damaged ones, also warned about."""
+        for st in self._storages:
+            if st.chunks is not None:
+                for damage in st.chunks.check():
+                    self._note_damage(damage)
+        return list(self.damaged_chunks)
+
+    def _note_damage(self, damage: DamagedChunk) -> None:
+        if any(d.file == damage.file and d.offset == damage.offset for d in self.damaged_chunks):
+            return
+        self.damaged_chunks.append(damage)
+        self._warn(damage.describe())
+
+    @property
+    def skipped_messages(self) -> int:
+        """Messages lost in damaged chunks found so far (those whose count is known)."""
+        return sum(d.messages or 0 for d in self.damaged_chunks)
 
     def _storage_counts(self) -> Counter[str]:
         counts: Counter[str] = Counter()
@@ -401,9 +453,16 @@ class BagReader:
         if not conns:
             return
         message_compressed = self.compression_mode == "message"
+        if st.chunks is not None:
+            by_channel = {cid: ch.topic for cid, ch in st.chunks.channels.items() if ch.topic in wanted}
+            messages = (
+                (by_channel[cid], timestamp, data)
+                for cid, timestamp, data in st.chunks.messages(set(by_channel), start_ns, self._note_damage)
+            )
+        else:
+            messages = ((c.topic, stamp, data) for c, stamp, data in st.reader.messages(conns, start=start_ns))
         try:
-            for conn, timestamp, data in st.reader.messages(conns, start=start_ns):
-                topic = conn.topic
+            for topic, timestamp, data in messages:
                 if message_compressed:
                     data = _zstd_decompress(data)
                 yield BagMessage(topic, self.topics[topic].msgtype, timestamp, bytes(data))
@@ -417,6 +476,8 @@ class BagReader:
         for st in self._storages:
             try:
                 st.reader.close()
+                if st.chunks is not None:
+                    st.chunks.close()
             except Exception as exc:  # closing must not hide the error that got us here
                 LOG.debug("closing %s: %s", st.path, exc)
         self._storages = []
