@@ -27,7 +27,9 @@ nothing can succeed (then the world no longer changes and the rest fail too).
 Each cluster is attempted once (cycle.max_attempts 1, one evaluation per batch
 as in the article): a failed cluster stays where it is, an obstacle to the
 others. Grasp poses are fixed for the batch (those of the evaluation frame);
-a cluster that fell after the evaluation is grasped where it was seen.
+a cluster that fell after the evaluation is grasped where it was seen. The true grasp
+poses come from the grasp planner on the true geometry (true_grasp_planning; config
+grasp_method, `midpoint` for the article's A-B / E-B midpoint).
 
 Pure module (numpy); acts on anything with the World API (clusters,
 supported_by_me, remove), e.g. world.World or the tests' fake world.
@@ -84,8 +86,13 @@ class OracleConfig:
     match_tolerance: float = 0.03    # m, as cycle.grasp_match_tolerance
     match_mode: str = "id"
     travel_reference: str = "robot"  # robot: from the tool after the previous pick; start: from `start`
+    grasp_method: str = "planner"    # default true grasp poses: planner (true_grasp_planning) | midpoint
 
     def __post_init__(self) -> None:
+        from grasp_fce_robot_sim.robot.true_grasp_planning import GRASP_METHODS
+
+        if self.grasp_method not in GRASP_METHODS:
+            raise ValueError(f"OracleConfig.grasp_method = {self.grasp_method!r} is not one of {list(GRASP_METHODS)}")
         if self.travel_reference not in TRAVEL_REFERENCES:
             raise ValueError(f"OracleConfig.travel_reference = {self.travel_reference!r} is not one of "
                              f"{list(TRAVEL_REFERENCES)}")
@@ -159,10 +166,22 @@ class OracleResult(OrderOutcome):
         return {cid: k + 1 for k, cid in enumerate(self.order)}
 
 
-def true_grasp_poses(world: Any, gripper: Any) -> dict[int, GraspPose]:
-    """The true grasp pose of every present cluster (true_factors.stalk_truth: midpoint of A-B or E-B)."""
+def true_grasp_poses(world: Any, gripper: Any, method: str = "planner", outcome: OutcomeConfig | None = None,
+                     planner: Any = None) -> dict[int, GraspPose]:
+    """The true grasp pose of every present cluster.
+
+    method planner (default): grasp_fce_perception's grasp planner on the world's true stalk and berries
+    with the outcome model's thresholds (true_grasp_planning; a cluster with no acceptable pose gets the
+    planner's least bad one). midpoint: the article's, the midpoint of A-B or E-B (true_factors.stalk_truth).
+    planner: a GraspPlannerConfig for the safety allowances and weights (default: perception's)."""
+    from grasp_fce_robot_sim.robot.true_grasp_planning import GRASP_METHODS, planned_grasps
     from grasp_fce_robot_sim.world.true_factors import stalk_truth
 
+    if method not in GRASP_METHODS:
+        raise ValueError(f"true_grasp_poses: method {method!r} is not one of {list(GRASP_METHODS)}")
+    if method == "planner":
+        plans = planned_grasps(world, gripper, outcome, planner)
+        return {cid: GraspPose(np.asarray(pl.point, dtype=float), float(pl.yaw)) for cid, pl in plans.items()}
     out = {}
     for cid, cl in world.clusters.items():
         st = stalk_truth(cl, gripper)
@@ -272,7 +291,8 @@ def oracle_order(world: Any, gripper: GripperConfig | None = None, outcome: Outc
     """The reference grasp order of `world` (the world itself is not changed).
 
     grasps: grasp pose per cluster id (default: the true ones, true_grasp_poses with
-    `geometry_gripper`, a grasp_fce_perception GripperGeometry built from `gripper`).
+    `geometry_gripper`, a grasp_fce_perception GripperGeometry built from `gripper`, by
+    config.grasp_method: the planner, or the article's midpoint).
     """
     gripper = gripper or GripperConfig()
     outcome = outcome or OutcomeConfig()
@@ -284,7 +304,7 @@ def oracle_order(world: Any, gripper: GripperConfig | None = None, outcome: Outc
 
             geometry_gripper = GripperGeometry(gripper.finger_width_mm, gripper.finger_length_mm,
                                                gripper.opening_width_mm, gripper.finger_height_mm)
-        grasps = true_grasp_poses(world, geometry_gripper)
+        grasps = true_grasp_poses(world, geometry_gripper, config.grasp_method, outcome)
     ids = frozenset(int(c) for c in world.clusters)
     missing = sorted(ids - set(grasps))
     if missing:
