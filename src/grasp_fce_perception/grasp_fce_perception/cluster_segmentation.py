@@ -22,8 +22,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from grasp_fce_perception.belt_model import BeltModel, foreground_saturation
 from grasp_fce_perception.contour_split import ContourSplitConfig, split_at_segmentation_points
 from grasp_fce_perception.image_channels import saturation_channel
+from grasp_fce_perception.label_fill import nearest_label_fill
 
 
 @dataclass
@@ -243,21 +245,6 @@ def split_at_necks(mask: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
     return flood_from_markers(dist, markers, mask)
 
 
-def nearest_label_fill(labels: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Give every unlabelled pixel of `mask` the label of the nearest labelled pixel."""
-    lab = labels.astype(np.int32).copy()
-    todo = mask & (lab == 0)
-    if not todo.any() or not (lab > 0).any():
-        return np.where(mask, lab, 0)
-    src = (lab == 0).astype(np.uint8)          # zeros of src = labelled pixels
-    _, idx = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
-    seeds = np.zeros(int(idx.max()) + 1, np.int32)
-    zero_v, zero_u = np.nonzero(src == 0)
-    seeds[idx[zero_v, zero_u]] = lab[zero_v, zero_u]
-    lab[todo] = seeds[idx[todo]]
-    return np.where(mask, lab, 0)
-
-
 def flood_from_markers(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, levels: int = 48) -> np.ndarray:
     """Watershed by immersion on -dist: labels grow from the cores, highest distance first.
 
@@ -302,20 +289,24 @@ class SegmentationResult:
     foreground: np.ndarray        # bool mask before splitting
 
 
-def guarded_saturation(rgb: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
-    """S of the slightly blurred image, zero where V < min_value (shadow: S = (max-min)/max is noise)."""
+def guarded_saturation(rgb: np.ndarray, cfg: SegmentationConfig, belt: BeltModel | None = None) -> np.ndarray:
+    """S of the slightly blurred image, zero where V < min_value (shadow: S = (max-min)/max is noise).
+
+    With a belt model, S is the belt-aware foreground score (belt_model.foreground_saturation):
+    the belt's own chromaticity counts as background as well as neutral colours."""
     src = cv2.GaussianBlur(rgb, (0, 0), cfg.pre_blur_sigma) if cfg.pre_blur_sigma > 0 else rgb
-    s = saturation_channel(src)
+    s = foreground_saturation(src, belt) if belt is not None else saturation_channel(src)
     if cfg.min_value > 0:
         s = np.where(src.max(axis=2) >= cfg.min_value, s, 0).astype(np.uint8)
     return s
 
 
-def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None) -> SegmentationResult:
-    """Segment the clusters of a top-view RGB image into labelled regions."""
+def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
+                     belt: BeltModel | None = None) -> SegmentationResult:
+    """Segment the clusters of a top-view RGB image into labelled regions (`belt`: the belt's colour)."""
     cfg = cfg or SegmentationConfig()
     cfg.validate()
-    s = preprocess_saturation(guarded_saturation(rgb, cfg), cfg)
+    s = preprocess_saturation(guarded_saturation(rgb, cfg, belt), cfg)
     fg = foreground_mask(s, cfg)
     labels = np.zeros(fg.shape, np.int32)
     n, comp, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from grasp_fce_perception.label_fill import nearest_label_fill
+
 
 @dataclass
 class ContourSplitConfig:
@@ -161,6 +163,4 @@ def split_at_segmentation_points(mask: np.ndarray, cfg: ContourSplitConfig) -> n
     remap[big] = np.arange(1, len(big) + 1)
     out = remap[lab]
     # cut lines and small crumbs go to the nearest piece
-    from grasp_fce_perception.cluster_segmentation import nearest_label_fill
-
     return nearest_label_fill(out, m)

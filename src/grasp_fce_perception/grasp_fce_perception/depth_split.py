@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from grasp_fce_perception.cluster_segmentation import SegmentationConfig, nearest_label_fill, split_region
+from grasp_fce_perception.cluster_segmentation import SegmentationConfig, split_region
+from grasp_fce_perception.label_fill import nearest_label_fill
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 
 

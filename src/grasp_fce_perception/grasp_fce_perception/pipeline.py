@@ -17,16 +17,17 @@ import cv2
 import numpy as np
 
 from grasp_fce_perception import factors as fx
+from grasp_fce_perception.belt_model import BeltModel, estimate_belt_model
 from grasp_fce_perception.berry_detection import BerryConfig, BerryFit, detect_berries
 from grasp_fce_perception.cluster_segmentation import (
     ClusterRegion,
     SegmentationConfig,
-    nearest_label_fill,
     regions_from_labels,
     segment_clusters,
 )
 from grasp_fce_perception.depth_split import DepthSplitConfig, height_map, split_by_height
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_channel, saturation_channel
+from grasp_fce_perception.label_fill import nearest_label_fill
 from grasp_fce_perception.stalk_detection import StalkConfig, StalkObservation, detect_stalk, stalk_feet
 from grasp_fce_perception.stalk_split import StalkSplitConfig, split_by_stalk_seeds
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
@@ -60,6 +61,10 @@ class PerceptionConfig:
     centroid_weights: str = "grey"            # Eq 25 f(x, y): "grey" | "saturation" | "uniform"
     freshness_statistic: str = "mean"         # Eq 27: "mean" (article) | "lit" (10th percentile of Q - 127.5)
     occlusion_line: str = "cluster_axis"      # Eq 23 split line: "stalk" (article) | "cluster_axis" (B -> centroid)
+    belt_model: str = "auto"                  # "auto": learned / configured belt colour, else estimated per frame;
+    #                                           "neutral": the article's plain S (a grey belt)
+    belt_colour_srgb: tuple[float, float, float] | None = None   # a known belt colour (wins over the estimate)
+    belt_min_share: float = 0.3               # "auto": the frame's dominant colour is the belt when this common
 
     def validate(self) -> None:
         self.segmentation.validate()
@@ -85,6 +90,12 @@ class PerceptionConfig:
             raise ValueError(f"occlusion_line must be stalk|cluster_axis, got {self.occlusion_line!r}")
         if self.centroid_weights not in ("grey", "saturation", "uniform"):
             raise ValueError(f"centroid_weights must be grey|saturation|uniform, got {self.centroid_weights!r}")
+        if self.belt_model not in ("auto", "neutral"):
+            raise ValueError(f"belt_model must be auto|neutral, got {self.belt_model!r}")
+        if self.belt_colour_srgb is not None:
+            BeltModel(rgb=self.belt_colour_srgb, source="parameter")
+        if not 0.0 < self.belt_min_share < 1.0:
+            raise ValueError(f"belt_min_share must be in (0, 1), got {self.belt_min_share}")
 
 
 @dataclass
@@ -127,6 +138,18 @@ class PipelineResult:
     rejected: list[RejectedRegion]
     labels: np.ndarray
     timings: dict[str, float]
+    belt: BeltModel | None = None          # the belt colour segmentation used (None: plain S)
+
+
+def resolve_belt(left_rgb: np.ndarray, cfg: PerceptionConfig, learned: BeltModel | None) -> BeltModel | None:
+    """The belt model of this frame: learned > configured colour > estimated from the frame ("auto")."""
+    if cfg.belt_model == "neutral":
+        return None
+    if learned is not None:
+        return learned
+    if cfg.belt_colour_srgb is not None:
+        return BeltModel(rgb=cfg.belt_colour_srgb, source="parameter")
+    return estimate_belt_model(left_rgb, cfg.belt_min_share, cfg.segmentation.min_value)
 
 
 class _Scale:
@@ -225,8 +248,10 @@ def _body_disparity(left_f: np.ndarray, right_f: np.ndarray, region: ClusterRegi
 
 def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel,
                  gripper: fx.GripperGeometry, tool_pose: fx.ToolPose,
-                 cfg: PerceptionConfig | None = None) -> PipelineResult:
-    """All stages on one stereo pair; observations for clusters with complete factors."""
+                 cfg: PerceptionConfig | None = None, belt: BeltModel | None = None) -> PipelineResult:
+    """All stages on one stereo pair; observations for clusters with complete factors.
+
+    `belt`: a belt model learned from empty-belt frames (belt_model.learn_belt_model), if any."""
     cfg = cfg or PerceptionConfig()
     cfg.validate()
     t0 = time.perf_counter()
@@ -244,7 +269,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     timings: dict[str, float] = {}
 
     t = time.perf_counter()
-    seg = segment_clusters(left_rgb, seg_cfg)
+    belt = resolve_belt(left_rgb, cfg, belt)
+    seg = segment_clusters(left_rgb, seg_cfg, belt)
     # Lab L of the left image: stalks are darker than the berries (the stalk darkness test)
     light = (cv2.cvtColor(cv2.GaussianBlur(left_rgb, (0, 0), 1.0), cv2.COLOR_RGB2Lab)[:, :, 0]
              if cfg.stalk_min_darkening > 0 else None)
@@ -440,7 +466,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             region_label=region.label,
         ))
     timings.update(berries=t_berry, depth=t_depth, factors=t_fac, total=time.perf_counter() - t0)
-    return PipelineResult(observations=observations, rejected=rejected, labels=seg.labels, timings=timings)
+    return PipelineResult(observations=observations, rejected=rejected, labels=seg.labels, timings=timings,
+                          belt=belt)
 
 
 def extract_factors(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo_model: StereoCameraModel,

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from grasp_fce_perception.cluster_segmentation import nearest_label_fill
+from grasp_fce_perception.label_fill import nearest_label_fill
 from grasp_fce_perception.stalk_detection import StalkCandidate, StalkConfig, stalk_candidates
 
 

@@ -1,0 +1,100 @@
+"""Belt appearance: what colour the empty belt is, so clusters are foreground on any belt.
+
+The article segments in the HSV S channel, which assumes a grey, unsaturated
+belt: on a green or blue belt S is high everywhere and most of the image
+becomes foreground. Here the background is modelled as "near neutral OR near
+the belt's chromaticity": a pixel's foreground score is the smaller of its
+plain saturation (steel guards, highlights, a grey or white belt) and its
+saturation after white-balancing by the belt colour (von Kries: each channel
+divided by the belt's, so the belt and its shadows become neutral). On a grey
+belt the two agree and the score is the article's S; on a coloured belt the
+belt drops to ~0 while the yellow-green berries and green-brown stalks keep
+their saturation.
+
+The belt colour comes from, in this order: a model learned from frames of the
+empty belt (the line shows it between batches), a configured colour, or an
+estimate from the frame itself (the most frequent chromaticity, accepted only
+when it covers enough of the image, else a neutral belt is assumed).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+NEUTRAL = np.array([128.0, 128.0, 128.0])
+
+
+@dataclass
+class BeltModel:
+    """Belt colour (mean RGB 0-255 of the belt's dominant chromaticity) and where it came from."""
+
+    rgb: np.ndarray
+    source: str                # "learned" | "parameter" | "frame" | "neutral"
+    share: float = 1.0         # share of the (valid) pixels that showed this chromaticity
+
+    def __post_init__(self) -> None:
+        self.rgb = np.asarray(self.rgb, float).reshape(3)
+        if not np.all(np.isfinite(self.rgb)) or np.any(self.rgb <= 0) or np.any(self.rgb > 255):
+            raise ValueError(f"belt colour must be three values in (0, 255], got {self.rgb.tolist()}")
+
+    @property
+    def is_neutral(self) -> bool:
+        return float(self.rgb.max() - self.rgb.min()) / float(self.rgb.max()) < 0.04
+
+
+def dominant_colour(rgb: np.ndarray, min_value: int = 40, bin_width: float = 0.01,
+                    step: int = 8) -> tuple[np.ndarray, float]:
+    """Mean RGB of the most frequent chromaticity (r, g) of an image, and the share of pixels near it.
+
+    Works on a `step`-times reduced image (area average): the belt's texture averages out.
+    """
+    small = cv2.resize(rgb, (max(rgb.shape[1] // step, 1), max(rgb.shape[0] // step, 1)),
+                       interpolation=cv2.INTER_AREA).reshape(-1, 3).astype(np.float64)
+    small = small[small.max(axis=1) >= min_value]
+    if len(small) == 0:
+        return NEUTRAL.copy(), 0.0
+    chrom = small[:, :2] / small.sum(axis=1, keepdims=True)
+    nb = round(1.0 / bin_width)
+    hist, _, _ = np.histogram2d(chrom[:, 0], chrom[:, 1], bins=nb, range=[[0, 1], [0, 1]])
+    hist = cv2.GaussianBlur(hist.astype(np.float32), (0, 0), 1.0)
+    i, j = np.unravel_index(int(np.argmax(hist)), hist.shape)
+    mode = np.array([(i + 0.5) * bin_width, (j + 0.5) * bin_width])
+    near = np.linalg.norm(chrom - mode, axis=1) <= 2.0 * bin_width
+    if not near.any():
+        return NEUTRAL.copy(), 0.0
+    return small[near].mean(axis=0), float(near.mean())
+
+
+def learn_belt_model(frames: list[np.ndarray], min_value: int = 40) -> BeltModel:
+    """Belt model from frames of the empty belt (RGB uint8): the dominant colour over all of them."""
+    if not frames:
+        raise ValueError("learning the belt needs at least one frame of the empty belt")
+    cols, shares = zip(*(dominant_colour(f, min_value) for f in frames), strict=True)
+    return BeltModel(rgb=np.median(np.array(cols), axis=0), source="learned", share=float(np.min(shares)))
+
+
+def estimate_belt_model(rgb: np.ndarray, min_share: float = 0.3, min_value: int = 40) -> BeltModel:
+    """Belt model from a frame with clusters on it: its dominant colour when that covers at least
+    `min_share` of the image (the belt shows between the clusters), else a neutral belt."""
+    col, share = dominant_colour(rgb, min_value)
+    if share < min_share:
+        return BeltModel(rgb=NEUTRAL, source="neutral", share=share)
+    return BeltModel(rgb=col, source="frame", share=share)
+
+
+def foreground_saturation(rgb: np.ndarray, belt: BeltModel | None) -> np.ndarray:
+    """Per-pixel foreground score, uint8 0-255: min(S, S after white-balancing by the belt colour).
+
+    With no belt model or a neutral belt this is the HSV S channel (the article's)."""
+    s = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[:, :, 1]
+    if belt is None or belt.is_neutral:
+        return s
+    gain = (belt.rgb.max() / belt.rgb).astype(np.float32)
+    balanced = rgb.astype(np.float32) * gain.reshape(1, 1, 3)
+    hi = balanced.max(axis=2)
+    lo = balanced.min(axis=2)
+    s_belt = np.where(hi > 0, 255.0 * (hi - lo) / np.maximum(hi, 1e-6), 0.0)
+    return np.minimum(s, np.clip(s_belt, 0, 255).astype(np.uint8))
