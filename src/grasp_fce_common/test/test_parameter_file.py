@@ -113,3 +113,16 @@ def test_missing_file_and_not_a_parameter_file(tmp_path):
     assert bare.values == {"model.root": "e1"}
     with pytest.raises(ParameterFileError, match="needs a 'ros__parameters' mapping"):
         node_parameters({"/**": {"ros__parameters": [1]}, "/x": {"ros__parameters": {}}}, "x")
+
+
+def test_find_config_prefers_grasp_fce_root(tmp_path, monkeypatch):
+    from grasp_fce_common.parameter_file import find_config
+
+    (tmp_path / "config").mkdir()
+    (tmp_path / "config" / "camera.yaml").write_text("camera: {}\n")
+    monkeypatch.setenv("GRASP_FCE_ROOT", str(tmp_path))
+    assert find_config("camera.yaml", "grasp_fce_robot_sim") == tmp_path / "config" / "camera.yaml"
+    monkeypatch.delenv("GRASP_FCE_ROOT")
+    found = find_config("camera.yaml", "grasp_fce_robot_sim")  # the checkout's, above the module
+    assert found is not None and found.parent.name == "config" and found != tmp_path / "config" / "camera.yaml"
+    assert find_config("no_such_file.yaml", "grasp_fce_robot_sim") is None

@@ -9,52 +9,16 @@ mm, percent, px, g, Q grey value, category, unit vector, degrees.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+
+from grasp_fce_common.gripper import GripperGeometry
 
 FACTOR_NAMES: tuple[str, ...] = (
     "e21", "e22", "e23", "e24", "e25", "e26", "e27", "e28", "e29",
     "x210", "y210", "z210", "x211", "y211", "z211", "theta211",
 )
-
-
-@dataclass(frozen=True)
-class GripperGeometry:
-    """Clamping mechanism (config/gripper.yaml), mm: finger width g, length l, opening w, height h."""
-
-    finger_width_mm: float = 8.0
-    finger_length_mm: float = 40.0
-    opening_width_mm: float = 24.0
-    finger_height_mm: float = 30.0
-
-    def __post_init__(self) -> None:
-        for name in ("finger_width_mm", "finger_length_mm", "opening_width_mm", "finger_height_mm"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"gripper.{name} must be a positive number of mm, got {v!r}")
-
-    @classmethod
-    def from_mapping(cls, m: Mapping[str, float]) -> GripperGeometry:
-        return cls(**{k: float(m[k]) for k in ("finger_width_mm", "finger_length_mm",
-                                                 "opening_width_mm", "finger_height_mm") if k in m})
-
-    @property
-    def g(self) -> float:
-        return self.finger_width_mm
-
-    @property
-    def l(self) -> float:  # noqa: E743 - the article's symbol
-        return self.finger_length_mm
-
-    @property
-    def w(self) -> float:
-        return self.opening_width_mm
-
-    @property
-    def h(self) -> float:
-        return self.finger_height_mm
 
 
 @dataclass(frozen=True)

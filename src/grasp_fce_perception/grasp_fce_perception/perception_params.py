@@ -8,72 +8,27 @@ mm on the belt plane, as in PerceptionConfig.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from grasp_fce_common.gripper import GRIPPER_PARAMS, gripper_from_parameters
+from grasp_fce_common.param_spec import ParamSpec, spec_table
+from grasp_fce_common.parameter_file import ParameterFileError, load_yaml, node_parameters
 from grasp_fce_perception.cluster_segmentation import SegmentationConfig
 from grasp_fce_perception.factors import GripperGeometry, ToolPose
-from grasp_fce_perception.parameter_file import flatten
 from grasp_fce_perception.pipeline import PerceptionConfig
 from grasp_fce_perception.stereo_depth import StereoMatchConfig
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    name: str
-    default: Any
-    description: str
-    low: float | None = None          # inclusive numeric range
-    high: float | None = None
-    choices: tuple[str, ...] | None = None
-    length: int | None = None         # fixed length of an array parameter
-
-    def check(self, value: Any) -> str | None:
-        """None if `value` is acceptable, else the reason."""
-        d = self.default
-        if isinstance(d, bool):
-            return None if isinstance(value, bool) else f"{self.name} must be true or false, got {value!r}"
-        if isinstance(d, int):
-            if isinstance(value, bool) or not isinstance(value, int):
-                return f"{self.name} must be an integer, got {value!r}"
-        elif isinstance(d, float):
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                return f"{self.name} must be a number, got {value!r}"
-        elif isinstance(d, str):
-            if not isinstance(value, str):
-                return f"{self.name} must be a string, got {value!r}"
-            if self.choices and value not in self.choices:
-                return f"{self.name} must be one of {', '.join(self.choices)}, got {value!r}"
-            return None
-        elif isinstance(d, list):
-            if not isinstance(value, list | tuple) or not all(isinstance(v, int | float) and not isinstance(v, bool)
-                                                              for v in value):
-                return f"{self.name} must be a list of numbers, got {value!r}"
-            if self.length is not None and len(value) != self.length:
-                return f"{self.name} must have {self.length} numbers, got {len(value)}"
-            return None
-        if self.low is not None and value < self.low:
-            return f"{self.name} = {value} is below its minimum {self.low}"
-        if self.high is not None and value > self.high:
-            return f"{self.name} = {value} is above its maximum {self.high}"
-        return None
-
 
 _SEG = SegmentationConfig()
 _CFG = PerceptionConfig()
 _ST = StereoMatchConfig()
-_G = GripperGeometry()
 
 PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("sync.mode", "exact", "Pairing of left/right images and camera infos: 'exact' stamps, or "
               "'approximate' within sync.slop_s", choices=("exact", "approximate")),
     ParamSpec("sync.slop_s", 0.01, "Largest stamp difference (s) accepted by approximate pairing", 0.0, 1.0),
     ParamSpec("sync.queue_size", 10, "Messages kept per input while waiting for their partners", 1, 100),
-    ParamSpec("gripper.finger_width_mm", _G.finger_width_mm, "g: finger width (mm), Eq 18'-21", 0.1, 500.0),
-    ParamSpec("gripper.finger_length_mm", _G.finger_length_mm, "l: finger length (mm), Eq 19-21, 28", 0.1, 500.0),
-    ParamSpec("gripper.opening_width_mm", _G.opening_width_mm, "w: opening width (mm), Eq 18'-21", 0.1, 500.0),
-    ParamSpec("gripper.finger_height_mm", _G.finger_height_mm, "h: finger height (mm), Eq 22", 0.1, 500.0),
+    *GRIPPER_PARAMS,
     ParamSpec("camera.world_from_left_optical.translation", [-0.0451, 0.0, 0.80],
               "Left optical frame origin in the world frame (m); CameraInfo does not carry it", length=3),
     ParamSpec("camera.world_from_left_optical.rotation_rpy", [3.141592653589793, 0.0, 0.0],
@@ -151,7 +106,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("watchdog.no_image_warn_s", 5.0, "Warn when no stereo set arrived for this long (s)", 0.5, 3600.0),
 )
 
-SPECS: dict[str, ParamSpec] = {p.name: p for p in PARAMS}
+SPECS: dict[str, ParamSpec] = spec_table(PARAMS)
 
 
 def check_params(values: Mapping[str, Any]) -> list[str]:
@@ -206,9 +161,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
 
 
 def gripper_geometry(values: Mapping[str, Any]) -> GripperGeometry:
-    v = {p.name: p.default for p in PARAMS} | dict(values)
-    return GripperGeometry(float(v["gripper.finger_width_mm"]), float(v["gripper.finger_length_mm"]),
-                           float(v["gripper.opening_width_mm"]), float(v["gripper.finger_height_mm"]))
+    return gripper_from_parameters({p.name: p.default for p in PARAMS} | dict(values))
 
 
 def home_tool_pose(values: Mapping[str, Any]) -> ToolPose:
@@ -217,38 +170,27 @@ def home_tool_pose(values: Mapping[str, Any]) -> ToolPose:
     return ToolPose(x, y, z, float(v["tool.home_yaw_rad"]))
 
 
-def load_param_file(path: str | Path, node_name: str = "perception_node") -> dict[str, Any]:
+def load_param_file(path: str | Path, node_name: str = "perception_node", namespace: str = "/") -> dict[str, Any]:
     """Parameters for this node from a ROS parameter file, validated; ValueError naming the problem.
 
-    Reads the `/<node_name>` (or `<node_name>`) and `/**` sections; names this node does not
-    know are refused in its own section (a typo would otherwise be silently ignored).
+    Sections apply by grasp_fce_common.parameter_file's rule (`/**`, the node's own, in file order);
+    names this node does not know are refused in its own sections (a typo would otherwise be ignored).
     """
-    import yaml
-
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f"{path}: cannot read ({exc})") from exc
-    if not isinstance(doc, dict):
-        raise ValueError(f"{path}: not a ROS parameter file (top level must be a mapping of node names)")
-    values: dict[str, Any] = {}
-    found = False
-    for key in ("/**", node_name, f"/{node_name}"):
-        section = doc.get(key)
-        if section is None:
-            continue
-        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
-            raise ValueError(f"{path}: section {key!r} needs a 'ros__parameters' mapping")
-        flat = flatten(section["ros__parameters"])
-        if key != "/**":
-            found = True
-            unknown = sorted(set(flat) - set(SPECS))
-            if unknown:
-                raise ValueError(f"{path}: unknown parameter(s) for {node_name}: {', '.join(unknown)}")
-        values.update({k: v for k, v in flat.items() if k in SPECS})
-    if not found and "/**" not in doc:
+        document = load_yaml(path)
+        found = node_parameters(document, node_name, namespace, where=str(path))
+        own = node_parameters({k: v for k, v in (document or {}).items() if str(k).strip("/") != "**"},
+                              node_name, namespace, where=str(path)) if found.own_sections else found
+    except ParameterFileError as exc:
+        raise ValueError(str(exc)) from None
+    if not found.sections:
         raise ValueError(f"{path}: no '/{node_name}' section")
+    if found.own_sections:
+        unknown = sorted(set(own.values) - set(SPECS))
+        if unknown:
+            raise ValueError(f"{path}: unknown parameter(s) for {node_name}: {', '.join(unknown)}")
+    values = {k: v for k, v in found.values.items() if k in SPECS}
     errors = check_params(values)
     if errors:
         raise ValueError(f"{path}: " + "; ".join(errors))

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from grasp_fce_perception.parameter_file import find_parameter_block
+from grasp_fce_common.parameter_file import ParameterFileError, parameter_block
 
 try:  # cv2 only for distortion; the rectified model is pure numpy.
     import cv2
@@ -415,18 +415,17 @@ class StereoCameraModel:
         return cls(left, right, T)
 
     @classmethod
-    def load(cls, path: str | Path, node_key: str | None = None) -> StereoCameraModel:
-        """Read a ROS parameter file (`/**: ros__parameters: camera: ...`) or a bare `camera:` YAML."""
-        import yaml
+    def load(cls, path: str | Path, node_name: str = "*") -> StereoCameraModel:
+        """Read a ROS parameter file (`/**: ros__parameters: camera: ...`) or a bare `camera:` YAML.
 
+        node_name '*' takes the block any section gives; a node name applies that node's sections only
+        (grasp_fce_common.parameter_file's rule).
+        """
         path = Path(path)
         try:
-            data = yaml.safe_load(path.read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise CameraModelError(f"{path}: cannot read camera YAML ({exc})") from exc
-        if not isinstance(data, dict):
-            raise CameraModelError(f"{path}: not a YAML mapping")
-        block = find_parameter_block(data, "camera", [node_key] if node_key else None)
+            block = parameter_block(path, "camera", node_name)
+        except ParameterFileError as exc:
+            raise CameraModelError(f"cannot read camera YAML: {exc}") from exc
         if not isinstance(block, dict):
             raise CameraModelError(f"{path}: no 'camera' parameter block found")
         return cls.from_params(block)

@@ -20,14 +20,18 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from typing import TYPE_CHECKING
 
-from grasp_fce_perception.parameter_file import find_config
+from grasp_fce_common.parameter_file import find_config
 from grasp_fce_perception.stereo_camera_model import CameraModelError, StereoCameraModel
 from grasp_fce_robot_sim.world.ground_truth import scene_ground_truth
 from grasp_fce_robot_sim.world.renderer import RenderOptions, StereoRenderer
 from grasp_fce_robot_sim.world.scene_generator import FAMILIES, generate_batch, load_world_config
 from grasp_fce_robot_sim.world.true_factors import ToolPose, load_gripper
 from grasp_fce_robot_sim.world.world import World
+
+if TYPE_CHECKING:
+    from grasp_fce_robot_sim.bags.bag_writer import BagWriter
 
 TOPIC_LEFT = "/stereo/left/image_raw"
 TOPIC_RIGHT = "/stereo/right/image_raw"
@@ -93,6 +97,11 @@ def build_arg_parser() -> argparse.ArgumentParser:
                    help="image size WxH (default: the camera file's, 1280x960)")
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage (default mcap)")
     p.add_argument("--compress", action="store_true", help="zstd-compress MCAP chunks")
+    p.add_argument("--flush-frames", type=_positive_int, default=1,
+                   help="make the bag durable (sqlite3 commit, MCAP chunk, metadata.yaml counts) every N frames "
+                   "(default 1: a kill or a full disk loses at most the frame being written)")
+    p.add_argument("--flush-seconds", type=float, default=0.0,
+                   help="also flush when this many seconds passed since the last flush (default 0: off)")
     p.add_argument("--picks-per-batch", type=int, default=0,
                    help="after each frame remove the highest free cluster and render again, this many times")
     p.add_argument("--period", type=float, default=3.0,
@@ -125,10 +134,7 @@ def _pick_candidate(world: World) -> int | None:
 
 def record(options: argparse.Namespace) -> dict[str, int]:
     """Write the bag; returns message counts per topic."""
-    from rclpy.serialization import serialize_message
-
-    from grasp_fce_robot_sim.bags.bag_io import BagWriter
-    from grasp_fce_robot_sim.world.truth_conversion import camera_info_msg, image_msg, scene_truth_msg
+    from grasp_fce_robot_sim.bags.bag_io import BagError, BagWriter
 
     cam_path = options.camera or find_config("camera.yaml", "grasp_fce_robot_sim")
     camera = StereoCameraModel.load(cam_path) if cam_path else StereoCameraModel.default()
@@ -140,9 +146,30 @@ def record(options: argparse.Namespace) -> dict[str, int]:
     render_opts = RenderOptions(width=w, height=h, noise=not options.no_noise, shadows=not options.no_shadows,
                                 lighting_variation=not options.no_lighting_variation, belt_srgb=options.belt_colour)
     renderer = StereoRenderer(camera, render_opts)
+    bag = BagWriter(options.output, storage=options.storage, compress=options.compress,
+                    flush_messages=0, flush_seconds=options.flush_seconds)
+    try:
+        _record_batches(options, bag, renderer, world_cfg, gripper)
+    except BagError as exc:
+        if bag.failure is None:
+            raise
+        frames = bag.counts.get(TOPIC_TRUTH, 0)
+        text = f"{exc.problem} = {frames} complete frames"
+        raise BagError(exc.path, text + (f"; {bag.unfinished}" if bag.unfinished else "")) from None
+    return dict(bag.counts)
+
+
+def _record_batches(options: argparse.Namespace, bag: BagWriter, renderer: StereoRenderer,
+                    world_cfg: object, gripper: object) -> None:
+    """Render and write every frame; flush every --flush-frames frames (and at the end)."""
+    from rclpy.serialization import serialize_message
+
+    from grasp_fce_robot_sim.world.truth_conversion import camera_info_msg, image_msg, scene_truth_msg
+
     cam = renderer.camera
     t0_ns = round(options.start_time * 1e9)
-    with BagWriter(options.output, storage=options.storage, compress=options.compress) as bag:
+    frames_written = 0
+    with bag:
         bag.add_topic(TOPIC_LEFT, "sensor_msgs/msg/Image", qos="sensor_data")
         bag.add_topic(TOPIC_RIGHT, "sensor_msgs/msg/Image", qos="sensor_data")
         bag.add_topic(TOPIC_LEFT_INFO, "sensor_msgs/msg/CameraInfo", qos="sensor_data")
@@ -162,6 +189,9 @@ def record(options: argparse.Namespace) -> dict[str, int]:
                 bag.write(TOPIC_LEFT_INFO, stamp, serialize_message(camera_info_msg(cam.left, stamp)))
                 bag.write(TOPIC_RIGHT_INFO, stamp, serialize_message(camera_info_msg(cam.right, stamp)))
                 bag.write(TOPIC_TRUTH, stamp, serialize_message(scene_truth_msg(gt, stamp)))
+                frames_written += 1
+                if frames_written % options.flush_frames == 0:
+                    bag.flush()
                 if not options.quiet:
                     print(f"batch {batch_id} frame {f}: {len(world)} clusters, "
                           f"{time.perf_counter() - tic:.2f} s", flush=True)
@@ -174,8 +204,6 @@ def record(options: argparse.Namespace) -> dict[str, int]:
                         print(f"  picked {pick}; moved: {moved}", flush=True)
                     if not world.clusters:
                         break
-        counts = dict(bag.counts)
-    return counts
 
 
 def main(args: list[str] | None = None) -> int:
@@ -183,6 +211,8 @@ def main(args: list[str] | None = None) -> int:
     options = parser.parse_args(args)
     if options.period <= 0 or options.frame_interval <= 0:
         parser.error("--period and --frame-interval must be positive")
+    if not options.flush_seconds >= 0:
+        parser.error("--flush-seconds must be >= 0")
     if options.clusters is not None and not 1 <= options.clusters <= 30:
         parser.error(f"--clusters {options.clusters} out of range 1..30")
     from grasp_fce_robot_sim.bags.bag_io import BagError

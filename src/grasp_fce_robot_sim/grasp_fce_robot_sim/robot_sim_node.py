@@ -36,7 +36,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from grasp_fce_msgs.msg import ConveyorState, GraspTargetArray, PickOutcome, RobotState, SceneTruth
-from grasp_fce_perception.parameter_file import find_config
+from grasp_fce_common.parameter_file import find_config
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
 from grasp_fce_robot_sim.robot.robot_config import ConfigError, RobotConfig, config_from_flat, flat_defaults
 from grasp_fce_robot_sim.robot.sorting_line import (

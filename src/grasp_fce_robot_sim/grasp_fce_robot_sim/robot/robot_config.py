@@ -14,9 +14,9 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from grasp_fce_perception.parameter_file import flatten
+from grasp_fce_common.gripper import GripperGeometry
+from grasp_fce_common.param_spec import ParamError, ParamSpec
+from grasp_fce_common.parameter_file import ParameterFileError, load_yaml, node_parameters
 
 PROFILES = ("poly345", "ruckig", "ruckig_blended")
 PLACE_MODES = ("offset", "fixed")
@@ -99,24 +99,21 @@ class CycleConfig:
     family: str = "mixed"
     seed: int = 1
     n_clusters: int = 0                 # 0 = the family's own choice
-    reevaluate_after_each_pick: bool = False
+    reevaluate_after_each_pick: bool = True   # closed loop (article Eq 37); False: one evaluation per batch
     conveyor_transport_time: float = 1.0   # s, MOVING: the next batch arrives
     resume_time: float = 0.5            # s, RESUMING: belt accelerating
-    target_timeout: float = 10.0        # s to wait for /fce/grasp_targets before resuming the belt
-    evaluation_retries: int = 2         # publish the frame again this often when no targets came
+    target_timeout: float = 10.0        # s to wait for /fce/grasp_targets before the frame is published again
+    evaluation_retries: int = 12        # frames published again (evaluator outage) before the batch is given up
     grasp_match_tolerance: float = 0.03 # m, grasp point to the true stalk segment
     match_mode: str = "id"              # id | id_then_nearest | nearest_stalk (docs/robot.md, outcome rule 1)
-    max_attempts: int = 1               # attempts per cluster and batch (a failed grasp is not retried)
+    max_attempts: int = 2               # grasps per cluster and batch (docs/robot.md, "Retries")
+    max_picks_per_batch: int = 0        # per-batch budget of grasps, 0 = no limit
+    max_batch_time: float = 0.0         # s (simulated) from the belt stop; no pick starts after it, 0 = no limit
+    retry_min_shift: float = 0.005      # m: a retry's grasp point must differ this much from a failed one ...
+    retry_min_yaw_deg: float = 10.0     # ... or its yaw this much, unless the pile changed since the failure
 
 
-@dataclass(frozen=True)
-class GripperConfig:
-    """Two-finger stalk gripper (config/gripper.yaml, mm as in Eq 18'-22): g, l, w, h."""
-
-    finger_width_mm: float = 8.0        # g, each finger's thickness across the stalk
-    finger_length_mm: float = 40.0      # l, along the stalk
-    opening_width_mm: float = 24.0      # w, between the open fingers
-    finger_height_mm: float = 30.0      # h
+GripperConfig = GripperGeometry  # the one gripper type (grasp_fce_common.gripper); old name kept for callers
 
 
 @dataclass(frozen=True)
@@ -139,12 +136,12 @@ class RobotConfig:
     path: PathConfig = field(default_factory=PathConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
     cycle: CycleConfig = field(default_factory=CycleConfig)
-    gripper: GripperConfig = field(default_factory=GripperConfig)
+    gripper: GripperGeometry = field(default_factory=GripperGeometry)
     outcome: OutcomeConfig = field(default_factory=OutcomeConfig)
 
 
 _SECTIONS = {"geometry": RobotGeometry, "limits": JointLimits, "path": PathConfig,
-             "motion": MotionConfig, "cycle": CycleConfig, "gripper": GripperConfig, "outcome": OutcomeConfig}
+             "motion": MotionConfig, "cycle": CycleConfig, "gripper": GripperGeometry, "outcome": OutcomeConfig}
 MATCH_MODES = ("id", "id_then_nearest", "nearest_stalk")
 
 
@@ -161,35 +158,12 @@ def flat_defaults(config: RobotConfig | None = None) -> dict[str, Any]:
 
 
 def _coerce(name: str, default: Any, value: Any) -> Any:
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise ConfigError(f"{name}: expected true/false, got {value!r}")
-        return value
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{name}: expected an integer, got {value!r}")
-        return value
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{name}: expected a number, got {value!r}")
-        if not math.isfinite(float(value)):
-            raise ConfigError(f"{name}: must be finite, got {value!r}")
-        return float(value)
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise ConfigError(f"{name}: expected a string, got {value!r}")
-        return value
-    if isinstance(default, tuple):
-        if not isinstance(value, (list, tuple)) or (len(value) != len(default) and name != "geometry.chain_angles_deg"):
-            raise ConfigError(f"{name}: expected a list of {len(default)} numbers, got {value!r}")
-        try:
-            items = tuple(float(v) for v in value)
-        except (TypeError, ValueError):
-            raise ConfigError(f"{name}: expected numbers, got {value!r}") from None
-        if not all(math.isfinite(v) for v in items):
-            raise ConfigError(f"{name}: values must be finite, got {value!r}")
-        return items
-    raise ConfigError(f"{name}: unsupported type")  # pragma: no cover
+    """The value in the type of its default (the shared ParamSpec check), or ConfigError naming it."""
+    length = None if name == "geometry.chain_angles_deg" or not isinstance(default, tuple) else len(default)
+    try:
+        return ParamSpec(name, default, "", length=length).coerce(value)
+    except ParamError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def config_from_flat(values: dict[str, Any], base: RobotConfig | None = None) -> RobotConfig:
@@ -210,23 +184,14 @@ def config_from_flat(values: dict[str, Any], base: RobotConfig | None = None) ->
 
 
 def _read_params(path: Path, node_name: str) -> dict[str, Any]:
-    """Flattened parameters of `node_name` (and of `/**`) in a ROS parameter file."""
+    """Flattened parameters `node_name` gets from a ROS parameter file (grasp_fce_common's rule)."""
     try:
-        doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(f"{path}: cannot read: {exc}") from None
-    if not isinstance(doc, dict):
-        raise ConfigError(f"{path}: expected a mapping '{node_name}: ros__parameters: ...'")
-    flat: dict[str, Any] = {}
-    found = False
-    for key in ("/**", node_name.lstrip("/"), node_name):
-        section = doc.get(key)
-        if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
-            flat.update(flatten(section["ros__parameters"]))
-            found = True
-    if not found:
+        found = node_parameters(load_yaml(path), node_name.lstrip("/"), where=str(path))
+    except ParameterFileError as exc:
+        raise ConfigError(str(exc)) from None
+    if not found.sections:
         raise ConfigError(f"{path}: no '{node_name}: ros__parameters:' mapping")
-    return flat
+    return found.values
 
 
 def load_robot_config(*paths: str | Path, node_name: str = "/robot_sim_node") -> RobotConfig:
@@ -304,10 +269,11 @@ def validate(config: RobotConfig) -> None:
             raise ConfigError(f"motion.{name}: must be >= 0, got {getattr(m, name)}")
     if c.time_scale < 0.0:
         raise ConfigError(f"cycle.time_scale: must be >= 0 (0 = as fast as possible), got {c.time_scale}")
-    for name in ("batches", "seed", "n_clusters", "evaluation_retries"):
+    for name in ("batches", "seed", "n_clusters", "evaluation_retries", "max_picks_per_batch"):
         if getattr(c, name) < 0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
-    for name in ("conveyor_transport_time", "resume_time"):
+    for name in ("conveyor_transport_time", "resume_time", "max_batch_time", "retry_min_shift",
+                 "retry_min_yaw_deg"):
         if getattr(c, name) < 0.0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     _positive("cycle.target_timeout", c.target_timeout)

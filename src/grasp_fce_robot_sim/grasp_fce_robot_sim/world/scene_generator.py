@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from grasp_fce_perception.parameter_file import find_parameter_block
+from grasp_fce_common.parameter_file import parameter_block
 from grasp_fce_robot_sim.world.shading import BELT_COLOURS
 from grasp_fce_robot_sim.world.world import Cluster, SettleConfig, Stalk, World
 
@@ -111,10 +111,7 @@ def load_world_config(source: str | Path | Mapping[str, Any] | None = None) -> W
     if isinstance(source, WorldConfig):
         return source
     if isinstance(source, (str, Path)):
-        import yaml
-
-        data = yaml.safe_load(Path(source).read_text())
-        block = find_parameter_block(data, "world")
+        block = parameter_block(source, "world")
         if not isinstance(block, dict):
             raise ValueError(f"{source}: no 'world' parameter block")
         source = block

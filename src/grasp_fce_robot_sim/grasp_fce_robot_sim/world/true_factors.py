@@ -30,9 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
+from grasp_fce_common.gripper import GripperGeometry
+from grasp_fce_common.parameter_file import parameter_block
 from grasp_fce_perception import factors as fx
-from grasp_fce_perception.factors import FACTOR_NAMES, GripperGeometry, ToolPose
-from grasp_fce_perception.parameter_file import find_parameter_block
+from grasp_fce_perception.factors import FACTOR_NAMES, ToolPose
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 from grasp_fce_robot_sim.world.scene_generator import stalk_colour_srgb
 from grasp_fce_robot_sim.world.world import Cluster, World
@@ -54,10 +55,7 @@ def load_gripper(path: str | Path | None = None) -> GripperGeometry:
     """GripperGeometry from config/gripper.yaml (`/**: ros__parameters: gripper: ...`)."""
     if path is None:
         return GripperGeometry()
-    import yaml
-
-    data = yaml.safe_load(Path(path).read_text())
-    block = find_parameter_block(data, "gripper")
+    block = parameter_block(path, "gripper")
     if not isinstance(block, dict):
         raise ValueError(f"{path}: no 'gripper' parameter block")
     return GripperGeometry.from_mapping(block)
