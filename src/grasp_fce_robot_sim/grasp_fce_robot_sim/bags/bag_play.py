@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 import threading
 import time
@@ -24,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from ament_index_python import get_resource
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -37,6 +39,7 @@ from grasp_fce_robot_sim.bags.bag_playback import (
     PlaybackClock,
     PlaybackError,
     TopicPlan,
+    cdr_problem,
     describe_topics,
     missing_stereo_topics,
     parse_remaps,
@@ -123,15 +126,40 @@ def to_rclpy_qos(profile: QosProfile) -> QoSProfile:
 
 
 def import_message_class(msgtype: str) -> type:
-    """'pkg/msg/Type' -> the installed Python class; ImportError if it is not installed."""
+    """'pkg/msg/Type' -> the installed Python class; ImportError if it is not installed.
+
+    The name comes from a file (the bag), so nothing is imported before the
+    ament resource index says `pkg` is an installed interface package that
+    declares msg/Type: importing whatever module a bag names would run that
+    module's import side effects (`this/msg/Foo` printed the Zen of Python).
+    """
+    package, name = installed_interface(msgtype)
+    module = importlib.import_module(f"{package}.msg")
+    try:
+        return getattr(module, name)
+    except AttributeError:
+        raise ImportError(f"package {package} has no message {name}") from None
+
+
+_PACKAGE_NAME = re.compile(r"[a-z][a-z0-9_]*")
+_TYPE_NAME = re.compile(r"[A-Z][A-Za-z0-9]*")
+
+
+def installed_interface(msgtype: str) -> tuple[str, str]:
+    """(package, Type) of 'pkg/msg/Type' if the ament index lists it as an installed message; else ImportError."""
     parts = msgtype.split("/")
     if len(parts) != 3 or parts[1] != "msg":
         raise ImportError(f"{msgtype!r} is not a pkg/msg/Type name")
-    module = importlib.import_module(f"{parts[0]}.msg")
+    package, _, name = parts
+    if not _PACKAGE_NAME.fullmatch(package) or not _TYPE_NAME.fullmatch(name):
+        raise ImportError(f"{msgtype!r} is not a valid ROS message type name")
     try:
-        return getattr(module, parts[2])
-    except AttributeError:
-        raise ImportError(f"package {parts[0]} has no message {parts[2]}") from None
+        content, _prefix = get_resource("rosidl_interfaces", package)
+    except LookupError:
+        raise ImportError(f"no installed interface package {package!r} in the ament index") from None
+    if f"msg/{name}.msg" not in content.splitlines() and f"msg/{name}.idl" not in content.splitlines():
+        raise ImportError(f"package {package} has no message {name}") from None
+    return package, name
 
 
 def _descriptor(
@@ -214,6 +242,8 @@ class BagPlayer(Node):
         self.published: Counter[str] = Counter()
         self.skipped: dict[str, str] = {}  # bag topic -> type
         self.skip_reasons: dict[str, str] = {}  # bag topic -> why, in a few words
+        self.malformed: Counter[str] = Counter()  # bag topic -> messages not published (not CDR)
+        self.damaged_chunks: list = []  # DamagedChunk of the reader, kept after it closes
         self.loops_done = 0
         self.finished = False
         self.error: str | None = None
@@ -433,6 +463,11 @@ class BagPlayer(Node):
                     return
             if self._stop.is_set():
                 return
+            if problem := cdr_problem(data):
+                self.malformed[topic] += 1
+                if self.malformed[topic] <= 3:
+                    self.get_logger().warning(f"{topic}: message at {stamp} ns not published: {problem}")
+                continue
             self._topic_pubs[topic].publish(data)
             self.published[topic] += 1
 
@@ -460,8 +495,13 @@ class BagPlayer(Node):
         status = DiagnosticStatus(name=f"{NODE_NAME}: {self._param('bag')}", hardware_id="rosbag2")
         total = sum(p.count for p in self._plans if p.bag_topic in self._topic_pubs)
         done = sum(self.published.values())
+        damaged = self._damaged()
         if self.error:
             status.level, status.message = DiagnosticStatus.ERROR, f"stopped: {self.error}"
+        elif damaged or self.malformed:
+            status.level = DiagnosticStatus.WARN
+            status.message = (f"{'finished' if self.finished else 'playing'}; {len(damaged)} damaged chunk(s) skipped, "
+                              f"{sum(self.malformed.values())} malformed message(s) not published")
         elif self.skipped:
             status.level = DiagnosticStatus.WARN
             status.message = f"{'finished' if self.finished else 'playing'}; skipped {len(self.skipped)} topic(s)"
@@ -488,20 +528,36 @@ class BagPlayer(Node):
             text += f" in {self.loops_done} loops"
         if self.skipped:
             text += "; skipped " + ", ".join(f"{t} ({why})" for t, why in self.skip_reasons.items())
+        if self.malformed:
+            text += f"; not published: {sum(self.malformed.values())} malformed messages (" + ", ".join(
+                f"{t} {n}" for t, n in sorted(self.malformed.items())) + ")"
+        damaged = self._damaged()
+        if damaged:
+            lost = sum(d.messages or 0 for d in damaged)
+            unknown = " and more" if any(d.messages is None for d in damaged) else ""
+            text += f"; skipped {len(damaged)} damaged chunk(s) ({lost}{unknown} messages)"
         if self.error:
             text += f"; stopped by error: {self.error}"
         return text
 
+    def _damaged(self) -> list:
+        return list(self._reader.damaged_chunks) if self._reader is not None else self.damaged_chunks
+
     def _close_reader(self) -> None:
         if self._reader is not None:
+            self.damaged_chunks = list(self._reader.damaged_chunks)
             self._reader.close()
             self._reader = None
 
 
 def _print_info(path: str) -> int:
     try:
-        with open_bag(path) as bag:
+        with open_bag(path, on_warning=lambda text: None) as bag:
+            damaged = bag.check_chunks()
             print(bag.summary())
+            if damaged:
+                lost = sum(d.messages or 0 for d in damaged)
+                print(f"Damaged chunks:    {len(damaged)} ({lost} messages would be skipped)")
             for w in bag.warnings:
                 print(f"warning: {w}")
     except BagError as exc:

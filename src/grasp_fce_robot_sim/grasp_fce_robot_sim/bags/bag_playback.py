@@ -182,3 +182,23 @@ def start_time_ns(bag_start_ns: int, start_offset_s: float, duration_ns: int) ->
             f"--start-offset {start_offset_s} s is beyond the end of the bag ({duration_ns / 1e9:.3f} s long)"
         )
     return bag_start_ns + offset_ns
+
+
+#: Encapsulation ids a ROS 2 CDR message may start with (CDR / PL_CDR / XCDR2, big and little endian).
+CDR_ENCAPSULATIONS = range(0x00, 0x0C)
+#: 4 header bytes plus at least one byte: rosidl gives even an empty message a uint8 member.
+MIN_CDR_BYTES = 5
+
+
+def cdr_problem(data: bytes) -> str | None:
+    """Why `data` cannot be a serialized ROS 2 message, or None when its framing is plausible.
+
+    Cheap (header only, no deserialisation): a bag's bytes are published as they
+    are, so a message that is only a header, or not CDR at all, must be caught
+    here or subscribers fail far from the cause.
+    """
+    if len(data) < MIN_CDR_BYTES:
+        return f"{len(data)} bytes, too short for a CDR message (header 4 bytes + at least 1)"
+    if data[0] != 0 or data[1] not in CDR_ENCAPSULATIONS:
+        return f"no CDR encapsulation header (starts {bytes(data[:4]).hex()})"
+    return None

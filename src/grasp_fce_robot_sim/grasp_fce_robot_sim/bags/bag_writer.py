@@ -115,6 +115,7 @@ class BagWriter:
         self.bytes_written = 0
         self.flushes = 0
         self.failure: str | None = None
+        self.unfinished: str | None = None  # after a failure: why the storage file could not be finished
         self._last_flush = time.monotonic()
         try:
             self.path.mkdir(parents=True)
@@ -250,6 +251,10 @@ class BagWriter:
             except (OSError, sqlite3.Error) as exc:
                 store.truncate_to_good_end()
                 store.release()
+                self.unfinished = f"{self._file.name} could not be finished ({_write_error_text(exc)})"
+                if self.storage == "mcap":
+                    self.unfinished += (": its index is missing, `python -m grasp_fce_robot_sim.bags.bag_recover "
+                                        f"{self.path} NEW_BAG` rebuilds it")
                 if not failed:
                     raise self._fail(exc, what="finishing the bag") from None
 
@@ -264,14 +269,9 @@ class BagWriter:
         self._pending_bytes, self._pending_times = 0, None
         with contextlib.suppress(OSError):  # else the previous metadata.yaml stays, true at the last flush
             self._write_metadata()
-        kept = self.message_count
-        hint = ""
-        if self.storage == "mcap":
-            hint = (" (if the footer could not be written either, "
-                    "`python -m grasp_fce_robot_sim.bags.bag_recover` rebuilds the index)")
         self.failure = (
-            f"{what} failed ({_write_error_text(exc)}: disk full or file-size limit?); the bag keeps the "
-            f"{kept} messages flushed before it{hint}"
+            f"{what} failed ({_write_error_text(exc)}; disk full or a file-size limit?); "
+            f"the bag keeps the {self.message_count} messages flushed before it"
         )
         if store is not None and what == "finishing the bag":
             store.release()
