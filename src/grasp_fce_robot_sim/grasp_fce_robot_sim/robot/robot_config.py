@@ -113,6 +113,7 @@ class CycleConfig:
     retry_min_yaw_deg: float = 10.0     # ... or its yaw this much, unless the pile changed since the failure
 
 
+MATCH_TOLERANCE = CycleConfig.grasp_match_tolerance  # the one default of the grasp match tolerance (m)
 GripperConfig = GripperGeometry  # the one gripper type (grasp_fce_common.gripper); old name kept for callers
 
 
