@@ -5,6 +5,8 @@ Keys (all under the node's ros__parameters):
   model.root                     string        root factor name
   model.leaves                   string[]      leaf order (the factor order of the messages)
   model.effects                  integer[]     +1 / -1 per leaf (Eq 5's PN)
+  model.resolution               double[]      optional: per leaf, a span over the frame at or below it is
+                                               "equal" in Eq 4 (default relative_factors.DEFAULT_RESOLUTION)
   model.subtrees                 string[]      internal factors, each with:
   model.<name>.children          string[]      children in matrix order
   model.<name>.matrix            double[]      comparison matrix, row-major
@@ -28,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from grasp_fce_common.parameter_file import ParameterFileError, load_yaml, node_parameters
+from grasp_fce_common.parameter_file import ParameterFileError, find_config, load_yaml, node_parameters
 from grasp_fce_evaluator.ahp import ComparisonMatrixError, validate_comparison_matrix
 from grasp_fce_evaluator.hierarchy import HierarchyModel, ModelError, build_hierarchy
 
@@ -89,8 +91,10 @@ def hierarchy_from_parameters(flat: Mapping[str, Any], reciprocal_tolerance: flo
         if name in subtrees:
             raise ModelError(f"subtree {name!r} is listed twice in model.subtrees")
         subtrees[name] = (children, matrix, str(rationale))
+    resolution = _numbers(flat, "model.resolution", "Eq 4 resolution per leaf") if "model.resolution" in flat \
+        else None
     try:
-        return build_hierarchy(root, leaves, effects, subtrees, reciprocal_tolerance)
+        return build_hierarchy(root, leaves, effects, subtrees, reciprocal_tolerance, resolution)
     except ComparisonMatrixError as error:
         raise ModelError(str(error)) from error
 
@@ -167,24 +171,11 @@ def load_parameter_file(path: str | os.PathLike[str], node_name: str = NODE_NAME
 
 
 def default_config_path() -> Path:
-    """$GRASP_FCE_ROOT/config/evaluator.yaml, else the installed share/grasp_fce_evaluator/config copy."""
-    root = os.environ.get("GRASP_FCE_ROOT")
-    if root and (Path(root) / "config" / "evaluator.yaml").is_file():
-        return Path(root) / "config" / "evaluator.yaml"
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        share = Path(get_package_share_directory("grasp_fce_evaluator"))
-        if (share / "config" / "evaluator.yaml").is_file():
-            return share / "config" / "evaluator.yaml"
-    except Exception:  # ament index missing or package not installed
-        pass
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        candidate = parent / "config" / "evaluator.yaml"
-        if candidate.is_file():
-            return candidate
-    raise ModelError("no configuration found: set GRASP_FCE_ROOT or pass --config")
+    """config/evaluator.yaml of this checkout ($GRASP_FCE_ROOT) or of the installed package (find_config)."""
+    found = find_config("evaluator.yaml", "grasp_fce_evaluator")
+    if found is None:
+        raise ModelError("no configuration found: set GRASP_FCE_ROOT or pass --config")
+    return found
 
 
 def canonical_leaf_name(name: str) -> str:

@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from grasp_fce_common.parameter_file import find_config
 from grasp_fce_evaluator.evaluator import FceEvaluator
 from grasp_fce_evaluator.model_config import load_parameter_file
 from grasp_fce_evaluator.settings import settings_from_mapping
 
-REPO = Path(__file__).resolve().parents[3]
-CONFIG = REPO / "config" / "evaluator.yaml"
+CONFIG = find_config("evaluator.yaml", "grasp_fce_evaluator")
 PAPER_TABLE1 = Path(__file__).resolve().parent / "data" / "paper_table1.json"  # the article's Table 1
 TABLE1 = PAPER_TABLE1
 

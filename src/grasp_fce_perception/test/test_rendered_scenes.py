@@ -8,25 +8,23 @@ found (stacked piles are measured by benchmarks/bench_perception.py).
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 render = pytest.importorskip("grasp_fce_robot_sim.world.renderer")
+from grasp_fce_common.parameter_file import find_config  # noqa: E402
 from grasp_fce_perception.factors import FACTOR_NAMES, GripperGeometry, ToolPose  # noqa: E402
 from grasp_fce_perception.pipeline import run_pipeline  # noqa: E402
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel  # noqa: E402
 from grasp_fce_robot_sim.world.scene_generator import generate_batch  # noqa: E402
 from grasp_fce_robot_sim.world.true_factors import cluster_true_factors  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[3]
 IDX = {n: i for i, n in enumerate(FACTOR_NAMES)}
 
 
 @pytest.fixture(scope="module")
 def cam() -> StereoCameraModel:
-    return StereoCameraModel.load(ROOT / "config" / "camera.yaml")
+    return StereoCameraModel.load(find_config("camera.yaml", "grasp_fce_perception"))
 
 
 def _match(res, label):

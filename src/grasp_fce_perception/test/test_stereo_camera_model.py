@@ -1,10 +1,10 @@
 """Stereo camera model: projection / back-projection round trips, depth rule, YAML."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from grasp_fce_common.parameter_file import find_config
 from grasp_fce_perception.stereo_camera_model import (
     CameraModelError,
     PinholeCamera,
@@ -13,8 +13,7 @@ from grasp_fce_perception.stereo_camera_model import (
     rpy_from_rotation,
 )
 
-REPO = Path(__file__).resolve().parents[3]
-CAMERA_YAML = REPO / "config" / "camera.yaml"
+CAMERA_YAML = find_config("camera.yaml", "grasp_fce_perception")
 
 
 @pytest.fixture

@@ -4,20 +4,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from grasp_fce_common.parameter_file import find_config
 from grasp_fce_robot_sim.robot.kinematics import ParallelRobotKinematics, ToolPose, UnreachableError, wrap_grasp_yaw
 from grasp_fce_robot_sim.robot.robot_config import ConfigError, RobotConfig, config_from_flat, load_robot_config
-
-ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")
 def kin() -> ParallelRobotKinematics:
-    cfg = load_robot_config(ROOT / "config" / "robot.yaml")
+    cfg = load_robot_config(find_config("robot.yaml", "grasp_fce_robot_sim"))
     return ParallelRobotKinematics(cfg.geometry, cfg.limits)
 
 

@@ -1,12 +1,12 @@
 """record_scenes: the bag holds every frame, bit-exact images, camera info and the ground truth."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image
 
+from grasp_fce_common.parameter_file import find_config
 from grasp_fce_msgs.msg import SceneTruth
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 from grasp_fce_robot_sim.bags.bag_io import open_bag
@@ -15,7 +15,6 @@ from grasp_fce_robot_sim.world.renderer import RenderOptions, StereoRenderer
 from grasp_fce_robot_sim.world.scene_generator import generate_batch
 from grasp_fce_robot_sim.world.truth_conversion import scene_truth_from_msg
 
-REPO = Path(__file__).resolve().parents[3]
 TYPES = {
     "/stereo/left/image_raw": Image,
     "/stereo/right/image_raw": Image,
@@ -54,7 +53,7 @@ def test_recorded_bag_round_trip(tmp_path, storage):
         assert img.header.stamp.sec * 1_000_000_000 + img.header.stamp.nanosec == s
         assert img.header.frame_id == "stereo_left_optical"
     # Images are bit-exact with a fresh render of the same world.
-    cam = StereoCameraModel.load(REPO / "config" / "camera.yaml")
+    cam = StereoCameraModel.load(find_config("camera.yaml", "grasp_fce_robot_sim"))
     renderer = StereoRenderer(cam, RenderOptions(width=320, height=240))
     world = generate_batch("cluster_features", 7, 1)
     frame = renderer.render(world, frame_index=0)

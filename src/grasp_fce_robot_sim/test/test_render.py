@@ -1,23 +1,21 @@
 """Renderer against the world: areas, projected stalk points, stereo depth, removal, reproducibility."""
 
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from grasp_fce_common.parameter_file import find_config
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 from grasp_fce_robot_sim.world.ground_truth import scene_ground_truth
 from grasp_fce_robot_sim.world.renderer import PART_BERRY, PART_STALK, RenderOptions, StereoRenderer
 from grasp_fce_robot_sim.world.scene_generator import generate_batch
 from grasp_fce_robot_sim.world.true_factors import GripperGeometry
 
-REPO = Path(__file__).resolve().parents[3]
-
 
 @pytest.fixture(scope="module")
 def camera():
-    return StereoCameraModel.load(REPO / "config" / "camera.yaml")
+    return StereoCameraModel.load(find_config("camera.yaml", "grasp_fce_robot_sim"))
 
 
 @pytest.fixture(scope="module")

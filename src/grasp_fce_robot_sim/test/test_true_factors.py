@@ -1,11 +1,11 @@
 """True factors from the world: Eq 22, 28-30, e211, e24, e21/e22 against hand numbers."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from grasp_fce_common.parameter_file import find_config
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 from grasp_fce_robot_sim.world.ground_truth import scene_ground_truth
 from grasp_fce_robot_sim.world.scene_generator import FAMILIES, WorldConfig, generate_batch, make_cluster
@@ -20,7 +20,6 @@ from grasp_fce_robot_sim.world.true_factors import (
 )
 from grasp_fce_robot_sim.world.world import World
 
-REPO = Path(__file__).resolve().parents[3]
 GRIP = GripperGeometry(finger_width_mm=8.0, finger_length_mm=40.0, opening_width_mm=24.0, finger_height_mm=30.0)
 
 
@@ -44,7 +43,7 @@ def _set_stalk(cl, a, b, e=None, has_node=None):
 
 
 def test_gripper_yaml_is_read():
-    g = load_gripper(REPO / "config" / "gripper.yaml")
+    g = load_gripper(find_config("gripper.yaml", "grasp_fce_robot_sim"))
     assert (g.g, g.l, g.w, g.h) == (8.0, 40.0, 24.0, 30.0)
 
 

@@ -1,14 +1,12 @@
 """World model and scene generator: ranges, reproducibility, stacking, removal."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from grasp_fce_common.parameter_file import find_config
 from grasp_fce_robot_sim.world.scene_generator import FAMILIES, generate_batch, load_world_config
 from grasp_fce_robot_sim.world.world import CONTACT_TOL
-
-REPO = Path(__file__).resolve().parents[3]
 
 
 def _berry_bottoms(cl):
@@ -144,7 +142,7 @@ def test_remove_free_cluster_moves_nobody():
 
 
 def test_world_yaml_loads_and_overrides():
-    cfg = load_world_config(REPO / "config" / "world.yaml")
+    cfg = load_world_config(find_config("world.yaml", "grasp_fce_robot_sim"))
     assert cfg.area_x == (-0.37, 0.37)
     assert cfg.families["mixed"].n_clusters == (2, 12)
     with pytest.raises(ValueError, match="unknown key 'colour'"):
