@@ -44,23 +44,31 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "FALLBACKS",
     "MARGIN_NAMES",
+    "METHODS",
     "PLANNER_PARAMETERS",
     "GraspPlan",
     "GraspPlannerConfig",
     "JawDims",
+    "PlannerParam",
     "PoseMargins",
     "plan_grasp",
 ]
 
 #: The four margins, in the order of PoseMargins and of the score's terms.
 MARGIN_NAMES = ("held", "own_berries", "neighbour_berries", "belt")
+#: Where the published grasp comes from, and what a cluster gets when no pose is acceptable.
+METHODS = ("planner", "midpoint")
+FALLBACKS = ("best", "midpoint")
 
 
 @dataclass(frozen=True)
 class GraspPlannerConfig:
     """Planner settings (config/perception.yaml, section grasp_planner). Lengths in mm."""
 
+    method: str = "planner"                   # planner | midpoint (the article's segment midpoint)
+    fallback: str = "best"                    # no acceptable pose: best (least bad candidate) | midpoint
     candidates_along_stalk: int = 17          # grasp points spread evenly from A to the end of the stalk
     yaw_offsets_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)   # added to the local stalk heading
     min_held_stalk_mm: float = 10.0           # as outcome.min_held_stalk_mm of config/robot.yaml
@@ -85,9 +93,13 @@ class GraspPlannerConfig:
             raise ValueError(f"grasp_planner.candidates_along_stalk must be an integer, "
                              f"got {self.candidates_along_stalk!r}")
         for spec in PLANNER_PARAMETERS:
-            value = getattr(self, spec[0])
-            low, high = spec[3], spec[4]
-            if spec[0] == "yaw_offsets_deg":
+            value = getattr(self, spec.name)
+            low, high = spec.low, spec.high
+            if spec.choices is not None:
+                if value not in spec.choices:
+                    raise ValueError(f"grasp_planner.{spec.name} = {value!r} is not one of {list(spec.choices)}")
+                continue
+            if spec.name == "yaw_offsets_deg":
                 if not value:
                     raise ValueError("grasp_planner.yaw_offsets_deg must list at least one offset")
                 bad = [v for v in value if not (math.isfinite(v) and low <= v <= high)]
@@ -97,7 +109,7 @@ class GraspPlannerConfig:
             if isinstance(value, bool) or low is None:
                 continue
             if not (isinstance(value, int | float) and math.isfinite(value) and low <= value <= high):
-                raise ValueError(f"grasp_planner.{spec[0]} = {value!r} is outside [{low}, {high}]")
+                raise ValueError(f"grasp_planner.{spec.name} = {value!r} is outside [{low}, {high}]")
         if self.weights().max() <= 0.0:
             raise ValueError("grasp_planner: at least one margin weight must be > 0")
 
@@ -123,45 +135,58 @@ class GraspPlannerConfig:
 
 _D = GraspPlannerConfig.__dataclass_fields__
 
-#: (name, default, description, low, high): the ROS parameters grasp_planner.<name> (perception_params).
-PLANNER_PARAMETERS: tuple[tuple[str, Any, str, float | None, float | None], ...] = (
-    ("candidates_along_stalk", _D["candidates_along_stalk"].default,
-     "Grasp points tried, spread evenly along the visible stalk from A to its end", 2, 401),
-    ("yaw_offsets_deg", list(_D["yaw_offsets_deg"].default),
-     "Jaw yaws tried at each point, added to the local stalk heading (deg, each within +-90)", -90.0, 90.0),
-    ("min_held_stalk_mm", _D["min_held_stalk_mm"].default,
-     "Stalk length that must lie between the closed fingers (mm; outcome.min_held_stalk_mm of the robot)",
-     0.0, 500.0),
-    ("min_stalk_clearance_mm", _D["min_stalk_clearance_mm"].default,
-     "Stalk underside height above the belt the fingertips need (mm; outcome.min_stalk_clearance_mm)",
-     0.0, 200.0),
-    ("finger_tip_margin_mm", _D["finger_tip_margin_mm"].default,
-     "Fingertips close this far below the stalk's underside (mm; outcome.finger_tip_margin_mm)", 0.0, 100.0),
-    ("collision_radius_scale", _D["collision_radius_scale"].default,
-     "Berry bounding-sphere scale in the finger sweep test (outcome.collision_radius_scale)", 0.1, 5.0),
-    ("check_own_berries", _D["check_own_berries"].default,
-     "Fingers must also clear the cluster's own berries (outcome.check_own_berries)", None, None),
-    ("stalk_radius_mm", _D["stalk_radius_mm"].default,
-     "Stalk radius assumed where it is not measured (mm; the world draws 1.6-2.6)", 0.1, 50.0),
-    ("held_safety_mm", _D["held_safety_mm"].default,
-     "A pose is acceptable when the held stalk exceeds min_held_stalk_mm by at least this (mm)", 0.0, 200.0),
-    ("berry_safety_mm", _D["berry_safety_mm"].default,
-     "A pose is acceptable when the finger sweep clears every berry by at least this (mm)", 0.0, 200.0),
-    ("belt_safety_mm", _D["belt_safety_mm"].default,
-     "A pose is acceptable when the stalk underside exceeds min_stalk_clearance_mm by at least this (mm)",
-     0.0, 200.0),
-    ("weight_held", _D["weight_held"].default,
-     "Weight of the held-stalk margin in the score (0 = only its acceptance test)", 0.0, 100.0),
-    ("weight_own_berries", _D["weight_own_berries"].default,
-     "Weight of the clearance to the cluster's own berries in the score", 0.0, 100.0),
-    ("weight_neighbour_berries", _D["weight_neighbour_berries"].default,
-     "Weight of the clearance to the neighbours' berries in the score", 0.0, 100.0),
-    ("weight_belt", _D["weight_belt"].default,
-     "Weight of the stalk height above the belt in the score", 0.0, 100.0),
-    ("margin_cap_mm", _D["margin_cap_mm"].default,
-     "A margin's excess beyond this adds nothing to the score (mm)", 0.1, 1000.0),
-    ("sample_spacing_mm", _D["sample_spacing_mm"].default,
-     "Sampling of the stalk centre line for the held length (mm)", 0.05, 10.0),
+
+@dataclass(frozen=True)
+class PlannerParam:
+    """One planner setting as a node parameter grasp_planner.<name> (perception_params makes the ParamSpec)."""
+
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] | None = None
+
+
+def _p(name: str, description: str, low: float | None = None, high: float | None = None,
+       choices: tuple[str, ...] | None = None) -> PlannerParam:
+    d = _D[name].default
+    return PlannerParam(name, list(d) if isinstance(d, tuple) else d, description, low, high, choices)
+
+
+#: The ROS parameters grasp_planner.<name>: default, description, range (config/perception.yaml).
+PLANNER_PARAMETERS: tuple[PlannerParam, ...] = (
+    _p("method", "Grasp pose published: planner (this planner on the seen stalk and berries) or midpoint "
+       "(the article's midpoint of A-B, E-B for categories 5-6)", choices=METHODS),
+    _p("fallback", "When no pose keeps every margin: best (the planner's least bad pose) or midpoint",
+       choices=FALLBACKS),
+    _p("candidates_along_stalk", "Grasp points tried, spread evenly along the visible stalk from A to its end",
+       2, 401),
+    _p("yaw_offsets_deg", "Jaw yaws tried at each point, added to the local stalk heading (deg, each within +-90)",
+       -90.0, 90.0),
+    _p("min_held_stalk_mm", "Stalk length that must lie between the closed fingers (mm; the robot's "
+       "outcome.min_held_stalk_mm)", 0.0, 500.0),
+    _p("min_stalk_clearance_mm", "Stalk underside height above the belt the fingertips need (mm; "
+       "outcome.min_stalk_clearance_mm)", 0.0, 200.0),
+    _p("finger_tip_margin_mm", "Fingertips close this far below the stalk's underside (mm; "
+       "outcome.finger_tip_margin_mm)", 0.0, 100.0),
+    _p("collision_radius_scale", "Berry bounding-sphere scale in the finger sweep test "
+       "(outcome.collision_radius_scale)", 0.1, 5.0),
+    _p("check_own_berries", "Fingers must also clear the cluster's own berries (outcome.check_own_berries)"),
+    _p("stalk_radius_mm", "Stalk radius assumed where it is not measured (mm; the world draws 1.6-2.6)",
+       0.1, 50.0),
+    _p("held_safety_mm", "A pose is acceptable when the held stalk exceeds min_held_stalk_mm by at least "
+       "this (mm)", 0.0, 200.0),
+    _p("berry_safety_mm", "A pose is acceptable when the finger sweep clears every berry by at least this (mm)",
+       0.0, 200.0),
+    _p("belt_safety_mm", "A pose is acceptable when the stalk underside exceeds min_stalk_clearance_mm by at "
+       "least this (mm)", 0.0, 200.0),
+    _p("weight_held", "Weight of the held-stalk margin in the score (0 = only its acceptance test)", 0.0, 100.0),
+    _p("weight_own_berries", "Weight of the clearance to the cluster's own berries in the score", 0.0, 100.0),
+    _p("weight_neighbour_berries", "Weight of the clearance to the neighbours' berries in the score", 0.0, 100.0),
+    _p("weight_belt", "Weight of the stalk height above the belt in the score", 0.0, 100.0),
+    _p("margin_cap_mm", "A margin's excess beyond this adds nothing to the score (mm)", 0.1, 1000.0),
+    _p("sample_spacing_mm", "Sampling of the stalk centre line for the held length (mm)", 0.05, 10.0),
 )
 
 

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult, evaluate_grasp, execute_grasp
-from grasp_fce_robot_sim.robot.robot_config import GripperConfig, OutcomeConfig, PathConfig
+from grasp_fce_robot_sim.robot.robot_config import MATCH_TOLERANCE, GripperConfig, OutcomeConfig, PathConfig
 
 __all__ = [
     "GraspPose",
@@ -83,7 +83,7 @@ class OracleConfig:
     noise_yaw_deg: float = 5.0       # ... of the gripper yaw
     seed: int = 0                    # noise draws: seeded by (seed, cluster id), the same in every state
     start: tuple[float, float, float] = (0.0, 0.0, 0.45)   # tool position before the first pick (home)
-    match_tolerance: float = 0.03    # m, as cycle.grasp_match_tolerance
+    match_tolerance: float = MATCH_TOLERANCE    # m
     match_mode: str = "id"
     travel_reference: str = "robot"  # robot: from the tool after the previous pick; start: from `start`
     grasp_method: str = "planner"    # default true grasp poses: planner (true_grasp_planning) | midpoint
@@ -172,16 +172,16 @@ def true_grasp_poses(world: Any, gripper: Any, method: str = "planner", outcome:
 
     method planner (default): grasp_fce_perception's grasp planner on the world's true stalk and berries
     with the outcome model's thresholds (true_grasp_planning; a cluster with no acceptable pose gets the
-    planner's least bad one). midpoint: the article's, the midpoint of A-B or E-B (true_factors.stalk_truth).
+    planner's fallback: by default its least bad pose). midpoint: the article's, the midpoint of A-B or
+    E-B (true_factors.stalk_truth).
     planner: a GraspPlannerConfig for the safety allowances and weights (default: perception's)."""
-    from grasp_fce_robot_sim.robot.true_grasp_planning import GRASP_METHODS, planned_grasps
+    from grasp_fce_robot_sim.robot.true_grasp_planning import GRASP_METHODS, planned_poses
     from grasp_fce_robot_sim.world.true_factors import stalk_truth
 
     if method not in GRASP_METHODS:
         raise ValueError(f"true_grasp_poses: method {method!r} is not one of {list(GRASP_METHODS)}")
     if method == "planner":
-        plans = planned_grasps(world, gripper, outcome, planner)
-        return {cid: GraspPose(np.asarray(pl.point, dtype=float), float(pl.yaw)) for cid, pl in plans.items()}
+        return {cid: GraspPose(p, yaw) for cid, (p, yaw) in planned_poses(world, gripper, outcome, planner).items()}
     out = {}
     for cid, cl in world.clusters.items():
         st = stalk_truth(cl, gripper)

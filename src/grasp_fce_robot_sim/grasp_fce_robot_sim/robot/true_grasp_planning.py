@@ -20,15 +20,13 @@ from typing import Any
 
 import numpy as np
 
-from grasp_fce_perception.grasp_planner import GraspPlan, GraspPlannerConfig, plan_grasp
+from grasp_fce_perception.grasp_planner import METHODS, GraspPlan, GraspPlannerConfig, plan_grasp
 from grasp_fce_robot_sim.robot.robot_config import OutcomeConfig
 
-__all__ = ["FALLBACKS", "GRASP_METHODS", "planned_grasps", "planner_config_for"]
+__all__ = ["GRASP_METHODS", "planned_grasps", "planned_poses", "planner_config_for"]
 
 #: How the reference side picks grasp poses: the planner (default) or the article's segment midpoint.
-GRASP_METHODS = ("planner", "midpoint")
-#: What a cluster gets when no planned pose is acceptable: the planner's least bad pose, or the midpoint.
-FALLBACKS = ("best", "midpoint")
+GRASP_METHODS = METHODS
 
 BELT_Z = 0.0   # world.py: the belt plane is z = 0
 
@@ -70,4 +68,21 @@ def planned_grasps(world: Any, gripper: Any, outcome: OutcomeConfig | None = Non
         out[int(cid)] = plan_grasp(_true_stalk_line(cl), gripper, own_centres=centres[cid], own_radii=radii[cid],
                                    neighbour_centres=nb_c, neighbour_radii=nb_r, belt_z=BELT_Z,
                                    stalk_radius=float(cl.stalk_radius), config=cfg)
+    return out
+
+
+def planned_poses(world: Any, gripper: Any, outcome: OutcomeConfig | None = None,
+                  config: GraspPlannerConfig | None = None) -> dict[int, tuple[np.ndarray, float]]:
+    """(point, yaw) per cluster: the planned pose, or where none is acceptable the config's fallback
+    (best: the planner's least bad pose; midpoint: the article's, true_factors.stalk_truth)."""
+    from grasp_fce_robot_sim.world.true_factors import stalk_truth
+
+    cfg = config or GraspPlannerConfig()
+    out = {}
+    for cid, plan in planned_grasps(world, gripper, outcome, cfg).items():
+        if plan.acceptable or cfg.fallback == "best":
+            out[cid] = (np.asarray(plan.point, dtype=float), float(plan.yaw))
+        else:
+            st = stalk_truth(world.clusters[cid], gripper)
+            out[cid] = (np.asarray(st.grasp_point, dtype=float), float(st.grasp_yaw))
     return out
