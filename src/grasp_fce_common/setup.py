@@ -1,5 +1,7 @@
 """ament_python package grasp_fce_common."""
 
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = "grasp_fce_common"
@@ -11,6 +13,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", sorted(glob("config/*"))),  # its own files (links into config/)
     ],
     install_requires=["setuptools"],
     zip_safe=True,

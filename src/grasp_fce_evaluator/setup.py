@@ -13,7 +13,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", sorted(glob("../../config/*.yaml"))),
+        ("share/" + package_name + "/config", sorted(glob("config/*"))),  # its own files (links into config/)
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -28,6 +28,7 @@ setup(
         "console_scripts": [
             "evaluator_node = grasp_fce_evaluator.evaluator_node:main",
             "fce_evaluate = grasp_fce_evaluator.cli:main",
+            "fce_calibrate = grasp_fce_evaluator.calibration_cli:main",
         ],
     },
 )

@@ -13,7 +13,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", sorted(glob("../../config/*.yaml"))),
+        ("share/" + package_name + "/config", sorted(glob("config/*"))),  # its own files (links into config/)
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -26,6 +26,7 @@ setup(
     entry_points={
         "console_scripts": [
             "perception_node = grasp_fce_perception.perception_node:main",
+            "stereo_calibrate = grasp_fce_perception.stereo_calibrate:main",
         ],
     },
 )

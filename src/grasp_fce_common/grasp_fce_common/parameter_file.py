@@ -217,16 +217,35 @@ def parameter_block(source: str | os.PathLike[str] | Mapping[str, Any], name: st
     return node_parameters(document, node_name, namespace, where=where).block(name)
 
 
-def find_config(name: str, package: str) -> Path | None:
-    """config/<name> of this checkout ($GRASP_FCE_ROOT, or above this module), else of `package`'s share."""
+# Which package installs which file of config/ (each package ships only its own; config/ stays the
+# one place users edit, the packages' config/ folders link into it).
+CONFIG_OWNERS = {
+    "camera.yaml": "grasp_fce_perception",
+    "perception.yaml": "grasp_fce_perception",
+    "gripper.yaml": "grasp_fce_common",
+    "fastdds_large_data.xml": "grasp_fce_common",
+    "evaluator.yaml": "grasp_fce_evaluator",
+    "evaluator_calibrated.yaml": "grasp_fce_evaluator",
+    "robot.yaml": "grasp_fce_robot_sim",
+    "world.yaml": "grasp_fce_robot_sim",
+}
+
+
+def find_config(name: str, package: str | None = None) -> Path | None:
+    """config/<name> of this checkout ($GRASP_FCE_ROOT, or above this module), else of its package's share.
+
+    The package is the file's owner (CONFIG_OWNERS), or `package` for a file the table does not know.
+    """
     candidates = []
     if os.environ.get("GRASP_FCE_ROOT"):
         candidates.append(Path(os.environ["GRASP_FCE_ROOT"]) / "config" / name)
     candidates += [parent / "config" / name for parent in Path(__file__).resolve().parents]
-    try:
-        from ament_index_python.packages import get_package_share_directory
+    owner = CONFIG_OWNERS.get(name, package)
+    if owner:
+        try:
+            from ament_index_python.packages import get_package_share_directory
 
-        candidates.append(Path(get_package_share_directory(package)) / "config" / name)
-    except Exception:  # not installed (plain source tree) or no ament index
-        pass
+            candidates.append(Path(get_package_share_directory(owner)) / "config" / name)
+        except Exception:  # not installed (plain source tree) or no ament index
+            pass
     return next((c for c in candidates if c.is_file()), None)
