@@ -147,19 +147,29 @@ def _refine_circle_centres(gray: np.ndarray, centres: np.ndarray, iterations: in
     return pts
 
 
+def _find_chessboard(gray: np.ndarray, spec: PatternSpec) -> np.ndarray | None:
+    """Corners to about a pixel, found on a half-size image when the image is large (4x faster; the full
+    image's cornerSubPix restores the precision)."""
+    scale = 2 if min(gray.shape) >= 700 else 1
+    small = cv2.resize(gray, (gray.shape[1] // scale, gray.shape[0] // scale), interpolation=cv2.INTER_AREA) \
+        if scale > 1 else gray
+    flags = cv2.CALIB_CB_NORMALIZE_IMAGE
+    for extra in (0, cv2.CALIB_CB_EXHAUSTIVE):  # the exhaustive search is much slower: only when needed
+        found, corners = cv2.findChessboardCornersSB(small, spec.size, flags=flags | extra)
+        if found and corners is not None and len(corners) == spec.count:
+            # pixel centres: full = scale * (small + 0.5) - 0.5
+            return corners.reshape(-1, 2).astype(np.float64) * scale + 0.5 * (scale - 1)
+    return None
+
+
 def detect_pattern(image: np.ndarray, spec: PatternSpec) -> np.ndarray | None:
     """N x 2 sub-pixel image points in `spec` order, or None if the full grid is not found."""
     gray = to_gray(image)
     if spec.kind == "chessboard":
-        flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
-        found, corners = cv2.findChessboardCornersSB(gray, spec.size, flags=flags)
-        if not found:  # the exhaustive search is several times slower: only when the quick one fails
-            found, corners = cv2.findChessboardCornersSB(gray, spec.size, flags=flags | cv2.CALIB_CB_EXHAUSTIVE)
-        if not found or corners is None or len(corners) != spec.count:
+        pts = _find_chessboard(gray, spec)
+        if pts is None:
             return None
-        pts = corners.reshape(-1, 2).astype(np.float64)
-        # The sector-based detector is already sub-pixel; cornerSubPix on a window a quarter of the square
-        # size polishes it further.
+        # cornerSubPix on the full image, on a window a quarter of the square size (at most 11 px).
         d = np.linalg.norm(np.diff(pts.reshape(spec.rows, spec.cols, 2), axis=1), axis=2).min()
         win = int(max(2, min(11, 0.25 * d)))
         crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)

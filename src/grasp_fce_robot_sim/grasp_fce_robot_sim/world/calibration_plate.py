@@ -135,6 +135,29 @@ def _reflectance(u: np.ndarray, v: np.ndarray, fu: np.ndarray, fv: np.ndarray, j
     return look.belt + (look.paper - look.belt) * paper - (look.paper - look.ink) * black
 
 
+def _plate_window(camera: PinholeCamera, camera_from_plate: np.ndarray, spec: PatternSpec,
+                  look: PlateLook) -> tuple[slice, slice]:
+    """The image rows/columns the paper can cover (its projected outline, padded); the whole image if unsure."""
+    full = (slice(0, camera.height), slice(0, camera.width))
+    outline = plate_outline(spec, look)
+    edges = np.concatenate([a + (b - a) * np.linspace(0, 1, 16)[:, None]
+                            for a, b in zip(outline, np.roll(outline, -1, axis=0), strict=True)])
+    pc = edges @ camera_from_plate[:3, :3].T + camera_from_plate[:3, 3]
+    if np.any(pc[:, 2] <= 1e-3):
+        return full
+    uv = camera.project_raw(pc)
+    if not np.all(np.isfinite(uv)):
+        return full
+    pad = 4
+    x0, y0 = (np.floor(uv.min(axis=0)) - pad).astype(int)
+    x1, y1 = (np.ceil(uv.max(axis=0)) + pad + 1).astype(int)
+    x0, y0 = max(x0, 0), max(y0, 0)
+    x1, y1 = min(x1, camera.width), min(y1, camera.height)
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return full
+    return slice(y0, y1), slice(x0, x1)
+
+
 def render_plate_image(camera: PinholeCamera, camera_from_plate: np.ndarray, spec: PatternSpec,
                        look: PlateLook | None = None, lighting: PlateLighting | None = None,
                        rng: np.random.Generator | None = None) -> np.ndarray:
@@ -144,7 +167,9 @@ def render_plate_image(camera: PinholeCamera, camera_from_plate: np.ndarray, spe
     T = np.asarray(camera_from_plate, dtype=float)
     H = np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]])   # plate (u, v, 1) -> normalised image (x, y, 1)
     Hinv = np.linalg.inv(H)
-    xy = pixel_rays(camera)
+    hh, ww = camera.height, camera.width
+    rows, cols = _plate_window(camera, T, spec, look)
+    xy = pixel_rays(camera)[rows, cols]
     w = Hinv[2, 0] * xy[..., 0] + Hinv[2, 1] * xy[..., 1] + Hinv[2, 2]
     u = (Hinv[0, 0] * xy[..., 0] + Hinv[0, 1] * xy[..., 1] + Hinv[0, 2]) / w
     v = (Hinv[1, 0] * xy[..., 0] + Hinv[1, 1] * xy[..., 1] + Hinv[1, 2]) / w
@@ -154,8 +179,9 @@ def render_plate_image(camera: PinholeCamera, camera_from_plate: np.ndarray, spe
     dv_dx, dv_dy = np.gradient(v, axis=1), np.gradient(v, axis=0)
     fu = np.abs(du_dx) + np.abs(du_dy) + 1e-12
     fv = np.abs(dv_dx) + np.abs(dv_dy) + 1e-12
-    refl = _reflectance(u, v, fu, fv, ((du_dx, dv_dx), (du_dy, dv_dy)), spec, look)
-    refl = np.where(front, refl, look.belt)
+    refl = np.full((hh, ww), look.belt)
+    refl[rows, cols] = np.where(front, _reflectance(u, v, fu, fv, ((du_dx, dv_dx), (du_dy, dv_dy)), spec, look),
+                                look.belt)
     hh, ww = camera.height, camera.width
     yy, xx = np.mgrid[0:hh, 0:ww]
     gx, gy = light.gradient
