@@ -152,6 +152,26 @@ def _as_int(value: Any, where: str, path: Path) -> int:
         raise BagError(path, f"metadata.yaml: {where} must be an integer, got {value!r}") from None
 
 
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+_KINDS = {str: "a string", list: "a list", dict: "a mapping", object: "a value"}
+
+
+def _field(mapping: dict, key: str, kind: type, meta: Path, where: str = "", default: Any = ...) -> Any:
+    """mapping[key] if it is of `kind`; else a BagError naming the field (never a Python type error)."""
+    if key not in mapping or mapping[key] is None:
+        if default is not ...:
+            return default
+        raise BagError(meta, f"rosbag2 metadata lacks the field '{where}{key}'")
+    value = mapping[key]
+    if kind is not object and (not isinstance(value, kind) or isinstance(value, bool)):
+        raise BagError(meta, f"'{where}{key}' must be {_KINDS[kind]}, got {_shown(value)}")
+    return value
+
+
 class BagReader:
     """An opened bag. Use `open_bag(path)`; close it (or use `with`) to release files.
 
@@ -230,44 +250,52 @@ class BagReader:
         if not isinstance(doc, dict) or not isinstance(doc.get("rosbag2_bagfile_information"), dict):
             raise BagError(meta, "not rosbag2 metadata: no 'rosbag2_bagfile_information' mapping")
         info = doc["rosbag2_bagfile_information"]
-        try:
-            self.version = _as_int(info.get("version", 1), "version", bag)
-            storage = str(info["storage_identifier"])
-            rel_paths = [str(p) for p in info.get("relative_file_paths") or []]
-            self.start_ns = _as_int(info["starting_time"]["nanoseconds_since_epoch"], "starting_time", bag)
-            self.duration_ns = _as_int(info["duration"]["nanoseconds"], "duration", bag)
-            self.message_count = _as_int(info.get("message_count", 0), "message_count", bag)
-            entries = info.get("topics_with_message_count") or []
-        except (KeyError, TypeError) as exc:
-            raise BagError(meta, f"rosbag2 metadata lacks the field {exc}") from None
+        self.version = _as_int(info.get("version", 1), "version", bag)
+        storage = _field(info, "storage_identifier", str, meta)
+        rel_paths = _field(info, "relative_file_paths", list, meta, default=[])
+        for i, rel in enumerate(rel_paths):
+            if not isinstance(rel, str) or not rel:
+                raise BagError(meta, f"relative_file_paths[{i}] must be a file name, got {rel!r}")
+        starting = _field(info, "starting_time", dict, meta)
+        self.start_ns = _as_int(_field(starting, "nanoseconds_since_epoch", object, meta, "starting_time."),
+                                "starting_time", bag)
+        duration = _field(info, "duration", dict, meta)
+        self.duration_ns = _as_int(_field(duration, "nanoseconds", object, meta, "duration."), "duration", bag)
+        self.message_count = _as_int(info.get("message_count", 0), "message_count", bag)
+        entries = _field(info, "topics_with_message_count", list, meta, default=[])
         if self.version > 9:
             self._warn(f"metadata version {self.version} is newer than 9, the newest this reader knows")
         if storage not in ("mcap", "sqlite3"):
             raise BagError(bag, f"storage plugin {storage!r} is not supported (mcap and sqlite3 are)")
-        mode = str(info.get("compression_mode") or "").lower()
-        fmt = str(info.get("compression_format") or "").lower()
+        mode = _field(info, "compression_mode", str, meta, default="").lower()
+        fmt = _field(info, "compression_format", str, meta, default="").lower()
         self.compression_mode = "" if mode == "none" else mode
+        if self.compression_mode not in ("", "file", "message"):
+            raise BagError(bag, f"compression mode {mode!r} is not known (file and message are)")
         if self.compression_mode and fmt != "zstd":
             raise BagError(bag, f"compression format {fmt!r} is not supported (zstd is)")
-        if self.compression_mode not in ("", "file", "message"):
-            raise BagError(bag, f"compression mode {mode!r} is not known")
 
         for i, entry in enumerate(entries):
+            where = f"topics_with_message_count[{i}]."
+            if not isinstance(entry, dict):
+                raise BagError(meta, f"{where[:-1]} must be a mapping, got {_shown(entry)}")
+            tm = _field(entry, "topic_metadata", dict, meta, where)
+            name = _field(tm, "name", str, meta, where + "topic_metadata.")
+            msgtype = _field(tm, "type", str, meta, where + "topic_metadata.")
+            count = _as_int(entry.get("message_count", 0), f"topics[{i}].message_count", bag)
             try:
-                tm = entry["topic_metadata"]
-                name, msgtype = str(tm["name"]), str(tm["type"])
-                count = _as_int(entry.get("message_count", 0), f"topics[{i}].message_count", bag)
                 qos = parse_offered_qos(tm.get("offered_qos_profiles"), f"topic {name} offered_qos_profiles")
-            except (KeyError, TypeError) as exc:
-                raise BagError(meta, f"topics_with_message_count[{i}] lacks {exc}") from None
             except QosError as exc:
                 raise BagError(meta, str(exc)) from None
-            fmt_ser = str(tm.get("serialization_format", "cdr"))
-            self.topics[name] = BagTopic(msgtype, count, qos, fmt_ser, str(tm.get("type_description_hash") or ""))
+            fmt_ser = _field(tm, "serialization_format", str, meta, where + "topic_metadata.", default="cdr")
+            type_hash = tm.get("type_description_hash") or ""
+            self.topics[name] = BagTopic(msgtype, count, qos, fmt_ser, str(type_hash))
 
         files: list[Path] = []
         for rel in rel_paths:
-            candidates = [bag / rel, bag / PurePath(rel).name]  # versions < 4 kept the bag dir in the path
+            # versions < 4 kept the bag dir in the path; nothing outside the bag directory is opened
+            inside = not PurePath(rel).is_absolute() and ".." not in PurePath(rel).parts
+            candidates = ([bag / rel] if inside else []) + [bag / PurePath(rel).name]
             found = next((c for c in candidates if c.is_file()), None)
             if found is None:
                 raise BagError(bag, f"metadata.yaml lists storage file {rel!r}, which does not exist")
@@ -528,7 +556,10 @@ def _from_rosbags_qos(q: Any) -> QosProfile:
 
 
 def _damage_text(kind: str, exc: BaseException) -> str:
-    text = str(exc) or type(exc).__name__
+    if isinstance(exc, RosbagsReaderError | sqlite3.Error | OSError | BagError):
+        text = str(exc) or type(exc).__name__
+    else:  # a storage library tripping over bad bytes (TypeError from ord(b''), struct.error, ...)
+        text = "a record is cut short or its bytes make no sense"
     if kind == "mcap":
         return (
             f"MCAP storage file is truncated or damaged ({text}); a recording that was cut off "
