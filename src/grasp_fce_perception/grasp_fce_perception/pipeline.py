@@ -26,8 +26,10 @@ from grasp_fce_perception.cluster_segmentation import (
     segment_clusters,
 )
 from grasp_fce_perception.depth_split import DepthSplitConfig, height_map, split_by_height
+from grasp_fce_perception.grasp_planner import GraspPlannerConfig
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_channel, saturation_channel
 from grasp_fce_perception.label_fill import nearest_label_fill
+from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line
 from grasp_fce_perception.stalk_detection import StalkConfig, StalkObservation, detect_stalk, stalk_feet
 from grasp_fce_perception.stalk_split import StalkSplitConfig, split_by_stalk_seeds
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
@@ -61,6 +63,7 @@ class PerceptionConfig:
     centroid_weights: str = "grey"            # Eq 25 f(x, y): "grey" | "saturation" | "uniform"
     freshness_statistic: str = "mean"         # Eq 27: "mean" (article) | "lit" (10th percentile of Q - 127.5)
     occlusion_line: str = "cluster_axis"      # Eq 23 split line: "stalk" (article) | "cluster_axis" (B -> centroid)
+    grasp_planner: GraspPlannerConfig = field(default_factory=GraspPlannerConfig)   # published grasp pose
     belt_model: str = "auto"                  # "auto": learned / configured belt colour, else estimated per frame;
     #                                           "neutral": the article's plain S (a grey belt)
     belt_colour_srgb: tuple[float, float, float] | None = None   # a known belt colour (wins over the estimate)
@@ -366,7 +369,11 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
 
     observations: list[ClusterObservation] = []
     rejected: list[RejectedRegion] = []
-    t_berry = t_depth = t_fac = 0.0
+    t_berry = t_depth = t_fac = t_grasp = 0.0
+    # each region's berries once: its own factors and its neighbours' grasp planning share them
+    seen_berries = RegionBerries(lambda r: detect_berries(
+        grey[r.y:r.y + r.h, r.x:r.x + r.w], stalks[r.label].body_mask if stalks.get(r.label) is not None else r.mask,
+        (r.x, r.y), berry_cfg), stereo, heights)
     for region in seg.regions:
         st = stalks[region.label]
         if st is None and cfg.require_stalk:
@@ -377,7 +384,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             continue
         ta = time.perf_counter()
         crop = (slice(region.y, region.y + region.h), slice(region.x, region.x + region.w))
-        berries: list[BerryFit] = detect_berries(grey[crop], st.body_mask, (region.x, region.y), berry_cfg)
+        berries: list[BerryFit] = seen_berries.fits(region)
         t_berry += time.perf_counter() - ta
 
         ta = time.perf_counter()
@@ -457,15 +464,21 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             bad = [n for n, v in zip(fx.FACTOR_NAMES, values, strict=True) if not np.isfinite(v)]
             rejected.append(RejectedRegion(region, f"factors not finite: {', '.join(bad)}"))
             continue
+        # the published grasp: the planner's pose on the seen stalk (factors stay at the article's midpoint)
+        ta = time.perf_counter()
+        grasp_pt, grasp_yaw, _ = plan_seen_grasp(cfg.grasp_planner, gripper, seen_stalk_line(A, B, E, st.has_node),
+                                                 np.vstack([st.p_a, st.p_b]), region, seg.regions, seen_berries,
+                                                 scale.px_per_mm, grasp, yaw)
+        t_grasp += time.perf_counter() - ta
         observations.append(ClusterObservation(
-            id=len(observations) + 1, values=values, grasp_point=grasp, grasp_yaw=yaw,
+            id=len(observations) + 1, values=values, grasp_point=grasp_pt, grasp_yaw=grasp_yaw,
             stalk_a=A, stalk_b=B, stalk_e=E, has_node=st.has_node, category=category,
             centroid_px=centroid, bbox=(region.x, region.y, region.w, region.h), contour=region.contour,
             berry_count=len(berries), berry_centres_px=centres, visible_area_px=region.area_px,
             stalk_a_px=st.p_a, stalk_b_px=st.p_b, depth_source=depth_source,
             region_label=region.label,
         ))
-    timings.update(berries=t_berry, depth=t_depth, factors=t_fac, total=time.perf_counter() - t0)
+    timings.update(berries=t_berry, depth=t_depth, factors=t_fac, grasp=t_grasp, total=time.perf_counter() - t0)
     return PipelineResult(observations=observations, rejected=rejected, labels=seg.labels, timings=timings,
                           belt=belt)
 

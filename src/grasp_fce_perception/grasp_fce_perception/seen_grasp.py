@@ -1,0 +1,123 @@
+"""The grasp planner fed with what perception sees: stereo stalk, berry ellipses of the own and nearby regions.
+
+Why: the pipeline knows the stalk as A, B (and E) from stereo and each region's
+berries as fitted ellipses in the left image; the planner (grasp_planner) wants
+3-D polylines and berry bounding spheres in the world frame. This module makes
+that conversion and finds the neighbours worth testing, so the pipeline's change
+is one call (docs/perception.md, "Grasp-pose planner").
+
+A berry ellipse becomes a sphere: its centre pixel's ray meets the stereo height
+of the berry's top (the height map, the median over a 5 x 5 px window), the
+radius is the major semi-axis measured at that height, and the centre lies one
+radius below the top. Without a height (no height map, or unmatched there) the
+berry is taken to rest on the belt (top = 2 r). Neighbours are the regions whose
+bounding box comes within reach of the stalk's (the jaw's half-diagonal plus the
+largest berry diameter); each region's berries are detected once per frame and
+shared between its own plan and its neighbours'.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from grasp_fce_perception.grasp_planner import GraspPlan, GraspPlannerConfig, plan_grasp
+
+__all__ = ["RegionBerries", "berry_spheres", "plan_seen_grasp", "seen_stalk_line"]
+
+
+def _rays_to_heights(stereo: Any, uv: np.ndarray, z_world: np.ndarray) -> np.ndarray:
+    """World points where the left-image rays through `uv` reach the heights `z_world` (m)."""
+    rays = stereo.left.rays(uv) @ stereo.world_from_left_optical[:3, :3].T
+    origin = stereo.world_from_left_optical[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (np.asarray(z_world, dtype=float) - origin[2]) / rays[:, 2]
+    return origin + rays * t[:, None]
+
+
+def berry_spheres(berries: Sequence[Any], stereo: Any, heights_mm: np.ndarray | None,
+                  window_px: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """World bounding spheres (centres (n, 3) m, radii (n,) m) of berry ellipse fits (centre px, axes px)."""
+    if not berries:
+        return np.zeros((0, 3)), np.zeros(0)
+    uv = np.array([b.centre for b in berries], dtype=float).reshape(-1, 2)
+    r_px = np.array([max(b.axes) / 2.0 for b in berries], dtype=float)
+    edge = uv + np.column_stack([r_px, np.zeros_like(r_px)])
+    # radius on the belt plane first: the fallback height (a berry on the belt has its top at 2 r)
+    r_belt = np.linalg.norm(_rays_to_heights(stereo, edge, np.zeros(len(uv)))
+                            - _rays_to_heights(stereo, uv, np.zeros(len(uv))), axis=1)
+    top = 2.0 * r_belt
+    if heights_mm is not None:
+        h, w = heights_mm.shape
+        for i, (u, v) in enumerate(uv):
+            iu, iv = round(float(u)), round(float(v))
+            patch = heights_mm[max(iv - window_px, 0):min(iv + window_px + 1, h),
+                               max(iu - window_px, 0):min(iu + window_px + 1, w)]
+            finite = patch[np.isfinite(patch)] if patch.size else patch
+            if finite.size:
+                top[i] = max(float(np.median(finite)) / 1000.0, 0.0)
+    c_top = _rays_to_heights(stereo, uv, top)
+    radii = np.linalg.norm(_rays_to_heights(stereo, edge, top) - c_top, axis=1)
+    centres = c_top - np.column_stack([np.zeros((len(uv), 2)), radii])
+    return centres, radii
+
+
+class RegionBerries:
+    """Each region's berry ellipses, detected once per frame, and their world spheres on demand."""
+
+    def __init__(self, detect: Callable[[Any], list], stereo: Any, heights_mm: np.ndarray | None) -> None:
+        self._detect = detect
+        self._stereo = stereo
+        self._heights = heights_mm
+        self._fits: dict[int, list] = {}
+        self._spheres: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def fits(self, region: Any) -> list:
+        if region.label not in self._fits:
+            self._fits[region.label] = self._detect(region)
+        return self._fits[region.label]
+
+    def spheres(self, region: Any) -> tuple[np.ndarray, np.ndarray]:
+        if region.label not in self._spheres:
+            self._spheres[region.label] = berry_spheres(self.fits(region), self._stereo, self._heights)
+        return self._spheres[region.label]
+
+
+def seen_stalk_line(a: np.ndarray, b: np.ndarray, e: np.ndarray | None, has_node: bool) -> np.ndarray:
+    """The seen stalk as a polyline: A, B, then E for a stalk with a node (E = B means no E)."""
+    pts = [np.asarray(a, dtype=float), np.asarray(b, dtype=float)]
+    if has_node and e is not None and float(np.linalg.norm(np.asarray(e, dtype=float) - pts[1])) > 1e-6:
+        pts.append(np.asarray(e, dtype=float))
+    return np.vstack(pts)
+
+
+def _near(region: Any, regions: Sequence[Any], stalk_px: np.ndarray, reach_px: float) -> list:
+    """Regions other than `region` whose bounding box comes within reach_px of the stalk's."""
+    lo = stalk_px.min(axis=0) - reach_px
+    hi = stalk_px.max(axis=0) + reach_px
+    return [r for r in regions if r.label != region.label
+            and r.x <= hi[0] and r.x + r.w >= lo[0] and r.y <= hi[1] and r.y + r.h >= lo[1]]
+
+
+def plan_seen_grasp(cfg: GraspPlannerConfig, gripper: Any, line: np.ndarray, stalk_px: np.ndarray, region: Any,
+                    regions: Sequence[Any], berries: RegionBerries, px_per_mm: float,
+                    midpoint: np.ndarray, midpoint_yaw: float) -> tuple[np.ndarray, float, GraspPlan | None]:
+    """(grasp point, yaw, plan) for one seen cluster; the article's midpoint when cfg.method is midpoint, or
+    when no pose is acceptable and cfg.fallback is midpoint (plan None only for method midpoint)."""
+    if cfg.method == "midpoint":
+        return midpoint, midpoint_yaw, None
+    reach_mm = math.hypot(float(gripper.finger_length_mm) / 2.0,
+                          float(gripper.opening_width_mm) / 2.0 + float(gripper.finger_width_mm)) + 40.0
+    own_c, own_r = berries.spheres(region)
+    near = _near(region, regions, np.asarray(stalk_px, dtype=float).reshape(-1, 2), reach_mm * px_per_mm)
+    spheres = [berries.spheres(r) for r in near]
+    nb_c = np.vstack([c for c, _ in spheres]) if spheres else np.zeros((0, 3))
+    nb_r = np.concatenate([r for _, r in spheres]) if spheres else np.zeros(0)
+    plan = plan_grasp(line, gripper, own_centres=own_c, own_radii=own_r, neighbour_centres=nb_c,
+                      neighbour_radii=nb_r, belt_z=0.0, config=cfg)
+    if not plan.acceptable and cfg.fallback == "midpoint":
+        return midpoint, midpoint_yaw, plan
+    return plan.point, plan.yaw, plan
