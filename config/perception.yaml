@@ -57,3 +57,23 @@
       publish_debug_image: true
     watchdog:
       no_image_warn_s: 5.0
+    grasp_planner:           # the published grasp pose (docs/perception.md, "Grasp-pose planner")
+      method: planner        # planner (margins along the seen stalk) | midpoint (the article's A-B / E-B midpoint)
+      fallback: best         # no pose keeps every margin: best (least bad pose) | midpoint
+      candidates_along_stalk: 17
+      yaw_offsets_deg: [-30.0, -15.0, 0.0, 15.0, 30.0]   # added to the local stalk heading
+      min_held_stalk_mm: 10.0       # the robot's outcome.* thresholds (config/robot.yaml)
+      min_stalk_clearance_mm: 3.0
+      finger_tip_margin_mm: 1.0
+      collision_radius_scale: 1.0
+      check_own_berries: true
+      stalk_radius_mm: 2.1   # not measured by stereo; the world draws 1.6-2.6
+      held_safety_mm: 3.0    # acceptable pose: every margin exceeds its threshold by these
+      berry_safety_mm: 2.0
+      belt_safety_mm: 1.0
+      weight_held: 1.0       # score = min over margins of weight * min(excess, margin_cap_mm)
+      weight_own_berries: 1.0
+      weight_neighbour_berries: 1.0
+      weight_belt: 1.0
+      margin_cap_mm: 10.0
+      sample_spacing_mm: 1.0

@@ -16,6 +16,7 @@ from grasp_fce_common.param_spec import ParamSpec, spec_table
 from grasp_fce_common.parameter_file import ParameterFileError, load_yaml, node_parameters
 from grasp_fce_perception.cluster_segmentation import SegmentationConfig
 from grasp_fce_perception.factors import GripperGeometry, ToolPose
+from grasp_fce_perception.grasp_planner import PLANNER_PARAMETERS, GraspPlannerConfig
 from grasp_fce_perception.pipeline import PerceptionConfig
 from grasp_fce_perception.stereo_depth import StereoMatchConfig
 
@@ -104,6 +105,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("output.grasp_frame_id", "world", "Frame of grasp and stalk points in the published factors"),
     ParamSpec("output.publish_debug_image", True, "Publish the annotated left image on /perception/debug_image"),
     ParamSpec("watchdog.no_image_warn_s", 5.0, "Warn when no stereo set arrived for this long (s)", 0.5, 3600.0),
+    # the grasp-pose planner (grasp_planner.py; its table holds defaults, descriptions and ranges)
+    *(ParamSpec(f"grasp_planner.{p.name}", p.default, p.description, p.low, p.high, p.choices)
+      for p in PLANNER_PARAMETERS),
 )
 
 SPECS: dict[str, ParamSpec] = spec_table(PARAMS)
@@ -155,6 +159,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         berry_mean_weight_g=float(v["berries.mean_weight_g"]), max_height_mm=float(v["stereo.max_height_mm"]),
         centroid_weights=v["factors.centroid_weights"], occlusion_line=v["factors.occlusion_line"],
         freshness_statistic=v["factors.freshness_statistic"],
+        grasp_planner=GraspPlannerConfig.from_values(v),
     )
     cfg.validate()
     return cfg

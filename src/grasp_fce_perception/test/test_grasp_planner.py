@@ -128,3 +128,23 @@ def test_config_from_flat_parameter_values():
     assert cfg.candidates_along_stalk == 9 and cfg.yaw_offsets_deg == (-20.0, 0.0, 20.0)
     plan = plan_grasp(np.array([[0.0, 0.0, Z], [0.060, 0.0, Z]]), G, config=cfg)
     assert plan.candidates == 27
+
+
+def test_planner_parameters_reach_the_pipeline_config_and_bad_values_are_refused():
+    from pathlib import Path
+
+    from grasp_fce_perception.grasp_planner import PLANNER_PARAMETERS
+    from grasp_fce_perception.perception_params import SPECS, check_params, load_param_file, perception_config
+
+    assert all(f"grasp_planner.{p.name}" in SPECS and SPECS[f"grasp_planner.{p.name}"].description
+               for p in PLANNER_PARAMETERS)
+    root = Path(__file__).resolve().parents[3]
+    values = load_param_file(root / "config" / "perception.yaml")
+    assert perception_config(values).grasp_planner == GraspPlannerConfig()      # the file states the defaults
+    cfg = perception_config(values | {"grasp_planner.method": "midpoint", "grasp_planner.yaw_offsets_deg": [0.0]})
+    assert cfg.grasp_planner.method == "midpoint" and cfg.grasp_planner.yaw_offsets_deg == (0.0,)
+    assert check_params({"grasp_planner.yaw_offsets_deg": [0.0, 100.0]})
+    assert check_params({"grasp_planner.method": "nearest"})
+    assert check_params({"grasp_planner.candidates_along_stalk": 1})
+    with pytest.raises(ValueError, match="yaw_offsets_deg"):
+        perception_config({"grasp_planner.yaw_offsets_deg": []})
