@@ -47,14 +47,18 @@
       family: mixed              # scene family (scene_generator.FAMILIES)
       seed: 1
       n_clusters: 0              # 0 = the family's own number
-      reevaluate_after_each_pick: false   # article: one evaluation per batch
+      reevaluate_after_each_pick: true    # closed loop: re-image and re-rank after every pick (article, Eq 37); false: one evaluation per batch
       conveyor_transport_time: 1.0        # s, MOVING until the next batch is at the evaluation position
       resume_time: 0.5           # s, RESUMING
       target_timeout: 10.0       # s to wait for /fce/grasp_targets before the frame is published again
-      evaluation_retries: 2      # frames published again before the batch is given up
+      evaluation_retries: 12     # frames published again (evaluator outage) before the batch is given up: ~2 min
       grasp_match_tolerance: 0.03         # m, target grasp point to the cluster's true stalk
       match_mode: nearest_stalk  # perception ids are its own: match by grasp point | id (sim-only: id = world id) | id_then_nearest
-      max_attempts: 1            # grasp attempts per cluster and batch
+      max_attempts: 2            # grasps per cluster and batch (docs/robot.md, "Retries")
+      max_picks_per_batch: 0     # per-batch budget: grasps, 0 = no limit
+      max_batch_time: 0.0        # per-batch budget: s from the belt stop after which no pick starts, 0 = no limit
+      retry_min_shift: 0.005     # m: a retry must move the grasp point this much from a failed one ...
+      retry_min_yaw_deg: 10.0    # ... or turn the yaw this much, unless a pick has changed the pile since
     outcome:                     # grasp outcome rules (docs/robot.md); gripper sizes: config/gripper.yaml
       collision_radius_scale: 1.0         # berry bounding sphere scale in the finger sweep test
       finger_tip_margin_mm: 1.0           # fingertips close this far below the stalk's underside

@@ -55,8 +55,12 @@ def run(line: SortingLine, on_eval, max_ticks: int = 200000):
     return seen
 
 
+def open_loop(**cycle) -> RobotConfig:
+    return replace(RobotConfig(), cycle=replace(RobotConfig().cycle, reevaluate_after_each_pick=False, **cycle))
+
+
 def test_one_batch_in_priority_order():
-    cfg = replace(RobotConfig(), cycle=replace(RobotConfig().cycle, batches=1))
+    cfg = open_loop(batches=1)
     line = SortingLine(cfg, three_clusters)
     samples = []
     original_tick = line.tick
@@ -86,7 +90,7 @@ def test_one_batch_in_priority_order():
 
 
 def test_failed_grasp_and_refusals_reported():
-    cfg = replace(RobotConfig(), cycle=replace(RobotConfig().cycle, batches=1))
+    cfg = open_loop(batches=1, max_attempts=1)
     line = SortingLine(cfg, three_clusters)
 
     def targets(ev):
@@ -125,7 +129,7 @@ def test_reevaluation_after_each_pick_and_late_evaluation_warns():
 
 
 def test_two_batches_and_stale_targets():
-    cfg = replace(RobotConfig(), cycle=replace(RobotConfig().cycle, batches=2))
+    cfg = open_loop(batches=2)
     line = SortingLine(cfg, three_clusters)
     sent = []
 

@@ -1,4 +1,5 @@
-"""Target acceptance rules: stale, duplicate, unreachable, queued while moving, priority order."""
+"""Target acceptance rules: stale, duplicate (id, grasp point, cluster, attempts, repeated failed pose),
+unreachable, queued while moving, priority order, each refusal reported once per batch."""
 
 from __future__ import annotations
 
@@ -10,16 +11,17 @@ from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
 from grasp_fce_robot_sim.robot.target_queue import Target, TargetBatch, TargetQueue
 
 
-def t(cid: int, prio: int, x: float = 0.0) -> Target:
-    return Target(cid, prio, np.array([x, 0.0, 0.05]), 0.0)
+def t(cid: int, prio: int, x: float | None = None, y: float = 0.0, yaw: float = 0.0) -> Target:
+    """Target of cluster cid; by default its grasp point lies 0.1 m * cid along x (apart from the others)."""
+    return Target(cid, prio, np.array([0.1 * cid if x is None else x, y, 0.05]), yaw)
 
 
 def reach(target: Target) -> str | None:
     return "chain 2: K^2 > a^2 + b^2" if target.grasp_point[0] > 1.0 else None
 
 
-def queue(batch: int = 3) -> TargetQueue:
-    q = TargetQueue(reach)
+def queue(batch: int = 3, max_attempts: int = 1) -> TargetQueue:
+    q = TargetQueue(reach, max_attempts, identify=lambda tg: round(tg.grasp_point[0] * 10) or None)
     q.new_batch(batch)
     return q
 
@@ -53,7 +55,53 @@ def test_duplicates_refused():
     q.next_target()                                             # cluster 4 attempted
     d = q.submit(TargetBatch(3, (t(4, 1), t(6, 2))), robot_moving=False)   # re-evaluation
     assert [x.cluster_id for x in d.accepted] == [6]
-    assert d.refused[0].result == PickResult.REFUSED_DUPLICATE and "already had 1" in d.refused[0].detail
+    assert d.refused[0].result == PickResult.REFUSED_DUPLICATE and "used up" in d.refused[0].detail
+    # The next frame says the same: counted as a repeat, not reported again.
+    d = q.submit(TargetBatch(3, (t(4, 1), t(6, 2))), robot_moving=False)
+    assert not d.refused and d.repeats == 1 and "not repeated" in d.message
+
+
+def test_same_grasp_point_under_two_ids_is_refused():
+    """Issue 12: two targets at one grasp point (within the match tolerance) under two ids: one is taken."""
+    q = queue()
+    d = q.submit(TargetBatch(3, (t(1, 1, x=0.30), t(2, 2, x=0.31, y=0.01), t(3, 3, x=0.5))), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [1, 3]
+    assert [(r.target.cluster_id, r.result) for r in d.refused] == [(2, PickResult.REFUSED_DUPLICATE)]
+    assert "same cluster as target 1" in d.refused[0].detail and "30 mm" in d.refused[0].detail
+    # 60 mm apart and on different clusters: both taken.
+    d = q.submit(TargetBatch(3, (t(1, 1, x=0.10), t(2, 2, x=0.16))), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [1, 2]
+
+
+def test_retry_needs_another_pose_or_a_changed_pile():
+    """A failed grasp is retried (up to max_attempts) from a later frame only at a pose that differs by more
+    than retry_min_shift / retry_min_yaw, or at the same pose once a pick has changed the pile."""
+    q = queue(max_attempts=3)
+    q.submit(TargetBatch(3, (t(2, 1),)), robot_moving=False)
+    first = q.next_target()
+    q.failed(first)
+    d = q.submit(TargetBatch(3, (t(2, 1, x=0.202),)), robot_moving=False)      # 2 mm away, same yaw
+    assert not d.accepted and "repeats a failed one" in d.refused[0].detail
+    d = q.submit(TargetBatch(3, (t(2, 1, x=0.202, yaw=0.5),)), robot_moving=False)   # yaw 29 deg off
+    assert [x.cluster_id for x in d.accepted] == [2]
+    q.failed(q.next_target())
+    q.pile_changed(drop_plan=True)                               # a pick elsewhere changed the pile
+    d = q.submit(TargetBatch(3, (t(2, 1),)), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [2]             # the first pose again, on a new pile
+    assert q.next_target().cluster_id == 2
+    d = q.submit(TargetBatch(3, (t(2, 1, x=0.25),)), robot_moving=False)
+    assert "3 attempt(s)" in d.refused[0].detail and "used up" in d.refused[0].detail
+
+
+def test_cluster_identity_is_the_grasped_cluster_not_the_frame_id():
+    """Perception numbers clusters per frame: a new id for an attempted cluster is still that cluster."""
+    q = queue()
+    q.submit(TargetBatch(3, (t(4, 1),)), robot_moving=False)
+    q.next_target()
+    renumbered = Target(1, 1, np.array([0.4, 0.0, 0.05]), 0.0)     # cluster 4's stalk, perception id 1
+    d = q.submit(TargetBatch(3, (renumbered, t(5, 2))), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [5]
+    assert d.refused[0].target.cluster_id == 1 and d.refused[0].world_id == 4
 
 
 def test_unreachable_and_non_finite_refused():

@@ -10,10 +10,20 @@ publishes them. Sequence per batch (article section 3):
   grasp, lift, transfer, lower, release, return), each judged by the outcome model at
   the end of GRASP -> no target left -> RESUMING (resume_time) -> MOVING -> next batch.
 
-With reevaluate_after_each_pick the world is re-rendered when a successful pick has
-lifted its cluster to B, so the evaluation runs while the robot transfers, places and
-returns (the window of Eq 37); the robot waits at C if the new targets are late.
-A failed grasp opens the fingers and lifts back to B (RETURN) empty.
+Closed loop (cycle.reevaluate_after_each_pick, the default; article text around Eq 37):
+when a successful pick has lifted its cluster to B the pile is rendered as it now is
+(picked cluster gone, clusters that lay on it settled) and evaluated while the robot
+transfers, places and returns (the window T_total + T_d of Eq 37); the next pick is the
+best accepted target of that newest frame; the robot waits at C if it is late. A failed
+grasp leaves the pile unchanged: the fingers open, the robot lifts back to B (RETURN)
+empty and takes the next accepted target of the same frame. The belt resumes when the
+newest frame yields no target the robot accepts, or the per-batch budget (picks,
+seconds) is spent. Open loop (False): one evaluation per batch, its targets in order.
+
+Time: while the robot stands idle waiting for targets, simulated time holds; when they
+arrive it advances by the part of the measured wall latency that the robot's own motion
+since the frame did not cover. So the line time is the same at time_scale 0 as at 1
+(up to the latency measured), and an evaluator outage costs its real duration.
 """
 
 from __future__ import annotations
@@ -25,8 +35,9 @@ from typing import Any
 
 import numpy as np
 
+from grasp_fce_robot_sim.robot.batch_report import BatchLedger, BatchReport
 from grasp_fce_robot_sim.robot.conveyor_cycle import BatchTiming, BeltState, ConveyorCycle, Eq37Check, Transition
-from grasp_fce_robot_sim.robot.grasp_outcome import GraspOutcome, PickResult, execute_grasp
+from grasp_fce_robot_sim.robot.grasp_outcome import GraspOutcome, PickResult, execute_grasp, match_cluster
 from grasp_fce_robot_sim.robot.kinematics import ParallelRobotKinematics, ToolPose, UnreachableError, wrap_grasp_yaw
 from grasp_fce_robot_sim.robot.robot_config import RobotConfig
 from grasp_fce_robot_sim.robot.target_queue import Decision, Refusal, Target, TargetBatch, TargetQueue
@@ -83,6 +94,7 @@ class BatchDone:
     failed: int
     refused: int
     left_on_belt: int
+    report: BatchReport | None = None
 
 
 @dataclass(frozen=True)
@@ -128,7 +140,15 @@ class SortingLine:
         self.world_factory = world_factory
         self.kin = kinematics or ParallelRobotKinematics(config.geometry, config.limits)
         self.conveyor = ConveyorCycle()
-        self.queue = TargetQueue(self._reachability, config.cycle.max_attempts)
+        c = config.cycle
+        self.queue = TargetQueue(self._reachability, c.max_attempts, identify=self._identify,
+                                 match_tolerance=c.grasp_match_tolerance, retry_min_shift=c.retry_min_shift,
+                                 retry_min_yaw_deg=c.retry_min_yaw_deg)
+        self.ledger: BatchLedger | None = None
+        self.reports: list[BatchReport] = []
+        self._line_mark = 0.0             # simulated time the belt started bringing the current batch
+        self._wait_ref: tuple[float, float] | None = None   # (wall, sim) of the outstanding frame
+        self._budget_note = ""
         self.events: list[Any] = []
         self.world: Any = None
         self.sim_time = 0.0
@@ -144,7 +164,6 @@ class SortingLine:
         self._eval_requested_wall: float | None = None
         self._eval_published_wall: float | None = None
         self._awaiting_eval = False
-        self._idle_wait_start: float | None = None
         self._retries_left = config.cycle.evaluation_retries
         self._last_window: float | None = None
         self.timing: BatchTiming | None = None
@@ -164,6 +183,15 @@ class SortingLine:
 
     def _conveyor(self, transition: Transition) -> None:
         self.events.append(ConveyorEvent(transition, self._remaining()))
+
+    def _identify(self, target: Target) -> int | None:
+        """The world cluster a target's grasp point names (the outcome model's match), None if none."""
+        if self.world is None:
+            return None
+        c = self.config.cycle
+        cid, _ = match_cluster(self.world, target.cluster_id, np.asarray(target.grasp_point, dtype=float),
+                               c.grasp_match_tolerance, c.match_mode)
+        return int(cid) or None
 
     def _reachability(self, target: Target) -> str | None:
         pp = pick_path(target.grasp_point, wrap_grasp_yaw(target.grasp_yaw), self.config.path)
@@ -187,10 +215,26 @@ class SortingLine:
     def robot_moving(self) -> bool:
         return self._active is not None
 
+    @property
+    def next_start(self) -> np.ndarray:
+        """Where the next pick starts: C of the pick under way, else where the tool is."""
+        if self._active is not None:
+            return self._active.path.c.position()
+        return self.pose.position()
+
+    @property
+    def waiting_since(self) -> float | None:
+        """Wall time the idle robot has been waiting for targets since (first publication), else None."""
+        if self.mode != "await_targets" or not self._awaiting_eval or self._wait_ref is None:
+            return None
+        return self._wait_ref[0]
+
     # --- inputs -------------------------------------------------------------------------------------
     def evaluation_published(self, wall_now: float) -> None:
         """The node has published the images of the last EvaluationRequest (evaluation starts now)."""
         self._eval_published_wall = wall_now
+        if self._wait_ref is not None and self._wait_ref[0] is None:
+            self._wait_ref = (wall_now, self._wait_ref[1])
 
     def submit_targets(self, batch: TargetBatch, wall_now: float) -> Decision:
         """A GraspTargetArray arrived (already converted to the world frame)."""
@@ -201,6 +245,11 @@ class SortingLine:
             self._report_refusals(decision, batch.batch_id or self.conveyor.batch_id)
             return decision
         fresh = (batch.batch_id or self.conveyor.batch_id) == self.conveyor.batch_id
+        if fresh and self._awaiting_eval:
+            if self.mode == "await_targets":
+                self._charge_wait(wall_now)
+            else:                                    # came during the pick: the robot did not wait
+                self._wait_ref = None
         if fresh and self._awaiting_eval and self._eval_published_wall is not None:
             t_eval = max(0.0, wall_now - self._eval_published_wall)
             window = self._last_window if self._last_window is not None else self.nominal_window()
@@ -213,17 +262,47 @@ class SortingLine:
                       f"batch {self.conveyor.batch_id}: {check.message()} "
                       f"(evaluator reported {batch.evaluation_time:.3f} s)")
             self._awaiting_eval = False
+        if fresh and not batch.targets:
+            self._log("warn", f"batch {self.conveyor.batch_id}: the evaluation gave no targets while "
+                      f"{self._remaining()} cluster(s) lie on the belt (no stalk found?)")
         decision = self.queue.submit(batch, robot_moving=self.robot_moving)
+        if not decision.queued:
+            self._note_decision(decision)
         self._report_refusals(decision, batch.batch_id or self.conveyor.batch_id)
         self._log("info", decision.message)
         if not decision.queued and self.mode == "await_targets" and fresh:
             self._after_plan_change()
         return decision
 
+    def _charge_wait(self, wall_now: float) -> None:
+        """The idle robot waited for targets: advance simulated time by what its motion did not cover."""
+        if self._wait_ref is None or self._wait_ref[0] is None:
+            return
+        wall0, sim0 = self._wait_ref
+        wait = max(0.0, (wall_now - wall0) - (self.sim_time - sim0))
+        self.sim_time += wait
+        if self.timing is not None:
+            self.timing.robot_wait += wait
+        self._wait_ref = None
+
+    def _note_decision(self, decision: Decision) -> None:
+        """Ledger: which world clusters the array named, and which were refused as unreachable."""
+        if self.ledger is None:
+            return
+        for t in decision.accepted:
+            self.ledger.seen(self._identify(t) or 0)
+        for r in decision.refused:
+            if r.result == PickResult.REFUSED_UNREACHABLE:
+                self.ledger.unreachable(r.world_id, r.detail)
+            else:
+                self.ledger.seen(r.world_id)
+
     def _report_refusals(self, decision: Decision, batch_id: int) -> None:
         for r in decision.refused:
             if batch_id == self.conveyor.batch_id:
                 self._stats.refused += 1
+                if self.ledger is not None:
+                    self.ledger.refused += 1
             self.events.append(PickReport(batch_id, r.target.cluster_id, r.target.priority, r.result, r.detail))
             self._log("warn", f"target cluster {r.target.cluster_id} (priority {r.target.priority}) "
                       f"{r.result.name}: {r.detail}")
@@ -233,7 +312,8 @@ class SortingLine:
         """Advance simulated time by dt (s)."""
         if self.finished:
             return
-        self.sim_time += dt
+        if self.mode != "await_targets":     # an idle wait is charged when the targets come (_charge_wait)
+            self.sim_time += dt
         if self.mode == "transport" and self.sim_time >= self._mode_until:
             self._arrive(wall_now)
         elif self.mode == "await_targets":
@@ -247,10 +327,13 @@ class SortingLine:
                               f"{self.config.cycle.target_timeout:.1f} s of the images; publishing them again")
                     self._request_evaluation("no targets: evaluation repeated", wall_now)
                     return
+                if self._awaiting_eval:
+                    self._charge_wait(wall_now)
                 self._log("warn", f"batch {self.conveyor.batch_id}: no usable targets within "
-                          f"{self.config.cycle.target_timeout:.1f} s of the images; giving up the batch")
+                          f"{self.config.cycle.target_timeout:.1f} s of the last frame "
+                          f"({self.config.cycle.evaluation_retries} frame(s) published again); giving up the batch")
                 self._awaiting_eval = False
-                self._resume("no targets within the timeout")
+                self._resume("no targets within the timeout (evaluator outage limit)")
         elif self.mode == "picking":
             self._advance_pick(dt, wall_now)
         elif self.mode == "resuming" and self.sim_time >= self._mode_until:
@@ -273,6 +356,8 @@ class SortingLine:
             self.world = None
         self.queue.new_batch(batch_id)
         self._stats = _BatchStats()
+        self.ledger = BatchLedger(batch_id, self._remaining())
+        self._budget_note = ""
         self.timing = BatchTiming(batch_id, stopped_at=self.sim_time)
         self._conveyor(self.conveyor.arrive(batch_id, self.sim_time))
         if self.world is None or not self.world.clusters:
@@ -287,14 +372,20 @@ class SortingLine:
         self._awaiting_eval = True
         self._eval_requested_wall = wall_now
         self._eval_published_wall = wall_now          # until the node says when it really published
+        if self._wait_ref is None:                   # a repeated frame keeps the first one's reference
+            self._wait_ref = (None, self.sim_time)
         self.events.append(EvaluationRequest(self.conveyor.batch_id, self.world, self._frame_index, reason))
 
     def _after_plan_change(self) -> None:
         """Robot idle at the evaluation position: start the next pick, wait, or resume."""
         if self._awaiting_eval and self.config.cycle.reevaluate_after_each_pick and self._remaining():
             self.mode = "await_targets"              # wait for the re-evaluation (the robot waits, Eq 37)
-            if self._idle_wait_start is None:
-                self._idle_wait_start = self.sim_time
+            return
+        budget = self._budget_spent()
+        if budget:
+            if self.ledger is not None:
+                self.ledger.budget_spent = True
+            self._resume(budget)
             return
         while True:
             target = self.queue.next_target()
@@ -304,7 +395,18 @@ class SortingLine:
                 if self.conveyor.state == BeltState.STOPPED_AT_EVALUATION:
                     self._conveyor(self.conveyor.start_sorting(self.sim_time))
                 return
-        self._resume("batch sorted" if not self._remaining() else "no graspable target left")
+        self._resume("batch sorted" if not self._remaining() else "no acceptable target left")
+
+    def _budget_spent(self) -> str:
+        """Why the per-batch budget (cycle.max_picks_per_batch, cycle.max_batch_time) ends the batch, or ''."""
+        c = self.config.cycle
+        attempts = self.ledger.attempts if self.ledger is not None else 0
+        if c.max_picks_per_batch and attempts >= c.max_picks_per_batch:
+            return f"budget spent: {attempts} grasp(s), cycle.max_picks_per_batch {c.max_picks_per_batch}"
+        if c.max_batch_time and self.timing is not None and self.sim_time - self.timing.stopped_at >= c.max_batch_time:
+            return (f"budget spent: stopped {self.sim_time - self.timing.stopped_at:.1f} s, cycle.max_batch_time "
+                    f"{c.max_batch_time:.1f} s")
+        return ""
 
     def _start_pick(self, target: Target) -> bool:
         yaw = wrap_grasp_yaw(target.grasp_yaw)
@@ -314,6 +416,9 @@ class SortingLine:
         except (UnreachableError, ValueError) as exc:
             reason = exc.reason if isinstance(exc, UnreachableError) else str(exc)
             self._stats.refused += 1
+            if self.ledger is not None:
+                self.ledger.refused += 1
+                self.ledger.unreachable(self._identify(target) or 0, f"path not feasible: {reason}")
             self.events.append(PickReport(self.conveyor.batch_id, target.cluster_id, target.priority,
                                           PickResult.REFUSED_UNREACHABLE, f"path not feasible: {reason}"))
             self._log("warn", f"cluster {target.cluster_id}: path not feasible: {reason}")
@@ -323,9 +428,6 @@ class SortingLine:
         self._active = _ActivePick(target, traj, joints, pp,
                                    grasp_end=traj.starts[grasp_idx] + traj.segments[grasp_idx].duration,
                                    lift_end=traj.starts[lift_idx] + traj.segments[lift_idx].duration)
-        if self._idle_wait_start is not None and self.timing is not None:
-            self.timing.robot_wait += self.sim_time - self._idle_wait_start
-        self._idle_wait_start = None
         self.mode = "picking"
         self._log("info", f"batch {self.conveyor.batch_id}: picking cluster {target.cluster_id} "
                   f"(priority {target.priority}), planned cycle {traj.duration:.3f} s")
@@ -357,8 +459,12 @@ class SortingLine:
                            match_mode=self.config.cycle.match_mode)
         act.judged = True
         act.outcome = oc
+        if self.ledger is not None:
+            self.ledger.attempted(oc.cluster_id, oc.success, f"{oc.result.name}: {oc.detail}", oc.damaged)
         if oc.success:
+            self.queue.pile_changed(drop_plan=self.config.cycle.reevaluate_after_each_pick)
             return
+        self.queue.failed(t)
         # Fingers open; lift back to B empty, from where the next approach starts.
         here = act.path.a
         retreat = build_trajectory([(act.path.b, Phase.RETURN, 0.0)], here, self.config.motion)
@@ -403,6 +509,7 @@ class SortingLine:
         self.mode = "await_targets"
         pending = self.queue.take_pending()
         if pending is not None:
+            self._note_decision(pending)
             self._report_refusals(pending, self.conveyor.batch_id)
             self._log("info", "applied targets that arrived during the pick: " + pending.message)
         self._after_plan_change()
@@ -418,10 +525,22 @@ class SortingLine:
             self.timing.resumed_at = self.sim_time
             self.completed.append(self.timing)
             left = self._remaining()
+            line_time = self.sim_time + self.config.cycle.resume_time - self._line_mark
+            self._line_mark = self.sim_time + self.config.cycle.resume_time
+            report = None
+            if self.ledger is not None:
+                ids = self.world.clusters if self.world is not None else {}
+                report = self.ledger.report(ids, self.config.cycle.max_attempts, [c.ok for c in self.timing.eq37],
+                                            self.timing.pick_cycle_times, line_time, why)
+                self.reports.append(report)
             self.events.append(BatchDone(self.timing, self._stats.picked, self._stats.failed,
-                                         self._stats.refused, left))
-            self._log("info", self.timing.summary() + f"; picked {self._stats.picked}, failed "
-                      f"{self._stats.failed}, refused {self._stats.refused}, left on the belt {left}")
+                                         self._stats.refused, left, report))
+            self._log("info", self.timing.summary())
+            if report is not None:
+                self._log("warn" if left and why != "batch sorted" and "acceptable" not in why else "info",
+                          f"{report.summary()}; resumed: {why}")
+                for d in report.left_detail:
+                    self._log("info", f"batch {self.conveyor.batch_id}: left on the belt: {d}")
 
 
 def _window(traj: Trajectory) -> float:

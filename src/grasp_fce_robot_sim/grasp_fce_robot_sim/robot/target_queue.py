@@ -1,8 +1,9 @@
 """Acceptance of ranked grasp targets: what the robot takes, refuses or keeps for later.
 
 Why: targets come over the network from another node, late, twice, or wrong; the
-robot must neither pick from a batch that has left nor act twice on one cluster.
-The rules (docs/robot.md, "Target queueing"), applied to each GraspTargetArray:
+robot must neither pick from a batch that has left nor grasp one cluster more often
+than allowed, nor repeat a grasp that has just failed on an unchanged pile. The rules
+(docs/robot.md, "Target acceptance"), applied to each GraspTargetArray:
 
 1. stale: batch_id older than the batch at the evaluation position -> every target
    REFUSED_STALE; batch_id newer than it (not yet arrived) -> refused the same way;
@@ -10,24 +11,37 @@ The rules (docs/robot.md, "Target queueing"), applied to each GraspTargetArray:
 2. while the robot moves: the array is not applied mid-pick but kept as the pending
    plan (a newer array for the same batch replaces an older pending one) and taken
    when the current pick ends.
-3. duplicate: a target whose cluster id came earlier in the same array, or whose
-   cluster has already had its attempts in this batch -> REFUSED_DUPLICATE.
-4. unreachable: a grasp point that is not finite, in an unknown frame, or whose
-   path A-B-C-D leaves the workspace or the joint limits -> REFUSED_UNREACHABLE
-   with the kinematic reason.
+3. duplicate (REFUSED_DUPLICATE): a target whose cluster id, or whose grasp point within
+   `match_tolerance`, or whose cluster (as `identify` names it) came earlier in the same
+   array; a target whose cluster has had its `max_attempts` grasps in this batch; a
+   retry whose grasp pose repeats a failed one (point within `retry_min_shift` and yaw
+   within `retry_min_yaw`) while the pile has not changed since that failure.
+4. unreachable: a grasp point that is not finite, or whose path A-B-C-D leaves the
+   workspace or the joint limits -> REFUSED_UNREACHABLE with the kinematic reason.
 Accepted targets are executed in priority order (1 first; ties keep array order).
-A new array for the current batch replaces the remaining plan (re-evaluation).
+A new array for the current batch replaces the remaining plan (the newest frame wins).
+
+A refusal is reported once per batch: the same cluster refused for the same rule in a
+later frame is counted in `Decision.repeats`, not reported again (issue: the log repeated
+every refusal after every pick).
+
+Cluster identity across frames: perception numbers its clusters per frame, so an id says
+nothing about the previous frame. `identify(target)` names the cluster a target's grasp
+point lies on (the simulator uses the outcome model's match against the world; a real
+line would track clusters between frames); None when it names none, then the target's own
+id is the key.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
+from grasp_fce_robot_sim.robot.robot_config import MATCH_TOLERANCE
 
 
 @dataclass(frozen=True)
@@ -54,6 +68,7 @@ class Refusal:
     target: Target
     result: PickResult
     detail: str
+    world_id: int = 0             # the cluster `identify` named, 0 if none
 
 
 @dataclass
@@ -61,28 +76,65 @@ class Decision:
     """What became of one array: accepted in order, refused with reasons, or deferred (queued)."""
 
     accepted: list[Target] = field(default_factory=list)
-    refused: list[Refusal] = field(default_factory=list)
+    refused: list[Refusal] = field(default_factory=list)     # first-time refusals (reported)
+    repeats: int = 0                                         # refusals already reported in this batch
     queued: bool = False
     message: str = ""
+
+
+@dataclass(frozen=True)
+class _Failure:
+    point: np.ndarray
+    yaw: float
+    pile_version: int
+
+
+def _yaw_gap(a: float, b: float) -> float:
+    """Smallest angle between two two-finger grasp yaws (period pi)."""
+    d = (a - b) % math.pi
+    return min(d, math.pi - d)
 
 
 class TargetQueue:
     """The current batch's plan and the bookkeeping the rules need."""
 
-    def __init__(self, reachability: Callable[[Target], str | None], max_attempts: int = 1) -> None:
+    def __init__(self, reachability: Callable[[Target], str | None], max_attempts: int = 1,
+                 identify: Callable[[Target], int | None] | None = None, match_tolerance: float = MATCH_TOLERANCE,
+                 retry_min_shift: float = 0.005, retry_min_yaw_deg: float = 10.0) -> None:
         self._reachability = reachability
+        self._identify = identify or (lambda t: None)
         self.max_attempts = max_attempts
+        self.match_tolerance = match_tolerance
+        self.retry_min_shift = retry_min_shift
+        self.retry_min_yaw = math.radians(retry_min_yaw_deg)
         self.batch_id = 0
         self.plan: list[Target] = []
         self.pending: TargetBatch | None = None
-        self.attempts: dict[int, int] = {}
+        self.attempts: dict[Hashable, int] = {}
+        self._failures: dict[Hashable, list[_Failure]] = {}
+        self._reported: set[tuple[Hashable, str]] = set()
+        self.pile_version = 0
 
     def new_batch(self, batch_id: int) -> None:
-        """The batch at the evaluation position changed: forget the old plan and attempts."""
+        """The batch at the evaluation position changed: forget the old plan, attempts and refusals."""
         self.batch_id = batch_id
         self.plan = []
         self.pending = None
         self.attempts = {}
+        self._failures = {}
+        self._reported = set()
+        self.pile_version = 0
+
+    def pile_changed(self, drop_plan: bool) -> None:
+        """A pick removed a cluster: a grasp that failed before may succeed now (rule 3). With
+        drop_plan (closed loop) the rest of the plan, made on the pile before the pick, is dropped."""
+        self.pile_version += 1
+        if drop_plan:
+            self.plan = []
+
+    def key(self, target: Target) -> Hashable:
+        wid = self._identify(target)
+        return ("world", int(wid)) if wid else ("target", int(target.cluster_id))
 
     def submit(self, batch: TargetBatch, robot_moving: bool) -> Decision:
         """Apply rules 1-2 now; rules 3-4 when the array is applied (now, or when the pick ends)."""
@@ -108,46 +160,93 @@ class TargetQueue:
         batch, self.pending = self.pending, None
         return self._apply(batch)
 
+    def _refusal(self, decision: Decision, key: Hashable, rule: str, target: Target, result: PickResult,
+                 detail: str) -> None:
+        if (key, rule) in self._reported:
+            decision.repeats += 1
+            return
+        self._reported.add((key, rule))
+        wid = key[1] if isinstance(key, tuple) and key[0] == "world" else 0
+        decision.refused.append(Refusal(target, result, detail, wid))
+
+    def _repeated_failure(self, key: Hashable, target: Target) -> _Failure | None:
+        for f in self._failures.get(key, ()):
+            same_point = float(np.linalg.norm(np.asarray(target.grasp_point, dtype=float) - f.point)) \
+                <= self.retry_min_shift
+            if same_point and _yaw_gap(target.grasp_yaw, f.yaw) <= self.retry_min_yaw \
+                    and f.pile_version == self.pile_version:
+                return f
+        return None
+
     def _apply(self, batch: TargetBatch) -> Decision:
         decision = Decision()
-        seen: set[int] = set()
+        seen_ids: set[int] = set()
+        seen_keys: set[Hashable] = set()
+        taken: list[Target] = []
         order = sorted(range(len(batch.targets)), key=lambda i: (batch.targets[i].priority, i))
         for i in order:
             t = batch.targets[i]
-            if t.cluster_id in seen:
-                decision.refused.append(Refusal(t, PickResult.REFUSED_DUPLICATE,
-                                                f"cluster {t.cluster_id} appears twice in the array; "
-                                                "the higher-priority entry is kept"))
+            finite = all(math.isfinite(float(v)) for v in (*t.grasp_point, t.grasp_yaw))
+            key = self.key(t) if finite else ("target", int(t.cluster_id))
+            if t.cluster_id in seen_ids:
+                self._refusal(decision, key, "twice", t, PickResult.REFUSED_DUPLICATE,
+                              f"cluster {t.cluster_id} appears twice in the array; the higher-priority entry "
+                              "is kept")
                 continue
-            seen.add(t.cluster_id)
-            if self.attempts.get(t.cluster_id, 0) >= self.max_attempts:
-                decision.refused.append(Refusal(t, PickResult.REFUSED_DUPLICATE,
-                                                f"cluster {t.cluster_id} already had {self.max_attempts} "
-                                                f"attempt(s) in batch {self.batch_id}"))
+            seen_ids.add(t.cluster_id)
+            near = next((o for o in taken if float(np.linalg.norm(np.asarray(o.grasp_point) - t.grasp_point))
+                         <= self.match_tolerance), None) if finite else None
+            if near is not None or (key[0] == "world" and key in seen_keys):
+                other = near.cluster_id if near is not None else "another target"
+                self._refusal(decision, key, "same point", t,
+                              PickResult.REFUSED_DUPLICATE,
+                              f"target {t.cluster_id} grasps the same cluster as target {other} of higher priority "
+                              f"(grasp points within {self.match_tolerance * 1000:.0f} mm)")
                 continue
-            if not all(math.isfinite(float(v)) for v in (*t.grasp_point, t.grasp_yaw)):
-                decision.refused.append(Refusal(t, PickResult.REFUSED_UNREACHABLE,
-                                                "grasp point or yaw is not finite"))
+            seen_keys.add(key)
+            if self.attempts.get(key, 0) >= self.max_attempts:
+                self._refusal(decision, key, "attempts", t, PickResult.REFUSED_DUPLICATE,
+                              f"cluster {t.cluster_id}: its {self.max_attempts} attempt(s) of batch "
+                              f"{self.batch_id} are used up")
+                continue
+            if not finite:
+                self._refusal(decision, key, "finite", t, PickResult.REFUSED_UNREACHABLE,
+                              "grasp point or yaw is not finite")
+                continue
+            failed = self._repeated_failure(key, t)
+            if failed is not None:
+                self._refusal(decision, key, "repeat", t, PickResult.REFUSED_DUPLICATE,
+                              f"cluster {t.cluster_id}: the grasp pose repeats a failed one (within "
+                              f"{self.retry_min_shift * 1000:.0f} mm and {math.degrees(self.retry_min_yaw):.0f} deg) "
+                              "and the pile has not changed since")
                 continue
             reason = self._reachability(t)
             if reason:
-                decision.refused.append(Refusal(t, PickResult.REFUSED_UNREACHABLE, reason))
+                self._refusal(decision, key, "unreachable", t, PickResult.REFUSED_UNREACHABLE, reason)
                 continue
             decision.accepted.append(t)
+            taken.append(t)
         self.plan = list(decision.accepted)
         decision.message = (f"batch {self.batch_id}: accepted {len(decision.accepted)}, "
-                            f"refused {len(decision.refused)}")
+                            f"refused {len(decision.refused)}"
+                            + (f" (+{decision.repeats} refused again, not repeated)" if decision.repeats else ""))
         return decision
 
     def next_target(self) -> Target | None:
         """Pop the highest-priority remaining target and count the attempt."""
         while self.plan:
             t = self.plan.pop(0)
-            if self.attempts.get(t.cluster_id, 0) >= self.max_attempts:
+            key = self.key(t)
+            if self.attempts.get(key, 0) >= self.max_attempts or self._repeated_failure(key, t) is not None:
                 continue
-            self.attempts[t.cluster_id] = self.attempts.get(t.cluster_id, 0) + 1
+            self.attempts[key] = self.attempts.get(key, 0) + 1
             return t
         return None
+
+    def failed(self, target: Target) -> None:
+        """The grasp of `target` failed: the same pose is not retried until the pile changes."""
+        self._failures.setdefault(self.key(target), []).append(
+            _Failure(np.asarray(target.grasp_point, dtype=float).copy(), float(target.grasp_yaw), self.pile_version))
 
     def remaining(self) -> Sequence[Target]:
         return tuple(self.plan)

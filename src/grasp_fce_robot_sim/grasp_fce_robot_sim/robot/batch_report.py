@@ -1,0 +1,200 @@
+"""What a line operator reads after a batch: clusters sorted, damaged, left behind (and why), time.
+
+Why one module: the sorting line (pure), the node (which sends it on /diagnostics), the
+closed-loop ceiling and scripts/run_pipeline.py must count the same things the same way.
+Counting rules (docs/robot.md, "Counts"):
+
+- attempts are grasps executed (the fingers closed); refusals are counted apart, each
+  distinct refusal once per batch (a target refused again in a later frame is not counted again);
+- sorted = successful picks; damaged = distinct clusters that fell because of a pick;
+- every cluster left on the belt has exactly one reason, the first that applies of
+  LEFT_REASONS: its attempts were used up (the last failure is named), every target for it
+  was refused as unreachable, the per-batch budget ended the batch, it was named by a target
+  but never taken, it was never named by any target ("never seen with a stalk");
+- Eq 37 is checked once per evaluation (frame stamp -> targets arrival, measured);
+- line time is belt transport + stop + resume of the batch, so sorted per minute includes
+  the belt moves.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+#: Why a cluster stayed on the belt, in the order the first that applies is chosen.
+LEFT_REASONS = ("attempts_used", "unreachable", "budget_spent", "not_taken", "never_seen")
+
+LEFT_TEXT = {
+    "attempts_used": "attempts used up",
+    "unreachable": "unreachable",
+    "budget_spent": "per-batch budget spent",
+    "not_taken": "targeted but not taken",
+    "never_seen": "never seen with a stalk",
+}
+
+
+@dataclass
+class _ClusterRecord:
+    seen: bool = False
+    attempts: int = 0
+    last_failure: str = ""
+    unreachable: str = ""
+
+
+@dataclass
+class BatchLedger:
+    """Per world cluster of one batch: named by a target, attempts, last failure, unreachable."""
+
+    batch_id: int
+    on_belt: int
+    records: dict[int, _ClusterRecord] = field(default_factory=dict)
+    sorted_ids: list[int] = field(default_factory=list)
+    damaged_ids: set[int] = field(default_factory=set)
+    attempts: int = 0
+    refused: int = 0
+    budget_spent: bool = False
+
+    def _rec(self, cid: int) -> _ClusterRecord:
+        return self.records.setdefault(int(cid), _ClusterRecord())
+
+    def seen(self, cid: int) -> None:
+        if cid:
+            self._rec(cid).seen = True
+
+    def unreachable(self, cid: int, why: str) -> None:
+        if cid:
+            rec = self._rec(cid)
+            rec.seen = True
+            rec.unreachable = why
+
+    def attempted(self, cid: int, success: bool, failure: str = "", damaged: Iterable[int] = ()) -> None:
+        """One grasp executed on world cluster cid (0: the fingers closed on no cluster)."""
+        self.attempts += 1
+        self.damaged_ids.update(int(d) for d in damaged)
+        if not cid:
+            return
+        rec = self._rec(cid)
+        rec.seen = True
+        rec.attempts += 1
+        if success:
+            self.sorted_ids.append(int(cid))
+        else:
+            rec.last_failure = failure
+
+    def left_reasons(self, remaining: Iterable[int], max_attempts: int) -> dict[int, str]:
+        """Reason per cluster still on the belt (one of LEFT_REASONS)."""
+        out = {}
+        for cid in sorted(int(c) for c in remaining):
+            rec = self.records.get(cid, _ClusterRecord())
+            if rec.attempts >= max_attempts:
+                out[cid] = "attempts_used"
+            elif rec.unreachable and not rec.attempts:
+                out[cid] = "unreachable"
+            elif self.budget_spent:
+                out[cid] = "budget_spent"
+            elif rec.seen:
+                out[cid] = "not_taken"
+            else:
+                out[cid] = "never_seen"
+        return out
+
+    def report(self, remaining: Iterable[int], max_attempts: int, eq37: Iterable[bool],
+               pick_cycle_times: Iterable[float], line_time: float, resume_reason: str) -> BatchReport:
+        reasons = self.left_reasons(remaining, max_attempts)
+        left = {r: 0 for r in LEFT_REASONS}
+        details = []
+        for cid, r in reasons.items():
+            left[r] += 1
+            rec = self.records.get(cid, _ClusterRecord())
+            extra = (f" (last: {rec.last_failure})" if r == "attempts_used" and rec.last_failure
+                     else f" ({rec.unreachable})" if r == "unreachable" else "")
+            details.append(f"cluster {cid}: {LEFT_TEXT[r]}{extra}")
+        checks = list(eq37)
+        cycles = list(pick_cycle_times)
+        return BatchReport(self.batch_id, self.on_belt, len(self.sorted_ids), len(self.damaged_ids), self.attempts,
+                           self.refused, left, tuple(details), len(checks), sum(bool(c) for c in checks),
+                           float(sum(cycles)), float(line_time), resume_reason)
+
+
+@dataclass(frozen=True)
+class BatchReport:
+    """The counts of one batch (docs/robot.md, "Counts")."""
+
+    batch_id: int
+    on_belt: int
+    sorted: int                       # successful picks
+    damaged: int                      # distinct clusters that fell
+    attempts: int                     # grasps executed
+    refused: int                      # distinct refusals
+    left: Mapping[str, int]           # reason -> clusters left on the belt
+    left_detail: tuple[str, ...] = ()
+    eq37_checked: int = 0
+    eq37_held: int = 0
+    pick_cycle_total: float = 0.0     # s, over all attempts
+    line_time: float = 0.0            # s, transport + stop + resume
+    resume_reason: str = ""
+
+    @property
+    def left_on_belt(self) -> int:
+        return sum(self.left.values())
+
+    def summary(self) -> str:
+        left = ", ".join(f"{LEFT_TEXT[r]} {n}" for r, n in self.left.items() if n) or "none"
+        return (f"batch {self.batch_id}: {self.on_belt} on the belt, sorted {self.sorted}, damaged {self.damaged}, "
+                f"attempts {self.attempts}, refused {self.refused}; left: {left}; "
+                f"Eq 37 held {self.eq37_held}/{self.eq37_checked}; line time {self.line_time:.1f} s")
+
+    def to_values(self) -> dict[str, str]:
+        """As /diagnostics key-values (strings); from_values reads them back."""
+        out = {"batch_id": str(self.batch_id), "on_belt": str(self.on_belt), "sorted": str(self.sorted),
+               "damaged": str(self.damaged), "attempts": str(self.attempts), "refused": str(self.refused),
+               "eq37_checked": str(self.eq37_checked), "eq37_held": str(self.eq37_held),
+               "pick_cycle_total_s": f"{self.pick_cycle_total:.6f}", "line_time_s": f"{self.line_time:.6f}",
+               "resume_reason": self.resume_reason, "left_detail": "; ".join(self.left_detail)}
+        out.update({f"left.{r}": str(int(self.left.get(r, 0))) for r in LEFT_REASONS})
+        return out
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, str]) -> BatchReport:
+        """Inverse of to_values; a missing or malformed key raises ValueError naming it."""
+        def num(key: str, kind: type) -> float | int:
+            try:
+                return kind(values[key])
+            except (KeyError, ValueError):
+                raise ValueError(f"batch report: key {key!r} missing or not a {kind.__name__}: "
+                                 f"{values.get(key)!r}") from None
+        left = {r: int(num(f"left.{r}", int)) for r in LEFT_REASONS}
+        detail = tuple(d for d in values.get("left_detail", "").split("; ") if d)
+        return cls(int(num("batch_id", int)), int(num("on_belt", int)), int(num("sorted", int)),
+                   int(num("damaged", int)), int(num("attempts", int)), int(num("refused", int)), left, detail,
+                   int(num("eq37_checked", int)), int(num("eq37_held", int)), float(num("pick_cycle_total_s", float)),
+                   float(num("line_time_s", float)), values.get("resume_reason", ""))
+
+
+def aggregate(reports: Iterable[BatchReport]) -> dict:
+    """Totals over batches, with the keys scripts/main.sh --json prints per method."""
+    reps = list(reports)
+    on_belt = sum(r.on_belt for r in reps)
+    sorted_ = sum(r.sorted for r in reps)
+    attempts = sum(r.attempts for r in reps)
+    checked = sum(r.eq37_checked for r in reps)
+    line_time = sum(r.line_time for r in reps)
+    left = {reason: sum(r.left.get(reason, 0) for r in reps) for reason in LEFT_REASONS}
+    return {
+        "batches": len(reps),
+        "on_belt": on_belt,
+        "sorted": sorted_,
+        "damaged": sum(r.damaged for r in reps),
+        "attempts": attempts,
+        "successes": sorted_,
+        "refused": sum(r.refused for r in reps),
+        "left_on_belt": left,
+        "eq37_held": (sum(r.eq37_held for r in reps) / checked) if checked else None,
+        "pick_cycle_s": (sum(r.pick_cycle_total for r in reps) / attempts) if attempts else None,
+        "sorted_per_min": (60.0 * sorted_ / line_time) if line_time > 0 else None,
+        "sorted_share": (sorted_ / on_belt) if on_belt else None,
+        "success_per_attempt": (sorted_ / attempts) if attempts else None,
+    }
+
+
+__all__ = ["LEFT_REASONS", "LEFT_TEXT", "BatchLedger", "BatchReport", "aggregate"]
