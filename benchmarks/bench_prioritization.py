@@ -4,8 +4,15 @@ Usage:
     python benchmarks/bench_prioritization.py [--batches N] [--seed S] [--families a,b,...]
         [--orderings expected_grade,max_membership,assignment] [--exhaustive-max K]
         [--noise-samples K] [--render-width W] [--tool-pose x,y,z,yaw] [--evaluator-config F]
-        [--robot-config F] [--gripper-config F] [--camera-config F] [--travel-reference robot|start]
-        [--set OPTION=VALUE ...] [--factor-analysis] [--perceived N] [--perception-config F] [--per-batch]
+        [--calibrated-config F|none] [--robot-config F] [--gripper-config F] [--camera-config F]
+        [--travel-reference robot|start] [--set OPTION=VALUE ...] [--factor-analysis] [--perceived N]
+        [--perception-config F] [--per-batch] [--write-dataset FILE] [--json]
+
+Methods: improved (hand-set judgements of --evaluator-config, default config/evaluator.yaml; its
+first --orderings rule, more rules as improved/<rule>), improved_calibrated (the judgements of
+--calibrated-config, default config/evaluator_calibrated.yaml when it exists; `none` to skip),
+existing and existing_calibrated (the existing FCE of the same two files: the calibrated file also
+carries its fitted ranges), random (seeded), reference (the oracle order itself).
 
 For each scene family and batch (world = scene_generator.generate_batch(family, seed, batch)):
 the true factors of every cluster (true_factors.cluster_true_factors; e24 from a label-only
@@ -17,6 +24,8 @@ changes the world; priority_oracle.simulate_order). Printed per family and metho
         oracle's, an error (ER) otherwise; mean AP over the families;
   tau = Kendall's tau against the oracle order (mean over batches; a softer agreement measure);
   first = share of batches whose first pick is the oracle's first pick;
+  safe1 = first-pick safety: share of batches whose rank-1 target succeeds without damage when picked
+        first, among the batches where such a pick exists (order_metrics.first_pick_safety);
   ok %  = successful picks / attempts; dmg = clusters damaged; faults = failed picks whose cause
         was removed later in the same order (the cluster came too early);
   eval ms = evaluator time per frame (median).
@@ -31,12 +40,17 @@ found, detections are assigned to world clusters by label overlap (duplicates an
 the belt are false detections and are skipped: the robot would only fail to find them), the picks
 use the PERCEIVED grasp poses, clusters perception missed are never attempted (and ranked last, in id
 order, for the AP).
+--write-dataset FILE writes every batch run as a calibration data set for fce_calibrate (true
+factors, the reference order, and each cluster's outcome if it were picked first: success / damaged
+/ failed; group "seed<S>"). --json prints one JSON object as the last stdout line:
+{"methods": {name: {"mean_ap", "first_pick_safety", "ok_rate", ...}}, "comparisons": {...}}.
 Reproducible: the same options give the same figures (the options are printed first).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import statistics
 import sys
@@ -52,8 +66,15 @@ ROOT = Path(__file__).resolve().parents[1]
 for _pkg in ("grasp_fce_robot_sim", "grasp_fce_perception", "grasp_fce_evaluator"):
     sys.path.insert(0, str(ROOT / "src" / _pkg))
 
+from grasp_fce_evaluator.calibration_data import frame_record, write_dataset  # noqa: E402
 from grasp_fce_evaluator.evaluator import FceEvaluator  # noqa: E402
 from grasp_fce_evaluator.model_config import load_parameter_file  # noqa: E402
+from grasp_fce_evaluator.order_metrics import (  # noqa: E402
+    correct_count,
+    first_pick_safe,
+    kendall_tau,
+    paired_bootstrap,
+)
 from grasp_fce_evaluator.settings import settings_from_mapping  # noqa: E402
 from grasp_fce_perception.factors import GripperGeometry, ToolPose  # noqa: E402
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel  # noqa: E402
@@ -71,6 +92,7 @@ from grasp_fce_robot_sim.world.true_factors import cluster_true_factors  # noqa:
 
 FAMILIES = ("position_constraints", "cluster_features", "stalk_features", "robot_pose")
 ORDERINGS = ("expected_grade", "max_membership", "assignment")
+DEFAULT_CALIBRATED = ROOT / "config" / "evaluator_calibrated.yaml"
 
 
 @dataclass
@@ -105,20 +127,38 @@ class BatchRecord:
     methods: dict[str, MethodRecord] = field(default_factory=dict)
     nan_filled: int = 0
     values: np.ndarray | None = None      # true factors, rows in `ids` order
+    first_outcomes: dict[int, str] = field(default_factory=dict)   # id -> outcome if picked first
+
+    @property
+    def clean(self) -> set[int]:
+        """Clusters whose pick, taken first from the pile as it lies, succeeds without damage."""
+        return {cid for cid, o in self.first_outcomes.items() if o == "success"}
+
+
+def _evaluator(path: Path, overrides: dict[str, object] | None) -> FceEvaluator:
+    flat = dict(load_parameter_file(path))
+    flat.update(overrides or {})
+    return FceEvaluator.from_parameters(flat, settings_from_mapping(flat))
 
 
 def make_context(seed: int = 1, orderings: Sequence[str] = ORDERINGS, evaluator_config: Path | None = None,
                  robot_files: Sequence[Path] = (), camera_config: Path | None = None,
                  oracle: OracleConfig | None = None, render_width: int = 320,
-                 tool: ToolPose | None = None, overrides: dict[str, object] | None = None) -> BenchContext:
-    flat = dict(load_parameter_file(evaluator_config or ROOT / "config" / "evaluator.yaml"))
-    flat.update(overrides or {})
-    base = FceEvaluator.from_parameters(flat, settings_from_mapping(flat))
+                 tool: ToolPose | None = None, overrides: dict[str, object] | None = None,
+                 calibrated_config: Path | None = None) -> BenchContext:
+    """Evaluators: improved (first ordering rule; improved/<rule> for the others) and existing from
+    `evaluator_config`; improved_calibrated and existing_calibrated from `calibrated_config` if given."""
+    base = _evaluator(evaluator_config or ROOT / "config" / "evaluator.yaml", overrides)
     evaluators = {}
-    for rule in orderings:
-        evaluators[f"improved/{rule}"] = base.with_settings(base.settings.replace(method="improved_fce",
-                                                                                   ordering=rule, grades=0))
+    for k, rule in enumerate(orderings):
+        name = "improved" if k == 0 else f"improved/{rule}"
+        evaluators[name] = base.with_settings(base.settings.replace(method="improved_fce", ordering=rule, grades=0))
     evaluators["existing"] = base.with_settings(base.settings.replace(method="existing_fce"))
+    if calibrated_config is not None:
+        cal = _evaluator(calibrated_config, overrides)
+        evaluators["improved_calibrated"] = cal.with_settings(cal.settings.replace(
+            method="improved_fce", ordering=orderings[0] if orderings else "expected_grade", grades=0))
+        evaluators["existing_calibrated"] = cal.with_settings(cal.settings.replace(method="existing_fce"))
     robot = load_robot_config(*robot_files) if robot_files else RobotConfig()
     g = robot.gripper
     gripper = GripperGeometry(g.finger_width_mm, g.finger_length_mm, g.opening_width_mm, g.finger_height_mm)
@@ -162,7 +202,8 @@ def run_batch(family: str, batch: int, ctx: BenchContext) -> BatchRecord:
     oracle = oracle_order(world, r.gripper, r.outcome, grasps, ctx.oracle, r.path)
     ids, values, nan_filled = factor_table(world, ctx)
     rec = BatchRecord(family, batch, ids, MethodRecord(list(oracle.order), oracle), oracle.method,
-                      nan_filled=nan_filled, values=values)
+                      nan_filled=nan_filled, values=values,
+                      first_outcomes=first_pick_outcomes(world, ids, grasps, ctx))
     for name, ev in ctx.evaluators.items():
         t0 = time.perf_counter()
         result = ev.evaluate(values)
@@ -175,9 +216,20 @@ def run_batch(family: str, batch: int, ctx: BenchContext) -> BatchRecord:
     order = [int(c) for c in rng.permutation(ids)]
     rec.methods["random"] = MethodRecord(order, simulate_order(world, order, grasps, r.gripper, r.outcome,
                                                                ctx.oracle, r.path))
-    rec.methods["oracle"] = MethodRecord(list(oracle.order), simulate_order(world, oracle.order, grasps, r.gripper,
-                                                                            r.outcome, ctx.oracle, r.path))
+    rec.methods["reference"] = MethodRecord(list(oracle.order), simulate_order(
+        world, oracle.order, grasps, r.gripper, r.outcome, ctx.oracle, r.path))
     return rec
+
+
+def first_pick_outcomes(world: object, ids: Sequence[int], grasps: dict, ctx: BenchContext) -> dict[int, str]:
+    """What /robot/pick_outcome would report for each cluster if it were picked first from this pile:
+    success (no other cluster falls), damaged (it succeeds but others fall), failed."""
+    r = ctx.robot
+    out = {}
+    for cid in ids:
+        step = simulate_order(world, [cid], grasps, r.gripper, r.outcome, ctx.oracle, r.path, partial=True).steps[0]
+        out[int(cid)] = "failed" if not step.success else ("damaged" if step.damaged else "success")
+    return out
 
 
 @dataclass
@@ -229,7 +281,7 @@ def run_perceived_batch(family: str, batch: int, ctx: BenchContext, perception_c
     grasps = {cid: GraspPose(np.asarray(o.grasp_point, float), float(o.grasp_yaw))
               for cid, o in zip(world_id, obs, strict=True) if cid}
     missed = [cid for cid in ids if cid not in grasps]
-    for name in ("improved/expected_grade", "existing"):
+    for name in ("improved", "improved_calibrated", "existing", "existing_calibrated"):
         if name not in ctx.evaluators:
             continue
         if obs:
@@ -263,29 +315,11 @@ def print_perceived(records: dict[str, list[PerceivedRecord]]) -> None:
                   f"{false:5d} {t:9.2f}")
 
 
-def correct_count(order: Sequence[int], reference: Sequence[int]) -> int:
-    """CO of Eq 34: clusters whose priority (position in the order) equals the reference's."""
-    if sorted(order) != sorted(reference):
-        raise ValueError(f"orders are not permutations of the same ids: {list(order)} vs {list(reference)}")
-    return sum(a == b for a, b in zip(order, reference, strict=True))
-
-
 def precision(records: Sequence[BatchRecord], method: str) -> float:
     """AP_i = CO_i / (ER_i + CO_i) (Eq 35) over all clusters of the records."""
     co = sum(correct_count(r.methods[method].order, r.oracle.order) for r in records)
     total = sum(len(r.ids) for r in records)
     return co / total if total else float("nan")
-
-
-def kendall_tau(order: Sequence[int], reference: Sequence[int]) -> float:
-    """Kendall's tau between two orders of the same ids (1 = identical, -1 = reversed)."""
-    pos = {cid: k for k, cid in enumerate(reference)}
-    ranks = [pos[c] for c in order]
-    n = len(ranks)
-    if n < 2:
-        return 1.0
-    s = sum(1 if ranks[i] < ranks[j] else -1 for i in range(n) for j in range(i + 1, n))
-    return s / (n * (n - 1) / 2)
 
 
 def factor_agreement(values: np.ndarray, ids: Sequence[int], reference: Sequence[int], effect: float) -> float:
@@ -309,7 +343,7 @@ def factor_agreement(values: np.ndarray, ids: Sequence[int], reference: Sequence
 
 
 def print_factor_analysis(by_family: dict[str, list[BatchRecord]], ctx: BenchContext) -> None:
-    improved_name = next(name for name in ctx.evaluators if name.startswith("improved/"))
+    improved_name = "improved"
     improved = ctx.evaluators[improved_name]
     existing = ctx.evaluators["existing"]
     leaves = improved.leaves
@@ -342,15 +376,18 @@ def ap_difference(records: Sequence[BatchRecord], method: str, baseline: str, re
                   seed: int = 0) -> tuple[float, float, float]:
     """AP(method) - AP(baseline) over the records and a 95 % bootstrap interval (batches resampled,
     paired: both methods see the same resampled batches)."""
-    co_m = np.array([correct_count(r.methods[method].order, r.oracle.order) for r in records], dtype=float)
-    co_b = np.array([correct_count(r.methods[baseline].order, r.oracle.order) for r in records], dtype=float)
-    n = np.array([len(r.ids) for r in records], dtype=float)
-    diff = float((co_m.sum() - co_b.sum()) / n.sum())
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(records), size=(resamples, len(records)))
-    boot = (co_m[idx].sum(axis=1) - co_b[idx].sum(axis=1)) / n[idx].sum(axis=1)
-    low, high = np.quantile(boot, [0.025, 0.975])
-    return diff, float(low), float(high)
+    co_m = [correct_count(r.methods[method].order, r.oracle.order) for r in records]
+    co_b = [correct_count(r.methods[baseline].order, r.oracle.order) for r in records]
+    return paired_bootstrap(co_m, co_b, [len(r.ids) for r in records], resamples, seed)
+
+
+def safety_difference(records: Sequence[BatchRecord], method: str, baseline: str, resamples: int = 2000,
+                      seed: int = 0) -> tuple[float, float, float]:
+    """First-pick safety(method) - (baseline), paired bootstrap over the batches that have a clean pick."""
+    counted = [r for r in records if r.clean]
+    a = [float(first_pick_safe(r.methods[method].order, r.clean)) for r in counted]
+    b = [float(first_pick_safe(r.methods[baseline].order, r.clean)) for r in counted]
+    return paired_bootstrap(a, b, [1.0] * len(counted), resamples, seed)
 
 
 @dataclass
@@ -358,6 +395,7 @@ class MethodSummary:
     ap: float
     tau: float
     first: float
+    first_pick_safety: float
     success_rate: float
     successes: int
     attempts: int
@@ -375,12 +413,19 @@ def summarise(records: Sequence[BatchRecord], method: str) -> MethodSummary:
         ap=precision(records, method),
         tau=statistics.fmean(kendall_tau(r.methods[method].order, r.oracle.order) for r in records),
         first=statistics.fmean(float(r.methods[method].order[0] == r.oracle.order[0]) for r in records),
+        first_pick_safety=_safety(records, method),
         success_rate=succ / attempts if attempts else float("nan"),
         successes=succ, attempts=attempts,
         damaged=sum(len(o.damaged) for o in outs),
         faults=sum(len(o.ordering_faults()) for o in outs),
         eval_ms=1000.0 * statistics.median(times) if times else float("nan"),
     )
+
+
+def _safety(records: Sequence[BatchRecord], method: str) -> float:
+    flags = [first_pick_safe(r.methods[method].order, r.clean) for r in records]
+    counted = [f for f in flags if f is not None]
+    return sum(counted) / len(counted) if counted else float("nan")
 
 
 def _tool_pose(text: str) -> ToolPose:
@@ -390,17 +435,28 @@ def _tool_pose(text: str) -> ToolPose:
     return ToolPose(*parts)
 
 
+def _seed_list(text: str) -> list[int]:
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError("seeds are integers separated by commas, e.g. 1,2,3") from None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--batches", type=int, default=20, help="batches per family (batch ids 0..N-1)")
-    p.add_argument("--seed", type=int, default=1, help="scene seed (generate_batch), also the random floor's")
+    p.add_argument("--seed", type=_seed_list, default=[1],
+                   help="scene seed (generate_batch), also the random floor's; a comma list runs each seed")
     p.add_argument("--families", default=",".join(FAMILIES))
     p.add_argument("--orderings", default=",".join(ORDERINGS), help="improved-FCE ordering rules to compare")
     p.add_argument("--exhaustive-max", type=int, default=OracleConfig.exhaustive_max)
     p.add_argument("--noise-samples", type=int, default=OracleConfig.noise_samples)
     p.add_argument("--render-width", type=int, default=320, help="label render width for e24 (4:3)")
     p.add_argument("--tool-pose", type=_tool_pose, default=None, help="x,y,z,yaw for e211 (default: home)")
-    p.add_argument("--evaluator-config", type=Path, default=ROOT / "config" / "evaluator.yaml")
+    p.add_argument("--evaluator-config", type=Path, default=ROOT / "config" / "evaluator.yaml",
+                   help="parameter file of the methods improved / existing (hand-set, or any other file)")
+    p.add_argument("--calibrated-config", default=str(DEFAULT_CALIBRATED),
+                   help="parameter file of improved_calibrated / existing_calibrated ('none' to skip)")
     p.add_argument("--robot-config", type=Path, default=ROOT / "config" / "robot.yaml")
     p.add_argument("--gripper-config", type=Path, default=ROOT / "config" / "gripper.yaml")
     p.add_argument("--camera-config", type=Path, default=ROOT / "config" / "camera.yaml")
@@ -413,9 +469,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="also run the first N batches per family through perception (slow: ~s per frame)")
     p.add_argument("--perception-config", type=Path, default=ROOT / "config" / "perception.yaml")
     p.add_argument("--per-batch", action="store_true", help="print every batch's orders")
+    p.add_argument("--write-dataset", type=Path, default=None, metavar="FILE",
+                   help="write the batches as a calibration data set for fce_calibrate")
+    p.add_argument("--json", action="store_true", help="last stdout line: one JSON object with every figure")
     a = p.parse_args(argv)
     families = [f for f in a.families.split(",") if f]
     orderings = [o for o in a.orderings.split(",") if o]
+    if not orderings:
+        p.error("--orderings needs at least one rule")
+    if a.batches < 1 or not a.seed:
+        p.error("--batches must be >= 1 and --seed must name at least one seed")
     print("bench_prioritization options: " + " ".join(f"--{k.replace('_', '-')}={v}" for k, v in vars(a).items()))
     overrides = {}
     for item in a.set:
@@ -423,58 +486,83 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not sep:
             p.error(f"--set {item!r}: expected OPTION=VALUE")
         overrides[key.strip()] = yaml.safe_load(text)
+    calibrated = None if a.calibrated_config.lower() in ("", "none") else Path(a.calibrated_config)
+    if calibrated is not None and not calibrated.is_file():
+        if a.calibrated_config != str(DEFAULT_CALIBRATED):
+            p.error(f"--calibrated-config {calibrated}: no such file")
+        calibrated = None
     robot_files = [f for f in (a.robot_config, a.gripper_config) if f and f.exists()]
-    probe = make_context(a.seed, orderings, a.evaluator_config, robot_files,
-                         a.camera_config if a.camera_config.exists() else None, None, a.render_width, a.tool_pose,
-                         overrides)
-    oracle = OracleConfig(exhaustive_max=a.exhaustive_max, noise_samples=a.noise_samples, seed=a.seed,
-                          start=probe.oracle.start, match_tolerance=probe.oracle.match_tolerance,
-                          match_mode=probe.oracle.match_mode, travel_reference=a.travel_reference)
-    probe.oracle = oracle
-    ctx = probe
-    methods = [f"improved/{o}" for o in orderings] + ["existing", "random", "oracle"]
-    by_family: dict[str, list[BatchRecord]] = {}
+    by_family: dict[str, list[BatchRecord]] = {fam: [] for fam in families}
+    dataset: list[dict] = []
     t0 = time.perf_counter()
-    for fam in families:
-        recs = []
-        for b in range(a.batches):
-            rec = run_batch(fam, b, ctx)
-            recs.append(rec)
-            if a.per_batch:
-                print(f"{fam} batch {b} ({rec.oracle_method}, {len(rec.ids)} clusters, {rec.nan_filled} NaN): "
-                      f"oracle {rec.oracle.order} | improved {rec.methods[methods[0]].order} | "
-                      f"existing {rec.methods['existing'].order}")
-        by_family[fam] = recs
+    for seed in a.seed:
+        ctx = make_context(seed, orderings, a.evaluator_config, robot_files,
+                           a.camera_config if a.camera_config.exists() else None, None, a.render_width, a.tool_pose,
+                           overrides, calibrated)
+        ctx.oracle = OracleConfig(exhaustive_max=a.exhaustive_max, noise_samples=a.noise_samples, seed=seed,
+                                  start=ctx.oracle.start, match_tolerance=ctx.oracle.match_tolerance,
+                                  match_mode=ctx.oracle.match_mode, travel_reference=a.travel_reference)
+        leaves = ctx.evaluators["improved"].leaves
+        for fam in families:
+            for b in range(a.batches):
+                rec = run_batch(fam, b, ctx)
+                by_family[fam].append(rec)
+                if a.write_dataset is not None:
+                    dataset.append(frame_record(f"{fam}/{seed}/{b}", f"seed{seed}", rec.ids, rec.values, leaves,
+                                                rec.oracle.order, rec.first_outcomes))
+                if a.per_batch:
+                    print(f"{fam} seed {seed} batch {b} ({rec.oracle_method}, {len(rec.ids)} clusters, "
+                          f"{rec.nan_filled} NaN): reference {rec.oracle.order} | improved "
+                          f"{rec.methods['improved'].order} | existing {rec.methods['existing'].order} | "
+                          f"clean first picks {sorted(rec.clean)}")
     wall = time.perf_counter() - t0
-    head = f"{'family':22s} {'method':24s} {'AP %':>6s} {'tau':>6s} {'first':>6s} {'ok %':>6s} {'ok/att':>8s} " \
-           f"{'dmg':>4s} {'faults':>6s} {'eval ms':>8s}"
+    methods = list(next(iter(by_family.values()))[0].methods) if families else []
+    head = f"{'family':22s} {'method':24s} {'AP %':>6s} {'tau':>6s} {'first':>6s} {'safe1':>6s} {'ok %':>6s} " \
+           f"{'ok/att':>8s} {'dmg':>4s} {'faults':>6s} {'eval ms':>8s}"
     print()
     print(head)
     print("-" * len(head))
-    means: dict[str, list[float]] = {m: [] for m in methods}
+    summaries: dict[str, dict[str, MethodSummary]] = {}
     for fam, recs in by_family.items():
         n_ex = sum(r.oracle_method == "exhaustive" for r in recs)
         nan = sum(r.nan_filled for r in recs)
+        summaries[fam] = {}
         for m in methods:
             s = summarise(recs, m)
-            means[m].append(s.ap)
-            print(f"{fam:22s} {m:24s} {100 * s.ap:6.2f} {s.tau:6.3f} {s.first:6.2f} {100 * s.success_rate:6.1f} "
-                  f"{s.successes:>4d}/{s.attempts:<3d} {s.damaged:4d} {s.faults:6d} {s.eval_ms:8.3f}")
-        print(f"{'':22s} ({len(recs)} batches, {sum(len(r.ids) for r in recs)} clusters, oracle exhaustive in "
-              f"{n_ex}, NaN factors filled: {nan})")
-    print()
-    print("mean AP over the families (article Table 6: improved 96.17 %, existing 68.38 %):")
-    for m in methods:
-        vals = [v for v in means[m] if not math.isnan(v)]
-        print(f"  {m:24s} {100 * statistics.fmean(vals):6.2f} %")
-    first_improved = methods[0]
-    print(f"\nAP({first_improved}) - AP(existing), 95 % paired bootstrap interval over batches:")
-    for fam, recs in by_family.items():
-        d, lo, hi = ap_difference(recs, first_improved, "existing", seed=a.seed)
-        print(f"  {fam:22s} {100 * d:+6.2f} pp  [{100 * lo:+6.2f}, {100 * hi:+6.2f}]")
+            summaries[fam][m] = s
+            print(f"{fam:22s} {m:24s} {100 * s.ap:6.2f} {s.tau:6.3f} {s.first:6.2f} {100 * s.first_pick_safety:6.1f} "
+                  f"{100 * s.success_rate:6.1f} {s.successes:>4d}/{s.attempts:<3d} {s.damaged:4d} {s.faults:6d} "
+                  f"{s.eval_ms:8.3f}")
+        n_clean = sum(bool(r.clean) for r in recs)
+        print(f"{'':22s} ({len(recs)} batches, {sum(len(r.ids) for r in recs)} clusters, reference exhaustive in "
+              f"{n_ex}, NaN factors filled: {nan}, batches with a clean first pick: {n_clean})")
     allrecs = [r for recs in by_family.values() for r in recs]
-    d, lo, hi = ap_difference(allrecs, first_improved, "existing", seed=a.seed)
-    print(f"  {'all clusters':22s} {100 * d:+6.2f} pp  [{100 * lo:+6.2f}, {100 * hi:+6.2f}]")
+    totals = {m: summarise(allrecs, m) for m in methods}
+    mean_ap = {m: statistics.fmean(v for v in (summaries[f][m].ap for f in families) if not math.isnan(v))
+               for m in methods}
+    print()
+    print("mean AP over the families (article Table 6: improved 96.17 %, existing 68.38 %), "
+          "first-pick safety and ok % over all batches:")
+    for m in methods:
+        t = totals[m]
+        print(f"  {m:24s} AP {100 * mean_ap[m]:6.2f} %   safe1 {100 * t.first_pick_safety:6.1f} %   "
+              f"ok {100 * t.success_rate:6.1f} %   dmg {t.damaged}")
+    pairs = [("improved", "existing")]
+    if "improved_calibrated" in methods:
+        pairs = [("improved_calibrated", "improved"), ("improved_calibrated", "existing_calibrated"),
+                 ("existing_calibrated", "existing"), ("improved", "existing")]
+    comparisons: dict[str, dict] = {}
+    seed0 = a.seed[0]
+    for m, base in pairs:
+        print(f"\n{m} - {base}, 95 % paired bootstrap interval over batches (AP in pp; safe1 in pp):")
+        comp: dict[str, dict] = {}
+        for fam, recs in [*by_family.items(), ("all clusters", allrecs)]:
+            d, lo, hi = ap_difference(recs, m, base, seed=seed0)
+            sd, slo, shi = safety_difference(recs, m, base, seed=seed0)
+            comp[fam] = {"ap": [d, lo, hi], "first_pick_safety": [sd, slo, shi]}
+            print(f"  {fam:22s} AP {100 * d:+6.2f} [{100 * lo:+6.2f}, {100 * hi:+6.2f}]   "
+                  f"safe1 {100 * sd:+6.2f} [{100 * slo:+6.2f}, {100 * shi:+6.2f}]")
+        comparisons[f"{m} - {base}"] = comp
     if a.factor_analysis:
         print_factor_analysis(by_family, ctx)
     if a.perceived > 0:
@@ -485,8 +573,38 @@ def main(argv: Sequence[str] | None = None) -> int:
             else None
         perceived = {fam: [run_perceived_batch(fam, b, ctx, pcfg) for b in range(a.perceived)] for fam in families}
         print_perceived(perceived)
+    if a.write_dataset is not None:
+        write_dataset(a.write_dataset, leaves, dataset,
+                      source=f"bench_prioritization --seed {','.join(map(str, a.seed))} --batches {a.batches} "
+                             f"--families {','.join(families)}")
+        print(f"\nwrote {len(dataset)} labelled frames to {a.write_dataset}")
     print(f"\nwall time {wall:.1f} s")
+    if a.json:
+        out = {"methods": {m: {"mean_ap": mean_ap[m], "first_pick_safety": totals[m].first_pick_safety,
+                               "ok_rate": totals[m].success_rate, "pooled_ap": totals[m].ap, "tau": totals[m].tau,
+                               "damaged": totals[m].damaged, "successes": totals[m].successes,
+                               "attempts": totals[m].attempts,
+                               "per_family": {f: {"ap": summaries[f][m].ap,
+                                                  "first_pick_safety": summaries[f][m].first_pick_safety,
+                                                  "ok_rate": summaries[f][m].success_rate} for f in families}}
+                           for m in methods},
+               "comparisons": comparisons,
+               "options": {"seeds": a.seed, "batches": a.batches, "families": families,
+                           "evaluator_config": str(a.evaluator_config),
+                           "calibrated_config": str(calibrated) if calibrated else None}}
+        print(json.dumps(_finite(out), allow_nan=False))
     return 0
+
+
+def _finite(value: object) -> object:
+    """NaN/inf -> None, recursively, so the JSON line is strict JSON."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
 
 
 if __name__ == "__main__":

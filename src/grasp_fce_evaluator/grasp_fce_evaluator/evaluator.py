@@ -21,12 +21,26 @@ from grasp_fce_evaluator.hierarchy import HierarchyModel, ModelError
 from grasp_fce_evaluator.membership import grade_centres, grade_count, membership_rows
 from grasp_fce_evaluator.model_config import BaselineModel, baseline_from_parameters, hierarchy_from_parameters
 from grasp_fce_evaluator.ordering import expected_scores, max_membership_grades, total_order
-from grasp_fce_evaluator.relative_factors import desirability, prepare_values, relative_factor_set
+from grasp_fce_evaluator.relative_factors import (
+    default_resolution,
+    desirability,
+    prepare_values,
+    relative_factor_set,
+)
 from grasp_fce_evaluator.settings import EvaluatorSettings
 
 
 class FrameError(ValueError):
     """The factor table of a frame cannot be evaluated (shape, non-finite values)."""
+
+
+def baseline_desirability(prepared: np.ndarray, low: np.ndarray, high: np.ndarray,
+                          effects: np.ndarray) -> np.ndarray:
+    """Existing FCE: absolute values mapped linearly to [0, 1] through the fixed ranges (clipped),
+    reversed for negative effects; 1 = grasp first. Halved like Eq 4, so no range overflows."""
+    mapped = (prepared / 2.0 - low / 2.0) / (high / 2.0 - low / 2.0)
+    mapped = np.clip(mapped, 0.0, 1.0)
+    return np.where(np.asarray(effects)[None, :] > 0, mapped, 1.0 - mapped)
 
 
 def global_weights(model: HierarchyModel, local: Mapping[str, np.ndarray]) -> dict[str, float]:
@@ -150,6 +164,7 @@ class FceEvaluator:
         self.category_masks = {
             c: np.array([model.category_of(leaf) == c for leaf in model.leaves]) for c in model.categories
         }
+        self.resolution = model.resolution if model.resolution is not None else default_resolution(model.leaves)
 
     @classmethod
     def from_parameters(cls, flat: Mapping[str, Any], settings: EvaluatorSettings) -> FceEvaluator:
@@ -179,6 +194,17 @@ class FceEvaluator:
             raise FrameError(f"cluster row {row}: factor {self.leaves[col]} is {array[row, col]}")
         return array
 
+    def leaf_desirability(self, values: np.ndarray) -> np.ndarray:
+        """u per cluster and leaf in [0, 1] (1 = grasp first) as this method's membership grades it:
+        Eq 4-5 effect-adjusted (improved) or the fixed ranges (existing). Under M(., +) with triangular
+        membership the score is exactly u @ weights (docs/fce.md decisions 7-8): what calibration fits."""
+        s = self.settings
+        prepared = prepare_values(self.check_frame(values), self.leaves, s.pose_difference, s.pose_leaves)
+        if s.method == "improved_fce":
+            relative, _ = relative_factor_set(prepared, self.model.effects, s.degenerate_value, self.resolution)
+            return desirability(relative, self.model.effects)
+        return baseline_desirability(prepared, self.baseline.range_low, self.baseline.range_high, self.model.effects)
+
     def evaluate(self, values: np.ndarray) -> EvaluationResult:
         """Rank the b clusters of one frame (rows of `values`, columns in model leaf order)."""
         s = self.settings
@@ -187,7 +213,7 @@ class FceEvaluator:
         if b == 0:
             raise FrameError("frame has no clusters")
         prepared = prepare_values(values, self.leaves, s.pose_difference, s.pose_leaves)
-        relative, degenerate = relative_factor_set(prepared, self.model.effects, s.degenerate_value)
+        relative, degenerate = relative_factor_set(prepared, self.model.effects, s.degenerate_value, self.resolution)
         n_grades = grade_count(s.grades, b)
         if s.method == "improved_fce":
             u = desirability(relative, self.model.effects)
@@ -198,15 +224,17 @@ class FceEvaluator:
             parts = {c: weights * m for c, m in self.category_masks.items()}
             factor_weights = self.factor_weights
         else:
-            mapped = (prepared - self.baseline.range_low) / (self.baseline.range_high - self.baseline.range_low)
-            mapped = np.clip(mapped, 0.0, 1.0)
-            u = np.where(self.model.effects[None, :] > 0, mapped, 1.0 - mapped)
+            u = baseline_desirability(prepared, self.baseline.range_low, self.baseline.range_high,
+                                      self.model.effects)
             rows = membership_rows(u, n_grades, s.membership, s.gaussian_spread)
             weights = self.baseline_leaf_weights
             j = np.einsum("l,bln->bn", weights, rows)  # Eq 3: S = w . R
             parts = self.baseline_parts
             w_c = eigenvector_weights(self.baseline.criteria_matrix)
             factor_weights = dict(zip(self.baseline.criteria, map(float, w_c), strict=True))
+        if not np.all(np.isfinite(j)):   # never rank (or publish) on a NaN score
+            raise FrameError("evaluation gave a non-finite membership (factor values too large to compare?); "
+                             "frame refused")
         ordering = s.ordering
         order = total_order(j, ordering)
         scores = expected_scores(j)

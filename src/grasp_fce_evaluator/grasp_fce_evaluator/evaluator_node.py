@@ -43,6 +43,7 @@ MODEL_KEY_MEANING = {
     "model.leaves": "leaf order, the factor order of the messages",
     "model.effects": "+1 / -1 per leaf (Eq 5's PN)",
     "model.subtrees": "internal factors; each has .children, .matrix and .rationale",
+    "model.resolution": "per leaf (leaf order), a span over the frame at or below it counts as equal in Eq 4",
     "baseline.criteria": "criteria layer of the existing FCE",
     "baseline.criteria_matrix": "comparison matrix of the baseline criteria, row-major",
     "baseline.criteria_rationale": "why these criteria judgements",
@@ -134,6 +135,7 @@ class EvaluatorNode(Node):
         S, SA, DA, IA = (Parameter.Type.STRING, Parameter.Type.STRING_ARRAY, Parameter.Type.DOUBLE_ARRAY,
                          Parameter.Type.INTEGER_ARRAY)
         for name, kind in (("model.root", S), ("model.leaves", SA), ("model.effects", IA), ("model.subtrees", SA),
+                           ("model.resolution", DA),
                            ("baseline.criteria", SA), ("baseline.criteria_matrix", DA),
                            ("baseline.criteria_rationale", S), ("baseline.range_low", DA),
                            ("baseline.range_high", DA)):

@@ -42,6 +42,7 @@ class HierarchyModel:
     effects: np.ndarray
     subtrees: dict[str, Subtree]
     parent: dict[str, str] = field(default_factory=dict)
+    resolution: np.ndarray | None = None   # per leaf, Eq 4's "equal" span (relative_factors); None = defaults
 
     @property
     def categories(self) -> tuple[str, ...]:
@@ -93,6 +94,7 @@ def build_hierarchy(
     effects: Sequence[float],
     subtrees: Mapping[str, tuple[Sequence[str], Sequence[float] | np.ndarray, str]],
     reciprocal_tolerance: float = 1e-3,
+    resolution: Sequence[float] | None = None,
 ) -> HierarchyModel:
     """Validate and build a tree model.
 
@@ -157,7 +159,16 @@ def build_hierarchy(
             matrix, subtree=name, children=tuple(children), reciprocal_tolerance=reciprocal_tolerance
         )
         built[name] = Subtree(name, tuple(str(c) for c in children), square, str(rationale))
+    res = None
+    if resolution is not None:
+        res = np.asarray(resolution, dtype=float)
+        if res.shape != (len(leaves),):
+            raise ModelError(f"model.resolution has {res.size} values for {len(leaves)} leaves")
+        bad = np.flatnonzero(~(np.isfinite(res) & (res >= 0.0)))
+        if bad.size:
+            raise ModelError(f"model.resolution of leaf {leaves[bad[0]]!r} is {res[bad[0]]:g}; "
+                             "it must be a finite number >= 0")
     model = HierarchyModel(root, leaves, effect_array, built, parent)
     # keep dict order top-down for reports
     ordered = {name: built[name] for name in model.top_down()}
-    return HierarchyModel(root, leaves, effect_array, ordered, parent)
+    return HierarchyModel(root, leaves, effect_array, ordered, parent, res)

@@ -10,11 +10,29 @@ unit (mm -> m, an offset), by construction.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 POSE_DIFFERENCE_MODES = ("signed", "magnitude")
+
+#: Default resolution per leaf, in the factor's unit (docs/factors.md): a span over the frame at or
+#: below it is "equal in every cluster" (Eq 4 would stretch a round-off difference to 0..1). Chosen
+#: one to two orders below what perception can resolve: 0.01 mm for lengths, 0.01 % occlusion,
+#: 0.01 px compactness, 0.01 g, 0.01 Q grey level, 0.5 stalk category (integers 1..6), 1e-4 for the
+#: unit direction components, 0.01 mm / 0.01 deg for the pose differences.
+DEFAULT_RESOLUTION: Mapping[str, float] = {
+    "e21": 0.01, "e22": 0.01, "e23": 0.01, "e24": 0.01, "e25": 0.01, "e26": 0.01, "e27": 0.01,
+    "e28": 0.5, "e29": 0.01, "x210": 1e-4, "y210": 1e-4, "z210": 1e-4,
+    "x211": 0.01, "y211": 0.01, "z211": 0.01, "theta211": 0.01,
+}
+#: Spans within this many ulps of the factor's magnitude are round-off, whatever the resolution.
+ULP_SPAN = 16.0
+
+
+def default_resolution(leaves: Sequence[str]) -> np.ndarray:
+    """DEFAULT_RESOLUTION per leaf (0 for a leaf it does not name: only the round-off guard applies)."""
+    return np.array([DEFAULT_RESOLUTION.get(leaf, 0.0) for leaf in leaves], dtype=float)
 
 
 def prepare_values(
@@ -34,20 +52,29 @@ def prepare_values(
     return out
 
 
-def normalise_over_frame(values: np.ndarray, degenerate_value: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+def normalise_over_frame(values: np.ndarray, degenerate_value: float = 0.5,
+                         resolution: np.ndarray | float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Eq 4: e'_g = (e_g - min_g e_g) / (max_g e_g - min_g e_g) per factor (column).
 
-    A factor with max == min (all clusters equal, or b == 1) carries no
-    information in this frame; every cluster gets `degenerate_value` for it, so it
-    adds the same amount to every cluster and cannot change the order (the
-    composition also skips it for the max-type operators). Returns (e', degenerate mask per factor).
+    A factor whose span is at or below its `resolution` (per column, in its unit; or
+    within ULP_SPAN ulps of its magnitude: 0.30000000000000004 against 0.3) is equal
+    in every cluster (also max == min, or b == 1): it carries no information in this
+    frame; every cluster gets `degenerate_value` for it, so it adds the same amount to
+    every cluster and cannot change the order (the composition also skips it for the
+    max-type operators). The span is computed on halved values, so finite inputs up
+    to 1.8e308 never overflow to inf (halving is exact: the result is unchanged).
+    Returns (e', degenerate mask per factor).
     """
     values = np.asarray(values, dtype=float)
     low = values.min(axis=0)
-    span = values.max(axis=0) - low
-    degenerate = ~(span > 0.0)
-    safe_span = np.where(degenerate, 1.0, span)
-    normalised = (values - low) / safe_span
+    high = values.max(axis=0)
+    half_span = high / 2.0 - low / 2.0
+    magnitude = np.maximum(np.abs(low), np.abs(high))
+    floor = np.maximum(0.0 if resolution is None else np.asarray(resolution, dtype=float) / 2.0,
+                       ULP_SPAN * np.finfo(float).eps * magnitude / 2.0)
+    degenerate = ~(half_span > floor)
+    safe_span = np.where(degenerate, 1.0, half_span)
+    normalised = (values / 2.0 - low / 2.0) / safe_span
     normalised[:, degenerate] = degenerate_value
     return normalised, degenerate
 
@@ -56,9 +83,10 @@ def relative_factor_set(
     values: np.ndarray,
     effects: np.ndarray,
     degenerate_value: float = 0.5,
+    resolution: np.ndarray | float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq 4-5: e''_g = PN o e'_g. Returns (relative values b x L, degenerate mask L)."""
-    normalised, degenerate = normalise_over_frame(values, degenerate_value)
+    normalised, degenerate = normalise_over_frame(values, degenerate_value, resolution)
     return normalised * np.asarray(effects, dtype=float)[None, :] + 0.0, degenerate
 
 

@@ -1,5 +1,7 @@
 """The prioritisation benchmark's core (benchmarks/bench_prioritization.py) on two seeds of one family:
-invariants of the oracle, the precision of Eq 34-35 and the simulated picks."""
+invariants of the oracle, the precision of Eq 34-35, first-pick safety and the simulated picks.
+The metrics themselves are grasp_fce_evaluator.order_metrics (test_order_metrics.py); this test needs
+the checkout's benchmarks/ folder and is skipped without it (an installed package alone)."""
 
 from __future__ import annotations
 
@@ -14,6 +16,9 @@ pytest.importorskip("grasp_fce_perception.factors")
 
 ROOT = Path(__file__).resolve().parents[3]
 BENCH = ROOT / "benchmarks" / "bench_prioritization.py"
+if not BENCH.is_file():
+    pytest.skip("benchmarks/bench_prioritization.py is not beside this package (installed without the checkout)",
+                allow_module_level=True)
 
 
 def _bench():
@@ -43,8 +48,8 @@ def test_oracle_is_a_permutation_and_its_own_order_is_perfect(records):
         world = generate_batch("robot_pose", seed, 0)
         assert sorted(rec.oracle.order) == sorted(world.clusters) == rec.ids
         assert len(set(rec.oracle.order)) == len(rec.ids)
-        oracle_run = rec.methods["oracle"].outcome
-        assert bp.correct_count(rec.methods["oracle"].order, rec.oracle.order) == len(rec.ids)
+        oracle_run = rec.methods["reference"].outcome
+        assert bp.correct_count(rec.methods["reference"].order, rec.oracle.order) == len(rec.ids)
         assert oracle_run.ordering_faults() == []           # no pick fails for having come too early
         # Executing the oracle's order gives exactly the picks the oracle planned.
         assert [s.result for s in oracle_run.steps] == [s.result for s in rec.oracle.outcome.steps]
@@ -59,27 +64,37 @@ def test_oracle_is_a_permutation_and_its_own_order_is_perfect(records):
 @pytest.mark.slow
 def test_precision_is_in_range_and_the_random_floor_is_below_the_oracle(records):
     bp, recs = records
-    assert bp.precision(recs, "oracle") == 1.0
+    assert bp.precision(recs, "reference") == 1.0
     for name in recs[0].methods:
         ap = bp.precision(recs, name)
         assert 0.0 <= ap <= 1.0, name
         s = bp.summarise(recs, name)
         assert 0.0 <= s.success_rate <= 1.0 and -1.0 <= s.tau <= 1.0
         assert s.attempts == sum(len(r.ids) for r in recs)
-    assert bp.precision(recs, "random") < bp.precision(recs, "oracle")
+    assert bp.precision(recs, "random") < bp.precision(recs, "reference")
     assert bp.summarise(recs, "random").tau < 1.0
-    for name in ("improved/expected_grade", "existing"):
+    for name in ("improved", "existing"):
         assert bp.summarise(recs, name).eval_ms > 0.0
-    assert bp.ap_difference(recs, "oracle", "oracle") == (0.0, 0.0, 0.0)
-    d, lo, hi = bp.ap_difference(recs, "random", "oracle")
+    assert bp.ap_difference(recs, "reference", "reference") == (0.0, 0.0, 0.0)
+    d, lo, hi = bp.ap_difference(recs, "random", "reference")
     assert d == pytest.approx(bp.precision(recs, "random") - 1.0) and lo <= d <= hi <= 0.0
 
 
-def test_precision_counts_equal_positions():
+@pytest.mark.slow
+def test_first_pick_outcomes_agree_with_the_simulated_first_pick(records):
+    bp, recs = records
+    for rec in recs:
+        assert set(rec.first_outcomes) == set(rec.ids)
+        for name, m in rec.methods.items():
+            first = m.outcome.steps[0]
+            expected = "failed" if not first.success else ("damaged" if first.damaged else "success")
+            assert rec.first_outcomes[m.order[0]] == expected, name
+        if rec.clean:   # the exhaustive reference never starts with an unclean pick when a clean one exists
+            assert rec.methods["reference"].order[0] in rec.clean
+    assert bp.summarise(recs, "reference").first_pick_safety == 1.0
+
+
+def test_factor_agreement_signs():
     bp = _bench()
-    assert bp.correct_count([1, 2, 3, 4], [1, 3, 2, 4]) == 2
-    assert bp.kendall_tau([4, 3, 2, 1], [1, 2, 3, 4]) == -1.0
     assert bp.factor_agreement([3.0, 2.0, 1.0], [1, 2, 3], [1, 2, 3], +1) == 1.0
     assert bp.factor_agreement([3.0, 2.0, 1.0], [1, 2, 3], [1, 2, 3], -1) == -1.0
-    with pytest.raises(ValueError, match="not permutations"):
-        bp.correct_count([1, 2], [1, 3])
