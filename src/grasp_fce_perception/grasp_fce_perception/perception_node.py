@@ -10,22 +10,20 @@ Bad input is reported with the topic and the problem, and the frame is skipped.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from typing import Any
 
 import cv2
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Point32
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest
 
+from grasp_fce_common.node_main import run_node
+from grasp_fce_common.ros_parameters import descriptor
 from grasp_fce_msgs.msg import ClusterFactorArray, ClusterFactors, ConveyorState, RobotState
 from grasp_fce_perception.debug_drawing import annotate
 from grasp_fce_perception.factors import FACTOR_NAMES, ToolPose
@@ -65,7 +63,7 @@ class PerceptionNode(Node):
         self._cfg = perception_config(self._values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         for spec in PARAMS:
-            self.declare_parameter(spec.name, spec.default, self._descriptor(spec))
+            self.declare_parameter(spec.name, spec.ros_default(), descriptor(spec))
         self._values = {p.name: self.get_parameter(p.name).value for p in PARAMS}
         self._values = {k: (list(v) if isinstance(v, list | tuple | np.ndarray) else v)
                         for k, v in self._values.items()}
@@ -103,20 +101,6 @@ class PerceptionNode(Node):
             f"(sync {self._values['sync.mode']}, queue {self._values['sync.queue_size']})")
 
     # ---- parameters ------------------------------------------------------------------------
-    @staticmethod
-    def _descriptor(spec: Any) -> ParameterDescriptor:
-        desc = spec.description
-        if spec.choices:
-            desc += f" [{' | '.join(spec.choices)}]"
-        d = ParameterDescriptor(description=desc)
-        if isinstance(spec.default, bool) or spec.low is None:
-            return d
-        if isinstance(spec.default, int):
-            d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=0)]
-        elif isinstance(spec.default, float):
-            d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high),
-                                                         step=0.0)]
-        return d
 
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
         candidate = dict(self._values)
@@ -327,24 +311,7 @@ class PerceptionNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    try:
-        rclpy.init(args=args)
-    except RuntimeError as error:  # rclpy's RCLError, e.g. a --params-file that is not valid YAML
-        print(f"perception_node: cannot start: {error}", file=sys.stderr)
-        raise SystemExit(2) from None
-    node = None
-    try:
-        node = PerceptionNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
-        rclpy.logging.get_logger("perception_node").error(f"refusing to start: {exc}")
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node("perception_node", PerceptionNode, args)
 
 
 if __name__ == "__main__":
