@@ -14,7 +14,7 @@
     consistency_rule: all           # all | saaty | article | calibrated
     ri_table: saaty1980             # saaty1980 | saaty2005 | donegan_dodd
     calibration_quantile: 0.9       # 0.5..0.999: quantile of the real CI distribution (calibrated check)
-    calibration_samples: 20000      # 1000..200000 Monte-Carlo matrices per order
+    calibration_samples: 20000      # 1000..50000 Monte-Carlo matrices per order
     calibration_seed: 20220311      # 0..2^31-1
     reciprocal_tolerance: 0.001     # 1e-9..0.1: allowed |a_ij a_ji - 1| of the matrices below
     degenerate_value: 0.5           # 0..1: e' of a factor equal in every cluster of a frame

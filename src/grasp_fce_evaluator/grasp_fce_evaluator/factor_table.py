@@ -24,6 +24,22 @@ class FactorTableError(ValueError):
     """A factor table is malformed; the message names the line or field."""
 
 
+# Input limits (issue 12): a factor table is a few numbers per cluster, so anything far beyond
+# these is a wrong or hostile file, refused with one line before it can exhaust memory or the stack.
+MAX_TABLE_BYTES = 16 * 2**20
+MAX_FIELD_CHARS = 1000  # a number or a cluster label
+MAX_CLUSTERS = 100_000
+MAX_JSON_DEPTH = 16  # paper_table1.json is 4 deep
+
+
+def _json_depth(value: Any, limit: int) -> int:
+    """Nesting depth of a parsed JSON value, counting no further than limit + 1."""
+    if limit < 0 or not isinstance(value, dict | list):
+        return 0
+    children = value.values() if isinstance(value, dict) else value
+    return 1 + max((_json_depth(c, limit - 1) for c in children), default=0)
+
+
 @dataclass(frozen=True)
 class FactorTable:
     """Absolute values (b x L, columns in model leaf order) and optional published relative values."""
@@ -62,8 +78,20 @@ def _column_order(names: Sequence[str], leaves: Sequence[str], where: str) -> li
 
 def read_csv_table(text: str, leaves: Sequence[str], source: str = "<csv>") -> FactorTable:
     """CSV with a header of leaf names (any order; optional id/label column)."""
-    rows = [r for r in csv.reader(io.StringIO(text))]
-    numbered = [(i + 1, r) for i, r in enumerate(rows) if r and any(c.strip() for c in r)]
+    reader = csv.reader(io.StringIO(text))
+    numbered = []
+    try:
+        for row in reader:
+            if len(numbered) > MAX_CLUSTERS:
+                raise FactorTableError(f"{source}: more than {MAX_CLUSTERS} rows")
+            if long := next((c for c in row if len(c) > MAX_FIELD_CHARS), None):
+                raise FactorTableError(
+                    f"{source}, line {reader.line_num}: a field of {len(long)} characters (limit {MAX_FIELD_CHARS})"
+                )
+            if row and any(c.strip() for c in row):
+                numbered.append((reader.line_num, row))
+    except csv.Error as error:  # e.g. a field over the csv module's 131072 characters, a NUL byte
+        raise FactorTableError(f"{source}, line {reader.line_num}: not readable as CSV ({error})") from None
     numbered = [(n, r) for n, r in numbered if not r[0].lstrip().startswith("#")]
     if not numbered:
         raise FactorTableError(f"{source}: file is empty")
@@ -88,6 +116,10 @@ def read_json_table(text: str, leaves: Sequence[str], source: str = "<json>") ->
         document = json.loads(text)
     except json.JSONDecodeError as error:
         raise FactorTableError(f"{source}: not valid JSON at line {error.lineno}, column {error.colno}") from None
+    except RecursionError:
+        raise FactorTableError(f"{source}: JSON nested deeper than {MAX_JSON_DEPTH} levels") from None
+    if _json_depth(document, MAX_JSON_DEPTH) > MAX_JSON_DEPTH:
+        raise FactorTableError(f"{source}: JSON nested deeper than {MAX_JSON_DEPTH} levels")
     if isinstance(document, list):
         document = {"clusters": document}
     if not isinstance(document, dict) or not isinstance(document.get("clusters"), list):
@@ -95,6 +127,8 @@ def read_json_table(text: str, leaves: Sequence[str], source: str = "<json>") ->
     clusters = document["clusters"]
     if not clusters:
         raise FactorTableError(f"{source}: field 'clusters' is empty")
+    if len(clusters) > MAX_CLUSTERS:
+        raise FactorTableError(f"{source}: {len(clusters)} clusters, more than {MAX_CLUSTERS}")
     values, relative, labels = [], [], []
     have_relative = True
     for index, cluster in enumerate(clusters):
@@ -124,6 +158,10 @@ def read_factor_table(path: str | os.PathLike[str], leaves: Sequence[str]) -> Fa
     """Read a .csv or .json factor table (by extension; content sniffed otherwise)."""
     path = Path(path)
     try:
+        if path.is_file() and path.stat().st_size > MAX_TABLE_BYTES:
+            raise FactorTableError(
+                f"{path}: {path.stat().st_size} bytes, more than a factor table's limit of {MAX_TABLE_BYTES}"
+            )
         text = path.read_text(encoding="utf-8-sig")  # -sig: spreadsheets often start a CSV with a BOM
     except OSError as error:
         raise FactorTableError(f"cannot read {path}: {error.strerror}") from None

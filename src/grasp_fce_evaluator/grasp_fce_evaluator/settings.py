@@ -58,8 +58,11 @@ OPTION_SPECS: tuple[ParamSpec, ...] = (
     _option("ri_table", "saaty1980", "random index table for Saaty's CR", tuple(RANDOM_INDEX_TABLES)),
     _option("calibration_quantile", 0.9, "quantile of the real CI distribution used as the calibrated "
                "critical value", low=0.5, high=0.999),
-    _option("calibration_samples", 20000, "Monte-Carlo matrices for the calibrated critical value",
-               low=1000, high=200000),
+    # high bound: the Monte Carlo runs in the parameter callback (the executor thread); 50000 samples
+    # take about 1 s for the four matrix orders, 200000 took 4 s with the node deaf (issue 12)
+    _option("calibration_samples", 20000, "Monte-Carlo matrices for the calibrated critical value "
+               "(at most 50000: computed in the parameter callback, about 1 s at the maximum)",
+               low=1000, high=50000),
     _option("calibration_seed", 20220311, "seed of the calibration Monte Carlo", low=0, high=2**31 - 1),
     _option("reciprocal_tolerance", 0.001, "tolerance of |a_ij a_ji - 1| for configured matrices",
                low=1e-9, high=0.1),
