@@ -86,10 +86,17 @@ def unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+class _PlainDumper(yaml.SafeDumper):
+    """No anchors / aliases (&id001 / *id001) for repeated lists: parameter files refuse them."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
 def parameter_file_text(flat: Mapping[str, Any], header: Sequence[str]) -> str:
     """A ROS parameter file for evaluator_node (floats stay floats: rcl wants homogeneous arrays)."""
-    body = yaml.safe_dump({f"/{NODE_NAME}": {"ros__parameters": unflatten(flat)}}, sort_keys=False,
-                          default_flow_style=None, width=110, allow_unicode=False)
+    body = yaml.dump({f"/{NODE_NAME}": {"ros__parameters": unflatten(flat)}}, Dumper=_PlainDumper, sort_keys=False,
+                     default_flow_style=None, width=110, allow_unicode=False)
     return "".join(f"# {line}\n" for line in header) + body
 
 
@@ -99,6 +106,9 @@ def _write_atomic(path: Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
             handle.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)   # mkstemp makes 0600; the file is a normal config file
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -75,6 +75,17 @@ def json_report(result: EvaluationResult, table: FactorTable) -> dict[str, Any]:
     return out
 
 
+def strict_json(value: Any) -> Any:
+    """NaN / inf -> null, recursively: strict JSON parsers reject NaN, so --json never writes it."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    return value
+
+
 def text_report(result: EvaluationResult, table: FactorTable) -> str:
     leaves = result.leaves
     lines = [f"method {result.method}, ordering {result.ordering}, {len(table.labels)} clusters"]
@@ -119,7 +130,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ModelError, SettingsError, FactorTableError, FrameError) as error:
         print(f"fce_evaluate: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    text = json.dumps(json_report(result, table), indent=1) if args.json else text_report(result, table)
+    text = json.dumps(strict_json(json_report(result, table)), indent=1, allow_nan=False) if args.json \
+        else text_report(result, table)
     try:
         print(text)
         sys.stdout.flush()

@@ -173,7 +173,10 @@ class ConsistencyReport:
     def failure_reason(self) -> str:
         """Human-readable reason naming subtree, order, index and threshold; '' when accepted."""
         parts = []
-        if not self.saaty_ok and self.rule in ("all", "saaty"):
+        if not self.saaty_ok and self.rule in ("all", "saaty") and self.random_index != self.random_index:
+            parts.append(f"Saaty CR needs RI({self.order}), beyond the random index table (n <= 15); split the "
+                         "subtree or use consistency_rule article / calibrated")
+        elif not self.saaty_ok and self.rule in ("all", "saaty"):
             parts.append(
                 f"Saaty CR = {self.saaty_cr:.4f} >= {self.saaty_limit:g} "
                 f"(CI {self.saaty_ci:.4f}, RI {self.random_index:g})"
@@ -230,8 +233,10 @@ def check_consistency(
     n = matrix.shape[0]
     lam = float(np.linalg.eigvals(matrix).real.max()) if n else 0.0
     ci = saaty_consistency_index(matrix)
-    ri = random_index(n, ri_table)
-    cr = ci / ri if ri > 0 else 0.0
+    beyond_table = n > len(RANDOM_INDEX_TABLES[ri_table])
+    # Saaty's CR is undefined beyond the published RI table (n <= 15): that check fails, with the reason
+    ri = float("nan") if beyond_table else random_index(n, ri_table)
+    cr = float("nan") if beyond_table else (ci / ri if ri > 0 else 0.0)
     mu = float(article_consistency_index(matrix, local_weights(matrix, weight_method)))
     if n < 3:
         mu = 0.0  # exactly consistent; avoid round-off from configured decimals
@@ -253,7 +258,7 @@ def check_consistency(
         calibrated_threshold=cal,
         sigma=float(sigma),
         rule=rule,
-        saaty_ok=bool(n < 3 or cr < SAATY_CR_LIMIT),
+        saaty_ok=bool(n < 3 or (not beyond_table and cr < SAATY_CR_LIMIT)),
         article_ok=bool(mu <= art),
         calibrated_ok=bool(n < 3 or mu <= cal),
     )

@@ -73,8 +73,10 @@ def frame_from_message(msg: ClusterFactorArray, leaves: Sequence[str]) -> Frame:
         rows.append(row)
         kept.append(cluster)
     ids = [c.id for c in kept]
-    if len(set(ids)) != len(ids):
-        warnings.append("cluster ids are not unique within the frame")
+    repeated = sorted({i for i in ids if ids.count(i) > 1})
+    if repeated:   # two targets under one id would make the robot's choice ambiguous: refuse the frame
+        return Frame(np.zeros((0, len(leaves))), [], [*warnings, f"cluster id {repeated[0]} appears "
+                                                      f"{ids.count(repeated[0])} times; frame not evaluated"])
     array = np.array(rows, dtype=float) if rows else np.zeros((0, len(leaves)))
     return Frame(array, kept, warnings)
 
