@@ -130,6 +130,7 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
                     gripper: GripperGeometry, tool: ToolPose, cache: Path | None) -> dict:
     """Run the pipeline on the family's scenes and score it against the world."""
     times: list[float] = []
+    cpu: list[float] = []
     stages: dict[str, list[float]] = {}
     n_true = n_stalk = n_det = n_false = n_wrong = n_dup = n_nothing = n_own = n_grasp_on = 0
     n_seen_hidden = n_hidden_published = 0
@@ -138,9 +139,10 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
     for k in range(a.scenes):
         fr = render_scene(fam, a.seed, k + 1, cam, cache, a.belt)
         world, label, part = fr["world"], fr["label"], fr["part"]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = run_pipeline(fr["left"], fr["right"], cam, gripper, tool, cfg)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         for name, sec in res.timings.items():
             stages.setdefault(name, []).append(sec * 1000.0)
         truth_tab = true_factor_table(world, cam, gripper, tool, fr) if a.factors else {}
@@ -201,19 +203,21 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
         "stalk_a_median_mm": _stats(a_err, 50), "stalk_b_median_mm": _stats(b_err, 50),
         "grasp_on_stalk_rate": n_grasp_on / n_found if n_found else float("nan"),
         "time_median_ms": float(np.median(times)) * 1000.0, "time_max_ms": float(np.max(times)) * 1000.0,
+        "cpu_median_ms": float(np.median(cpu)) * 1000.0,
         "clusters": n_true, "with_visible_stalk": n_stalk, "found_own_stalk": n_own, "found": n_found,
         "detections": n_det, "false_detections": n_false, "wrong_stalk": n_wrong, "duplicates": n_dup,
         "no_cluster": n_nothing, "seen_not_graspable": n_seen_hidden, "hidden_stalk_published": n_hidden_published,
         "visible_area_error_median": _stats(area_err, 50),
         "node_flag_correct": float(np.mean(node_ok)) if node_ok else float("nan"),
         "stage_median_ms": {s: float(np.median(v)) for s, v in stages.items()},
-        "_times": times, "_stages": stages,
+        "_times": times, "_cpu": cpu, "_stages": stages,
         "factor_error_median_p90": {n: (_stats(v, 50), _stats(v, 90)) for n, v in fac_err.items() if v},
     }
 
 
 def print_family(fam: str, r: dict) -> None:
-    print(f"\n[{fam}] time/frame median {r['time_median_ms']:.0f} ms, max {r['time_max_ms']:.0f} ms")
+    print(f"\n[{fam}] time/frame median {r['time_median_ms']:.0f} ms, max {r['time_max_ms']:.0f} ms "
+          f"(process CPU time median {r['cpu_median_ms']:.0f} ms)")
     print(f"  clusters (visible >= {MIN_VISIBLE_PX} px): {r['clusters']}, with a visible stalk: "
           f"{r['with_visible_stalk']}, found with their own stalk: {r['found_own_stalk']} "
           f"(own_stalk_recall {r['own_stalk_recall']:.1%})")
@@ -231,6 +235,25 @@ def print_family(fam: str, r: dict) -> None:
             f"{n} {m:.2f}/{p:.2f}" for n, (m, p) in r["factor_error_median_p90"].items()))
 
 
+def apply_override(cfg: object, item: str) -> None:
+    """Set `a.b=value` on a nested dataclass config (value parsed as YAML: numbers, true/false, lists)."""
+    import yaml
+
+    if "=" not in item:
+        raise ValueError(f"{item!r} is not FIELD=VALUE")
+    path, raw = item.split("=", 1)
+    *parents, name = path.split(".")
+    obj = cfg
+    for p in parents:
+        if not hasattr(obj, p):
+            raise ValueError(f"no config field {path!r}")
+        obj = getattr(obj, p)
+    if not hasattr(obj, name):
+        raise ValueError(f"no config field {path!r}")
+    value = yaml.safe_load(raw)
+    setattr(obj, name, tuple(value) if isinstance(value, list) else value)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", type=int, default=4, help="batches per family")
@@ -243,6 +266,8 @@ def main() -> None:
                     help="a grasp point within this 3-D distance of the true stalk line is on the stalk")
     ap.add_argument("--factors", action="store_true", help="also compare the 16 factors with true_factors")
     ap.add_argument("--cache", default="/tmp/grasp_fce_bench_cache", help="rendered-scene cache ('' = none)")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override a PerceptionConfig field, e.g. depth_split.scale=0.25 (repeatable)")
     ap.add_argument("--json", action="store_true", help="one JSON object as the last stdout line")
     ap.add_argument("-v", "--verbose", action="store_true")
     a = ap.parse_args()
@@ -259,6 +284,13 @@ def main() -> None:
     gripper = GripperGeometry()
     tool = ToolPose(0.0, 0.0, 0.30, 0.0)
     cfg = PerceptionConfig()
+    try:
+        for item in a.set:
+            apply_override(cfg, item)
+        cfg.validate()
+    except ValueError as e:
+        print(f"bench_perception: --set: {e}", file=sys.stderr)
+        sys.exit(2)
     cache = Path(a.cache) if a.cache else None
     print(f"perception benchmark: {a.scenes} scene(s) per family, seed {a.seed}, belt {a.belt}, "
           f"{cam.width}x{cam.height}, OpenCV threads {cv2.getNumThreads()}")
@@ -267,13 +299,15 @@ def main() -> None:
         results[fam] = evaluate_family(fam, a, cam, cfg, gripper, tool, cache)
         print_family(fam, results[fam])
     all_times = [t for r in results.values() for t in r.pop("_times")]
+    all_cpu = [t for r in results.values() for t in r.pop("_cpu")]
     stage_all: dict[str, list[float]] = {}
     for r in results.values():
         for s, v in r.pop("_stages").items():
             stage_all.setdefault(s, []).extend(v)
     stage_med = {s: float(np.median(v)) for s, v in stage_all.items()}
     print(f"\nall families: time/frame median {np.median(all_times) * 1000:.0f} ms "
-          f"(mean {np.mean(all_times) * 1000:.0f} ms) over {len(all_times)} frames")
+          f"(mean {np.mean(all_times) * 1000:.0f} ms, process CPU time median {np.median(all_cpu) * 1000:.0f} ms) "
+          f"over {len(all_times)} frames")
     print("per-stage time, median over all frames (ms):")
     print("| " + " | ".join(stage_med) + " |")
     print("| " + " | ".join(f"{v:.1f}" for v in stage_med.values()) + " |")
@@ -281,6 +315,7 @@ def main() -> None:
         for r in results.values():
             r.pop("factor_error_median_p90", None)
         print(json.dumps({"families": results, "time_median_ms": float(np.median(all_times)) * 1000.0,
+                          "cpu_median_ms": float(np.median(all_cpu)) * 1000.0,
                           "stage_median_ms": stage_med, "belt": a.belt, "seed": a.seed, "scenes": a.scenes,
                           "threads": a.threads}))
 

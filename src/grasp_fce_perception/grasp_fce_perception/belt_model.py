@@ -85,16 +85,18 @@ def estimate_belt_model(rgb: np.ndarray, min_share: float = 0.3, min_value: int 
     return BeltModel(rgb=col, source="frame", share=share)
 
 
-def foreground_saturation(rgb: np.ndarray, belt: BeltModel | None) -> np.ndarray:
+def foreground_saturation(rgb: np.ndarray, belt: BeltModel | None, s: np.ndarray | None = None) -> np.ndarray:
     """Per-pixel foreground score, uint8 0-255: min(S, S after white-balancing by the belt colour).
 
-    With no belt model or a neutral belt this is the HSV S channel (the article's)."""
-    s = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[:, :, 1]
+    With no belt model or a neutral belt this is the HSV S channel (the article's); `s`: that
+    channel if the caller has it already."""
+    if s is None:
+        s = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[:, :, 1]
     if belt is None or belt.is_neutral:
         return s
-    gain = (belt.rgb.max() / belt.rgb).astype(np.float32)
-    balanced = rgb.astype(np.float32) * gain.reshape(1, 1, 3)
-    hi = balanced.max(axis=2)
-    lo = balanced.min(axis=2)
-    s_belt = np.where(hi > 0, 255.0 * (hi - lo) / np.maximum(hi, 1e-6), 0.0)
-    return np.minimum(s, np.clip(s_belt, 0, 255).astype(np.uint8))
+    # von Kries balance: each channel times belt_min / belt_channel (<= 1, so uint8 never clips;
+    # S is scale-free, so only the ratios matter), then S of the balanced colour
+    gain = belt.rgb.min() / belt.rgb
+    balanced = cv2.merge([cv2.convertScaleAbs(rgb[:, :, c], alpha=float(gain[c])) for c in range(3)])
+    s_belt = cv2.cvtColor(balanced, cv2.COLOR_RGB2HSV)[:, :, 1]
+    return cv2.min(s, s_belt)

@@ -66,7 +66,8 @@ def detect_berries(grey: np.ndarray, body_mask: np.ndarray, offset: tuple[int, i
     markers = np.zeros(lab.shape, np.int32)
     markers[peaks] = lab[peaks]
     relief = g - float(g[body_mask].min())
-    cells = flood_from_markers(relief, markers, body_mask.astype(bool), levels=32)
+    # full resolution up to 40,000 px: berry cells are small and their outlines give the ellipses
+    cells = flood_from_markers(relief, markers, body_mask.astype(bool), levels=32, coarse_above_px=40000)
     fits: list[BerryFit] = []
     off = np.asarray(offset, float)
     for i in range(1, n):

@@ -24,7 +24,7 @@ import numpy as np
 
 from grasp_fce_perception.belt_model import BeltModel, foreground_saturation
 from grasp_fce_perception.contour_split import ContourSplitConfig, split_at_segmentation_points
-from grasp_fce_perception.image_channels import saturation_channel
+from grasp_fce_perception.image_channels import check_rgb
 from grasp_fce_perception.label_fill import nearest_label_fill
 
 
@@ -170,10 +170,26 @@ def foreground_mask(s_filtered: np.ndarray, cfg: SegmentationConfig) -> np.ndarr
     return m
 
 
+def disc_max_filter(img: np.ndarray, radius: int) -> np.ndarray:
+    """Grey dilation by a disc of `radius`, as the max of dilations by five rectangles inscribed
+    in it (corners at 12, 28, 45, 62, 78 deg): rectangles dilate in O(1) per pixel, an elliptic
+    kernel of 50 px costs tens of times more; the union covers 92 % of the disc (radius 28 px)
+    and nothing outside it, so a peak is a maximum over slightly less than the disc."""
+    if radius < 3:
+        k = 2 * radius + 1
+        return cv2.dilate(img, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    out = None
+    for deg in (12.0, 28.0, 45.0, 62.0, 78.0):
+        hw = max(round(radius * np.cos(np.radians(deg))), 1)
+        hh = max(round(radius * np.sin(np.radians(deg))), 1)
+        d = cv2.dilate(img, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * hw + 1, 2 * hh + 1)))
+        out = d if out is None else cv2.max(out, d)
+    return out
+
+
 def _cluster_cores(dist: np.ndarray, cfg: SegmentationConfig) -> list[tuple[int, int, float]]:
     """Distance-map peaks (v, u, value) that are cores of separate clusters."""
-    k = 2 * cfg.split_min_distance_px + 1
-    dmax = cv2.dilate(dist, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    dmax = disc_max_filter(dist, cfg.split_min_distance_px)
     peaks = (dist >= dmax - 1e-6) & (dist >= cfg.split_min_peak_px)
     n, lab, _, _ = cv2.connectedComponentsWithStats(peaks.astype(np.uint8), connectivity=8)
     cand = []
@@ -245,22 +261,30 @@ def split_at_necks(mask: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
     return flood_from_markers(dist, markers, mask)
 
 
-def flood_from_markers(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, levels: int = 48) -> np.ndarray:
+def flood_from_markers(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, levels: int = 24,
+                       coarse_above_px: int | None = 10000) -> np.ndarray:
     """Watershed by immersion on -dist: labels grow from the cores, highest distance first.
 
     cv2.watershed ranks pixels by neighbour colour differences, not by the relief
     itself, so on a smooth distance map it degenerates to a plain BFS; this
     level-by-level conditional dilation floods the distance map as intended.
-    Large regions are flooded at half resolution (the cut moves by < 1 px) and
-    the result is brought back to full resolution by nearest-label filling.
+    Regions over `coarse_above_px` pixels are flooded at half resolution
+    (recursively; every marker pixel is kept at its halved position), and the result
+    is brought back to full resolution by nearest-label filling: measured on the
+    stacked piles' neck splits, 98-99 % of the pixels get the same label as a
+    full-resolution flood with 48 levels, at a quarter of the time.
     """
-    if mask.sum() > 40000 and min(mask.shape) > 16:
+    if coarse_above_px is not None and mask.sum() > coarse_above_px and min(mask.shape) > 16:
         h, w = mask.shape
         small = (w // 2, h // 2)
         d2 = cv2.resize(dist.astype(np.float32), small, interpolation=cv2.INTER_AREA)
         m2 = cv2.resize(mask.astype(np.uint8), small, interpolation=cv2.INTER_NEAREST).astype(bool)
-        k2 = cv2.resize(markers.astype(np.float32), small, interpolation=cv2.INTER_NEAREST).astype(np.int32)
-        lab2 = flood_from_markers(d2, k2 * m2, m2, levels)
+        k2 = np.zeros((small[1], small[0]), np.int32)
+        mv, mu = np.nonzero(markers > 0)
+        keep = (mv // 2 < small[1]) & (mu // 2 < small[0])
+        k2[mv[keep] // 2, mu[keep] // 2] = markers[mv[keep], mu[keep]]
+        m2 |= k2 > 0
+        lab2 = flood_from_markers(d2, k2, m2, levels, coarse_above_px)
         up = cv2.resize(lab2.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST).astype(np.int32)
         up = np.where(markers > 0, markers, up) * mask
         return nearest_label_fill(up, mask.astype(bool))
@@ -295,9 +319,10 @@ def guarded_saturation(rgb: np.ndarray, cfg: SegmentationConfig, belt: BeltModel
     With a belt model, S is the belt-aware foreground score (belt_model.foreground_saturation):
     the belt's own chromaticity counts as background as well as neutral colours."""
     src = cv2.GaussianBlur(rgb, (0, 0), cfg.pre_blur_sigma) if cfg.pre_blur_sigma > 0 else rgb
-    s = foreground_saturation(src, belt) if belt is not None else saturation_channel(src)
+    hsv = cv2.cvtColor(check_rgb(src), cv2.COLOR_RGB2HSV)
+    s = foreground_saturation(src, belt, hsv[:, :, 1].copy())
     if cfg.min_value > 0:
-        s = np.where(src.max(axis=2) >= cfg.min_value, s, 0).astype(np.uint8)
+        s[hsv[:, :, 2] < cfg.min_value] = 0
     return s
 
 
@@ -330,18 +355,20 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
 
 
 def regions_from_labels(labels: np.ndarray) -> list[ClusterRegion]:
-    """ClusterRegion per positive label (largest outer contour of each label)."""
+    """ClusterRegion per positive label (largest outer contour of each label); one pass for the boxes."""
+    from scipy import ndimage
+
     regions = []
-    for lab in np.unique(labels):
-        if lab <= 0:
+    for i, box in enumerate(ndimage.find_objects(labels), start=1):
+        if box is None:
             continue
-        m = (labels == lab).astype(np.uint8)
-        x, y, w, h = cv2.boundingRect(m)
-        crop = m[y:y + h, x:x + w]
+        y, x = box[0].start, box[1].start
+        crop = (labels[box] == i).astype(np.uint8)
         cnts, _ = cv2.findContours(crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         if not cnts:
             continue
         c = max(cnts, key=cv2.contourArea).reshape(-1, 2) + np.array([x, y])
-        regions.append(ClusterRegion(label=int(lab), x=x, y=y, w=w, h=h, mask=crop.astype(bool),
+        h, w = crop.shape
+        regions.append(ClusterRegion(label=i, x=int(x), y=int(y), w=int(w), h=int(h), mask=crop.astype(bool),
                                      contour=c.astype(np.int32), area_px=float(crop.sum())))
     return regions

@@ -45,35 +45,53 @@ class DepthSplitConfig:
 
 
 def height_map(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel, max_height_mm: float,
-               cfg: DepthSplitConfig) -> np.ndarray:
-    """Height above the belt (mm, float32, NaN where unmatched) of every left pixel, from SGBM."""
+               cfg: DepthSplitConfig, roi: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """Height above the belt (mm, float32, NaN where unmatched) of every left pixel, from SGBM.
+
+    `roi` (x, y, w, h, left image px): only this box is matched (the clusters' bounding box;
+    the right image is taken wide enough for the whole search range) and the rest is NaN.
+    Disparity and height are computed at `cfg.scale` and brought to full size at the end."""
     s = cfg.scale
-    lg = cv2.cvtColor(left_rgb, cv2.COLOR_RGB2GRAY)
-    rg = cv2.cvtColor(right_rgb, cv2.COLOR_RGB2GRAY)
+    H, W = left_rgb.shape[:2]
+    belt = stereo.ray_plane_world(np.array([[stereo.left.cx, stereo.left.cy]]), 0.0)
+    z_belt = float(stereo.depth(belt)[0])
+    d_lo_full = float(stereo.disparity_from_depth(z_belt))
+    d_hi_full = float(stereo.disparity_from_depth(max(z_belt - max_height_mm / 1000.0, 0.05)))
+    x0, y0, x1, y1 = 0, 0, W, H
+    if roi is not None:
+        pad = 8
+        x0 = max(int(roi[0]) - pad - int(np.ceil(d_hi_full)) - 16, 0)
+        y0 = max(int(roi[1]) - pad, 0)
+        x1 = min(int(roi[0] + roi[2]) + pad, W)
+        y1 = min(int(roi[1] + roi[3]) + pad, H)
+    lg = cv2.cvtColor(left_rgb[y0:y1, x0:x1], cv2.COLOR_RGB2GRAY)
+    rg = cv2.cvtColor(right_rgb[y0:y1, x0:x1], cv2.COLOR_RGB2GRAY)
     if s != 1.0:
         lg = cv2.resize(lg, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
         rg = cv2.resize(rg, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
-    belt = stereo.ray_plane_world(np.array([[stereo.left.cx, stereo.left.cy]]), 0.0)
-    z_belt = float(stereo.depth(belt)[0])
-    d_lo = float(stereo.disparity_from_depth(z_belt)) * s - 3
-    d_hi = float(stereo.disparity_from_depth(max(z_belt - max_height_mm / 1000.0, 0.05))) * s + 3
+    sy = (y1 - y0) / lg.shape[0]
+    sx = (x1 - x0) / lg.shape[1]
+    d_lo = d_lo_full / sx - 3
+    d_hi = d_hi_full / sx + 3
     min_d = int(np.floor(d_lo))
     num = int(np.ceil((d_hi - min_d) / 16.0)) * 16
     b = cfg.block_size
     sgbm = cv2.StereoSGBM_create(minDisparity=min_d, numDisparities=max(num, 16), blockSize=b, P1=8 * b * b,
                                  P2=32 * b * b, uniquenessRatio=5, speckleWindowSize=50, speckleRange=2)
-    disp = sgbm.compute(lg, rg).astype(np.float32) / 16.0
-    disp[disp < min_d] = np.nan
-    if s != 1.0:
-        disp = cv2.resize(disp, (left_rgb.shape[1], left_rgb.shape[0]), interpolation=cv2.INTER_NEAREST) / s
+    disp = sgbm.compute(lg, rg).astype(np.float32) / 16.0 * sx
+    disp[disp < min_d * sx] = np.nan
     z = stereo.depth_from_disparity(disp).astype(np.float32)
-    # world z of the back-projected pixel: row 2 of world_from_left_optical applied to (x, y, z)
+    # world z of the back-projected pixel (at the pixel's full-resolution position):
+    # row 2 of world_from_left_optical applied to (x, y, z)
     h, w = disp.shape
     T = stereo.world_from_left_optical
-    us = ((np.arange(w, dtype=np.float32) - stereo.left.cx) / stereo.left.fx)[None, :]
-    vs = ((np.arange(h, dtype=np.float32) - stereo.left.cy) / stereo.left.fy)[:, None]
+    us = ((x0 + (np.arange(w, dtype=np.float32) + 0.5) * sx - 0.5 - stereo.left.cx) / stereo.left.fx)[None, :]
+    vs = ((y0 + (np.arange(h, dtype=np.float32) + 0.5) * sy - 0.5 - stereo.left.cy) / stereo.left.fy)[:, None]
     height = (T[2, 0] * us * z + T[2, 1] * vs * z + T[2, 2] * z + T[2, 3]) * 1000.0
-    return np.where(np.isfinite(z), height, np.nan).astype(np.float32)
+    height = np.where(np.isfinite(z), height, np.nan).astype(np.float32)
+    out = np.full((H, W), np.nan, np.float32)
+    out[y0:y1, x0:x1] = cv2.resize(height, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST)
+    return out
 
 
 def _smoothed_height(height: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

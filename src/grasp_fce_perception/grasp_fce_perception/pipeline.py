@@ -27,7 +27,7 @@ from grasp_fce_perception.cluster_segmentation import (
 )
 from grasp_fce_perception.depth_split import DepthSplitConfig, height_map, split_by_height
 from grasp_fce_perception.grasp_planner import GraspPlannerConfig
-from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_channel, saturation_channel
+from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_grey_from_rgb_values, saturation_channel
 from grasp_fce_perception.label_fill import nearest_label_fill
 from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line
 from grasp_fce_perception.stalk_detection import StalkConfig, StalkObservation, detect_stalk, stalk_feet
@@ -274,21 +274,25 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     t = time.perf_counter()
     belt = resolve_belt(left_rgb, cfg, belt)
     seg = segment_clusters(left_rgb, seg_cfg, belt)
-    # Lab L of the left image: stalks are darker than the berries (the stalk darkness test)
-    light = (cv2.cvtColor(cv2.GaussianBlur(left_rgb, (0, 0), 1.0), cv2.COLOR_RGB2Lab)[:, :, 0]
-             if cfg.stalk_min_darkening > 0 else None)
+    # Lab of the left image, once: L for the stalk darkness test (stalks are darker than the
+    # berries), a* b* for the height split's colour test
+    lab = (cv2.cvtColor(cv2.GaussianBlur(left_rgb, (0, 0), 1.0), cv2.COLOR_RGB2Lab)
+           if seg.regions and (cfg.stalk_min_darkening > 0 or cfg.depth_split.enabled) else None)
+    light = lab[:, :, 0] if lab is not None and cfg.stalk_min_darkening > 0 else None
     timings["segmentation"] = time.perf_counter() - t
     heights = None
     if cfg.depth_split.enabled and seg.regions:
         t = time.perf_counter()
-        heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split)
-        ab = cv2.cvtColor(cv2.GaussianBlur(left_rgb, (0, 0), 2.0), cv2.COLOR_RGB2Lab)[:, :, 1:].astype(np.float32)
+        fg_box = cv2.boundingRect(np.vstack([r.contour for r in seg.regions]))
+        heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
+        ab = lab[:, :, 1:]
         labels = np.zeros_like(seg.labels)
         nxt = 1
         for r in seg.regions:
             crop = (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))
             feet = stalk_feet(r.mask, stalk_cfg, _crop(light, crop)) if cfg.depth_split.stalk_anchors else []
-            parts = split_by_height(r.mask, heights[crop], ab[crop], cfg.depth_split, seg_cfg, feet)
+            parts = split_by_height(r.mask, heights[crop], ab[crop].astype(np.float32), cfg.depth_split, seg_cfg,
+                                    feet)
             for k in range(1, int(parts.max()) + 1):
                 piece = parts == k
                 if piece.sum() >= seg_cfg.min_cluster_area_px:
@@ -336,9 +340,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
 
     t = time.perf_counter()
     grey = grey_channel(left_rgb)
-    q = q_channel(left_rgb)
-    weights = {"grey": grey, "saturation": saturation_channel(left_rgb),
-               "uniform": np.ones_like(grey)}[cfg.centroid_weights]
+    weights = {"grey": lambda: grey, "saturation": lambda: saturation_channel(left_rgb),
+               "uniform": lambda: np.ones_like(grey)}[cfg.centroid_weights]()
     stalks: dict[int, StalkObservation | None] = {
         r.label: detect_stalk(r.mask, (r.x, r.y), stalk_cfg,
                               _crop(light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))))
@@ -445,7 +448,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         a1, a2 = fx.split_areas(st.body_mask, (region.x, region.y), st.p_b, split_dir)
         centres = np.array([b.centre for b in berries]).reshape(-1, 2)
         yaw = fx.grasp_yaw(seg_dir)
-        q_vals = q[st.pixels[:, 1], st.pixels[:, 0]]
+        q_vals = q_grey_from_rgb_values(left_rgb[st.pixels[:, 1], st.pixels[:, 0]])
         values = np.array([
             fx.e21_x_constraint(d_mx, gripper),
             fx.e22_y_constraint(d_my, gripper),
