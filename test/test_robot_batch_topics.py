@@ -28,6 +28,7 @@ from grasp_fce_msgs.msg import (  # noqa: E402
     RobotState,
     SceneTruth,
 )
+from grasp_fce_common.node_main import StartupError  # noqa: E402
 from grasp_fce_robot_sim.robot_sim_node import RobotSimNode  # noqa: E402
 
 pytestmark = [pytest.mark.ros]
@@ -81,7 +82,9 @@ class FakeEvaluator:
 
 @pytest.mark.slow
 def test_full_batch_through_topics(ros_context, spin):
-    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{"markers.rate": 50.0}))
+    """Open loop (one evaluation per batch): the picks follow the one array's order."""
+    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{
+        "markers.rate": 50.0, "cycle.reevaluate_after_each_pick": False}))
     ev = FakeEvaluator(ros_context)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(sim)
@@ -190,23 +193,22 @@ def test_parameters_validated(ros_context):
         sim.destroy_node()
 
 
-def test_bad_start_up_values_are_refused_by_name_and_the_node_runs(ros_context):
-    """A wrong value in a parameter file (out of range, wrong type, or failing the config check) must
-    not kill the node with rclpy's traceback: it is refused, named, and the default is used."""
-    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{
-        "render.enabled": False, "motion.a_max": -6.0, "cycle.family": 3, "path.place_mode": "catapult",
-        "render.width": -5}))
-    try:
-        assert sorted(sim._refused_at_start) == ["cycle.family", "motion.a_max", "path.place_mode",
-                                                 "render.width"]
-        assert sim.get_parameter("motion.a_max").value == 6.0
-        assert sim.line.config.motion.a_max == 6.0
-        assert sim.get_parameter("path.place_mode").value == "offset"
-        assert sim.get_parameter("render.width").value == 0
-        # The values that were fine are kept.
-        assert sim.line.config.cycle.seed == 3 and sim.line.config.motion.control_rate == 50.0
-    finally:
-        sim.destroy_node()
+def test_bad_start_up_values_stop_the_node_naming_each(ros_context):
+    """One policy for every node: a wrong start-up value (out of range, wrong type, or failing the config
+    check) stops the node with every refused parameter named (main() turns it into exit 2, no traceback),
+    instead of running with a configuration nobody wrote."""
+    with pytest.raises(StartupError) as err:
+        RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{
+            "render.enabled": False, "motion.a_max": -6.0, "cycle.family": 3, "path.place_mode": "catapult",
+            "render.width": -5}))
+    text = str(err.value)
+    for name in ("cycle.family", "motion.a_max", "path.place_mode", "render.width"):
+        assert f"parameter {name}:" in text, text
+    assert "cycle.seed" not in text                     # the values that were fine are not named
+    # A cross-check failure (each value fine alone) is refused the same way.
+    with pytest.raises(StartupError, match="limits"):
+        RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{
+            "render.enabled": False, "limits.actuator_min_deg": 100.0, "limits.actuator_max_deg": 90.0}))
 
 
 def test_targets_of_a_frame_before_the_last_pick_are_refused_as_stale(ros_context, spin):

@@ -1,9 +1,10 @@
 """robot_sim_node: the simulated sorting line (world, conveyor, 4-R(2-SS) robot) on ROS topics.
 
-Thin glue around grasp_fce_robot_sim.robot.sorting_line.SortingLine: parameters (config/robot.yaml,
-gripper.yaml, camera.yaml), a timer that advances simulated time (`cycle.time_scale` wall
-seconds per simulated second; 0 = as fast as possible), rendering in a worker thread, and
-conversion of events to messages. Topics (docs/interfaces.md, docs/robot.md):
+Glue around grasp_fce_robot_sim.robot.sorting_line.SortingLine (everything that decides): the
+parameter table (node/parameters.py), a timer that advances simulated time (`cycle.time_scale`
+wall seconds per simulated second; 0 = as fast as possible), frames rendered and published by
+node/frame_publisher.py, the stale-frame rule (node/frame_stamps.py) and the message
+conversions (node/ros_messages.py). Topics (docs/interfaces.md, docs/robot.md):
 
   pub  /conveyor/state (ConveyorState, reliable, transient local)
        /stereo/{left,right}/image_raw, /stereo/{left,right}/camera_info (sensor data QoS)
@@ -11,212 +12,81 @@ conversion of events to messages. Topics (docs/interfaces.md, docs/robot.md):
        /robot/state (RobotState), /robot/joint_states (JointState): every control period
        /robot/pick_outcome (PickOutcome), /robot/markers (MarkerArray), /diagnostics
   sub  /fce/grasp_targets (GraspTargetArray)
+
+A bad start-up value (out of range, wrong type, failing the config check, an unreadable world
+or camera configuration) stops the node with the reason and exit status 2, as the other nodes.
 """
 
 from __future__ import annotations
 
-import copy
-import math
-import sys
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import CameraInfo, Image, JointState
-from std_msgs.msg import ColorRGBA, Header
-from visualization_msgs.msg import Marker, MarkerArray
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
 
+from grasp_fce_common.node_main import StartupError, run_node
+from grasp_fce_common.parameter_file import find_config, nest
+from grasp_fce_common.ros_parameters import descriptor
 from grasp_fce_msgs.msg import ConveyorState, GraspTargetArray, PickOutcome, RobotState, SceneTruth
-from grasp_fce_common.parameter_file import find_config
+from grasp_fce_robot_sim.node import ros_messages as rm
+from grasp_fce_robot_sim.node.frame_publisher import FramePublisher
+from grasp_fce_robot_sim.node.frame_stamps import FrameStamps
+from grasp_fce_robot_sim.node.parameters import NODE_SPECS, camera_specs, robot_specs
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
-from grasp_fce_robot_sim.robot.robot_config import ConfigError, RobotConfig, config_from_flat, flat_defaults
+from grasp_fce_robot_sim.robot.robot_config import ConfigError, config_from_flat
 from grasp_fce_robot_sim.robot.sorting_line import (
     BatchDone,
     ConveyorEvent,
     EvaluationRequest,
     LogEvent,
     PickReport,
-    RobotSample,
     SortingLine,
 )
-from grasp_fce_robot_sim.robot.target_queue import Refusal, Target, TargetBatch
+from grasp_fce_robot_sim.robot.target_queue import TargetBatch
 from grasp_fce_robot_sim.world.truth_conversion import camera_info_msg, image_msg
 
-JOINT_NAMES = ["chain_1_actuator", "chain_2_actuator", "chain_3_actuator", "chain_4_actuator"]
-WORLD_FRAME = "world"
-BASE_FRAME = "robot_base"
-
-# Descriptions of the robot parameters (config/robot.yaml holds the same words as comments).
-DESCRIPTIONS = {
-    "geometry.base_radius": "R_b: actuator axes from the base centre (m)",
-    "geometry.arm_length": "L1: actuated arm length (m)",
-    "geometry.forearm_length": "L2: parallelogram rod length, spherical-spherical (m)",
-    "geometry.plate_half_length": "tool axis to each sub-platform centre along x (m)",
-    "geometry.plate_half_width": "sub-platform centre to a chain's attachment along y (m)",
-    "geometry.rotation_ratio": "tool yaw per relative sub-platform travel (rad/m)",
-    "geometry.tool_offset": "plate down to the tool centre point (m)",
-    "geometry.base_height": "robot_base above the belt, world z (m)",
-    "geometry.chain_angles_deg": "direction of each chain from the base centre (deg, one per quadrant)",
-    "limits.actuator_min_deg": "lowest actuator angle (deg; negative = arm above horizontal)",
-    "limits.actuator_max_deg": "highest actuator angle (deg)",
-    "limits.plate_travel_max": "largest relative sub-platform travel (m); yaw limit = ratio * travel",
-    "limits.ball_joint_max_deg": "largest forearm angle from the plate normal (deg)",
-    "limits.workspace_radius": "declared working cylinder radius (m, robot_base)",
-    "limits.workspace_z_min": "working cylinder bottom (m, robot_base)",
-    "limits.workspace_z_max": "working cylinder top (m, robot_base)",
-    "path.s_ab": "lift A -> B (m), article 0.4",
-    "path.s_bc": "transfer B -> C (m), article 1.0",
-    "path.s_cd": "lower C -> D (m), article 0.4",
-    "path.place_mode": "offset: C = B + s_bc * place_direction; fixed: C above place_xy",
-    "path.place_direction": "xy direction of the transfer in place_mode offset",
-    "path.place_xy": "tray position (world, m) in place_mode fixed",
-    "path.home": "where the robot waits (world, m)",
-    "motion.profile": "poly345 (Eq 36) | ruckig | ruckig_blended",
-    "motion.a_max": "peak acceleration (m/s^2), article 6",
-    "motion.v_max": "peak speed (m/s), ruckig profiles",
-    "motion.jerk_max": "jerk limit (m/s^3), ruckig profiles; 0 = none",
-    "motion.yaw_acc_max": "peak angular acceleration of the tool yaw (rad/s^2)",
-    "motion.blend_max_deviation": "largest corner cut of ruckig_blended (m)",
-    "motion.control_rate": "trajectory sampling and state publication rate (Hz, simulated time)",
-    "motion.grasp_time": "closing the fingers (s)",
-    "motion.release_time": "T_d of Eq 37: releasing a cluster (s)",
-    "cycle.time_scale": "wall seconds per simulated second: 1 real time, 0 as fast as possible",
-    "cycle.batches": "batches to run, 0 = forever",
-    "cycle.family": "scene family of the world generator",
-    "cycle.seed": "world seed (with the batch id)",
-    "cycle.n_clusters": "clusters per batch, 0 = the family's own number",
-    "cycle.reevaluate_after_each_pick": "re-render and wait for new targets after every successful pick",
-    "cycle.conveyor_transport_time": "MOVING time until the next batch is at the evaluation position (s)",
-    "cycle.resume_time": "RESUMING time (s)",
-    "cycle.target_timeout": "wall seconds to wait for targets before the frame is published again",
-    "cycle.evaluation_retries": "frames published again (no targets) before the batch is given up",
-    "cycle.grasp_match_tolerance": "largest distance from a target's grasp point to the cluster's true stalk (m)",
-    "cycle.match_mode": "id: target cluster id = world id (+ stalk check); id_then_nearest: else by the "
-                        "grasp point; nearest_stalk: by the grasp point only",
-    "cycle.max_attempts": "grasp attempts per cluster and batch",
-    "gripper.finger_width_mm": "g: finger width (mm)",
-    "gripper.finger_length_mm": "l: finger length along the stalk (mm)",
-    "gripper.opening_width_mm": "w: opening between the fingers (mm)",
-    "gripper.finger_height_mm": "h: finger height (mm)",
-    "outcome.collision_radius_scale": "berry bounding-sphere scale in the finger sweep test",
-    "outcome.finger_tip_margin_mm": "fingertips close this far below the stalk's underside (mm)",
-    "outcome.min_stalk_clearance_mm": "stalk underside above the belt needed to hold it (mm)",
-    "outcome.min_held_stalk_mm": "stalk length that must lie between the fingers (mm)",
-    "outcome.check_own_berries": "fingers touching the cluster's own berries count as stalk too short",
-    "outcome.pin_radius_mm": "upper berries this close (xy) above B pin the cluster (mm)",
-    "outcome.pin_mass_ratio": "mass resting on a cluster above this ratio of its own pins it",
-}
-READ_ONLY_PREFIXES = ("geometry.", "limits.", "motion.control_rate", "cycle.time_scale")
-
-# Node parameters that are not part of the robot config.
-EXTRA_PARAMS: dict[str, tuple[Any, str]] = {
-    "render.enabled": (True, "render and publish the stereo pair at each evaluation"),
-    "render.width": (0, "rendered width (px), 0 = the camera's"),
-    "render.height": (0, "rendered height (px), 0 = the camera's"),
-    "render.noise": (True, "sensor noise in the rendered images"),
-    "render.shadows": (True, "shadows in the rendered images"),
-    "render.image_reliability": ("best_effort", "images and camera_info: best_effort (REP-2003 sensor data; "
-                                 "large frames need config/fastdds_large_data.xml) or reliable (serves "
-                                 "best-effort and reliable readers); read at start-up"),
-    "render.publish_gap": (0.1, "wall seconds between the left and the right image of a frame"),
-    "render.wait_for_subscribers": (5.0, "wall seconds a rendered frame waits for an image or ground-truth "
-                                    "subscriber before it is published anyway (images are best effort)"),
-    "world_config_file": ("", "world.yaml for the scene generator; empty = $GRASP_FCE_ROOT/config/world.yaml "
-                          "or the installed one if there is one, else the generator's defaults"),
-    "markers.rate": (10.0, "robot pose markers per wall second on /robot/markers, 0 = off"),
-    "diagnostics.period": (1.0, "wall seconds between /diagnostics reports"),
-}
-
-# Ranges of the node's own parameters (descriptor ranges; the on-set callback checks the same).
-EXTRA_RANGES: dict[str, tuple[float, float]] = {
-    "render.width": (0, 8192),
-    "render.height": (0, 8192),
-    "render.publish_gap": (0.0, 60.0),
-    "render.wait_for_subscribers": (0.0, 3600.0),
-    "markers.rate": (0.0, 1000.0),
-    "diagnostics.period": (0.0, 3600.0),
-}
-
-
-def _flat(tree: dict[str, Any], prefix: str) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in tree.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
-def _nest(flat: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for name, v in flat.items():
-        parts = name.split(".")
-        d = out
-        for p in parts[:-1]:
-            d = d.setdefault(p, {})
-        d[parts[-1]] = v
-    return out
-
-
-def _camera_defaults() -> dict[str, Any]:
-    from grasp_fce_perception.stereo_camera_model import StereoCameraModel
-
-    return _flat(StereoCameraModel.default().to_params(), "camera.")
-
-
-def _float_list(v: Any) -> list[float]:
-    return [float(x) for x in v]
+WORLD_FRAME, BASE_FRAME = rm.WORLD_FRAME, rm.BASE_FRAME
 
 
 class RobotSimNode(Node):
     def __init__(self, **kwargs: Any) -> None:
-        """kwargs go to rclpy Node (context, parameter_overrides: how the tests start it in-process)."""
+        """kwargs go to rclpy Node (context, parameter_overrides: how the tests start it in-process).
+        Raises StartupError naming every refused start-up value."""
         super().__init__("robot_sim_node", **kwargs)
+        self._robot_specs = robot_specs()
         self._declaring = True
-        self._refused_at_start: list[str] = []
-        self._config = RobotConfig()
+        self._refused_at_start: list[str] = []        # names
+        self._refusal_reasons: list[str] = []
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._declare_all()
+        for specs in (self._robot_specs, NODE_SPECS, camera_specs()):
+            for spec in specs.values():
+                self._declare(spec)
         self._declaring = False
+        if self._refused_at_start:
+            raise StartupError("; ".join(self._refusal_reasons))
         try:
-            self._config = config_from_flat({n: self._param(n) for n in flat_defaults()})
+            self._config = config_from_flat({n: self._param(n) for n in self._robot_specs})
         except ConfigError as exc:
-            self.get_logger().error(f"invalid robot parameters, using the defaults instead: {exc}")
-            self._config = RobotConfig()
-
+            raise StartupError(f"invalid robot parameters: {exc}") from None
         self._camera = self._load_camera()
         self._world_config = self._load_world_config()
         self._renderer = None
-        self._render_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="render")
-        self._render_job: Future | None = None
-        self._render_queue: list[EvaluationRequest] = []
-        self._render_done_wall: float | None = None
-        self._outbox: list[tuple[float, Any, Any]] = []
-        self._outbox_req: tuple[EvaluationRequest, bool] | None = None
-        self._warned: set[str] = set()
-        # Stamp of the first frame that shows the world as it is now (new batch or after a pick); an
-        # array stamped before it answers a world that has changed since (re-evaluation) -> stale.
-        self._world_key: tuple[int, tuple[int, ...]] | None = None
-        self._world_stamp_ns = 0
-
+        self._stamps = FrameStamps()
+        self._frames = FramePublisher(self._render, self._readers_matched, self._frame_messages,
+                                      self._frame_published, lambda: float(self._param("render.wait_for_subscribers")))
         self.line = SortingLine(self._config, self._make_world)
 
         latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        # Sensor-data history (keep last 5, volatile). Reliable by default: a reliable writer still serves
-        # best-effort readers, and reliable readers then get every frame; on this machine best-effort
-        # frames above ~256 KB were mostly lost (docs/robot.md).
+        # Sensor-data history (keep last 5, volatile), best effort by default (docs/robot.md, image QoS).
         image_rel = (ReliabilityPolicy.RELIABLE if self._param("render.image_reliability") == "reliable"
                      else qos_profile_sensor_data.reliability)
         sensor = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=image_rel,
@@ -228,11 +98,12 @@ class RobotSimNode(Node):
         self.pub_left_info = self.create_publisher(CameraInfo, "/stereo/left/camera_info", sensor)
         self.pub_right_info = self.create_publisher(CameraInfo, "/stereo/right/camera_info", sensor)
         self.pub_state = self.create_publisher(RobotState, "/robot/state", reliable)
-        self.pub_joints = self.create_publisher(JointState, "/robot/joint_states", reliable)
+        self.pub_joints = self.create_publisher(rm.JointState, "/robot/joint_states", reliable)
         self.pub_outcome = self.create_publisher(PickOutcome, "/robot/pick_outcome", reliable)
-        self.pub_markers = self.create_publisher(MarkerArray, "/robot/markers", reliable)
+        self.pub_markers = self.create_publisher(rm.MarkerArray, "/robot/markers", reliable)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", reliable)
-        self.create_subscription(GraspTargetArray, "/fce/grasp_targets", self._on_targets, reliable)
+        self.sub_targets = self.create_subscription(GraspTargetArray, "/fce/grasp_targets", self._on_targets,
+                                                    reliable)
 
         self._counts = {"success": 0, "failed": 0, "refused": 0, "batches": 0}
         self._last_batch: BatchDone | None = None
@@ -241,80 +112,40 @@ class RobotSimNode(Node):
         rate = self._config.motion.control_rate
         scale = self._config.cycle.time_scale
         self._steps_per_tick = 1 if scale > 0 else 5
-        period = max(1e-3, scale / rate)
-        self._timer = self.create_timer(period, self._on_tick)
+        self._timer = self.create_timer(max(1e-3, scale / rate), self._on_tick)
+        c = self._config.cycle
         self.get_logger().info(
-            f"robot_sim_node: profile {self._config.motion.profile}, a_max {self._config.motion.a_max} m/s^2, "
-            f"family {self._config.cycle.family}, seed {self._config.cycle.seed}, batches "
-            f"{self._config.cycle.batches or 'forever'}, time_scale {scale}, control rate {rate} Hz")
+            f"robot_sim_node: {'closed loop' if c.reevaluate_after_each_pick else 'open loop'}, profile "
+            f"{self._config.motion.profile}, a_max {self._config.motion.a_max} m/s^2, family {c.family}, seed "
+            f"{c.seed}, batches {c.batches or 'forever'}, max_attempts {c.max_attempts}, time_scale {scale}, "
+            f"control rate {rate} Hz")
 
     # --- parameters ---------------------------------------------------------------------------------
-    def _declare_all(self) -> None:
-        for name, default in flat_defaults().items():
-            desc = ParameterDescriptor(description=DESCRIPTIONS.get(name, name),
-                                       read_only=name.startswith(READ_ONLY_PREFIXES))
-            if isinstance(default, float) and name.startswith("limits.actuator"):
-                desc.floating_point_range = [FloatingPointRange(from_value=-180.0, to_value=180.0, step=0.0)]
-            elif isinstance(default, float) and name.startswith("limits.workspace_z"):
-                desc.floating_point_range = [FloatingPointRange(from_value=-100.0, to_value=100.0, step=0.0)]
-            elif isinstance(default, float) and not name.startswith("geometry.chain"):
-                desc.floating_point_range = [FloatingPointRange(from_value=0.0, to_value=1.0e4, step=0.0)]
-            elif isinstance(default, int) and not isinstance(default, bool):
-                desc.integer_range = [IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]
-            self._declare(name, default, desc)
-        for name, (default, text) in EXTRA_PARAMS.items():
-            desc = ParameterDescriptor(description=text)
-            if name in EXTRA_RANGES:
-                lo, hi = EXTRA_RANGES[name]
-                if isinstance(default, int):
-                    desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
-                else:
-                    desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
-                                                                    step=0.0)]
-            self._declare(name, default, desc)
-        for name, default in _camera_defaults().items():
-            self._declare(name, default, ParameterDescriptor(
-                description="stereo rig (config/camera.yaml), used by the renderer", read_only=True))
-
-    def _declare(self, name: str, default: Any, desc: ParameterDescriptor) -> None:
-        """Declare one parameter; a refused override (parameter file, -p) is logged and the default kept.
-
-        rclpy raises when the on-set callback or the descriptor's range refuses an override at
-        declaration, which would kill the node with a traceback; a bad value in a parameter file must
-        instead name the parameter and let the line run (house rule).
-        """
+    def _declare(self, spec: Any) -> None:
+        """Declare one parameter; a refused start-up value is collected (StartupError names them all)."""
         try:
-            self.declare_parameter(name, default, desc)
+            self.declare_parameter(spec.name, spec.ros_default(), descriptor(spec))
         except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
             reason = exc.args[0] if exc.args else str(exc)
-            self.get_logger().error(f"parameter {name}: refused the value given at start-up ({reason}); "
-                                    f"using the default {default!r}")
-            self._refused_at_start.append(name)
-            self.declare_parameter(name, default, desc, ignore_override=True)
+            self._refused_at_start.append(spec.name)
+            self._refusal_reasons.append(f"parameter {spec.name}: {reason}")
+            self.declare_parameter(spec.name, spec.ros_default(), descriptor(spec), ignore_override=True)
 
     def _param(self, name: str) -> Any:
         v = self.get_parameter(name).value
         return list(v) if isinstance(v, (list, tuple)) or type(v).__name__ == "array" else v
 
     def _on_set_parameters(self, params: list) -> SetParametersResult:
-        known = set(flat_defaults())
-        robot = {p.name: (list(p.value) if not isinstance(p.value, (str, bool, int, float)) else p.value)
-                 for p in params if p.name in known}
+        robot = {}
         for p in params:
-            if p.name in EXTRA_PARAMS:
-                default = EXTRA_PARAMS[p.name][0]
-                if type(p.value) is not type(default) and not (isinstance(default, float)
-                                                               and isinstance(p.value, int)):
-                    return SetParametersResult(successful=False,
-                                               reason=f"{p.name}: expected {type(default).__name__}")
-                if p.name == "render.image_reliability" and p.value not in ("reliable", "best_effort"):
-                    return SetParametersResult(successful=False,
-                                               reason="render.image_reliability: reliable or best_effort")
-                if p.name in ("render.width", "render.height") and not 0 <= p.value <= 8192:
-                    return SetParametersResult(successful=False, reason=f"{p.name}: must be 0..8192")
-                if p.name in ("markers.rate", "diagnostics.period", "render.wait_for_subscribers",
-                                                  "render.publish_gap") and p.value < 0:
-                    return SetParametersResult(successful=False, reason=f"{p.name}: must be >= 0")
+            value = list(p.value) if not isinstance(p.value, (str, bool, int, float)) else p.value
+            spec = self._robot_specs.get(p.name) or NODE_SPECS.get(p.name)
+            if spec is not None:
+                reason = spec.check(value)
+                if reason:
+                    return SetParametersResult(successful=False, reason=reason)
+            if p.name in self._robot_specs:
+                robot[p.name] = value
         if not robot:
             return SetParametersResult(successful=True)
         if self._declaring:
@@ -326,7 +157,7 @@ class RobotSimNode(Node):
                     if str(exc).startswith(name) or "expected" in str(exc):
                         return SetParametersResult(successful=False, reason=str(exc))
             return SetParametersResult(successful=True)
-        current = {n: self._param(n) for n in known}
+        current = {n: self._param(n) for n in self._robot_specs}
         current.update(robot)
         try:
             new = config_from_flat(current)
@@ -341,12 +172,11 @@ class RobotSimNode(Node):
     def _load_camera(self) -> Any:
         from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 
-        flat = {n: self._param(n) for n in _camera_defaults()}
+        flat = {n: self._param(n) for n in camera_specs()}
         try:
-            return StereoCameraModel.from_params(_nest(flat)["camera"])
-        except Exception as exc:  # invalid camera block: keep running with the project rig
-            self.get_logger().error(f"camera parameters invalid ({exc}); using the default rig")
-            return StereoCameraModel.default()
+            return StereoCameraModel.from_params(nest(flat)["camera"])
+        except Exception as exc:
+            raise StartupError(f"camera parameters invalid: {exc}") from None
 
     def _load_world_config(self) -> Any:
         path = self._param("world_config_file")
@@ -355,13 +185,12 @@ class RobotSimNode(Node):
             path = str(found) if found else ""
         if not path:
             return None
-        try:
-            from grasp_fce_robot_sim.world.scene_generator import load_world_config
+        from grasp_fce_robot_sim.world.scene_generator import load_world_config
 
+        try:
             return load_world_config(path)
         except Exception as exc:
-            self.get_logger().error(f"world config {path}: {exc}; using the generator's defaults")
-            return None
+            raise StartupError(f"world config {path}: {exc}") from None
 
     def _make_world(self, batch_id: int) -> Any:
         from grasp_fce_robot_sim.world.scene_generator import generate_batch
@@ -369,7 +198,7 @@ class RobotSimNode(Node):
         c = self._config.cycle
         return generate_batch(c.family, c.seed, batch_id, c.n_clusters or None, config=self._world_config)
 
-    # --- rendering (worker thread) --------------------------------------------------------------------
+    # --- frames -----------------------------------------------------------------------------------------
     def _render(self, req: EvaluationRequest, world: Any, tool_world: np.ndarray, tool_yaw: float) -> tuple:
         """Images (or None) and the SceneTruth of a world snapshot; runs in the worker thread."""
         frame = None
@@ -382,65 +211,33 @@ class RobotSimNode(Node):
                                      shadows=bool(self._param("render.shadows")))
                 self._renderer = StereoRenderer(self._camera, opts)
             frame = self._renderer.render(world, req.frame_index)
-        truth = None
-        try:
-            from grasp_fce_robot_sim.world import true_factors
-            from grasp_fce_robot_sim.world.ground_truth import scene_ground_truth
-            from grasp_fce_robot_sim.world.truth_conversion import scene_truth_msg
+        from grasp_fce_robot_sim.world import true_factors
+        from grasp_fce_robot_sim.world.ground_truth import scene_ground_truth
+        from grasp_fce_robot_sim.world.truth_conversion import scene_truth_msg
 
-            g = self._config.gripper
-            gripper = true_factors.GripperGeometry(g.finger_width_mm, g.finger_length_mm, g.opening_width_mm,
-                                                   g.finger_height_mm)
-            pose = true_factors.ToolPose(float(tool_world[0]), float(tool_world[1]), float(tool_world[2]),
-                                         float(tool_yaw))
-            gt = scene_ground_truth(world, gripper, self._camera, frame, pose)
-            truth = scene_truth_msg(gt, 0, WORLD_FRAME)
-        except ImportError as exc:
-            truth = exc
-        return frame, truth
+        g = self._config.gripper
+        gripper = true_factors.GripperGeometry(g.finger_width_mm, g.finger_length_mm, g.opening_width_mm,
+                                               g.finger_height_mm)
+        pose = true_factors.ToolPose(float(tool_world[0]), float(tool_world[1]), float(tool_world[2]),
+                                     float(tool_yaw))
+        gt = scene_ground_truth(world, gripper, self._camera, frame, pose)
+        return frame, scene_truth_msg(gt, 0, WORLD_FRAME)
 
-    def _start_render(self) -> None:
-        if self._render_job is not None or not self._render_queue:
-            return
-        req = self._render_queue.pop(0)
-        snapshot = copy.deepcopy(req.world)
-        s = self.line.sample()
-        self._render_job = self._render_pool.submit(self._render, req, snapshot, s.position, s.yaw)
-        self._render_req = req
-        self._render_key = (int(req.batch_id), tuple(getattr(snapshot, "removed", ())))
+    def _readers_matched(self) -> bool:
+        """Both images (perception) or the ground truth have a reader, and the targets a publisher."""
+        images = self.pub_left.get_subscription_count() > 0 and self.pub_right.get_subscription_count() > 0
+        readers = images or self.pub_truth.get_subscription_count() > 0
+        return readers and self.sub_targets.get_publisher_count() > 0
 
-    def _finish_render(self) -> None:
-        job = self._render_job
-        if job is None or not job.done():
-            return
-        req = self._render_req
-        if self._render_done_wall is None:
-            self._render_done_wall = time.monotonic()
-        listeners = (self.pub_left.get_subscription_count() + self.pub_truth.get_subscription_count()
-                     + self.pub_left_info.get_subscription_count())
-        if not listeners and time.monotonic() - self._render_done_wall < float(
-                self._param("render.wait_for_subscribers")):
-            return                       # nobody to see it yet (best-effort images are not resent)
-        self._render_job = None
-        self._render_done_wall = None
-        try:
-            frame, truth = job.result()
-        except Exception as exc:  # a rendering failure must not stop the line
-            self.get_logger().error(f"batch {req.batch_id}: rendering failed: {exc!r}")
-            frame, truth = None, None
+    def _frame_messages(self, req: EvaluationRequest, frame: Any, truth: Any, now: float, key: tuple) -> list:
         stamp = self.get_clock().now().to_msg()
-        key = self._render_key
-        if key != self._world_key:       # a repeated frame of an unchanged world keeps the older stamp
-            self._world_key = key
-            self._world_stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
-        now = time.monotonic()
+        self._stamps.published(key, stamp.sec * 1_000_000_000 + stamp.nanosec)
         gap = float(self._param("render.publish_gap"))
-        if isinstance(truth, Exception):
-            self._warn_once("truth", f"ground truth not published: {truth}")
-        elif truth is not None:
+        out = []
+        if truth is not None:
             truth.header.stamp = stamp
             truth.family = str(self._config.cycle.family)
-            self._outbox.append((now, self.pub_truth, truth))
+            out.append((now, self.pub_truth, truth))
         if frame is not None:
             cam = frame.camera
             sides = ((self.pub_left, self.pub_left_info, frame.left, cam.left),
@@ -452,47 +249,25 @@ class RobotSimNode(Node):
                 info.header.stamp = stamp
                 img = image_msg(rgb, 0, pin.frame_id)
                 img.header.stamp = stamp
-                self._outbox.append((now, info_pub, info))
-                # The two large best-effort images apart: a busy receiver loses fragments of back-to-back ones.
-                self._outbox.append((now + k * gap, pub, img))
-        self._outbox_req = (req, frame is not None)
-        self._flush_outbox()
+                out.append((now + k * gap, info_pub, info))
+                out.append((now + k * gap, pub, img))
+        return out
 
-    def _flush_outbox(self) -> None:
-        now = time.monotonic()
-        while self._outbox and self._outbox[0][0] <= now:
-            _, pub, msg = self._outbox.pop(0)
-            pub.publish(msg)
-        if not self._outbox and self._outbox_req is not None:
-            req, with_images = self._outbox_req
-            self._outbox_req = None
-            self.line.evaluation_published(now)
-            self.get_logger().info(f"batch {req.batch_id}: {req.reason}: published frame {req.frame_index}"
-                                   + (" (images + ground truth)" if with_images else " (ground truth only)"))
-
-    def _warn_once(self, key: str, text: str) -> None:
-        if key not in self._warned:
-            self._warned.add(key)
-            self.get_logger().warning(text)
+    def _frame_published(self, req: EvaluationRequest, with_images: bool, wall: float) -> None:
+        self.line.evaluation_published(wall)
+        self.get_logger().info(f"batch {req.batch_id}: {req.reason}: published frame {req.frame_index}"
+                               + (" (images + ground truth)" if with_images else " (ground truth only)"))
 
     # --- targets ------------------------------------------------------------------------------------
     def _on_targets(self, msg: GraspTargetArray) -> None:
-        if self._stale_frame(msg):
+        why = self._stamps.stale_reason(int(msg.batch_id), rm.stamp_ns(msg.header))
+        if why:
+            for t in msg.targets:
+                self._publish_outcome(PickReport(int(msg.batch_id), int(t.cluster_id), int(t.priority),
+                                                 PickResult.REFUSED_STALE, why))
+            self.get_logger().warning(f"{len(msg.targets)} target(s) refused: {why}")
             return
-        base_h = self._config.geometry.base_height
-        targets = []
-        refused = []
-        for t in msg.targets:
-            p = np.array([t.grasp_point.x, t.grasp_point.y, t.grasp_point.z], dtype=float)
-            frame = t.grasp_frame_id or msg.header.frame_id or WORLD_FRAME
-            if frame == BASE_FRAME:
-                p = p + np.array([0.0, 0.0, base_h])
-            elif frame != WORLD_FRAME:
-                refused.append(Refusal(Target(int(t.cluster_id), int(t.priority), p, float(t.grasp_yaw)),
-                                       PickResult.REFUSED_UNREACHABLE,
-                                       f"grasp frame {frame!r} unknown (world or robot_base)"))
-                continue
-            targets.append(Target(int(t.cluster_id), int(t.priority), p, float(t.grasp_yaw), float(t.score)))
+        targets, refused = rm.targets_from_msg(msg, self._config.geometry.base_height)
         for r in refused:
             self._publish_outcome(PickReport(int(msg.batch_id), r.target.cluster_id, r.target.priority,
                                              r.result, r.detail))
@@ -501,27 +276,6 @@ class RobotSimNode(Node):
         self.line.submit_targets(batch, time.monotonic())
         self._drain()
 
-    def _stale_frame(self, msg: GraspTargetArray) -> bool:
-        """Refuse an array of the current batch stamped before the frame of the world as it is now.
-
-        With cycle.reevaluate_after_each_pick a pick changes the world within one batch; targets
-        computed from the frame before it name clusters that have moved or gone. The header stamp
-        (copied from the images by perception and the evaluator) says which frame an array answers;
-        stamp 0 (not set) is not checked, and a repeated frame of an unchanged world keeps the older
-        stamp valid.
-        """
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        if (stamp_ns == 0 or self._world_key is None or int(msg.batch_id) not in (0, self._world_key[0])
-                or stamp_ns >= self._world_stamp_ns):
-            return False
-        why = (f"array stamped {stamp_ns * 1e-9:.3f} s answers an older frame of batch {self._world_key[0]}: "
-               f"the world changed (pick) before the frame stamped {self._world_stamp_ns * 1e-9:.3f} s")
-        for t in msg.targets:
-            self._publish_outcome(PickReport(int(msg.batch_id), int(t.cluster_id), int(t.priority),
-                                             PickResult.REFUSED_STALE, why))
-        self.get_logger().warning(f"targets refused: {why}")
-        return True
-
     # --- time -----------------------------------------------------------------------------------------
     def _on_tick(self) -> None:
         dt = 1.0 / self._config.motion.control_rate
@@ -529,17 +283,21 @@ class RobotSimNode(Node):
         for _ in range(self._steps_per_tick):
             self.line.tick(dt, wall)
             self._drain()
-            if self._render_queue or self._render_job is not None:
+            if self._frames.busy:
                 break
-        self._flush_outbox()
-        if self._outbox_req is None:
-            self._finish_render()
-        self._start_render()
-        self._publish_state(self.line.sample())
+        self._frames.poll(self.get_logger().error)
+        s = self.line.sample()
+        self._frames.start(s.position, s.yaw)
+        base_h = self._config.geometry.base_height
+        state, joints = rm.robot_state_msgs(s, base_h, self._header(BASE_FRAME))
+        self.pub_state.publish(state)
+        self.pub_joints.publish(joints)
         rate = float(self._param("markers.rate"))
         if rate > 0 and wall - self._last_marker_wall >= 1.0 / rate:
             self._last_marker_wall = wall
-            self._publish_markers(self.line.sample())
+            markers = rm.markers_msg(self.line.kin, s, base_h, self._header(WORLD_FRAME))
+            if markers is not None:
+                self.pub_markers.publish(markers)
         period = float(self._param("diagnostics.period"))
         if period > 0 and wall - self._last_diag_wall >= period:
             self._last_diag_wall = wall
@@ -549,9 +307,9 @@ class RobotSimNode(Node):
         events, self.line.events = self.line.events, []
         for ev in events:
             if isinstance(ev, ConveyorEvent):
-                self._publish_conveyor(ev)
+                self.pub_conveyor.publish(rm.conveyor_msg(ev, self._header(WORLD_FRAME)))
             elif isinstance(ev, EvaluationRequest):
-                self._render_queue.append(ev)
+                self._frames.request(ev)
             elif isinstance(ev, PickReport):
                 self._publish_outcome(ev)
             elif isinstance(ev, LogEvent):
@@ -559,8 +317,9 @@ class RobotSimNode(Node):
             elif isinstance(ev, BatchDone):
                 self._last_batch = ev
                 self._counts["batches"] += 1
-                self._publish_diagnostics()
-        self._start_render()
+                self._publish_diagnostics(ev)
+        s = self.line.sample()
+        self._frames.start(s.position, s.yaw)
 
     def _log(self, ev: LogEvent) -> None:
         # rclpy wants one severity per call site, hence three calls.
@@ -575,83 +334,17 @@ class RobotSimNode(Node):
     def _header(self, frame: str) -> Header:
         return Header(stamp=self.get_clock().now().to_msg(), frame_id=frame)
 
-    def _publish_conveyor(self, ev: ConveyorEvent) -> None:
-        m = ConveyorState()
-        m.header = self._header(WORLD_FRAME)
-        m.state = int(ev.transition.state)
-        m.batch_id = int(ev.transition.batch_id)
-        m.clusters_remaining = int(ev.clusters_remaining)
-        m.detail = ev.transition.detail
-        self.pub_conveyor.publish(m)
-
     def _publish_outcome(self, ev: PickReport) -> None:
-        m = PickOutcome()
-        m.header = self._header(WORLD_FRAME)
-        m.batch_id = int(ev.batch_id)
-        m.cluster_id = int(ev.cluster_id)
-        m.priority = int(ev.priority)
-        m.result = int(ev.result)
-        m.success = ev.result == 0
-        m.damaged_cluster_ids = [int(i) for i in ev.damaged]
-        m.cycle_time = float(ev.cycle_time)
-        m.detail = ev.detail
-        key = "success" if m.success else ("refused" if 5 <= m.result <= 7 else "failed")
+        m = rm.outcome_msg(ev, self._header(WORLD_FRAME))
+        key = "success" if m.success else ("refused" if ev.result in rm.REFUSED_RESULTS else "failed")
         self._counts[key] += 1
         self.pub_outcome.publish(m)
 
-    def _publish_state(self, s: RobotSample) -> None:
-        base_h = self._config.geometry.base_height
-        st = RobotState()
-        st.header = self._header(BASE_FRAME)
-        st.joint_names = list(JOINT_NAMES)
-        st.joint_positions = _float_list(s.joints)
-        st.joint_velocities = _float_list(s.joint_velocities)
-        st.tool_position = Point(x=float(s.position[0]), y=float(s.position[1]), z=float(s.position[2] - base_h))
-        st.tool_yaw = float(s.yaw)
-        st.phase = int(s.phase)
-        st.batch_id = int(s.batch_id)
-        st.cluster_id = int(s.cluster_id)
-        self.pub_state.publish(st)
-        js = JointState()
-        js.header = st.header
-        js.name = list(JOINT_NAMES)
-        js.position = st.joint_positions
-        js.velocity = st.joint_velocities
-        self.pub_joints.publish(js)
-
-    def _publish_markers(self, s: RobotSample) -> None:
-        kin = self.line.kin
-        try:
-            sol = kin.inverse(kin.pose_from_world(s.position, s.yaw))
-        except Exception:  # between valid samples the pose is always reachable; skip rather than fail
-            return
-        h = np.array([0.0, 0.0, self._config.geometry.base_height])
-        header = self._header(WORLD_FRAME)
-        arr = MarkerArray()
-        arr.markers.append(Marker(header=header, action=Marker.DELETEALL))
-        lines = Marker(header=header, ns="robot", id=1, type=Marker.LINE_LIST, action=Marker.ADD)
-        lines.scale.x = 0.015
-        lines.color = ColorRGBA(r=0.8, g=0.8, b=0.85, a=1.0)
-        lines.pose.orientation.w = 1.0
-        for a, e, c in zip(kin.actuators + h, sol.elbows + h, sol.attachments + h, strict=True):
-            lines.points += [Point(x=float(a[0]), y=float(a[1]), z=float(a[2])),
-                             Point(x=float(e[0]), y=float(e[1]), z=float(e[2])),
-                             Point(x=float(e[0]), y=float(e[1]), z=float(e[2])),
-                             Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))]
-        arr.markers.append(lines)
-        tool = Marker(header=header, ns="robot", id=2, type=Marker.CYLINDER, action=Marker.ADD)
-        tool.pose.position = Point(x=float(s.position[0]), y=float(s.position[1]), z=float(s.position[2]))
-        tool.pose.orientation.z = math.sin(s.yaw / 2.0)
-        tool.pose.orientation.w = math.cos(s.yaw / 2.0)
-        tool.scale.x, tool.scale.y, tool.scale.z = 0.04, 0.02, 0.03
-        tool.color = ColorRGBA(r=0.9, g=0.4, b=0.1, a=1.0)
-        arr.markers.append(tool)
-        self.pub_markers.publish(arr)
-
-    def _publish_diagnostics(self) -> None:
-        st = DiagnosticStatus(name="robot_sim_node: sorting line", hardware_id="simulated 4-R(2-SS) robot")
-        st.level = DiagnosticStatus.OK
-        st.message = f"belt {self.line.conveyor.state.name}, batch {self.line.conveyor.batch_id}"
+    def _publish_diagnostics(self, done: BatchDone | None = None) -> None:
+        """The line's status (WARN: Eq 37 violated, or waiting for targets beyond target_timeout), and after
+        each batch its report (counts, left-on-belt reasons) as a second status."""
+        level = DiagnosticStatus.OK
+        message = f"belt {self.line.conveyor.state.name}, batch {self.line.conveyor.batch_id}"
         values = {
             "sim_time_s": f"{self.line.sim_time:.3f}",
             "batches_done": str(self._counts["batches"]),
@@ -659,6 +352,7 @@ class RobotSimNode(Node):
             "picks_failed": str(self._counts["failed"]),
             "targets_refused": str(self._counts["refused"]),
             "profile": self._config.motion.profile,
+            "loop": "closed" if self._config.cycle.reevaluate_after_each_pick else "open",
         }
         if self._last_batch is not None:
             t = self._last_batch.timing
@@ -672,33 +366,34 @@ class RobotSimNode(Node):
             values["eq37_window_s"] = f"{check.window:.3f}"
             values["eq37"] = check.message()
             if not check.ok:
-                st.level = DiagnosticStatus.WARN
-                st.message += f"; {check.message()}"
-        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        arr = DiagnosticArray(header=self._header(""), status=[st])
-        self.pub_diag.publish(arr)
+                level = DiagnosticStatus.WARN
+                message += f"; {check.message()}"
+        since = self.line.waiting_since
+        c = self._config.cycle
+        if since is not None and time.monotonic() - since > c.target_timeout:
+            waited = time.monotonic() - since
+            limit = c.target_timeout * (c.evaluation_retries + 1)
+            level = DiagnosticStatus.WARN
+            values["waiting_for_targets_s"] = f"{waited:.1f}"
+            message += (f"; no targets for {waited:.1f} s (evaluator or perception down?): the batch waits, "
+                        f"given up after {limit:.0f} s")
+        if self._frames.waiting_for_readers:
+            values["waiting_for_readers"] = "true"
+            message += "; frame rendered, waiting for perception/evaluator to be matched"
+        statuses = [rm.status(rm.LINE_STATUS, level, message, values)]
+        if done is not None and done.report is not None:
+            statuses.append(rm.batch_report_status(done.report))
+        self.pub_diag.publish(DiagnosticArray(header=self._header(""), status=statuses))
 
     def destroy_node(self) -> None:
-        self._render_pool.shutdown(wait=True, cancel_futures=True)
+        frames = getattr(self, "_frames", None)
+        if frames is not None:
+            frames.shutdown()
         super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:
-    try:
-        rclpy.init(args=args)
-    except RuntimeError as error:  # rclpy's RCLError, e.g. a --params-file that is not valid YAML
-        print(f"robot_sim_node: cannot start: {error}", file=sys.stderr)
-        raise SystemExit(2) from None
-    node = None
-    try:
-        node = RobotSimNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node("robot_sim_node", RobotSimNode, args)
 
 
 if __name__ == "__main__":
