@@ -16,6 +16,7 @@ setup(
         ("share/" + package_name + "/config", sorted(glob("config/*"))),  # its own files (links into config/)
     ],
     install_requires=["setuptools"],
+    extras_require={"test": ["pytest"]},  # colcon test runs pytest (not unittest) for this package
     zip_safe=True,
     maintainer="grasp-fce maintainers",
     maintainer_email="maintainers@grasp-fce.example.org",
