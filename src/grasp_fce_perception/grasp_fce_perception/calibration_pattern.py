@@ -167,7 +167,7 @@ def detect_pattern(image: np.ndarray, spec: PatternSpec) -> np.ndarray | None:
     gray = to_gray(image)
     if spec.kind == "chessboard":
         pts = _find_chessboard(gray, spec)
-        if pts is None:
+        if pts is None or not grid_is_regular(pts, spec):
             return None
         # cornerSubPix on the full image, on a window a quarter of the square size (at most 11 px).
         d = np.linalg.norm(np.diff(pts.reshape(spec.rows, spec.cols, 2), axis=1), axis=2).min()
@@ -176,13 +176,36 @@ def detect_pattern(image: np.ndarray, spec: PatternSpec) -> np.ndarray | None:
         refined = cv2.cornerSubPix(gray, pts.astype(np.float32).reshape(-1, 1, 2), (win, win), (-1, -1), crit)
         return refined.reshape(-1, 2).astype(np.float64)
     flags = cv2.CALIB_CB_SYMMETRIC_GRID if spec.kind == "circles" else cv2.CALIB_CB_ASYMMETRIC_GRID
-    found, centres = cv2.findCirclesGrid(gray, spec.size, flags=flags | cv2.CALIB_CB_CLUSTERING,
-                                         blobDetector=_blob_detector(gray.shape))
-    if not found:
-        found, centres = cv2.findCirclesGrid(gray, spec.size, flags=flags, blobDetector=_blob_detector(gray.shape))
-    if not found or centres is None or len(centres) != spec.count:
-        return None
-    return _refine_circle_centres(gray, centres.reshape(-1, 2))
+    for extra in (0, cv2.CALIB_CB_CLUSTERING):
+        found, centres = cv2.findCirclesGrid(gray, spec.size, flags=flags | extra,
+                                             blobDetector=_blob_detector(gray.shape))
+        if found and centres is not None and len(centres) == spec.count:
+            pts = centres.reshape(-1, 2).astype(np.float64)
+            if grid_is_regular(pts, spec):
+                return _refine_circle_centres(gray, pts)
+    return None
+
+
+def grid_is_regular(points: np.ndarray, spec: PatternSpec, tolerance: float = 0.3) -> bool:
+    """False when the detector put some points into the wrong row or column.
+
+    Along a row (and down a column) of a plate seen through a lens the points
+    move smoothly: the second difference p[k-1] - 2 p[k] + p[k+1] stays a small
+    fraction of the spacing. One point in a wrong place makes it about a full
+    spacing (OpenCV's circle-grid ordering does this on some turned grids).
+    """
+    g = points.reshape(spec.rows, spec.cols, 2)
+    step = 2 if spec.kind == "acircles" else 1     # same-column points of an asymmetric grid are two rows apart
+    checks = []
+    if spec.cols >= 3:
+        d1 = np.linalg.norm(np.diff(g, axis=1), axis=2)
+        d2 = np.linalg.norm(g[:, :-2] - 2 * g[:, 1:-1] + g[:, 2:], axis=2)
+        checks.append(d2 / np.maximum(np.minimum(d1[:, :-1], d1[:, 1:]), 1e-9))
+    if spec.rows >= 2 * step + 1:
+        a, b, c = g[:-2 * step], g[step:-step], g[2 * step:]
+        d1 = np.minimum(np.linalg.norm(b - a, axis=2), np.linalg.norm(c - b, axis=2))
+        checks.append(np.linalg.norm(a - 2 * b + c, axis=2) / np.maximum(d1, 1e-9))
+    return all(float(np.max(ch)) < tolerance for ch in checks)
 
 
 def grid_axes(points: np.ndarray, spec: PatternSpec) -> tuple[np.ndarray, np.ndarray]:

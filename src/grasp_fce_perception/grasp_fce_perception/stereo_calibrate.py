@@ -32,7 +32,7 @@ from grasp_fce_perception.calibration_files import (
 )
 from grasp_fce_perception.calibration_inputs import InputError, bag_pairs, file_pairs
 from grasp_fce_perception.calibration_pattern import PATTERNS, PatternError, PatternSpec, parse_grid
-from grasp_fce_perception.parameter_file import find_config
+from grasp_fce_common.parameter_file import find_config
 from grasp_fce_perception.stereo_calibration import (
     CalibrationError,
     CalibrationOptions,
