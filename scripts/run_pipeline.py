@@ -1,60 +1,97 @@
-"""Run the simulated sorting line end to end and print what happened.
+"""Run the simulated sorting line end to end, once per method, and print what a line operator sees.
 
-Starts robot_sim_node, perception_node and evaluator_node as separate
-processes through their installed entry points (as a user starts them), with
-the shipped parameter files, and watches the topics: conveyor state, the
-ranked targets and the pick outcomes. Runs the same generated batches once per
-method (improved FCE, then the existing-FCE baseline) and prints a comparison.
+For each FCE method: starts evaluator_node, perception_node and robot_sim_node as separate
+processes through their installed entry points (as a user starts them), with the shipped
+parameter files, and reads the robot's per-batch reports from /diagnostics (counts, clusters
+left on the belt by reason, Eq 37, times) and its pick outcomes. The method `ceiling` is the
+closed-loop ceiling on the same worlds (grasp_fce_robot_sim.robot.closed_loop_ceiling: perfect
+information, the outcome model as judge, safest pick first; pure, no processes). Closed loop by
+default (re-image and re-rank after every pick); --open-loop for one evaluation per batch.
+
+Prints per method the batches and the totals, then the comparison table with each method's
+sorted share as a fraction of the ceiling's; with --json the last stdout line is
+{"methods": {"<method>": {on_belt, sorted, damaged, attempts, successes, refused,
+left_on_belt: {reason: count}, eq37_held, pick_cycle_s, sorted_per_min}}}.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import rclpy
 import yaml
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
-
-from grasp_fce_msgs.msg import ConveyorState, GraspTargetArray, PickOutcome, SceneTruth
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
-RESULT_NAMES = {
-    getattr(PickOutcome, n): n for n in dir(PickOutcome)
-    if n.isupper() and isinstance(getattr(PickOutcome, n), int)
-}
+FCE_METHODS = ("improved_fce", "existing_fce")
+CEILING = "ceiling"
+JSON_KEYS = ("on_belt", "sorted", "damaged", "attempts", "successes", "refused", "left_on_belt", "eq37_held",
+             "pick_cycle_s", "sorted_per_min")
 
 
 @dataclass
-class BatchRecord:
-    batch_id: int
-    targets: list[tuple[int, int]] = field(default_factory=list)  # (priority, cluster id)
-    eval_time: float = float("nan")
-    outcomes: list[PickOutcome] = field(default_factory=list)
-    states: list[int] = field(default_factory=list)
-    clusters_in_world: int = 0
+class MethodRun:
+    """What one method's run produced: the robot's batch reports and the outcomes per batch."""
+
+    method: str
+    reports: list = field(default_factory=list)           # BatchReport, in batch order
+    outcomes: dict[int, list] = field(default_factory=dict)   # batch id -> PickOutcome (not refusals)
+    complete: bool = True
+    note: str = ""
 
 
+# --- stage 1: options -------------------------------------------------------------------------------------
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--batches", type=int, default=3, help="conveyor batches per method (default 3)")
+    parser.add_argument("--family", default="mixed", help="scene family (see docs/world.md; default mixed)")
+    parser.add_argument("--seed", type=int, default=1, help="world seed (default 1)")
+    parser.add_argument("--clusters", type=int, default=0, help="clusters per batch, 0 = family default")
+    parser.add_argument("--time-scale", type=float, default=0.0,
+                        help="robot motion time scale: 1 = real time, 0 = as fast as possible (default 0; "
+                             "line times are the same, docs/robot.md)")
+    parser.add_argument("--open-loop", action="store_true",
+                        help="one evaluation per batch (default: closed loop, re-ranked after every pick)")
+    parser.add_argument("--methods", default=",".join((*FCE_METHODS, CEILING)),
+                        help="comma-separated: improved_fce, existing_fce, ceiling (default all three)")
+    parser.add_argument("--timeout", type=float, default=300.0, help="wall seconds per method (default 300)")
+    parser.add_argument("--log-dir", default=str(ROOT / "log" / "pipeline"), help="node logs go here")
+    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    args = parser.parse_args(argv)
+    args.method_list = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in args.method_list if m not in (*FCE_METHODS, CEILING)]
+    if unknown or not args.method_list:
+        parser.error(f"--methods: unknown {unknown or 'empty list'}; choose from {', '.join((*FCE_METHODS, CEILING))}")
+    if args.batches < 1:
+        parser.error("--batches must be >= 1")
+    return args
+
+
+def robot_overrides(args: argparse.Namespace) -> dict:
+    """The run's choices for robot_sim_node's cycle (the same for every method and the ceiling)."""
+    return {"batches": args.batches, "family": args.family, "seed": args.seed, "n_clusters": args.clusters,
+            "time_scale": args.time_scale, "reevaluate_after_each_pick": not args.open_loop}
+
+
+# --- stage 2: processes -----------------------------------------------------------------------------------
 def _exe(package: str, name: str) -> str:
     path = ROOT / "install" / package / "lib" / package / name
     if not path.is_file():
-        sys.exit(f"run_pipeline: {path} is missing; run scripts/setup_env.sh first")
+        print(f"run_pipeline: {path} is missing; run scripts/setup_env.sh first", file=sys.stderr)
+        raise SystemExit(2)
     return str(path)
 
 
 def _params(*names: str) -> list[str]:
-    args: list[str] = []
-    for name in names:
-        args += ["--params-file", str(CONFIG / name)]
-    return args
+    return [a for name in names for a in ("--params-file", str(CONFIG / name))]
 
 
 def _override_file(path: Path, node: str, params: dict) -> Path:
@@ -67,153 +104,213 @@ def _override_file(path: Path, node: str, params: dict) -> Path:
     return path
 
 
-def _start(cmd: list[str], log_path: Path) -> subprocess.Popen:
+def start_process(cmd: list[str], log_path: Path) -> subprocess.Popen:
     log = log_path.open("w")
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
 
 
-def run_method(method: str, args: argparse.Namespace, log_dir: Path) -> dict[int, BatchRecord]:
-    """One full run of `args.batches` batches with the evaluator set to `method`."""
+def start_evaluation_nodes(method: str, log_dir: Path) -> dict[str, subprocess.Popen]:
     evaluator_overrides = _override_file(log_dir / f"{method}_evaluator_overrides.yaml", "/evaluator_node",
                                          {"method": method})
-    procs = {
-        "evaluator_node": _start(
+    return {
+        "evaluator_node": start_process(
             [_exe("grasp_fce_evaluator", "evaluator_node"), "--ros-args", *_params("evaluator.yaml"),
              "--params-file", str(evaluator_overrides)], log_dir / f"{method}_evaluator.log"),
-        "perception_node": _start(
+        "perception_node": start_process(
             [_exe("grasp_fce_perception", "perception_node"), "--ros-args",
              *_params("gripper.yaml", "camera.yaml", "perception.yaml")], log_dir / f"{method}_perception.log"),
     }
-    records: dict[int, BatchRecord] = {}
-    context = rclpy.context.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("pipeline_observer", context=context)
-    reliable = QoSProfile(depth=50, reliability=QoSReliabilityPolicy.RELIABLE)
-    latched = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE,
-                         durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-    finished: set[int] = set()
 
-    def record(batch_id: int) -> BatchRecord:
-        return records.setdefault(batch_id, BatchRecord(batch_id))
 
-    def on_state(msg: ConveyorState) -> None:
-        rec = record(msg.batch_id)
-        if not rec.states or rec.states[-1] != msg.state:
-            rec.states.append(msg.state)
-        if msg.state in (ConveyorState.RESUMING,) and msg.batch_id >= 1:
-            finished.add(msg.batch_id)
-
-    def on_targets(msg: GraspTargetArray) -> None:
-        rec = record(msg.batch_id)
-        rec.targets = [(t.priority, t.cluster_id) for t in msg.targets]
-        rec.eval_time = msg.evaluation_time
-
-    def on_truth(msg: SceneTruth) -> None:
-        rec = record(msg.batch_id)
-        rec.clusters_in_world = max(rec.clusters_in_world, len(msg.clusters))
-
-    node.create_subscription(SceneTruth, "/sim/ground_truth", on_truth, latched)
-    node.create_subscription(ConveyorState, "/conveyor/state", on_state, latched)
-    node.create_subscription(GraspTargetArray, "/fce/grasp_targets", on_targets, reliable)
-    node.create_subscription(PickOutcome, "/robot/pick_outcome", lambda m: record(m.batch_id).outcomes.append(m),
-                             reliable)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    # Let perception and the evaluator join the graph before the line starts.
-    deadline = time.monotonic() + 20.0
-    while time.monotonic() < deadline:
-        names = {n for n, _ in node.get_node_names_and_namespaces()}
-        if {"evaluator_node", "perception_node"} <= names:
-            break
-        executor.spin_once(timeout_sec=0.1)
-    overrides = _override_file(log_dir / "robot_sim_overrides.yaml", "/robot_sim_node", {"cycle": {
-        "batches": args.batches, "family": args.family, "seed": args.seed,
-        "n_clusters": args.clusters, "time_scale": args.time_scale,
-        "reevaluate_after_each_pick": args.reevaluate}})
-    procs["robot_sim_node"] = _start(
+def start_robot(method: str, args: argparse.Namespace, log_dir: Path) -> subprocess.Popen:
+    overrides = _override_file(log_dir / f"{method}_robot_sim_overrides.yaml", "/robot_sim_node",
+                               {"cycle": robot_overrides(args)})
+    return start_process(
         [_exe("grasp_fce_robot_sim", "robot_sim_node"), "--ros-args",
          *_params("gripper.yaml", "camera.yaml", "world.yaml", "robot.yaml"), "--params-file", str(overrides)],
         log_dir / f"{method}_robot_sim.log")
-    deadline = time.monotonic() + args.timeout
-    try:
-        while len(finished) < args.batches and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.1)
-            for name, proc in procs.items():
+
+
+def stop_processes(procs: dict[str, subprocess.Popen]) -> None:
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    for proc in procs.values():
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+# --- stage 3: observing the line ------------------------------------------------------------------------
+class Observer:
+    """A ROS node of its own context that collects the robot's batch reports and pick outcomes."""
+
+    def __init__(self, run: MethodRun) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, QoSReliabilityPolicy
+
+        from grasp_fce_msgs.msg import PickOutcome
+        from grasp_fce_robot_sim.node.ros_messages import batch_report_from_status
+
+        self.run = run
+        self._refused = (PickOutcome.REFUSED_STALE, PickOutcome.REFUSED_UNREACHABLE, PickOutcome.REFUSED_DUPLICATE)
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("pipeline_observer", context=self.context)
+        reliable = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE)
+
+        def on_diag(msg: DiagnosticArray) -> None:
+            for st in msg.status:
+                report = batch_report_from_status(st)
+                if report is not None and all(r.batch_id != report.batch_id for r in run.reports):
+                    run.reports.append(report)
+
+        def on_outcome(msg: PickOutcome) -> None:
+            if msg.result not in self._refused:
+                run.outcomes.setdefault(int(msg.batch_id), []).append(msg)
+
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, reliable)
+        self.node.create_subscription(PickOutcome, "/robot/pick_outcome", on_outcome, reliable)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, done: Callable[[], bool], timeout: float,
+                   procs: dict[str, subprocess.Popen] | None = None) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if done():
+                return True
+            self.executor.spin_once(timeout_sec=0.1)
+            for name, proc in (procs or {}).items():
                 if proc.poll() is not None and proc.returncode != 0:
-                    raise RuntimeError(f"{name} exited with {proc.returncode}; see {log_dir}/{method}_{name[:-5]}.log")
-        # the outcome of the last pick may still be in flight
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-        if len(finished) < args.batches:
-            print(f"WARNING: only {len(finished)} of {args.batches} batches finished within {args.timeout:.0f} s")
+                    raise RuntimeError(f"{name} exited with {proc.returncode}")
+        return done()
+
+    def nodes_present(self, names: set[str]) -> bool:
+        return names <= {n for n, _ in self.node.get_node_names_and_namespaces()}
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def run_line_method(method: str, args: argparse.Namespace, log_dir: Path) -> MethodRun:
+    """One full run of `args.batches` batches with the evaluator set to `method`."""
+    run = MethodRun(method)
+    procs = start_evaluation_nodes(method, log_dir)
+    observer = Observer(run)
+    try:
+        # Let perception and the evaluator join the graph before the line starts (the robot also waits
+        # for their subscriptions to match before it publishes a frame).
+        observer.spin_until(lambda: observer.nodes_present({"evaluator_node", "perception_node"}), 20.0)
+        procs["robot_sim_node"] = start_robot(method, args, log_dir)
+        run.complete = observer.spin_until(lambda: len(run.reports) >= args.batches, args.timeout, procs)
+        observer.spin_until(lambda: False, 0.5)          # the last outcome may still be in flight
+        if not run.complete:
+            run.note = f"only {len(run.reports)} of {args.batches} batches finished within {args.timeout:.0f} s"
+    except RuntimeError as exc:
+        run.complete = False
+        run.note = f"{exc}; see the logs in {log_dir}"
     finally:
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        for proc in procs.values():
-            try:
-                proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    return {b: r for b, r in records.items() if b >= 1}
+        stop_processes(procs)
+        observer.close()
+    run.reports.sort(key=lambda r: r.batch_id)
+    return run
 
 
-def summarise(method: str, records: dict[int, BatchRecord]) -> dict[str, float]:
-    picks = [o for r in records.values() for o in r.outcomes]
-    ok = sum(1 for o in picks if o.success)
-    damaged = sum(len(o.damaged_cluster_ids) for o in picks)
-    print(f"\n=== {method} ===")
-    for batch_id in sorted(records):
-        rec = records[batch_id]
-        order = " ".join(f"{cid}" for _p, cid in sorted(rec.targets))
-        results = ", ".join(
-            f"{o.cluster_id}:{'ok' if o.success else RESULT_NAMES.get(o.result, o.result)}" for o in rec.outcomes)
-        print(f"batch {batch_id}: {rec.clusters_in_world} clusters on the belt, {len(rec.targets)} ranked "
-              f"[{order}] in {rec.eval_time * 1000:.1f} ms; picks {results}")
-    rate = ok / len(picks) if picks else float("nan")
-    cycle = [o.cycle_time for o in picks if o.cycle_time > 0]
-    mean_cycle = sum(cycle) / len(cycle) if cycle else float("nan")
-    on_belt = sum(r.clusters_in_world for r in records.values())
-    print(f"clusters on the belt: {on_belt}, picks: {len(picks)}, successful: {ok} ({rate:.1%}), "
-          f"clusters damaged: {damaged}, mean pick cycle {mean_cycle:.2f} s")
-    return {"on_belt": on_belt, "picks": len(picks), "success_rate": rate, "damaged": damaged,
-            "cycle": mean_cycle, "sorted": ok / on_belt if on_belt else float("nan")}
+def run_ceiling_method(args: argparse.Namespace) -> MethodRun:
+    """The closed-loop ceiling on the worlds robot_sim_node generates for the same options."""
+    from grasp_fce_common.parameter_file import find_config
+    from grasp_fce_robot_sim.robot.closed_loop_ceiling import run_ceiling
+    from grasp_fce_robot_sim.robot.robot_config import load_robot_config
+    from grasp_fce_robot_sim.world.scene_generator import generate_batch, load_world_config
+
+    config = load_robot_config(CONFIG / "gripper.yaml", CONFIG / "robot.yaml")
+    config = replace(config, cycle=replace(config.cycle, **robot_overrides(args)))
+    world_file = find_config("world.yaml", "grasp_fce_robot_sim")
+    world_config = load_world_config(world_file) if world_file else None
+    c = config.cycle
+
+    def world(batch_id: int):
+        return generate_batch(c.family, c.seed, batch_id, c.n_clusters or None, config=world_config)
+
+    return MethodRun(CEILING, reports=run_ceiling(config, world))
 
 
+# --- stage 4: reporting ----------------------------------------------------------------------------------
+def _fmt(value: float | None, spec: str, missing: str = "n/a") -> str:
+    return missing if value is None else format(value, spec)
+
+
+def print_method(run: MethodRun) -> dict:
+    from grasp_fce_robot_sim.robot.batch_report import LEFT_TEXT, aggregate
+    from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
+
+    print(f"\n=== {run.method} ===")
+    for r in run.reports:
+        picks = " ".join(f"{o.cluster_id}:{'ok' if o.success else PickResult(o.result).name.removeprefix('FAILED_')}"
+                         for o in run.outcomes.get(r.batch_id, []))
+        print(r.summary())
+        if picks:
+            print(f"  picks (target id:result): {picks}")
+        for d in r.left_detail:
+            print(f"  left: {d}")
+    if run.note:
+        print(f"WARNING: {run.method}: {run.note}")
+    totals = aggregate(run.reports)
+    left = ", ".join(f"{LEFT_TEXT[k]} {n}" for k, n in totals["left_on_belt"].items() if n) or "none"
+    print(f"total: {totals['on_belt']} clusters on the belt, sorted {totals['sorted']} "
+          f"({_fmt(totals['sorted_share'], '.1%')}), damaged {totals['damaged']}, attempts {totals['attempts']} "
+          f"(success per attempt {_fmt(totals['success_per_attempt'], '.1%')}), refused {totals['refused']}; "
+          f"left on the belt: {left}; Eq 37 held {_fmt(totals['eq37_held'], '.0%')}; pick cycle "
+          f"{_fmt(totals['pick_cycle_s'], '.2f')} s; {_fmt(totals['sorted_per_min'], '.1f')} sorted/min")
+    return totals
+
+
+def print_comparison(totals: dict[str, dict]) -> None:
+    ceiling = totals.get(CEILING, {}).get("sorted_share")
+    print("\n=== comparison ===")
+    head = (f"{'method':<13} {'on belt':>7} {'sorted':>6} {'share':>6} {'of ceil':>7} {'damaged':>7} {'attempts':>8} "
+            f"{'ok/att':>6} {'refused':>7} {'left':>4} {'Eq37':>5} {'cycle s':>7} {'per min':>7}")
+    print(head)
+    print("-" * len(head))
+    for method, t in totals.items():
+        share = t["sorted_share"]
+        of_ceiling = share / ceiling if share is not None and ceiling else None
+        print(f"{method:<13} {t['on_belt']:>7} {t['sorted']:>6} {_fmt(share, '.1%'):>6} "
+              f"{_fmt(of_ceiling, '.0%'):>7} {t['damaged']:>7} {t['attempts']:>8} "
+              f"{_fmt(t['success_per_attempt'], '.0%'):>6} {t['refused']:>7} {sum(t['left_on_belt'].values()):>4} "
+              f"{_fmt(t['eq37_held'], '.0%'):>5} {_fmt(t['pick_cycle_s'], '.2f'):>7} "
+              f"{_fmt(t['sorted_per_min'], '.1f'):>7}")
+    print("share = sorted / on belt; of ceil = share / the ceiling's share; ok/att = successes per attempt "
+          "(grasps executed; refusals apart); Eq37 = share of evaluations within T_total + T_d; per min = sorted "
+          "per minute of line time (belt moves included)")
+
+
+def json_line(totals: dict[str, dict]) -> str:
+    return json.dumps({"methods": {m: {k: t[k] for k in JSON_KEYS} for m, t in totals.items()}})
+
+
+# --- main -------------------------------------------------------------------------------------------------
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--batches", type=int, default=3, help="conveyor batches per method (default 3)")
-    parser.add_argument("--family", default="mixed",
-                        help="scene family (see docs/world.md; default mixed)")
-    parser.add_argument("--seed", type=int, default=1, help="world seed (default 1)")
-    parser.add_argument("--clusters", type=int, default=0, help="clusters per batch, 0 = family default")
-    parser.add_argument("--time-scale", type=float, default=0.0,
-                        help="robot motion time scale: 1 = real time, 0 = as fast as possible (default 0)")
-    parser.add_argument("--reevaluate", action="store_true",
-                        help="evaluate again after every pick (default: once per batch, as the article)")
-    parser.add_argument("--methods", default="improved_fce,existing_fce", help="comma-separated methods")
-    parser.add_argument("--timeout", type=float, default=300.0, help="seconds per method (default 300)")
-    parser.add_argument("--log-dir", default=str(ROOT / "log" / "pipeline"), help="node logs go here")
-    args = parser.parse_args(argv)
+    args = parse_args(argv)
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
     print(f"grasp-fce pipeline: {args.batches} batch(es), family {args.family}, seed {args.seed}, "
+          f"{'open' if args.open_loop else 'closed'} loop, methods {', '.join(args.method_list)}, "
           f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}; node logs in {log_dir}")
-    summaries = {}
-    for method in [m.strip() for m in args.methods.split(",") if m.strip()]:
-        summaries[method] = summarise(method, run_method(method, args, log_dir))
-    if len(summaries) > 1:
-        print("\n=== comparison ===")
-        print(f"{'method':<14} {'on belt':>7} {'picks':>5} {'success':>8} {'sorted':>7} {'damaged':>7} {'cycle s':>7}")
-        for method, s in summaries.items():
-            print(f"{method:<14} {s['on_belt']:>7} {s['picks']:>5} {s['success_rate']:>8.1%} {s['sorted']:>7.1%} "
-                  f"{s['damaged']:>7} {s['cycle']:>7.2f}")
-        print("success = successful picks / picks; sorted = successful picks / clusters on the belt")
-    return 0 if all(s["picks"] > 0 for s in summaries.values()) else 1
+    runs = [run_ceiling_method(args) if m == CEILING else run_line_method(m, args, log_dir) for m in args.method_list]
+    totals = {run.method: print_method(run) for run in runs}
+    print_comparison(totals)
+    if args.json:
+        print(json_line(totals))
+    return 0 if all(run.complete and run.reports for run in runs) else 1
 
 
 if __name__ == "__main__":
