@@ -374,9 +374,9 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     rejected: list[RejectedRegion] = []
     t_berry = t_depth = t_fac = t_grasp = 0.0
     # each region's berries once: its own factors and its neighbours' grasp planning share them
-    seen_berries = RegionBerries(lambda r: detect_berries(
-        grey[r.y:r.y + r.h, r.x:r.x + r.w], stalks[r.label].body_mask if stalks.get(r.label) is not None else r.mask,
-        (r.x, r.y), berry_cfg), stereo, heights)
+    seen_berries = RegionBerries(lambda r: None if stalks.get(r.label) is None else detect_berries(
+        grey[r.y:r.y + r.h, r.x:r.x + r.w], stalks[r.label].body_mask, (r.x, r.y), berry_cfg),
+        stereo, heights, heights_med)
     for region in seg.regions:
         st = stalks[region.label]
         if st is None and cfg.require_stalk:

@@ -11,9 +11,13 @@ of the berry's top (the height map, the median over a 5 x 5 px window), the
 radius is the major semi-axis measured at that height, and the centre lies one
 radius below the top. Without a height (no height map, or unmatched there) the
 berry is taken to rest on the belt (top = 2 r). Neighbours are the regions whose
-bounding box comes within reach of the stalk's (the jaw's half-diagonal plus the
-largest berry diameter); each region's berries are detected once per frame and
-shared between its own plan and its neighbours'.
+bounding box comes within reach of the stalk's (the jaw's half-diagonal plus half
+the largest berry and a margin); each region's berries are detected once per
+frame and shared between its own plan and its neighbours'. A neighbour without a
+visible stalk gets no berry detection (it is never published, and detecting its
+berries would cost a berry stage of its own): its outline stands for it, each
+contour point a zero-radius sphere at the highest stereo height next to it (the
+top of its edge berries), which is what the finger sweep meets first.
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ def _rays_to_heights(stereo: Any, uv: np.ndarray, z_world: np.ndarray) -> np.nda
     return origin + rays * t[:, None]
 
 
-def berry_spheres(berries: Sequence[Any], stereo: Any, heights_mm: np.ndarray | None,
+def berry_spheres(berries: Sequence[Any] | None, stereo: Any, heights_mm: np.ndarray | None,
                   window_px: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """World bounding spheres (centres (n, 3) m, radii (n,) m) of berry ellipse fits (centre px, axes px)."""
     if not berries:
@@ -52,13 +56,14 @@ def berry_spheres(berries: Sequence[Any], stereo: Any, heights_mm: np.ndarray | 
     top = 2.0 * r_belt
     if heights_mm is not None:
         h, w = heights_mm.shape
-        for i, (u, v) in enumerate(uv):
-            iu, iv = round(float(u)), round(float(v))
-            patch = heights_mm[max(iv - window_px, 0):min(iv + window_px + 1, h),
-                               max(iu - window_px, 0):min(iu + window_px + 1, w)]
-            finite = patch[np.isfinite(patch)] if patch.size else patch
-            if finite.size:
-                top[i] = max(float(np.median(finite)) / 1000.0, 0.0)
+        k = np.arange(-window_px, window_px + 1)
+        iu = np.clip(np.rint(uv[:, 0]).astype(int)[:, None, None] + k[None, None, :], 0, w - 1)
+        iv = np.clip(np.rint(uv[:, 1]).astype(int)[:, None, None] + k[None, :, None], 0, h - 1)
+        patch = heights_mm[iv, iu].reshape(len(uv), -1)
+        known = np.isfinite(patch).any(axis=1)
+        if known.any():
+            med = np.nanmedian(patch[known], axis=1)
+            top[known] = np.maximum(med, 0.0) / 1000.0
     c_top = _rays_to_heights(stereo, uv, top)
     radii = np.linalg.norm(_rays_to_heights(stereo, edge, top) - c_top, axis=1)
     centres = c_top - np.column_stack([np.zeros((len(uv), 2)), radii])
@@ -66,24 +71,45 @@ def berry_spheres(berries: Sequence[Any], stereo: Any, heights_mm: np.ndarray | 
 
 
 class RegionBerries:
-    """Each region's berry ellipses, detected once per frame, and their world spheres on demand."""
+    """Each region's berry ellipses, detected once per frame, and their world spheres on demand.
 
-    def __init__(self, detect: Callable[[Any], list], stereo: Any, heights_mm: np.ndarray | None) -> None:
+    detect(region) returns the region's berry fits, or None for a region whose berries are not
+    detected (no visible stalk): its outline (contour points at heights_edge_mm) is used instead."""
+
+    def __init__(self, detect: Callable[[Any], list | None], stereo: Any, heights_mm: np.ndarray | None,
+                 heights_edge_mm: np.ndarray | None = None, outline_points: int = 160) -> None:
         self._detect = detect
         self._stereo = stereo
         self._heights = heights_mm
-        self._fits: dict[int, list] = {}
+        self._edge = heights_edge_mm
+        self._outline_points = outline_points
+        self._fits: dict[int, list | None] = {}
         self._spheres: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
-    def fits(self, region: Any) -> list:
+    def fits(self, region: Any) -> list | None:
         if region.label not in self._fits:
             self._fits[region.label] = self._detect(region)
         return self._fits[region.label]
 
     def spheres(self, region: Any) -> tuple[np.ndarray, np.ndarray]:
         if region.label not in self._spheres:
-            self._spheres[region.label] = berry_spheres(self.fits(region), self._stereo, self._heights)
+            fits = self.fits(region)
+            self._spheres[region.label] = (berry_spheres(fits, self._stereo, self._heights) if fits is not None
+                                           else self._outline(region))
         return self._spheres[region.label]
+
+    def _outline(self, region: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Contour points as zero-radius spheres at the stereo height beside them (belt level if unknown)."""
+        c = np.asarray(region.contour, dtype=float).reshape(-1, 2)
+        if len(c) == 0:
+            return np.zeros((0, 3)), np.zeros(0)
+        c = c[np.linspace(0, len(c) - 1, min(len(c), self._outline_points)).astype(int)]
+        z = np.zeros(len(c))
+        if self._edge is not None:
+            h, w = self._edge.shape
+            hz = self._edge[np.clip(c[:, 1].astype(int), 0, h - 1), np.clip(c[:, 0].astype(int), 0, w - 1)]
+            z = np.where(np.isfinite(hz), np.maximum(hz, 0.0) / 1000.0, 0.0)
+        return _rays_to_heights(self._stereo, c, z), np.zeros(len(c))
 
 
 def seen_stalk_line(a: np.ndarray, b: np.ndarray, e: np.ndarray | None, has_node: bool) -> np.ndarray:
@@ -110,7 +136,7 @@ def plan_seen_grasp(cfg: GraspPlannerConfig, gripper: Any, line: np.ndarray, sta
     if cfg.method == "midpoint":
         return midpoint, midpoint_yaw, None
     reach_mm = math.hypot(float(gripper.finger_length_mm) / 2.0,
-                          float(gripper.opening_width_mm) / 2.0 + float(gripper.finger_width_mm)) + 40.0
+                          float(gripper.opening_width_mm) / 2.0 + float(gripper.finger_width_mm)) + 20.0
     own_c, own_r = berries.spheres(region)
     near = _near(region, regions, np.asarray(stalk_px, dtype=float).reshape(-1, 2), reach_mm * px_per_mm)
     spheres = [berries.spheres(r) for r in near]
