@@ -158,15 +158,15 @@ class McapChunkReader:
             raise ChunkDamageError(f"the file ends inside the chunk ({len(raw)} of {index.chunk_length} bytes)")
         return parse_chunk(raw)
 
-    def check(self) -> list[DamagedChunk]:
-        """Every chunk read and checked once; the damaged ones."""
-        damaged = []
+    def check(self) -> tuple[list[DamagedChunk], int]:
+        """Every chunk read and checked once: (the damaged ones, messages in the intact ones)."""
+        damaged, intact = [], 0
         for number, index in enumerate(self._indexes, 1):
             try:
-                self._load(number, index)
+                intact += len(self._load(number, index))
             except ChunkDamageError as exc:
                 damaged.append(self._damage(number, index, exc))
-        return damaged
+        return damaged, intact
 
     def _damage(self, number: int, index: ChunkIndex, exc: ChunkDamageError) -> DamagedChunk:
         return DamagedChunk(

@@ -148,7 +148,7 @@ def parse_offered_qos(value: Any, where: str = "offered_qos_profiles") -> list[Q
         try:
             value = yaml.safe_load(value)
         except yaml.YAMLError as exc:
-            raise QosError(f"{where}: not valid YAML: {exc}") from exc
+            raise QosError(f"{where}: not valid YAML: {' '.join(str(exc).split())}") from None
         if value is None:
             return []
     if not isinstance(value, list):
@@ -197,7 +197,7 @@ def load_qos_overrides(path: str) -> dict[str, QosProfile]:
     except OSError as exc:
         raise QosError(f"QoS override file {path}: cannot read: {exc.strerror}") from exc
     except yaml.YAMLError as exc:
-        raise QosError(f"QoS override file {path}: not valid YAML: {exc}") from exc
+        raise QosError(f"QoS override file {path}: not valid YAML: {' '.join(str(exc).split())}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):

@@ -16,6 +16,7 @@ what was read agrees with what the metadata promises.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import logging
 import shutil
@@ -375,11 +376,28 @@ class BagReader:
 
     def check_chunks(self) -> list[DamagedChunk]:
         """Read and check every MCAP chunk once (what --info does); the damaged ones, also warned about."""
+        intact = 0
         for st in self._storages:
             if st.chunks is not None:
-                for damage in st.chunks.check():
+                damaged, good = st.chunks.check()
+                intact += good
+                for damage in damaged:
                     self._note_damage(damage)
+            else:
+                intact += sum(c.msgcount for c in st.reader.connections)
+        self._settle_unknown_loss(intact)
         return list(self.damaged_chunks)
+
+    def _settle_unknown_loss(self, read_total: int) -> None:
+        """A chunk whose message index is damaged too holds an unknown number of messages; when it
+        is the only such chunk, that number is what the bag's counts say minus what was read."""
+        unknown = [d for d in self.damaged_chunks if d.messages is None]
+        if len(unknown) != 1:
+            return
+        missing = sum(t.count for t in self.topics.values()) - read_total - self.skipped_messages
+        if missing >= 0:
+            i = self.damaged_chunks.index(unknown[0])
+            self.damaged_chunks[i] = dataclasses.replace(unknown[0], messages=missing)
 
     def _note_damage(self, damage: DamagedChunk) -> None:
         if any(d.file == damage.file and d.offset == damage.offset for d in self.damaged_chunks):
@@ -471,6 +489,8 @@ class BagReader:
             seen[message.topic] += 1
             yield message
         if start_ns is None or start_ns <= self.start_ns:
+            if wanted == set(self.topics):
+                self._settle_unknown_loss(sum(seen.values()))
             for name in sorted(wanted):
                 expected = self.topics[name].count
                 if seen[name] != expected:
