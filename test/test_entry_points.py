@@ -109,3 +109,23 @@ def test_unparsable_params_file_gives_one_clear_error(tmp_path, package, executa
     assert result.returncode == 2, out
     assert "Traceback" not in out, out
     assert "broken.yaml" in out and "cannot start" in out, out
+
+
+TOOLS = [
+    ("grasp_fce_evaluator", "fce_evaluate"),
+    ("grasp_fce_evaluator", "fce_calibrate"),
+    ("grasp_fce_perception", "stereo_calibrate"),
+    ("grasp_fce_robot_sim", "record_scenes"),
+    ("grasp_fce_robot_sim", "bag_play"),
+    ("grasp_fce_robot_sim", "bag_recover"),
+    ("grasp_fce_robot_sim", "preview_images"),
+]
+
+
+@pytest.mark.parametrize(("package", "executable"), TOOLS)
+def test_every_tool_is_an_installed_entry_point_that_answers_help(package, executable):
+    exe = ROOT / "install" / package / "lib" / package / executable
+    assert exe.is_file(), f"{exe} not installed (console_scripts in src/{package}/setup.py)"
+    out = subprocess.run([str(exe), "--help"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "usage:" in out.stdout.lower() and executable in out.stdout, out.stdout

@@ -30,6 +30,8 @@ setup(
             "robot_sim_node = grasp_fce_robot_sim.robot_sim_node:main",
             "record_scenes = grasp_fce_robot_sim.record_scenes:main",
             "bag_play = grasp_fce_robot_sim.bags.bag_play:main",
+            "bag_recover = grasp_fce_robot_sim.bags.bag_recover:main",
+            "preview_images = grasp_fce_robot_sim.preview_images:main",
         ],
     },
 )
