@@ -20,6 +20,7 @@ from rclpy.qos import (  # noqa: E402
 from sensor_msgs.msg import Image, JointState  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
+from grasp_fce_common.node_main import StartupError  # noqa: E402
 from grasp_fce_msgs.msg import (  # noqa: E402
     ConveyorState,
     GraspTarget,
@@ -28,7 +29,6 @@ from grasp_fce_msgs.msg import (  # noqa: E402
     RobotState,
     SceneTruth,
 )
-from grasp_fce_common.node_main import StartupError  # noqa: E402
 from grasp_fce_robot_sim.robot_sim_node import RobotSimNode  # noqa: E402
 
 pytestmark = [pytest.mark.ros]

@@ -81,6 +81,7 @@ def run_line(config: RobotConfig, world_factory: Callable[[int], Any], answer: A
     line = SortingLine(config, world_factory)
     dt = 1.0 / config.motion.control_rate
     wall = 0.0
+    due: list[tuple[float, TargetBatch]] = []         # answers in flight: (arrival wall time, targets)
     for _ in range(max_steps):
         if line.finished:
             break
@@ -92,8 +93,9 @@ def run_line(config: RobotConfig, world_factory: Callable[[int], Any], answer: A
                 line.evaluation_published(wall)
                 batch = answer(ev, line)
                 if batch is not None:
-                    wall += latency
-                    line.submit_targets(batch, wall)
+                    due.append((wall + latency, batch))
+        while due and due[0][0] <= wall + 1e-12:
+            line.submit_targets(due.pop(0)[1], wall)
     else:
         raise RuntimeError(f"run_line: the line did not finish within {max_steps} steps")
     return line

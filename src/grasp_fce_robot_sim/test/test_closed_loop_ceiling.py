@@ -1,0 +1,136 @@
+"""The closed loop in SortingLine (pure), its counts (BatchReport) and the closed-loop ceiling."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from fake_world import FakeWorld, blob
+
+from grasp_fce_robot_sim.robot.batch_report import LEFT_REASONS, BatchReport, aggregate
+from grasp_fce_robot_sim.robot.closed_loop_ceiling import oracle_targets, run_ceiling, run_line
+from grasp_fce_robot_sim.robot.grasp_outcome import PickResult, evaluate_grasp
+from grasp_fce_robot_sim.robot.robot_config import RobotConfig
+from grasp_fce_robot_sim.robot.sorting_line import PickReport
+from grasp_fce_robot_sim.robot.target_queue import Target, TargetBatch
+
+
+def cfg(**cycle) -> RobotConfig:
+    base = RobotConfig()
+    return replace(base, cycle=replace(base.cycle, batches=1, **cycle))
+
+
+def apart(batch_id: int) -> FakeWorld:
+    return FakeWorld([blob(1, (0.10, 0.0, 0.012)), blob(2, (-0.20, 0.15, 0.012)), blob(3, (0.0, -0.18, 0.012))],
+                     batch_id=batch_id)
+
+
+def midpoint_targets(world, order) -> TargetBatch:
+    ts = []
+    for prio, cid in enumerate(order, start=1):
+        cl = world.clusters[cid]
+        d = cl.stalk_a - cl.stalk_b
+        ts.append(Target(cid, prio, 0.5 * (cl.stalk_a + cl.stalk_b), math.atan2(d[1], d[0])))
+    return TargetBatch(world.batch_id, tuple(ts))
+
+
+def test_closed_loop_takes_the_best_of_the_newest_frame_and_reports_every_count():
+    frames = []
+
+    def answer(req, line):
+        frames.append(sorted(req.world.clusters))
+        return midpoint_targets(req.world, sorted(req.world.clusters, reverse=True))
+    line = run_line(cfg(), apart, answer, latency=0.3)
+    picks = [e for e in line.reports]
+    assert frames == [[1, 2, 3], [1, 2], [1]]                      # one frame per pick, the pile as it now is
+    r = picks[0]
+    assert (r.on_belt, r.sorted, r.attempts, r.refused, r.left_on_belt, r.damaged) == (3, 3, 3, 0, 0, 0)
+    assert r.eq37_checked == 3 and r.eq37_held == 3                 # 0.3 s against a 2.42 s window
+    # Line time: transport 1.0 + the first evaluation's 0.3 s (the robot waited) + 3 picks + resume 0.5.
+    cycles = r.pick_cycle_total
+    assert r.line_time == pytest.approx(1.0 + 0.3 + cycles + 0.5, abs=0.05)
+
+
+def test_a_late_evaluation_is_charged_as_robot_wait_and_fails_eq37():
+    """3 s of latency: Eq 37 fails for every frame (window 2.42 s); the idle robot's wait is what its own
+    motion since the frame did not cover: all 3 s for the first frame, 3 s - window for the later ones."""
+    line = run_line(cfg(), apart, lambda req, ln: midpoint_targets(req.world, sorted(req.world.clusters)),
+                    latency=3.0)
+    r = line.reports[0]
+    checks = line.completed[0].eq37
+    assert r.eq37_checked == 3 and r.eq37_held == 0 and all(c.t_eval == pytest.approx(3.0, abs=0.02) for c in checks)
+    assert all(2.0 < c.window < 3.0 for c in checks)
+    expected = 3.0 + sum(3.0 - c.window for c in checks[1:])
+    assert line.completed[0].robot_wait == pytest.approx(expected, abs=0.05)
+
+
+def test_per_batch_budget_ends_the_batch_and_names_the_reason():
+    line = run_line(cfg(max_picks_per_batch=1), apart,
+                    lambda req, ln: midpoint_targets(req.world, sorted(req.world.clusters)))
+    r = line.reports[0]
+    assert r.sorted == 1 and r.left["budget_spent"] == 2 and "budget spent" in r.resume_reason
+
+
+def test_batch_report_round_trip_and_totals():
+    r = BatchReport(4, 6, 3, 1, 5, 2, {"attempts_used": 1, "never_seen": 2}, ("cluster 2: attempts used up",),
+                    4, 3, 20.0, 60.0, "no acceptable target left")
+    back = BatchReport.from_values(r.to_values())
+    assert back.left == {k: r.left.get(k, 0) for k in LEFT_REASONS} and back.sorted == 3 and back.line_time == 60.0
+    assert back.left_detail == r.left_detail
+    with pytest.raises(ValueError, match="sorted"):
+        BatchReport.from_values({k: v for k, v in r.to_values().items() if k != "sorted"})
+    t = aggregate([r, back])
+    assert (t["on_belt"], t["sorted"], t["attempts"], t["refused"]) == (12, 6, 10, 4)
+    assert t["eq37_held"] == pytest.approx(6 / 8) and t["pick_cycle_s"] == pytest.approx(40.0 / 10)
+    assert t["sorted_per_min"] == pytest.approx(6 / 2.0) and t["left_on_belt"]["never_seen"] == 4
+
+
+def pile(batch_id: int) -> FakeWorld:
+    """Cluster 2 lies on cluster 1, its berries right above 1's stalk end B: 1 is pinned until 2 is gone."""
+    low = blob(1, (0.10, 0.0, 0.012))
+    up = blob(2, (low.stalk_b[0] - 0.005, 0.0, 0.034), stalk=((0.35, 0.0, 0.06), (0.30, 0.0, 0.05)))
+    return FakeWorld([low, up], rests_on={2: {1}}, batch_id=batch_id)
+
+
+def test_oracle_offers_only_successful_picks_safest_first():
+    w = pile(1)
+    c = cfg()
+    batch = oracle_targets(w, c, np.array([0.0, 0.0, 0.45]))
+    ids = [t.cluster_id for t in batch.targets]
+    for t in batch.targets:
+        assert evaluate_grasp(w, t.cluster_id, t.grasp_point, t.grasp_yaw, c.gripper, c.outcome).success
+    assert 1 not in ids                                          # pinned now: not offered
+
+
+def test_ceiling_sorts_the_pinned_pile_completely_and_never_fails():
+    reports = run_ceiling(cfg(), pile)
+    r = reports[0]
+    assert (r.on_belt, r.sorted, r.attempts) == (2, 2, 2)
+
+
+def test_closed_loop_retries_a_pinned_cluster_once_the_pile_changed():
+    """Ranked lower-first every frame: the lower fails (pinned), the upper is picked, the lower succeeds
+    from the next frame at the same pose (the pile changed); open loop leaves it."""
+    def lower_first(req, line):
+        return midpoint_targets(req.world, sorted(req.world.clusters))
+    closed = run_line(cfg(), pile, lower_first)
+    opened = run_line(cfg(reevaluate_after_each_pick=False), pile, lower_first)
+    assert closed.reports[0].sorted == 2 and closed.reports[0].attempts == 3
+    assert opened.reports[0].sorted == 1 and opened.reports[0].left_on_belt == 1
+
+
+def test_refusals_are_reported_once_per_batch():
+    """A frame after every pick repeats a refused target (unreachable tray point): one report, one count."""
+    events = []
+
+    def answer(req, line):
+        b = midpoint_targets(req.world, sorted(req.world.clusters))
+        far = Target(9, 9, np.array([0.0, -0.5, 0.05]), 0.0)
+        events.extend(line.events)
+        return TargetBatch(b.batch_id, (*b.targets, far))
+    line = run_line(cfg(), apart, answer)
+    assert line.reports[0].refused == 1 and line.reports[0].sorted == 3
+    assert PickResult.REFUSED_UNREACHABLE.name
+    assert not any(isinstance(e, PickReport) and e.result == PickResult.REFUSED_DUPLICATE for e in events)
