@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import glob
 import re
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -63,12 +65,12 @@ def file_pairs(left: str, right: str, what: str = "--left/--right") -> list[tupl
     return pairs
 
 
-def _stamp_ns(msg) -> int:
+def _stamp_ns(msg: Any) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
 def bag_pairs(bag_dir: str, left_topic: str, right_topic: str, slop_s: float = 0.005, every: int = 1,
-              on_warning=print) -> list[tuple[str, np.ndarray, np.ndarray]]:
+              on_warning: Callable[[str], None] = print) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """Pairs from a rosbag2 bag: left and right images whose header stamps differ by at most `slop_s`."""
     # Imported here: perception must not need robot_sim (nor rclpy) unless a bag is read.
     from rclpy.serialization import deserialize_message
@@ -98,7 +100,7 @@ def bag_pairs(bag_dir: str, left_topic: str, right_topic: str, slop_s: float = 0
 
 def _pair_by_stamp(left: list[tuple[int, np.ndarray]], right: list[tuple[int, np.ndarray]], slop_s: float,
                    every: int, left_topic: str, right_topic: str,
-                   on_warning=print) -> list[tuple[str, np.ndarray, np.ndarray]]:
+                   on_warning: Callable[[str], None] = print) -> list[tuple[str, np.ndarray, np.ndarray]]:
     if not left or not right:
         raise InputError(f"bag: {len(left)} images on {left_topic}, {len(right)} on {right_topic}: nothing to pair")
     right_stamps = np.array([s for s, _ in right], dtype=np.int64)

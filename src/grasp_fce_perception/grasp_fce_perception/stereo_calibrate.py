@@ -18,11 +18,13 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from grasp_fce_common.parameter_file import find_config
 from grasp_fce_perception.belt_plane import belt_plane, plate_pose_stereo, world_from_left_optical
 from grasp_fce_perception.calibration_files import (
     camera_info_yaml,
@@ -32,7 +34,6 @@ from grasp_fce_perception.calibration_files import (
 )
 from grasp_fce_perception.calibration_inputs import InputError, bag_pairs, file_pairs
 from grasp_fce_perception.calibration_pattern import PATTERNS, PatternError, PatternSpec, parse_grid
-from grasp_fce_common.parameter_file import find_config
 from grasp_fce_perception.stereo_calibration import (
     CalibrationError,
     CalibrationOptions,
@@ -100,7 +101,8 @@ class UsageError(ValueError):
     """Bad arguments (one line, exit 2)."""
 
 
-def _pairs(args: argparse.Namespace, left: str | None, right: str | None, bag: str | None, what: str, warn):
+def _pairs(args: argparse.Namespace, left: str | None, right: str | None, bag: str | None, what: str,
+           warn: Callable[[str], None]) -> list | None:
     if bag and (left or right):
         raise UsageError(f"{what}: give either a bag or left/right images, not both")
     if bag:
@@ -167,7 +169,7 @@ def _fmt_report(rep: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def run(args: argparse.Namespace, warn) -> dict[str, Any]:
+def run(args: argparse.Namespace, warn: Callable[[str], None]) -> dict[str, Any]:
     try:
         cols, rows = parse_grid(args.grid)
         spec = PatternSpec(args.pattern, cols, rows, args.spacing)

@@ -201,7 +201,7 @@ def test_too_few_views_are_refused_naming_why():
     spec = PLATES["chessboard"]
     dets = [PairDetection(f"v{i}", None, None, (640, 480), reason="chessboard 9x6 not found in the left image")
             for i in range(4)]
-    with pytest.raises(CalibrationError, match="0 usable view pair.*not found in the left image"):
+    with pytest.raises(CalibrationError, match=r"0 usable view pair.*not found in the left image"):
         calibrate_stereo(dets, spec)
 
 

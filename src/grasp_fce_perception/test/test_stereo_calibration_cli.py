@@ -179,8 +179,8 @@ def test_bad_input_gives_one_line_exit_2_and_leaves_earlier_files(dataset, tmp_p
     root, _ = dataset
     out = tmp_path / "result"
     previous = _previous_result(out)
-    args = case(root, tmp_path) + ["--pattern", "chessboard", "--grid", "9x6", "--spacing", "0.035",
-                                   "--out", str(out)]
+    args = [*case(root, tmp_path), "--pattern", "chessboard", "--grid", "9x6", "--spacing", "0.035",
+            "--out", str(out)]
     rc = main(args)
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
