@@ -59,7 +59,7 @@ def height_map(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCamera
     d_hi_full = float(stereo.disparity_from_depth(max(z_belt - max_height_mm / 1000.0, 0.05)))
     x0, y0, x1, y1 = 0, 0, W, H
     if roi is not None:
-        pad = 8
+        pad = 48          # SGBM's path costs need context beyond the clusters
         x0 = max(int(roi[0]) - pad - int(np.ceil(d_hi_full)) - 16, 0)
         y0 = max(int(roi[1]) - pad, 0)
         x1 = min(int(roi[0] + roi[2]) + pad, W)

@@ -19,6 +19,15 @@ class ImageFormatError(ValueError):
     """An image or camera-info message that cannot be used (the message says why)."""
 
 
+def colour_problem(msg: Any) -> str | None:
+    """Why an image cannot be segmented by colour (None if it can): mono8 converts to RGB but
+    carries no colour, and the S-channel segmentation then finds no cluster at all."""
+    if str(getattr(msg, "encoding", "")).lower() == "mono8":
+        return ("mono8 image has no colour: cluster segmentation needs a colour camera (rgb8, bgr8, rgba8 "
+                "or bgra8)")
+    return None
+
+
 def image_to_rgb(msg: Any) -> np.ndarray:
     """HxWx3 uint8 RGB copy of a sensor_msgs/Image (rgb8, bgr8, rgba8, bgra8 or mono8)."""
     enc = str(getattr(msg, "encoding", "")).lower()
@@ -71,6 +80,12 @@ def camera_from_info(msg: Any) -> PinholeCamera:
         p = np.asarray(msg.p, float)
         if int(msg.width) <= 0 or int(msg.height) <= 0:
             raise ImageFormatError(f"camera info has no image size ({msg.width}x{msg.height})")
+        for name in ("k", "d", "r", "p"):
+            values = np.asarray(getattr(msg, name), float).ravel()
+            bad = np.flatnonzero(~np.isfinite(values))
+            if bad.size:
+                raise ImageFormatError(f"camera info {name.upper()}[{int(bad[0])}] is {values[bad[0]]} "
+                                       f"(every calibration value must be finite)")
         if not np.any(k) or k.size != 9:
             raise ImageFormatError("camera info K is all zero (uncalibrated camera)")
         if p.size != 12 or p[0] <= 0:

@@ -5,11 +5,18 @@ by stamp (stereo_sync.py), runs the pure pipeline, and publishes
 /fce/cluster_factors, the annotated /perception/debug_image and /diagnostics.
 /robot/state gives the current tool pose for e211, /conveyor/state the batch id.
 Bad input is reported with the topic and the problem, and the frame is skipped.
+
+Frames are processed in a worker thread on the newest complete stereo set: the
+executor keeps draining the subscriptions while a frame is processed, and a set
+that a newer one replaces before it was processed is counted as superseded.
+The service ~/learn_belt learns the belt's colour from the next
+belt.learn_frames sets (the empty belt the line shows between batches).
 """
 
 from __future__ import annotations
 
 import math
+import threading
 import time
 from typing import Any
 
@@ -21,13 +28,21 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest
+from std_srvs.srv import Trigger
 
 from grasp_fce_common.node_main import run_node
 from grasp_fce_common.ros_parameters import descriptor
 from grasp_fce_msgs.msg import ClusterFactorArray, ClusterFactors, ConveyorState, RobotState
+from grasp_fce_perception.belt_model import BeltModel, learn_belt_model
 from grasp_fce_perception.debug_drawing import annotate
 from grasp_fce_perception.factors import FACTOR_NAMES, ToolPose
-from grasp_fce_perception.image_conversion import ImageFormatError, camera_from_info, fill_image, image_to_rgb
+from grasp_fce_perception.image_conversion import (
+    ImageFormatError,
+    camera_from_info,
+    colour_problem,
+    fill_image,
+    image_to_rgb,
+)
 from grasp_fce_perception.perception_params import (
     PARAMS,
     SPECS,
@@ -41,10 +56,10 @@ from grasp_fce_perception.stereo_camera_model import CameraModelError, StereoCam
 from grasp_fce_perception.stereo_sync import StereoSet, StereoSynchronizer
 
 TOPICS = {
-    "left_image": "/stereo/left/image_raw",
-    "right_image": "/stereo/right/image_raw",
-    "left_info": "/stereo/left/camera_info",
-    "right_info": "/stereo/right/camera_info",
+    "left_image": "stereo/left/image_raw",
+    "right_image": "stereo/right/image_raw",
+    "left_info": "stereo/left/camera_info",
+    "right_info": "stereo/right/camera_info",
 }
 
 
@@ -79,6 +94,16 @@ class PerceptionNode(Node):
         self._missing_warned: set[str] = set()
         self.frames_processed = 0
         self.frames_bad_input = 0
+        self.sets_superseded = 0          # complete sets replaced by a newer one before processing
+        self.sets_repeated = 0            # sets with the stamp of the set processed just before
+        self.last_seen_not_graspable = 0
+        self._last_stamp_ns: int | None = None
+        self._belt: BeltModel | None = None
+        self._belt_frames: list[np.ndarray] | None = None   # collecting empty-belt frames when not None
+        self._pending: StereoSet | None = None
+        self._pending_lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stopping = False
         self.last_clusters = 0
         self.last_time_ms = float("nan")
         self.last_problem = ""
@@ -90,12 +115,15 @@ class PerceptionNode(Node):
         reliable = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE,
                              durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(RobotState, "/robot/state", self._on_robot_state, reliable)
-        self.create_subscription(ConveyorState, "/conveyor/state", self._on_conveyor_state, latched)
-        self._pub_factors = self.create_publisher(ClusterFactorArray, "/fce/cluster_factors", reliable)
-        self._pub_debug = self.create_publisher(Image, "/perception/debug_image", qos_profile_sensor_data)
+        self.create_subscription(RobotState, "robot/state", self._on_robot_state, reliable)
+        self.create_subscription(ConveyorState, "conveyor/state", self._on_conveyor_state, latched)
+        self._pub_factors = self.create_publisher(ClusterFactorArray, "fce/cluster_factors", reliable)
+        self._pub_debug = self.create_publisher(Image, "perception/debug_image", qos_profile_sensor_data)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", reliable)
+        self.create_service(Trigger, "~/learn_belt", self._on_learn_belt)
         self.create_timer(1.0, self._on_watchdog)
+        self._worker = threading.Thread(target=self._work, name="perception_worker", daemon=True)
+        self._worker.start()
         self.get_logger().info(
             f"perception_node ready: {', '.join(TOPICS.values())} -> /fce/cluster_factors "
             f"(sync {self._values['sync.mode']}, queue {self._values['sync.queue_size']})")
@@ -146,7 +174,7 @@ class PerceptionNode(Node):
             z += float(self._values["robot.base_height_m"])
         vals = [float(p.x), float(p.y), z, float(msg.tool_yaw)]
         if not all(math.isfinite(v) for v in vals):
-            self.get_logger().warning("/robot/state: tool pose is not finite; keeping the previous pose")
+            self.get_logger().warning("robot/state: tool pose is not finite; keeping the previous pose")
             return
         self._tool = ToolPose(*vals)
 
@@ -162,10 +190,58 @@ class PerceptionNode(Node):
             return
         if out is not None:
             self._last_set_time = time.monotonic()
+            with self._pending_lock:
+                if self._pending is not None:
+                    self.sets_superseded += 1
+                self._pending = out
+            self._wake.set()
+
+    def _work(self) -> None:
+        """Worker thread: process the newest pending stereo set, until the node is destroyed."""
+        while not self._stopping:
+            if not self._wake.wait(timeout=0.2):
+                continue
+            with self._pending_lock:
+                s, self._pending = self._pending, None
+                self._wake.clear()
+            if s is None:
+                continue
             try:
-                self._process(out)
+                self._process(s)
             except Exception as exc:  # a frame must never take the node down
                 self._skip(TOPICS["left_image"], f"processing failed: {type(exc).__name__}: {exc}")
+
+    def destroy_node(self) -> None:
+        self._stopping = True
+        self._wake.set()
+        if getattr(self, "_worker", None) is not None and self._worker.is_alive():
+            self._worker.join(timeout=5.0)
+        super().destroy_node()
+
+    def _on_learn_belt(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        n = int(self._values["belt.learn_frames"])
+        self._belt_frames = []
+        response.success = True
+        response.message = f"learning the belt from the next {n} stereo set(s): keep the belt empty"
+        self.get_logger().info(response.message)
+        return response
+
+    def _collect_belt_frame(self, left: np.ndarray) -> None:
+        frames = self._belt_frames
+        if frames is None:
+            return
+        frames.append(left)
+        if len(frames) < int(self._values["belt.learn_frames"]):
+            return
+        self._belt_frames = None
+        try:
+            self._belt = learn_belt_model(frames, int(self._values["segmentation.min_value"]))
+        except ValueError as exc:
+            self.get_logger().warning(f"belt not learned: {exc}")
+            return
+        rgb = ", ".join(f"{c:.0f}" for c in self._belt.rgb)
+        self.get_logger().info(f"belt learned from {len(frames)} frame(s): colour {rgb} "
+                               f"(covering {self._belt.share:.0%} of the image)")
 
     # ---- processing ------------------------------------------------------------------------
     def _skip(self, topic: str, problem: str) -> None:
@@ -186,6 +262,14 @@ class PerceptionNode(Node):
         return model
 
     def _process(self, s: StereoSet) -> None:
+        if self._last_stamp_ns is not None and s.stamp_ns == self._last_stamp_ns:
+            self.sets_repeated += 1
+            return self._skip(TOPICS["left_image"], f"stereo set with stamp {s.stamp_ns} ns again (the same "
+                              "set published twice is processed once)")
+        for side in ("left_image", "right_image"):
+            problem = colour_problem(getattr(s, side))
+            if problem:
+                return self._skip(TOPICS[side], problem)
         try:
             left = image_to_rgb(s.left_image)
         except ImageFormatError as exc:
@@ -210,14 +294,18 @@ class PerceptionNode(Node):
         except (CameraModelError, ImageFormatError, ValueError) as exc:
             return self._skip(TOPICS["right_info"], f"stereo calibration unusable: {exc}")
         tool = self._tool or home_tool_pose(self._values)
+        self._last_stamp_ns = s.stamp_ns
+        self._collect_belt_frame(left)
         t0 = time.perf_counter()
         try:
-            result = run_pipeline(left, right, stereo, gripper_geometry(self._values), tool, self._cfg)
+            result = run_pipeline(left, right, stereo, gripper_geometry(self._values), tool, self._cfg,
+                                  belt=self._belt)
         except Exception as exc:
             return self._skip(TOPICS["left_image"], f"perception failed: {type(exc).__name__}: {exc}")
         elapsed = time.perf_counter() - t0
         self.frames_processed += 1
         self.last_clusters = len(result.observations)
+        self.last_seen_not_graspable = sum(r.reason.startswith("no stalk visible") for r in result.rejected)
         self.last_time_ms = elapsed * 1000.0
         self._pub_factors.publish(self._factor_msg(s.left_image.header, result.observations))
         if self._values["output.publish_debug_image"]:
@@ -264,12 +352,18 @@ class PerceptionNode(Node):
             "processing_time_ms": f"{self.last_time_ms:.1f}",
             "frames_processed": str(self.frames_processed),
             "frames_dropped_sync": str(self._sync.dropped),
+            "stereo_sets_superseded": str(self.sets_superseded),
+            "stereo_sets_repeated": str(self.sets_repeated),
+            "clusters_seen_not_graspable": str(self.last_seen_not_graspable),
             "frames_skipped_bad_input": str(self.frames_bad_input),
             "sync_mode": str(self._values["sync.mode"]),
             "batch_id": str(self._batch_id),
         }
         if result is not None:
             vals["regions_rejected"] = str(len(result.rejected))
+            belt = result.belt
+            vals["belt_model"] = ("neutral (plain S)" if belt is None else
+                                  f"{belt.source}: {', '.join(f'{c:.0f}' for c in belt.rgb)}")
             for k, v in result.timings.items():
                 vals[f"time_{k}_ms"] = f"{v * 1000:.1f}"
         if self.last_problem:

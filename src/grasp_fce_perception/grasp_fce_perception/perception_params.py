@@ -102,6 +102,14 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("factors.freshness_statistic", _CFG.freshness_statistic, "Eq 27 over the stalk region: mean "
               "(article) or lit (10th percentile of Q - 127.5: the lit side, less pulled to neutral by shading)",
               choices=("mean", "lit")),
+    ParamSpec("belt.model", _CFG.belt_model, "Belt appearance for segmentation: auto (a learned belt model "
+              "(service ~/learn_belt), else belt.colour_srgb, else the frame's dominant colour) or neutral (the "
+              "article's plain S: a grey belt only)", choices=("auto", "neutral")),
+    ParamSpec("belt.colour_srgb", [0.0, 0.0, 0.0], "Known belt colour (sRGB 0-255 as the camera sees it); "
+              "0, 0, 0 = not given (learned or estimated)", 0.0, 255.0, length=3),
+    ParamSpec("belt.min_share", _CFG.belt_min_share, "auto without a learned model: the frame's dominant "
+              "colour is taken as the belt when it covers at least this share of the image", 0.01, 0.99),
+    ParamSpec("belt.learn_frames", 5, "Stereo sets of the empty belt the ~/learn_belt service averages", 1, 100),
     ParamSpec("output.grasp_frame_id", "world", "Frame of grasp and stalk points in the published factors"),
     ParamSpec("output.publish_debug_image", True, "Publish the annotated left image on /perception/debug_image"),
     ParamSpec("watchdog.no_image_warn_s", 5.0, "Warn when no stereo set arrived for this long (s)", 0.5, 3600.0),
@@ -160,6 +168,9 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         centroid_weights=v["factors.centroid_weights"], occlusion_line=v["factors.occlusion_line"],
         freshness_statistic=v["factors.freshness_statistic"],
         grasp_planner=GraspPlannerConfig.from_values(v),
+        belt_model=v["belt.model"], belt_min_share=float(v["belt.min_share"]),
+        belt_colour_srgb=(tuple(float(c) for c in v["belt.colour_srgb"])
+                          if any(float(c) > 0 for c in v["belt.colour_srgb"]) else None),
     )
     cfg.validate()
     return cfg

@@ -249,6 +249,20 @@ def _body_disparity(left_f: np.ndarray, right_f: np.ndarray, region: ClusterRegi
     return float(np.median(ds)) if ds.size else float("nan")
 
 
+def e25_of_region(centres: np.ndarray, centroid: np.ndarray, body_mask: np.ndarray,
+                  offset: tuple[int, int]) -> float:
+    """Eq 24's e25, defined also when no berry was accepted: the visible body then counts as one
+    berry (n = 1) at the mean distance of its pixels from the centroid, i.e. the least compact
+    value its size allows, instead of a NaN that would drop a cluster with a usable stalk."""
+    if len(centres):
+        return fx.e25_compactness(centres, centroid)
+    vs, us = np.nonzero(body_mask)
+    if not len(vs):
+        return float("nan")
+    pts = np.column_stack([us + offset[0], vs + offset[1]]).astype(float)
+    return float(np.linalg.norm(pts - np.asarray(centroid, float), axis=1).mean())
+
+
 def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel,
                  gripper: fx.GripperGeometry, tool_pose: fx.ToolPose,
                  cfg: PerceptionConfig | None = None, belt: BeltModel | None = None) -> PipelineResult:
@@ -454,7 +468,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             fx.e22_y_constraint(d_my, gripper),
             fx.e23_z_constraint(A_mm[2], B_mm[2], gripper),
             fx.e24_occlusion(a1, a2),
-            fx.e25_compactness(centres, centroid),
+            e25_of_region(centres, centroid, st.body_mask, (region.x, region.y)),
             fx.e26_weight(len(berries), cfg.berry_mean_weight_g),
             fx.e27_freshness(q_vals, cfg.freshness_statistic),
             float(category),
