@@ -54,6 +54,7 @@ def berry_spheres(berries: Sequence[Any] | None, stereo: Any, heights_mm: np.nda
     r_belt = np.linalg.norm(_rays_to_heights(stereo, edge, np.zeros(len(uv)))
                             - _rays_to_heights(stereo, uv, np.zeros(len(uv))), axis=1)
     top = 2.0 * r_belt
+    known = np.zeros(len(uv), dtype=bool)
     if heights_mm is not None:
         h, w = heights_mm.shape
         k = np.arange(-window_px, window_px + 1)
@@ -64,8 +65,13 @@ def berry_spheres(berries: Sequence[Any] | None, stereo: Any, heights_mm: np.nda
         if known.any():
             med = np.nanmedian(patch[known], axis=1)
             top[known] = np.maximum(med, 0.0) / 1000.0
+    unknown = ~known
     c_top = _rays_to_heights(stereo, uv, top)
     radii = np.linalg.norm(_rays_to_heights(stereo, edge, top) - c_top, axis=1)
+    if unknown.any():   # on the belt: the radius measured at 2 r_belt, then the top at 2 r once more
+        top = np.where(unknown, 2.0 * radii, top)
+        c_top = _rays_to_heights(stereo, uv, top)
+        radii = np.linalg.norm(_rays_to_heights(stereo, edge, top) - c_top, axis=1)
     centres = c_top - np.column_stack([np.zeros((len(uv), 2)), radii])
     return centres, radii
 

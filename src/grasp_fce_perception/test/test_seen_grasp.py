@@ -1,0 +1,88 @@
+"""Perception's inputs to the grasp planner: berry spheres from ellipses and heights, outlines, neighbours."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from grasp_fce_perception.berry_detection import BerryFit
+from grasp_fce_perception.factors import GripperGeometry
+from grasp_fce_perception.grasp_planner import GraspPlannerConfig
+from grasp_fce_perception.seen_grasp import RegionBerries, berry_spheres, plan_seen_grasp, seen_stalk_line
+from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+
+CAM = StereoCameraModel.default()
+
+
+def _fit(centre_world: np.ndarray, radius: float) -> BerryFit:
+    """The ellipse a sphere's top projects to: centre pixel of its top, diameter in px at that height."""
+    top = centre_world + np.array([0.0, 0.0, radius])
+    uv = CAM.project_left(top[None])[0]
+    edge = CAM.project_left((top + np.array([radius, 0.0, 0.0]))[None])[0]
+    d = 2.0 * float(np.linalg.norm(edge - uv))
+    return BerryFit(centre=uv, axes=(d, d), angle_deg=0.0)
+
+
+def _height_map(top_z_mm: float) -> np.ndarray:
+    return np.full((CAM.height, CAM.width), top_z_mm, np.float32)
+
+
+def test_berry_sphere_is_recovered_from_its_ellipse_and_the_stereo_height():
+    centre = np.array([0.03, -0.02, 0.040])            # a berry lying on another cluster
+    fit = _fit(centre, 0.010)
+    c, r = berry_spheres([fit], CAM, _height_map(50.0))
+    assert r[0] == pytest.approx(0.010, abs=2e-4)
+    assert c[0] == pytest.approx(centre, abs=5e-4)
+    # no height: the berry is taken to rest on the belt (top = 2 r)
+    c0, r0 = berry_spheres([_fit(np.array([0.0, 0.0, 0.010]), 0.010)], CAM, None)
+    assert c0[0] == pytest.approx([0.0, 0.0, 0.010], abs=5e-4) and r0[0] == pytest.approx(0.010, abs=3e-4)
+    # unmatched pixels (NaN) fall back the same way
+    c1, _ = berry_spheres([_fit(np.array([0.0, 0.0, 0.010]), 0.010)], CAM, _height_map(np.nan))
+    assert c1[0][2] == pytest.approx(0.010, abs=5e-4)
+
+
+def _region(label: int, contour_world: np.ndarray, z: float = 0.0) -> SimpleNamespace:
+    uv = CAM.project_left(np.column_stack([contour_world, np.full(len(contour_world), z)]))
+    x0, y0 = np.floor(uv.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(uv.max(axis=0)).astype(int)
+    return SimpleNamespace(label=label, contour=np.rint(uv).astype(int), x=int(x0), y=int(y0),
+                           w=int(x1 - x0 + 1), h=int(y1 - y0 + 1))
+
+
+def test_a_neighbour_without_berries_is_its_outline_at_its_height_and_blocks_the_jaw():
+    # own stalk A (0) .. B (40 mm) along x at 15 mm; own berry at B. A stalk-less neighbour 26 mm beside A.
+    line = seen_stalk_line(np.array([0.0, 0.0, 0.015]), np.array([0.045, 0.0, 0.015]), None, False)
+    own = _region(1, np.array([[0.05, -0.01], [0.07, -0.01], [0.07, 0.01], [0.05, 0.01]]))
+    ring = np.array([0.0, 0.026]) + 0.008 * np.array([[np.cos(a), np.sin(a)] for a in np.linspace(0, 2 * np.pi, 40)])
+    nb = _region(2, ring, z=0.020)
+    own_fit = _fit(np.array([0.055, 0.0, 0.010]), 0.010)
+    edge = _height_map(20.0)
+    berries = RegionBerries(lambda r: [own_fit] if r.label == 1 else None, CAM, None, edge)
+    c, r = berries.spheres(nb)
+    assert np.all(r == 0.0) and c[:, 2] == pytest.approx(0.020, abs=1e-6)
+    stalk_px = CAM.project_left(line)
+    px_per_mm = float(np.linalg.norm(CAM.project_left(np.array([[0.001, 0.0, 0.0]]))
+                                     - CAM.project_left(np.array([[0.0, 0.0, 0.0]]))))
+    mid = 0.5 * (line[0] + line[1])
+    g = GripperGeometry()
+    point, yaw, plan = plan_seen_grasp(GraspPlannerConfig(), g, line, stalk_px, own, [own, nb], berries,
+                                       px_per_mm, mid, 0.0)
+    assert plan is not None and plan.acceptable, plan.reason
+    assert plan.margins.neighbour_clearance_mm >= 2.0 and plan.margins.own_clearance_mm >= 2.0
+    # without the neighbour the same stalk is planned differently: it was taken into account
+    _, _, alone = plan_seen_grasp(GraspPlannerConfig(), g, line, stalk_px, own, [own], berries, px_per_mm, mid, 0.0)
+    assert alone.margins.neighbour_clearance_mm == np.inf
+    assert np.linalg.norm(alone.point - point) > 1e-4 or abs(alone.yaw - yaw) > 1e-6
+    # method midpoint: the article's point, no plan
+    p, y, none = plan_seen_grasp(GraspPlannerConfig(method="midpoint"), g, line, stalk_px, own, [own, nb], berries,
+                                 px_per_mm, mid, 0.3)
+    assert none is None and np.array_equal(p, mid) and y == 0.3
+
+
+def test_stalk_line_keeps_e_only_for_a_node():
+    a, b, e = np.zeros(3), np.array([0.03, 0.0, 0.0]), np.array([0.05, 0.01, 0.0])
+    assert len(seen_stalk_line(a, b, e, True)) == 3
+    assert len(seen_stalk_line(a, b, e, False)) == 2
+    assert len(seen_stalk_line(a, b, b.copy(), True)) == 2
