@@ -42,11 +42,9 @@ N_CALIB, N_HOLDOUT, N_BELT = 14, 4, 2
 
 
 def _truth_extrinsics(rig):
-    """x_right = R x_left + T between the raw optical frames, from the renderer's own frames."""
-    Cl = robot_sim_plate.raw_camera_from_world(rig, "left")
-    Cr = robot_sim_plate.raw_camera_from_world(rig, "right")
-    M = Cr @ np.linalg.inv(Cl)
-    return M[:3, :3], M[:3, 3], Cl
+    """x_right = R x_left + T between the raw optical frames, and world -> raw left, from the renderer's frames."""
+    R, T = robot_sim_plate.true_extrinsics(rig)
+    return R, T, robot_sim_plate.raw_camera_from_world(rig, "left")
 
 
 class Chain:
@@ -56,19 +54,13 @@ class Chain:
         rng = np.random.default_rng(seed)
         self.rig = robot_sim_plate.example_raw_rig(rng, tilt_deg=rng.uniform(2.0, 8.0))
         self.spec = spec = PLATES[kind]
-        poses = robot_sim_plate.sample_plate_poses(self.rig, spec, N_CALIB + N_HOLDOUT, rng)
-        pairs = [(f"v{i}", *robot_sim_plate.render_plate_pair(self.rig, T, spec, lighting=LIGHT, rng=rng))
-                 for i, T in enumerate(poses)]
-        self.poses = poses
-        self.detections = detect_pairs(pairs, spec)
+        session = robot_sim_plate.render_calibration_session(self.rig, spec, N_CALIB + N_HOLDOUT, N_BELT, rng,
+                                                             LIGHT)
+        self.poses = session.view_poses
+        self.detections = detect_pairs(session.views, spec)
         self.calib = calibrate_stereo(self.detections[:N_CALIB], spec)
         self.holdout = self.detections[N_CALIB:]
-        belt = []
-        for _ in range(N_BELT):
-            T = robot_sim_plate.centred_plate_pose(spec, (rng.uniform(-0.15, 0.15), rng.uniform(-0.1, 0.1), 0.0),
-                                                   (math.pi, 0.0, rng.uniform(-0.6, 0.6)))
-            belt.append(("belt", *robot_sim_plate.render_plate_pair(self.rig, T, spec, lighting=LIGHT, rng=rng)))
-        self.belt_detections = detect_pairs(belt, spec)
+        self.belt_detections = detect_pairs(session.belt_views, spec)
 
 
 @pytest.fixture(scope="module", params=sorted(PLATES))
@@ -126,8 +118,7 @@ def test_belt_plane_height_within_1_mm_and_tilt_within_0_2_deg(chain):
     poses = [plate_pose_stereo(obj, d.left, d.right, cal)[:2] for d in chain.belt_detections]
     plane = belt_plane(poses)
     _, _, Cl = _truth_extrinsics(chain.rig)
-    n_true = Cl[:3, :3] @ np.array([0.0, 0.0, 1.0])      # world up in the raw left frame
-    h_true = -float(n_true @ Cl[:3, 3])                  # the left centre's distance above z = 0
+    n_true, h_true = robot_sim_plate.true_belt_in_left_raw(chain.rig)   # world up, height above z = 0
     assert abs(plane.height_m - h_true) < 0.001
     tilt_true = math.degrees(math.acos(-n_true[2]))
     assert abs(plane.tilt_raw_deg - tilt_true) < 0.2

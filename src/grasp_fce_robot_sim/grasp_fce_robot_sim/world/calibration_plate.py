@@ -302,6 +302,21 @@ def plate_outline(spec: PatternSpec, look: PlateLook | None = None) -> np.ndarra
     return np.array([[lo[0], lo[1], 0], [hi[0], lo[1], 0], [hi[0], hi[1], 0], [lo[0], hi[1], 0]])
 
 
+def plate_fits(rig: StereoCameraModel, world_from_plate: np.ndarray, outline: np.ndarray, border_px: float) -> bool:
+    """True when the paper's outline lies in front of both cameras and `border_px` inside both images."""
+    corners = outline @ world_from_plate[:3, :3].T + world_from_plate[:3, 3]
+    for side, cam in (("left", rig.left), ("right", rig.right)):
+        C = raw_camera_from_world(rig, side)
+        pc = corners @ C[:3, :3].T + C[:3, 3]
+        if np.any(pc[:, 2] <= 0.05):
+            return False
+        uv = cam.project_raw(pc)
+        if (np.any(uv < border_px) or np.any(uv[:, 0] > rig.width - border_px)
+                or np.any(uv[:, 1] > rig.height - border_px)):
+            return False
+    return True
+
+
 def sample_plate_poses(rig: StereoCameraModel, spec: PatternSpec, count: int, rng: np.random.Generator,
                        max_tilt_deg: float = 40.0, height_range: tuple[float, float] = (0.08, 0.35),
                        look: PlateLook | None = None, border_px: float = 15.0) -> list[np.ndarray]:
@@ -323,20 +338,53 @@ def sample_plate_poses(rig: StereoCameraModel, spec: PatternSpec, count: int, rn
         # roll pi: the printed side faces up, the plate's z axis points down (OpenCV's plate convention)
         rpy = (math.pi + tilt * math.cos(axis), tilt * math.sin(axis), yaw)
         T = centred_plate_pose(spec, centre, rpy)
-        corners = outline @ T[:3, :3].T + T[:3, 3]
-        ok = True
-        for side in ("left", "right"):
-            C = raw_camera_from_world(rig, side)
-            pc = corners @ C[:3, :3].T + C[:3, 3]
-            if np.any(pc[:, 2] <= 0.05):
-                ok = False
-                break
-            cam = rig.left if side == "left" else rig.right
-            uv = cam.project_raw(pc)
-            if (np.any(uv < border_px) or np.any(uv[:, 0] > rig.width - border_px)
-                    or np.any(uv[:, 1] > rig.height - border_px)):
-                ok = False
-                break
+        ok = plate_fits(rig, T, outline, border_px)
         if ok:
             poses.append(T)
     return poses
+
+
+@dataclass
+class CalibrationSession:
+    """What a user records: plate views held over the belt, and views of the plate lying on it."""
+
+    rig: StereoCameraModel
+    spec: PatternSpec
+    views: list[tuple[str, np.ndarray, np.ndarray]]
+    view_poses: list[np.ndarray]
+    belt_views: list[tuple[str, np.ndarray, np.ndarray]]
+    belt_poses: list[np.ndarray]
+
+
+def render_calibration_session(rig: StereoCameraModel, spec: PatternSpec, n_views: int, n_belt: int,
+                               rng: np.random.Generator, lighting: PlateLighting | None = None,
+                               look: PlateLook | None = None, max_tilt_deg: float = 40.0) -> CalibrationSession:
+    """Rendered views of one plate: `n_views` at random poses, `n_belt` lying flat on the belt (z = 0)."""
+    poses = sample_plate_poses(rig, spec, n_views, rng, max_tilt_deg=max_tilt_deg, look=look)
+    views = [(f"view{i:02d}", *render_plate_pair(rig, T, spec, look, lighting, rng)) for i, T in enumerate(poses)]
+    outline = plate_outline(spec, look)
+    belt_poses: list[np.ndarray] = []
+    for _ in range(200 * max(n_belt, 1)):
+        if len(belt_poses) == n_belt:
+            break
+        T = centred_plate_pose(spec, (rng.uniform(-0.2, 0.2), rng.uniform(-0.15, 0.15), 0.0),
+                               (math.pi, 0.0, rng.uniform(-0.6, 0.6)))
+        if plate_fits(rig, T, outline, 15.0):
+            belt_poses.append(T)
+    if len(belt_poses) < n_belt:
+        raise RuntimeError("the plate does not fit the view lying on the belt")
+    belt = [(f"belt{i:02d}", *render_plate_pair(rig, T, spec, look, lighting, rng)) for i, T in enumerate(belt_poses)]
+    return CalibrationSession(rig, spec, views, poses, belt, belt_poses)
+
+
+def true_extrinsics(rig: StereoCameraModel) -> tuple[np.ndarray, np.ndarray]:
+    """R, T with x_right = R x_left + T between the raw optical frames (what stereoCalibrate estimates)."""
+    M = raw_camera_from_world(rig, "right") @ np.linalg.inv(raw_camera_from_world(rig, "left"))
+    return M[:3, :3].copy(), M[:3, 3].copy()
+
+
+def true_belt_in_left_raw(rig: StereoCameraModel) -> tuple[np.ndarray, float]:
+    """The belt (world z = 0) in the raw left frame: unit normal towards the camera and the camera's height."""
+    C = raw_camera_from_world(rig, "left")
+    n = C[:3, :3] @ np.array([0.0, 0.0, 1.0])
+    return n, -float(n @ C[:3, 3])
