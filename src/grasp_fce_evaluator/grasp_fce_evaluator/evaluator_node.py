@@ -14,6 +14,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -127,7 +128,10 @@ class EvaluatorNode(Node):
         self._model_names.append(name)
 
     def _value(self, name: str) -> Any:
-        parameter = self.get_parameter(name)
+        try:
+            parameter = self.get_parameter(name)
+        except ParameterUninitializedException:  # declared by type only, absent from the file (model.resolution)
+            return None
         return None if parameter.type_ == Parameter.Type.NOT_SET else parameter.value
 
     def _declare_model_parameters(self) -> None:
