@@ -320,3 +320,86 @@ def test_robot_state_sets_the_tool_pose_of_e211(ros_context, spin):
             assert c.values[15] == pytest.approx(dth, abs=1e-6)
     finally:
         h.close()
+
+
+def _diag_value(h, key: str) -> str | None:
+    """The latest value of `key` in the node's diagnostics."""
+    for a in reversed(h.diags):
+        for s in a.status:
+            for kv in s.values:
+                if kv.key == key:
+                    return kv.value
+    return None
+
+
+def test_bad_input_that_used_to_pass_silently_is_reported(ros_context, spin):
+    """Issue 10 item 5: a NaN in CameraInfo D, mono8 images and the same stereo set published twice."""
+    import math
+
+    h = _Harness(ros_context)
+    try:
+        left, right = _scene_pair()
+        nan_d = _messages(left, right, sec=40)
+        nan_d[1].d = [0.0, float("nan"), 0.0, 0.0, 0.0]
+
+        def nan_reported():
+            h.publish(nan_d)
+            return h.warned("D[1] is nan")
+
+        assert spin(h.ex, nan_reported, timeout=15.0), "a NaN in CameraInfo D was not reported"
+        assert h.factors == []
+
+        grey = np.repeat(left[:, :, :1], 3, axis=2)
+        mono = _messages(grey, np.repeat(right[:, :, :1], 3, axis=2), sec=41)
+        for i in (0, 2):
+            mono[i].encoding = "mono8"
+            mono[i].step = W
+            mono[i].data = grey[:, :, 0].tobytes() if i == 0 else right[:, :, 0].tobytes()
+
+        def mono_reported():
+            h.publish(mono)
+            return h.warned("mono8 image has no colour")
+
+        assert spin(h.ex, mono_reported, timeout=15.0), "mono8 input gave no warning"
+        assert h.factors == []
+
+        good = _messages(left, right, sec=42)
+        h.publish(good)
+        assert spin(h.ex, lambda: len(h.factors) >= 1, timeout=20.0)
+        h.publish(good)              # the very same set again
+        assert spin(h.ex, lambda: h.warned("again"), timeout=15.0), "a repeated stereo set was not reported"
+        assert len(h.factors) == 1, "the same stereo set was processed twice"
+        assert _diag_value(h, "stereo_sets_repeated") == "1"
+        assert not math.isnan(float(_diag_value(h, "processing_time_ms")))
+    finally:
+        h.close()
+
+
+def test_learn_belt_service_learns_the_belt_colour(ros_context, spin):
+    """~/learn_belt: the next belt.learn_frames sets are the empty belt; its colour is then used."""
+    from rclpy.parameter import Parameter
+    from std_srvs.srv import Trigger
+
+    h = _Harness(ros_context)
+    try:
+        h.node.set_parameters([Parameter("belt.learn_frames", value=2)])
+        client = h.io.create_client(Trigger, "/perception_node/learn_belt")
+        assert spin(h.ex, client.service_is_ready, timeout=10.0)
+        future = client.call_async(Trigger.Request())
+        assert spin(h.ex, future.done, timeout=10.0)
+        assert future.result().success
+        belt = np.zeros((H, W, 3), np.uint8)
+        belt[:] = (40, 110, 60)                       # a green belt, no clusters
+        rng = np.random.default_rng(3)
+        for sec in (50, 51):
+            noisy = np.clip(belt + rng.normal(0, 3, belt.shape), 0, 255).astype(np.uint8)
+            h.publish(_messages(noisy, noisy, sec=sec))
+            assert spin(h.ex, lambda n=sec - 49: int(_diag_value(h, "frames_processed") or 0) >= n, timeout=15.0)
+        assert spin(h.ex, lambda: h.node._belt is not None, timeout=10.0), "no belt model after the frames"
+        assert np.allclose(h.node._belt.rgb, (40, 110, 60), atol=3.0)
+        assert h.node._belt.source == "learned"
+        left, right = _scene_pair()
+        h.publish(_messages(left, right, sec=52))
+        assert spin(h.ex, lambda: (_diag_value(h, "belt_model") or "").startswith("learned"), timeout=20.0)
+    finally:
+        h.close()

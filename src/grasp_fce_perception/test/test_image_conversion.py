@@ -7,7 +7,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from grasp_fce_perception.image_conversion import ImageFormatError, camera_from_info, fill_image, image_to_rgb
+from grasp_fce_perception.image_conversion import (
+    ImageFormatError,
+    camera_from_info,
+    colour_problem,
+    fill_image,
+    image_to_rgb,
+)
 
 
 def _img(rgb, encoding="rgb8", pad=0):
@@ -63,7 +69,18 @@ def test_camera_info_to_pinhole():
 
 
 @pytest.mark.parametrize(("change", "match"), [({"k": [0.0] * 9}, "uncalibrated"), ({"width": 0}, "image size"),
-                                               ({"p": [0.0] * 12}, "P is missing")])
+                                               ({"p": [0.0] * 12}, "P is missing"),
+                                               ({"d": [0.0, float("nan"), 0.0, 0.0, 0.0]}, r"D\[1\] is nan"),
+                                               ({"k": [500.0, 0, float("inf"), 0, 500, 240, 0, 0, 1]},
+                                                r"K\[2\] is inf"),
+                                               ({"r": [1.0, 0, 0, 0, float("nan"), 0, 0, 0, 1]}, r"R\[4\]")])
 def test_bad_camera_info_is_refused(change, match):
     with pytest.raises(ImageFormatError, match=match):
         camera_from_info(_info(**change))
+
+
+def test_mono8_is_named_as_colourless():
+    """mono8 converts, but segmentation by colour finds nothing in it: the node warns instead."""
+    grey = np.zeros((4, 4, 1), np.uint8)
+    assert "mono8 image has no colour" in colour_problem(_img(grey, "mono8"))
+    assert colour_problem(_img(np.zeros((4, 4, 3), np.uint8), "rgb8")) is None

@@ -100,3 +100,24 @@ def test_pipeline_on_empty_belt_finds_nothing():
     left, right = _pair([])
     res = run_pipeline(left, right, _rig(), GripperGeometry(), ToolPose(), _cfg())
     assert res.observations == [] and res.rejected == []
+
+
+def test_a_cluster_with_a_stalk_but_no_accepted_berry_is_published():
+    """Issue 10 item 5: no berry passes the size test -> e25 is defined (the body as one berry at the mean
+    distance of its pixels from the centroid), not a NaN that drops a cluster whose stalk is usable."""
+    from grasp_fce_perception.pipeline import e25_of_region
+
+    left, right = _pair(_scene())
+    cfg = _cfg()
+    cfg.berry_min_diameter_mm, cfg.berry_max_diameter_mm = 200.0, 250.0    # larger than the clusters
+    res = run_pipeline(left, right, _rig(), GripperGeometry(), ToolPose(0.0, 0.0, 0.3, 0.0), cfg)
+    assert len(res.observations) == 2, [r.reason for r in res.rejected]
+    for o in res.observations:
+        assert o.berry_count == 0 and o.factor("e26") == 0.0
+        assert np.isfinite(o.factor("e25")) and o.factor("e25") > 10.0
+    # the defined value: mean pixel distance from the centroid; with berries, Eq 24 itself
+    body = np.zeros((5, 5), bool)
+    body[2, 0] = body[2, 4] = True
+    assert e25_of_region(np.empty((0, 2)), np.array([2.0, 2.0]), body, (0, 0)) == pytest.approx(2.0)
+    assert e25_of_region(np.array([[0.0, 2.0], [4.0, 2.0]]), np.array([2.0, 2.0]), body, (0, 0)) == \
+        pytest.approx((2.0 + 2.0) / 4)

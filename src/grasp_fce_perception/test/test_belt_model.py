@@ -1,0 +1,101 @@
+"""Belt appearance model (belt_model.py): clusters are foreground on grey, green, blue and white belts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from synthetic_scene import SynthCluster, render
+
+from grasp_fce_perception.belt_model import (
+    BeltModel,
+    dominant_colour,
+    estimate_belt_model,
+    foreground_saturation,
+    learn_belt_model,
+)
+from grasp_fce_perception.cluster_segmentation import SegmentationConfig, segment_clusters
+
+BELTS = {"grey": (84, 89, 87), "green": (48, 112, 66), "blue": (40, 78, 150), "white": (214, 216, 210)}
+W, H = 480, 360
+
+
+def _scene(belt_rgb: tuple[int, int, int], seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Two synthetic clusters on a belt of the given colour (textured, with shading and a steel guard band)."""
+    clusters = [SynthCluster((150, 190), (60, 40), -20, stalk_length=55),
+                SynthCluster((340, 180), (55, 38), 95, stalk_length=50)]
+    labels = np.zeros((H, W), np.int32)
+    img = render(clusters, size=(W, H), seed=seed, labels_out=labels)
+    rng = np.random.default_rng(seed)
+    lum = 1.0 + 0.08 * rng.standard_normal((H, W, 1))            # texture, stains
+    lum *= np.linspace(0.8, 1.05, W)[None, :, None]              # lamp fall-off
+    belt = np.clip(np.asarray(belt_rgb, float)[None, None, :] * lum, 0, 255)
+    belt[:24] = 150.0 + 6.0 * rng.standard_normal((24, W, 1))    # brushed-steel side guard (neutral)
+    out = np.where((labels > 0)[..., None], img, belt).astype(np.uint8)
+    return out, labels > 0
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+@pytest.mark.parametrize("name", sorted(BELTS))
+def test_clusters_are_the_foreground_on_every_belt(name):
+    img, truth = _scene(BELTS[name])
+    belt = estimate_belt_model(img)
+    assert belt.source == "frame"
+    # the belt's chromaticity (the lamp's fall-off scales its brightness across the image)
+    ref = np.asarray(BELTS[name], float)
+    assert np.allclose(belt.rgb / belt.rgb.sum(), ref / ref.sum(), atol=0.01)
+    fg = segment_clusters(img, SegmentationConfig(min_cluster_area_px=500), belt).foreground
+    assert _iou(fg, truth) > 0.85, f"{name} belt: foreground IoU {_iou(fg, truth):.2f}"
+    assert not fg[:24].any(), "the steel guard became foreground"
+
+
+@pytest.mark.parametrize("name", ["green", "blue"])
+def test_plain_saturation_fails_on_a_coloured_belt(name):
+    """Why the model exists: the article's S alone makes most of a green or blue belt foreground."""
+    img, truth = _scene(BELTS[name])
+    fg = segment_clusters(img, SegmentationConfig(min_cluster_area_px=500)).foreground
+    assert fg[~truth].mean() > 0.3
+
+
+def test_foreground_score_is_plain_s_for_a_neutral_belt():
+    img, _ = _scene(BELTS["grey"])
+    import cv2
+
+    s = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)[:, :, 1]
+    assert np.array_equal(foreground_saturation(img, BeltModel(rgb=(128, 128, 128), source="parameter")), s)
+    assert np.array_equal(foreground_saturation(img, None), s)
+    blue = foreground_saturation(img, BeltModel(rgb=BELTS["blue"], source="parameter"))
+    assert np.all(blue <= s)                # never more foreground than plain S
+
+
+def test_learned_model_from_empty_belt_frames():
+    rng = np.random.default_rng(5)
+    frames = [np.clip(np.asarray(BELTS["green"], float) * (1 + 0.05 * rng.standard_normal((H, W, 1))),
+                      0, 255).astype(np.uint8) for _ in range(3)]
+    model = learn_belt_model(frames)
+    assert model.source == "learned"
+    assert np.allclose(model.rgb, BELTS["green"], atol=3.0)
+    assert model.share > 0.9
+    with pytest.raises(ValueError, match="at least one frame"):
+        learn_belt_model([])
+
+
+def test_a_frame_that_is_mostly_cluster_falls_back_to_a_neutral_belt():
+    """The dominant colour is the belt only when it covers enough of the image."""
+    img = np.empty((H, W, 3), np.uint8)
+    rng = np.random.default_rng(2)
+    # ten colour patches, none covering 30 % of the image
+    for k in range(10):
+        img[:, k * W // 10:(k + 1) * W // 10] = rng.integers(60, 220, 3)
+    _, share = dominant_colour(img)
+    assert share < 0.3
+    model = estimate_belt_model(img, min_share=0.3)
+    assert model.source == "neutral" and model.is_neutral
+
+
+@pytest.mark.parametrize("bad", [(0, 10, 10), (10, float("nan"), 10), (300, 10, 10)])
+def test_belt_colour_is_validated(bad):
+    with pytest.raises(ValueError, match="belt colour"):
+        BeltModel(rgb=bad, source="parameter")
