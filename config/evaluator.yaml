@@ -1,7 +1,7 @@
 # Evaluator node (grasp_fce_evaluator): options AND the evaluation model.
 # The CLI fce_evaluate reads this same file; its keys are the node's parameter
 # names (nested keys become dotted names: model.e11.matrix). See docs/fce.md.
-/evaluator_node:
+/**/evaluator_node:
   ros__parameters:
     method: improved_fce            # improved_fce | existing_fce
     sigma: 0.5                      # 0.01..2: Eq 7 perturbation spread for the consistency thresholds

@@ -5,7 +5,7 @@
 # pixels with the rig's scale, so the values hold for any resolution. The gripper geometry
 # comes from config/gripper.yaml and the camera pose from config/camera.yaml (pass all three).
 # Decisions and measured accuracy: docs/perception.md.
-/perception_node:
+/**/perception_node:
   ros__parameters:
     sync:
       mode: exact            # exact | approximate (message_filters-style pairing)

@@ -3,7 +3,7 @@
 # Geometry: METHOD.md's illustrative sizes (R_b 0.20, L1 0.30, L2 0.53 m) scaled up so that the
 # article's transfer S_BC = 1.0 m fits from anywhere on the belt area under the cameras
 # (world.yaml area: |x| <= 0.40 m, |y| <= 0.26 m) to the tray beside the belt; see docs/robot.md.
-/robot_sim_node:
+/**/robot_sim_node:
   ros__parameters:
     geometry:
       base_radius: 0.30          # R_b, m: actuator axes from the base centre

@@ -105,10 +105,10 @@ class EvaluatorNode(Node):
         self.evaluator = self._build(flat)  # raises on an invalid start-up configuration
         self._ready = True
 
-        self.targets_pub = self.create_publisher(GraspTargetArray, "/fce/grasp_targets", RELIABLE)
-        self.markers_pub = self.create_publisher(MarkerArray, "/fce/markers", RELIABLE)
+        self.targets_pub = self.create_publisher(GraspTargetArray, "fce/grasp_targets", RELIABLE)
+        self.markers_pub = self.create_publisher(MarkerArray, "fce/markers", RELIABLE)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        self.create_subscription(ClusterFactorArray, "/fce/cluster_factors", self._on_factors, RELIABLE)
+        self.create_subscription(ClusterFactorArray, "fce/cluster_factors", self._on_factors, RELIABLE)
         self.create_service(EvaluateFactors, "~/evaluate", self._on_evaluate)
         self.create_timer(1.0, self._publish_diagnostics)
         s = self.evaluator.settings

@@ -123,7 +123,7 @@ def test_bad_option_and_bad_config(capsys, tmp_path):
 def test_model_file_option_replaces_the_model(capsys, tmp_path):
     import yaml
 
-    document = yaml.safe_load(CONFIG.read_text())["/evaluator_node"]["ros__parameters"]
+    document = yaml.safe_load(CONFIG.read_text())["/**/evaluator_node"]["ros__parameters"]
     model = {"model": document["model"], "baseline": document["baseline"]}
     model["model"]["e11"]["matrix"] = [1.0, 9.0, 0.2, 0.111111, 1.0, 7.0, 5.0, 0.142857, 1.0]
     path = tmp_path / "model.yaml"

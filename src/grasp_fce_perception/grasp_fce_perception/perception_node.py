@@ -108,10 +108,12 @@ class PerceptionNode(Node):
         self.last_time_ms = float("nan")
         self.last_problem = ""
 
+        self._topics: dict[str, str] = {}   # stream -> resolved name (relative names follow the namespace)
         for stream, topic in TOPICS.items():
             mtype = Image if stream.endswith("image") else CameraInfo
-            self.create_subscription(mtype, topic, lambda msg, s=stream: self._on_stereo_msg(s, msg),
-                                     qos_profile_sensor_data)
+            sub = self.create_subscription(mtype, topic, lambda msg, s=stream: self._on_stereo_msg(s, msg),
+                                           qos_profile_sensor_data)
+            self._topics[stream] = sub.topic_name
         reliable = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE,
                              durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
@@ -125,7 +127,7 @@ class PerceptionNode(Node):
         self._worker = threading.Thread(target=self._work, name="perception_worker", daemon=True)
         self._worker.start()
         self.get_logger().info(
-            f"perception_node ready: {', '.join(TOPICS.values())} -> /fce/cluster_factors "
+            f"perception_node ready: {', '.join(self._topics.values())} -> {self._pub_factors.topic_name} "
             f"(sync {self._values['sync.mode']}, queue {self._values['sync.queue_size']})")
 
     # ---- parameters ------------------------------------------------------------------------
@@ -186,7 +188,7 @@ class PerceptionNode(Node):
         try:
             out = self._sync.add(stream, _stamp_ns(msg.header), msg)
         except Exception as exc:
-            self._skip(TOPICS[stream], f"cannot be queued ({exc})")
+            self._skip(self._topics[stream], f"cannot be queued ({exc})")
             return
         if out is not None:
             self._last_set_time = time.monotonic()
@@ -209,7 +211,7 @@ class PerceptionNode(Node):
             try:
                 self._process(s)
             except Exception as exc:  # a frame must never take the node down
-                self._skip(TOPICS["left_image"], f"processing failed: {type(exc).__name__}: {exc}")
+                self._skip(self._topics["left_image"], f"processing failed: {type(exc).__name__}: {exc}")
 
     def destroy_node(self) -> None:
         self._stopping = True
@@ -264,35 +266,35 @@ class PerceptionNode(Node):
     def _process(self, s: StereoSet) -> None:
         if self._last_stamp_ns is not None and s.stamp_ns == self._last_stamp_ns:
             self.sets_repeated += 1
-            return self._skip(TOPICS["left_image"], f"stereo set with stamp {s.stamp_ns} ns again (the same "
+            return self._skip(self._topics["left_image"], f"stereo set with stamp {s.stamp_ns} ns again (the same "
                               "set published twice is processed once)")
         for side in ("left_image", "right_image"):
             problem = colour_problem(getattr(s, side))
             if problem:
-                return self._skip(TOPICS[side], problem)
+                return self._skip(self._topics[side], problem)
         try:
             left = image_to_rgb(s.left_image)
         except ImageFormatError as exc:
-            return self._skip(TOPICS["left_image"], str(exc))
+            return self._skip(self._topics["left_image"], str(exc))
         try:
             right = image_to_rgb(s.right_image)
         except ImageFormatError as exc:
-            return self._skip(TOPICS["right_image"], str(exc))
+            return self._skip(self._topics["right_image"], str(exc))
         if left.shape != right.shape:
-            return self._skip(TOPICS["right_image"], f"size {right.shape[1]}x{right.shape[0]} differs from the left "
-                              f"image's {left.shape[1]}x{left.shape[0]}")
+            return self._skip(self._topics["right_image"], f"size {right.shape[1]}x{right.shape[0]} differs from "
+                              f"the left image's {left.shape[1]}x{left.shape[0]}")
         for side, info in (("left_info", s.left_info), ("right_info", s.right_info)):
             try:
                 camera_from_info(info)
             except ImageFormatError as exc:
-                return self._skip(TOPICS[side], str(exc))
+                return self._skip(self._topics[side], str(exc))
             if (int(info.width), int(info.height)) != (left.shape[1], left.shape[0]):
-                return self._skip(TOPICS[side], f"camera info is for {info.width}x{info.height} but the images "
+                return self._skip(self._topics[side], f"camera info is for {info.width}x{info.height} but the images "
                                   f"are {left.shape[1]}x{left.shape[0]}")
         try:
             stereo = self._stereo_model(s.left_info, s.right_info)
         except (CameraModelError, ImageFormatError, ValueError) as exc:
-            return self._skip(TOPICS["right_info"], f"stereo calibration unusable: {exc}")
+            return self._skip(self._topics["right_info"], f"stereo calibration unusable: {exc}")
         tool = self._tool or home_tool_pose(self._values)
         self._last_stamp_ns = s.stamp_ns
         self._collect_belt_frame(left)
@@ -301,7 +303,7 @@ class PerceptionNode(Node):
             result = run_pipeline(left, right, stereo, gripper_geometry(self._values), tool, self._cfg,
                                   belt=self._belt)
         except Exception as exc:
-            return self._skip(TOPICS["left_image"], f"perception failed: {type(exc).__name__}: {exc}")
+            return self._skip(self._topics["left_image"], f"perception failed: {type(exc).__name__}: {exc}")
         elapsed = time.perf_counter() - t0
         self.frames_processed += 1
         self.last_clusters = len(result.observations)
@@ -384,8 +386,8 @@ class PerceptionNode(Node):
             self._stalled_warned = False
             self._missing_warned.clear()
             return
-        silent = [TOPICS[s] for s in TOPICS if now - self._last_rx.get(s, self._start) >= limit]
-        heard = [TOPICS[s] for s in TOPICS if TOPICS[s] not in silent]
+        silent = [self._topics[s] for s in TOPICS if now - self._last_rx.get(s, self._start) >= limit]
+        heard = [self._topics[s] for s in TOPICS if self._topics[s] not in silent]
         if not heard:
             problem = (f"no stereo images or camera info received for {now - last:.0f} s on {', '.join(silent)} "
                        "(is a camera or bag publishing images? a bag without image topics gives none)")

@@ -91,18 +91,18 @@ class RobotSimNode(Node):
                      else qos_profile_sensor_data.reliability)
         sensor = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=image_rel,
                             durability=qos_profile_sensor_data.durability)
-        self.pub_conveyor = self.create_publisher(ConveyorState, "/conveyor/state", latched)
-        self.pub_truth = self.create_publisher(SceneTruth, "/sim/ground_truth", latched)
-        self.pub_left = self.create_publisher(Image, "/stereo/left/image_raw", sensor)
-        self.pub_right = self.create_publisher(Image, "/stereo/right/image_raw", sensor)
-        self.pub_left_info = self.create_publisher(CameraInfo, "/stereo/left/camera_info", sensor)
-        self.pub_right_info = self.create_publisher(CameraInfo, "/stereo/right/camera_info", sensor)
-        self.pub_state = self.create_publisher(RobotState, "/robot/state", reliable)
-        self.pub_joints = self.create_publisher(rm.JointState, "/robot/joint_states", reliable)
-        self.pub_outcome = self.create_publisher(PickOutcome, "/robot/pick_outcome", reliable)
-        self.pub_markers = self.create_publisher(rm.MarkerArray, "/robot/markers", reliable)
+        self.pub_conveyor = self.create_publisher(ConveyorState, "conveyor/state", latched)
+        self.pub_truth = self.create_publisher(SceneTruth, "sim/ground_truth", latched)
+        self.pub_left = self.create_publisher(Image, "stereo/left/image_raw", sensor)
+        self.pub_right = self.create_publisher(Image, "stereo/right/image_raw", sensor)
+        self.pub_left_info = self.create_publisher(CameraInfo, "stereo/left/camera_info", sensor)
+        self.pub_right_info = self.create_publisher(CameraInfo, "stereo/right/camera_info", sensor)
+        self.pub_state = self.create_publisher(RobotState, "robot/state", reliable)
+        self.pub_joints = self.create_publisher(rm.JointState, "robot/joint_states", reliable)
+        self.pub_outcome = self.create_publisher(PickOutcome, "robot/pick_outcome", reliable)
+        self.pub_markers = self.create_publisher(rm.MarkerArray, "robot/markers", reliable)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", reliable)
-        self.sub_targets = self.create_subscription(GraspTargetArray, "/fce/grasp_targets", self._on_targets,
+        self.sub_targets = self.create_subscription(GraspTargetArray, "fce/grasp_targets", self._on_targets,
                                                     reliable)
 
         self._counts = {"success": 0, "failed": 0, "refused": 0, "batches": 0}
