@@ -115,6 +115,8 @@ def test_kill_9_of_record_scenes_keeps_every_flushed_frame(tmp_path, reference, 
     assert printed <= len(kept) <= printed + 1
     assert kept == ref[: len(kept)]
     assert all(len(frame) == TOPICS_PER_FRAME for frame in kept)
+    print(f"[fault] kill -9 record_scenes {storage}: {printed} frames flushed when killed, {len(kept)} of "
+          f"{len(ref)} frames kept ({TOPICS_PER_FRAME * len(kept)} messages), 0 partial")
     counts = _metadata_counts(bag_path)  # rewritten after each flush: the truth or one frame behind
     assert counts[TOPIC_TRUTH] in (len(kept), len(kept) - 1)
     assert len(set(counts.values())) == 1
@@ -159,6 +161,7 @@ def test_kill_9_inside_a_write_or_commit_loses_at_most_that_frame(tmp_path, stor
     frames = len(messages) // 4
     assert len(messages) == 4 * frames  # whole frames only
     assert flushed <= frames <= flushed + 1
+    print(f"[fault] kill -9 busy writer {storage}: {flushed} frames flushed, {frames} kept, 0 partial")
     for m in messages:  # every kept message is intact
         frame, k = divmod(m.timestamp_ns, 10)
         assert m.data[16:18] == bytes([frame % 251, k]) and len(m.data) == 16 + 200_000
@@ -185,6 +188,7 @@ def test_write_failure_ends_with_one_line_and_a_bag_of_what_came_before(tmp_path
     frames = int(line.split(" complete frames")[0].rsplit("= ", 1)[1])
     assert f"the bag keeps the {TOPICS_PER_FRAME * frames} messages flushed before it" in line
     assert 1 <= frames < len(reference[storage])
+    print(f"[fault] RLIMIT_FSIZE record_scenes {storage}: {line}")
     if "could not be finished" in line:  # MCAP footer did not fit either: the file ends after the last chunk
         assert storage == "mcap" and "bag_recover" in line
         recover_mcap(bag_path, tmp_path / "rescued")
@@ -224,6 +228,7 @@ def test_damaged_mcap_chunk_is_reported_and_skipped_with_a_count(tmp_path, refer
     assert info.returncode == 0, info.stderr
     assert f"Damaged chunks:    {len(damaged)} ({lost} messages would be skipped)" in info.stdout
 
+    print(f"[fault] 64 KiB noise: {len(damaged)} damaged chunk(s), {lost} of {total} messages skipped")
     played = _bag_play(str(bag_path), "--rate", "50")
     assert played.returncode == 0, played.stderr
     summary = played.stdout.strip().splitlines()[-1]
@@ -323,6 +328,7 @@ def test_fuzzed_metadata_is_refused_in_plain_words(tmp_path, storage):
                 assert not any(mark in exc.problem for mark in GARBLE_MARKS), (path, value, exc.problem)
                 assert "\n" not in str(exc)
             shutil.rmtree(case)
+    print(f"[fault] metadata fuzz {storage}: {refused} refused in plain words, {read} read")
     assert refused > 300 and read > 100
 
 
@@ -388,6 +394,7 @@ def test_cut_and_noisy_storage_files_are_refused_or_read_never_a_crash(tmp_path,
         shutil.rmtree(case)
         for leftover in tmp_path.glob("case*"):
             shutil.rmtree(leftover)
+    print(f"[fault] storage fuzz {storage}: {outcomes}")
     assert outcomes["refused"] >= 50 and outcomes["read"] >= 10
 
 
