@@ -74,15 +74,20 @@ def test_every_rendered_view_is_detected(chain):
 
 
 def test_detected_points_are_subpixel(chain):
-    """Against the true projections of the plate points (the renderer's camera model)."""
-    errs = []
+    """Against the truth of the renderer's camera model: corner projections, or the area centroids of the
+    circles' images (a projected circle's centroid is off its centre's projection: the perspective bias)."""
+    errs, bias = [], []
     for d, T in zip(chain.detections, chain.poses, strict=True):
         for side, pts in (("left", d.left), ("right", d.right)):
-            truth = robot_sim_plate.plate_points_image(chain.rig, T, chain.spec, side)
+            centres = robot_sim_plate.plate_points_image(chain.rig, T, chain.spec, side)
+            truth = centres if chain.spec.kind == "chessboard" else \
+                robot_sim_plate.disc_centroids_image(chain.rig, T, chain.spec, side)
             ordered, _ = match_order(truth, pts, chain.spec)
             errs.append(np.linalg.norm(ordered - truth, axis=1))
+            bias.append(np.linalg.norm(truth - centres, axis=1))
     errs = np.concatenate(errs)
     assert np.median(errs) < 0.1 and np.percentile(errs, 99) < 0.3
+    assert np.percentile(np.concatenate(bias), 99) < 0.5     # the uncorrected circle bias stays small
 
 
 def test_intrinsics_within_half_a_percent(chain):

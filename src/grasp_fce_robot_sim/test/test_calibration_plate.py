@@ -13,6 +13,7 @@ from grasp_fce_robot_sim.world.calibration_plate import (
     PlateLighting,
     PlateLook,
     centred_plate_pose,
+    disc_centroids_image,
     example_raw_rig,
     pixel_rays,
     plate_points_image,
@@ -109,3 +110,26 @@ def test_sampled_poses_keep_the_plate_inside_both_images(rig):
             assert np.all(uv > 0) and np.all(uv[:, 0] < SIZE[0]) and np.all(uv[:, 1] < SIZE[1])
         tilt = math.degrees(math.acos(min(1.0, abs(T[2, 2]))))
         assert tilt <= 35.0 + 1e-6
+
+
+def test_a_tilted_circle_images_off_its_centre_and_the_centroid_truth_says_where(rig):
+    """The perspective bias of circle targets: the image's ink centroid is the disc centroid, not the
+    projected centre."""
+    spec = PatternSpec("circles", 2, 3, 0.08)
+    look = PlateLook(circle_diameter=0.03, margin=1.5)
+    T = centred_plate_pose(spec, (0.0, 0.0, 0.45), (math.pi + math.radians(45.0), 0.0, 0.0))
+    left, _ = render_plate_pair(rig, T, spec, look)
+    img = left[:, :, 0].astype(float)
+    centres = plate_points_image(rig, T, spec, "left")
+    discs = disc_centroids_image(rig, T, spec, "left", look)
+    for c, d in zip(centres, discs, strict=True):
+        u0, v0 = np.round(d).astype(int)
+        win = img[v0 - 40:v0 + 41, u0 - 40:u0 + 41]
+        border = np.concatenate([win[0], win[-1], win[:, 0], win[:, -1]])
+        assert np.all(border > look.paper * 255 - 2)           # the window holds one disc on paper
+        w = np.clip((look.paper * 255 - win) / ((look.paper - look.ink) * 255), 0, 1)
+        w[w < 0.02] = 0
+        yy, xx = np.mgrid[v0 - 40:v0 + 41, u0 - 40:u0 + 41]
+        ink = np.array([(xx * w).sum() / w.sum(), (yy * w).sum() / w.sum()])
+        assert np.linalg.norm(ink - d) < 0.05
+        assert np.linalg.norm(d - c) > 0.1

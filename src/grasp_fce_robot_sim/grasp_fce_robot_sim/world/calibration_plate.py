@@ -388,3 +388,29 @@ def true_belt_in_left_raw(rig: StereoCameraModel) -> tuple[np.ndarray, float]:
     C = raw_camera_from_world(rig, "left")
     n = C[:3, :3] @ np.array([0.0, 0.0, 1.0])
     return n, -float(n @ C[:3, 3])
+
+
+def disc_centroids_image(rig: StereoCameraModel, world_from_plate: np.ndarray, spec: PatternSpec, side: str,
+                         look: PlateLook | None = None, samples: int = 256) -> np.ndarray:
+    """Area centroids (raw pixels) of the circles' images: what a centroid detector finds.
+
+    A projected circle's centroid is not the projection of its centre (the
+    perspective bias of circle targets); the difference to `plate_points_image`
+    is that bias, and this is the truth for the detector alone.
+    """
+    look = look or PlateLook()
+    nn = spec.spacing if spec.kind == "circles" else spec.spacing * math.sqrt(2.0)
+    radius = 0.5 * (look.circle_diameter if look.circle_diameter is not None else 0.5 * nn)
+    T = raw_camera_from_world(rig, side) @ np.asarray(world_from_plate, dtype=float)
+    cam = rig.left if side == "left" else rig.right
+    a = np.linspace(0.0, 2 * math.pi, samples, endpoint=False)
+    ring = np.column_stack([radius * np.cos(a), radius * np.sin(a), np.zeros(samples)])
+    out = []
+    for c in spec.object_points():
+        uv = cam.project_raw((ring + c) @ T[:3, :3].T + T[:3, 3])
+        x, y = uv[:, 0], uv[:, 1]
+        xn, yn = np.roll(x, -1), np.roll(y, -1)
+        cross = x * yn - xn * y
+        area = cross.sum() / 2
+        out.append([((x + xn) * cross).sum() / (6 * area), ((y + yn) * cross).sum() / (6 * area)])
+    return np.array(out)
