@@ -298,7 +298,7 @@ def flood_from_markers(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, 
             new = allowed & (grown > 0)
             if not new.any():
                 break
-            lab[new] = grown[new]
+            np.copyto(lab, grown, where=new)
             allowed &= ~new
     out = lab.astype(np.int32)
     out[~mask] = 0

@@ -122,6 +122,8 @@ def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray 
     if cfg.edge_dilate_px > 0:
         k = 2 * cfg.edge_dilate_px + 1
         edges = cv2.dilate(edges.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+    if not edges.any():
+        return mask.astype(np.int32)      # no occlusion edge: segmentation's neck split stands
     pieces = split_region(mask & ~edges, seg_cfg)
     pieces = nearest_label_fill(pieces, mask.astype(bool))
     k = int(pieces.max())

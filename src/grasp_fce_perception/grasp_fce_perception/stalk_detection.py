@@ -82,7 +82,16 @@ def body_of(mask: np.ndarray, cfg: StalkConfig) -> np.ndarray:
 
 
 def geodesic_steps(region: np.ndarray, seed_vu: tuple[int, int]) -> np.ndarray:
-    """Steps (8-connected) from `seed_vu` to every pixel of `region` inside it; -1 where unreachable."""
+    """Steps (8-connected) from `seed_vu` to every pixel of `region` inside it; -1 where unreachable.
+
+    The breadth-first growth runs inside the region's bounding box only (a stalk is a small part
+    of its padded region crop)."""
+    x, y, w, h = cv2.boundingRect(region.astype(np.uint8))
+    if w and h and (w < region.shape[1] or h < region.shape[0]) and y <= seed_vu[0] < y + h \
+            and x <= seed_vu[1] < x + w:
+        out = np.full(region.shape, -1, np.int32)
+        out[y:y + h, x:x + w] = geodesic_steps(region[y:y + h, x:x + w], (seed_vu[0] - y, seed_vu[1] - x))
+        return out
     reg = region.astype(np.uint8)
     dist = np.full(region.shape, -1, np.int32)
     reached = np.zeros(region.shape, np.uint8)
@@ -232,13 +241,17 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     g_max = float(g.max())
     edges = np.arange(0.0, g_max + step, step)
     counts = []
+    # band images in the stalk's own bounding box (not the whole padded region)
+    pv0, pu0 = int(pts[:, 1].min()), int(pts[:, 0].min())
+    box = (int(pts[:, 1].max()) - pv0 + 1, int(pts[:, 0].max()) - pu0 + 1)
+    pv, pu = pts[:, 1].astype(int) - pv0, pts[:, 0].astype(int) - pu0
     for lo, hi in itertools.pairwise(edges):
         sel = (g >= lo) & (g < hi)
         if sel.sum() < 2:
             counts.append(0)
             continue
-        img = np.zeros(comp.shape, np.uint8)
-        img[pts[sel, 1].astype(int), pts[sel, 0].astype(int)] = 1
+        img = np.zeros(box, np.uint8)
+        img[pv[sel], pu[sel]] = 1
         _, _, st2, _ = cv2.connectedComponentsWithStats(img, connectivity=8)
         counts.append(int((st2[1:, cv2.CC_STAT_AREA] >= 2).sum()))
     counts = np.array(counts)
