@@ -147,7 +147,7 @@ def record(options: argparse.Namespace) -> dict[str, int]:
                                 lighting_variation=not options.no_lighting_variation, belt_srgb=options.belt_colour)
     renderer = StereoRenderer(camera, render_opts)
     bag = BagWriter(options.output, storage=options.storage, compress=options.compress,
-                    flush_messages=0, flush_seconds=options.flush_seconds)
+                    flush_messages=0, flush_seconds=options.flush_seconds, flush_bytes=0)  # whole frames only
     try:
         _record_batches(options, bag, renderer, world_cfg, gripper)
     except BagError as exc:
@@ -170,10 +170,10 @@ def _record_batches(options: argparse.Namespace, bag: BagWriter, renderer: Stere
     t0_ns = round(options.start_time * 1e9)
     frames_written = 0
     with bag:
-        bag.add_topic(TOPIC_LEFT, "sensor_msgs/msg/Image", qos="sensor_data")
-        bag.add_topic(TOPIC_RIGHT, "sensor_msgs/msg/Image", qos="sensor_data")
-        bag.add_topic(TOPIC_LEFT_INFO, "sensor_msgs/msg/CameraInfo", qos="sensor_data")
-        bag.add_topic(TOPIC_RIGHT_INFO, "sensor_msgs/msg/CameraInfo", qos="sensor_data")
+        bag.add_topic(TOPIC_LEFT, "sensor_msgs/msg/Image", qos="sensor_driver")
+        bag.add_topic(TOPIC_RIGHT, "sensor_msgs/msg/Image", qos="sensor_driver")
+        bag.add_topic(TOPIC_LEFT_INFO, "sensor_msgs/msg/CameraInfo", qos="sensor_driver")
+        bag.add_topic(TOPIC_RIGHT_INFO, "sensor_msgs/msg/CameraInfo", qos="sensor_driver")
         bag.add_topic(TOPIC_TRUTH, "grasp_fce_msgs/msg/SceneTruth", qos="transient_local")
         for k in range(options.batches):
             batch_id = options.first_batch_id + k

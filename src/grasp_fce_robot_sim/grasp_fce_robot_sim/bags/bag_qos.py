@@ -73,6 +73,8 @@ class QosProfile:
 QOS_PRESETS: dict[str, QosProfile] = {
     "reliable": QosProfile(history="keep_last", depth=10, reliability="reliable", durability="volatile"),
     "sensor_data": QosProfile(history="keep_last", depth=5, reliability="best_effort", durability="volatile"),
+    # what a camera driver offers under REP-2003: reliable, so best-effort and reliable readers both match
+    "sensor_driver": QosProfile(history="keep_last", depth=5, reliability="reliable", durability="volatile"),
     "transient_local": QosProfile(history="keep_last", depth=1, reliability="reliable", durability="transient_local"),
 }
 

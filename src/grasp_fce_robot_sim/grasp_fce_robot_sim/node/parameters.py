@@ -89,9 +89,10 @@ NODE_PARAMS = (
     ParamSpec("render.height", 0, "rendered height (px), 0 = the camera's", 0, 8192),
     ParamSpec("render.noise", True, "sensor noise in the rendered images"),
     ParamSpec("render.shadows", True, "shadows in the rendered images"),
-    ParamSpec("render.image_reliability", "best_effort",
-              "images and camera_info: best_effort (REP-2003 sensor data; large frames need "
-              "config/fastdds_large_data.xml) or reliable (serves best-effort and reliable readers); read at start-up",
+    ParamSpec("render.image_reliability", "reliable",
+              "images and camera_info: reliable (REP-2003: a driver offers reliable, so best-effort and reliable "
+              "readers such as RViz both match) or best_effort; large frames need config/fastdds_large_data.xml; "
+              "read at start-up",
               choices=("best_effort", "reliable"), read_only=True),
     ParamSpec("render.publish_gap", 0.1, "wall seconds between the left and the right image of a frame", 0.0, 60.0),
     ParamSpec("render.wait_for_subscribers", 30.0,
