@@ -62,6 +62,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="one evaluation per batch (default: closed loop, re-ranked after every pick)")
     parser.add_argument("--methods", default=",".join((*FCE_METHODS, CEILING)),
                         help="comma-separated: improved_fce, existing_fce, ceiling (default all three)")
+    parser.add_argument("--ceiling-grasp", choices=("planner", "midpoint"), default="planner",
+                        help="the ceiling's grasp poses on the true geometry: the grasp planner (default) or the "
+                             "article's A-B / E-B midpoint")
     parser.add_argument("--timeout", type=float, default=300.0, help="wall seconds per method (default 300)")
     parser.add_argument("--log-dir", default=str(ROOT / "log" / "pipeline"), help="node logs go here")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
@@ -240,7 +243,7 @@ def run_ceiling_method(args: argparse.Namespace) -> MethodRun:
     def world(batch_id: int):
         return generate_batch(c.family, c.seed, batch_id, c.n_clusters or None, config=world_config)
 
-    return MethodRun(CEILING, reports=run_ceiling(config, world))
+    return MethodRun(CEILING, reports=run_ceiling(config, world, grasp_method=args.ceiling_grasp))
 
 
 # --- stage 4: reporting ----------------------------------------------------------------------------------

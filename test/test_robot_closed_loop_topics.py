@@ -137,7 +137,8 @@ def test_a_pinned_pile_is_sorted_completely_in_the_closed_loop_only(ros_context,
         else:
             assert len(judged) == 2 and len(line.truths) == 1
             assert (report.on_belt, report.sorted, report.attempts) == (2, 1, 2)
-            assert report.left_on_belt == 1 and report.left["not_taken"] == 1, report
+            assert report.left_on_belt == 1 and report.left["failed"] == 1, report
+            assert "1 of 2, last: FAILED_PINNED" in report.left_detail[0], report.left_detail
         assert not [o for o in line.outcomes if o.result in REFUSED]        # nothing refused, nothing counted twice
     finally:
         line.close()

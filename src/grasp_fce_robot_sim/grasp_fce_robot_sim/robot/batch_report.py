@@ -8,7 +8,8 @@ Counting rules (docs/robot.md, "Counts"):
   distinct refusal once per batch (a target refused again in a later frame is not counted again);
 - sorted = successful picks; damaged = distinct clusters that fell because of a pick;
 - every cluster left on the belt has exactly one reason, the first that applies of
-  LEFT_REASONS: its attempts were used up (the last failure is named), every target for it
+  LEFT_REASONS: its attempts were used up (the last failure is named), it failed and no
+  frame offered it again at another pose or on a changed pile, every target for it
   was refused as unreachable, the per-batch budget ended the batch, it was named by a target
   but never taken, it was never named by any target ("never seen with a stalk");
 - Eq 37 is checked once per evaluation (frame stamp -> targets arrival, measured);
@@ -22,10 +23,11 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 #: Why a cluster stayed on the belt, in the order the first that applies is chosen.
-LEFT_REASONS = ("attempts_used", "unreachable", "budget_spent", "not_taken", "never_seen")
+LEFT_REASONS = ("attempts_used", "failed", "unreachable", "budget_spent", "not_taken", "never_seen")
 
 LEFT_TEXT = {
     "attempts_used": "attempts used up",
+    "failed": "failed, no retry offered",
     "unreachable": "unreachable",
     "budget_spent": "per-batch budget spent",
     "not_taken": "targeted but not taken",
@@ -88,6 +90,8 @@ class BatchLedger:
             rec = self.records.get(cid, _ClusterRecord())
             if rec.attempts >= max_attempts:
                 out[cid] = "attempts_used"
+            elif rec.attempts:
+                out[cid] = "failed"
             elif rec.unreachable and not rec.attempts:
                 out[cid] = "unreachable"
             elif self.budget_spent:
@@ -106,7 +110,8 @@ class BatchLedger:
         for cid, r in reasons.items():
             left[r] += 1
             rec = self.records.get(cid, _ClusterRecord())
-            extra = (f" (last: {rec.last_failure})" if r == "attempts_used" and rec.last_failure
+            extra = (f" ({rec.attempts} of {max_attempts}, last: {rec.last_failure})"
+                     if r in ("attempts_used", "failed") and rec.last_failure
                      else f" ({rec.unreachable})" if r == "unreachable" else "")
             details.append(f"cluster {cid}: {LEFT_TEXT[r]}{extra}")
         checks = list(eq37)

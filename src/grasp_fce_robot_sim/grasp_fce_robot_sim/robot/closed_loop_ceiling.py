@@ -5,8 +5,8 @@ could sort on the same worlds. The ceiling runs SortingLine itself (same cycle, 
 outcome model, retries, budget and counts) but answers each frame from the world's true
 geometry instead of perception + FCE:
 
-- grasp poses: ceiling_grasp_poses, re-derived from the settled world at every frame
-  (the one place to switch between the article's midpoint and the grasp planner);
+- grasp poses: ceiling_grasp_poses, re-derived from the settled world at every frame: the
+  grasp planner on the true geometry (default) or the article's midpoint (grasp_method);
 - judge: the outcome model (evaluate_grasp) on the world as it is now; only picks it
   judges successful are offered (a perfect-information robot does not try a grasp it
   knows fails, and a failed grasp changes nothing);
@@ -47,10 +47,15 @@ def _geometry_gripper(config: RobotConfig) -> Any:
     return GripperGeometry(g.finger_width_mm, g.finger_length_mm, g.opening_width_mm, g.finger_height_mm)
 
 
-def ceiling_grasp_poses(world: Any, config: RobotConfig) -> dict[int, GraspPose]:
-    """The grasp pose per present cluster from the true geometry (priority_oracle.true_grasp_poses:
-    the grasp planner on the true stalk and berries once it is there, else the A-B / E-B midpoint)."""
-    return true_grasp_poses(world, _geometry_gripper(config))
+#: Grasp poses of the ceiling: the grasp planner on the true geometry (true_grasp_planning) or "midpoint".
+CEILING_GRASP_METHOD = "planner"
+
+
+def ceiling_grasp_poses(world: Any, config: RobotConfig, method: str = CEILING_GRASP_METHOD) -> dict[int, GraspPose]:
+    """The grasp pose per present cluster from the true geometry (priority_oracle.true_grasp_poses: the
+    grasp planner on the true stalk and berries with the outcome model's thresholds, or the article's
+    A-B / E-B midpoint)."""
+    return true_grasp_poses(world, _geometry_gripper(config), method, config.outcome)
 
 
 def oracle_config_for(config: RobotConfig, seed: int = 0) -> OracleConfig:
@@ -60,10 +65,10 @@ def oracle_config_for(config: RobotConfig, seed: int = 0) -> OracleConfig:
 
 
 def oracle_targets(world: Any, config: RobotConfig, position: np.ndarray, oracle: OracleConfig | None = None,
-                   batch_id: int = 0) -> TargetBatch:
+                   batch_id: int = 0, grasp_method: str = CEILING_GRASP_METHOD) -> TargetBatch:
     """The picks the judge calls successful on `world` now, safest first (key 3 from `position`)."""
     oracle = oracle or oracle_config_for(config)
-    grasps = ceiling_grasp_poses(world, config)
+    grasps = ceiling_grasp_poses(world, config, grasp_method)
     if not grasps:
         return TargetBatch(batch_id, ())
     search = _Search(world, grasps, config.gripper, config.outcome, oracle)
@@ -101,13 +106,14 @@ def run_line(config: RobotConfig, world_factory: Callable[[int], Any], answer: A
     return line
 
 
-def run_ceiling(config: RobotConfig, world_factory: Callable[[int], Any], seed: int = 0) -> list[BatchReport]:
+def run_ceiling(config: RobotConfig, world_factory: Callable[[int], Any], seed: int = 0,
+                grasp_method: str = CEILING_GRASP_METHOD) -> list[BatchReport]:
     """The ceiling's batch reports on the worlds world_factory(1..config.cycle.batches)."""
     if not config.cycle.batches:
         raise ValueError("run_ceiling: cycle.batches must be > 0 (the ceiling runs a finite line)")
     oracle = oracle_config_for(config, seed)
 
     def answer(req: EvaluationRequest, line: SortingLine) -> TargetBatch:
-        return oracle_targets(req.world, config, line.next_start, oracle, req.batch_id)
+        return oracle_targets(req.world, config, line.next_start, oracle, req.batch_id, grasp_method)
 
     return list(run_line(config, world_factory, answer).reports)
