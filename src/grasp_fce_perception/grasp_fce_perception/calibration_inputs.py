@@ -74,24 +74,34 @@ def bag_pairs(bag_dir: str, left_topic: str, right_topic: str, slop_s: float = 0
     """Pairs from a rosbag2 bag: left and right images whose header stamps differ by at most `slop_s`."""
     # Imported here: perception must not need robot_sim (nor rclpy) unless a bag is read.
     from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import Image
+    from sensor_msgs.msg import CompressedImage, Image
 
     from grasp_fce_perception.image_conversion import ImageFormatError, image_to_rgb
     from grasp_fce_robot_sim.bags.bag_io import BagError, open_bag
 
+    types = {"sensor_msgs/msg/Image": Image, "sensor_msgs/msg/CompressedImage": CompressedImage}
     msgs: dict[str, list[tuple[int, np.ndarray]]] = {left_topic: [], right_topic: []}
     try:
         with open_bag(bag_dir, on_warning=on_warning) as bag:
-            names = set(bag.topics)
             for topic in (left_topic, right_topic):
-                if topic not in names:
-                    raise InputError(f"--bag {bag_dir}: no topic {topic} (topics: {', '.join(sorted(names))})")
+                if topic not in bag.topics:
+                    raise InputError(f"--bag {bag_dir}: no topic {topic} (topics: {', '.join(sorted(bag.topics))}; "
+                                     "--left-topic/--right-topic)")
+                if bag.topics[topic].msgtype not in types:
+                    raise InputError(f"--bag {bag_dir}: {topic} holds {bag.topics[topic].msgtype}, expected "
+                                     "sensor_msgs/msg/Image or CompressedImage")
             for m in bag.messages([left_topic, right_topic]):
-                msg = deserialize_message(m.data, Image)
                 try:
-                    rgb = image_to_rgb(msg)
+                    msg = deserialize_message(m.data, types[bag.topics[m.topic].msgtype])
+                    if isinstance(msg, CompressedImage):
+                        bgr = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)
+                        if bgr is None:
+                            raise ImageFormatError(f"compressed image ({msg.format!r}) cannot be decoded")
+                        rgb = bgr[:, :, ::-1].copy()
+                    else:
+                        rgb = image_to_rgb(msg)
                 except ImageFormatError as exc:
-                    raise InputError(f"--bag {bag_dir}: {m.topic}: {exc}") from exc
+                    raise InputError(f"--bag {bag_dir}: {m.topic} at {m.timestamp_ns} ns: {exc}") from exc
                 msgs[m.topic].append((_stamp_ns(msg), rgb))
     except BagError as exc:
         raise InputError(f"--bag {bag_dir}: {exc}") from exc

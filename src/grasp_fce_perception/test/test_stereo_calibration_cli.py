@@ -114,6 +114,11 @@ def test_bag_input(dataset, tmp_path, capsys):
     report = json.loads(captured.out.strip().splitlines()[-1])
     assert report["views_used"] + report["views_held_out"] == 12
     assert "not measured" in " ".join(report["warnings"])   # no belt view: the pose is kept from camera.yaml
+    rc = main(["--bag", str(bag_dir), "--left-topic", "/camera/left/image_raw", "--pattern", "chessboard",
+               "--grid", "9x6", "--spacing", "0.035", "--out", str(tmp_path / "out2")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no topic /camera/left/image_raw" in err and "/stereo/left/image_raw" in err
+    assert not (tmp_path / "out2").exists()
 
 
 def _previous_result(out: Path) -> dict[Path, str]:
