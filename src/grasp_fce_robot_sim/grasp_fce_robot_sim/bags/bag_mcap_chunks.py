@@ -74,7 +74,9 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
 
 
 def parse_chunk(raw: bytes) -> list[tuple[int, int, bytes]]:
-    """(channel_id, log_time, data) of every message in one chunk record (opcode + length + body)."""
+    """(channel_id, log_time, data) of every message in one chunk record (opcode + length + body).
+
+    Works on memoryviews: the chunk's bytes are copied once, into the messages returned."""
     if len(raw) < 9 or raw[0] != CHUNK_OPCODE:
         raise ChunkDamageError("no chunk record at the indexed offset")
     (length,) = struct.unpack_from("<Q", raw, 1)
@@ -87,11 +89,11 @@ def parse_chunk(raw: bytes) -> list[tuple[int, int, bytes]]:
         (data_len,) = struct.unpack_from("<Q", raw, pos)
     except (struct.error, UnicodeDecodeError) as exc:
         raise ChunkDamageError(f"chunk header unreadable: {exc}") from None
-    data = raw[pos + 8 : pos + 8 + data_len]
+    data = memoryview(raw)[pos + 8 : pos + 8 + data_len]
     if len(data) != data_len:
         raise ChunkDamageError(f"chunk data is {len(data)} bytes, its header says {data_len}")
     try:
-        records = _decompress(compression, data, size)
+        records = memoryview(_decompress(compression, data, size)) if compression else data
     except ChunkDamageError:
         raise
     except Exception as exc:  # decompressors raise their own types

@@ -39,7 +39,7 @@ from grasp_fce_robot_sim.bags.bag_sqlite_storage import SqliteStorage
 STORAGES = ("mcap", "sqlite3")
 RECORDED_BY = "grasp_fce_robot_sim.bags.bag_writer"
 #: Buffered bytes that force a flush whatever the policy (bounds an MCAP chunk held in memory).
-MAX_PENDING_BYTES = 256 * 2**20
+MAX_PENDING_BYTES = 2**30
 #: Smallest CDR message: the 4-byte encapsulation header plus at least one byte (rosidl gives
 #: even an empty message a uint8 member), so 4 bytes or fewer cannot be a message.
 MIN_CDR_BYTES = 5
@@ -70,7 +70,9 @@ class BagWriter:
     the metadata version, 9 as Jazzy writes (8 for Iron readers). Durability:
     `flush()` makes everything written so far durable; in addition every
     `flush_messages` messages (0 = off) and every `flush_seconds` s of wall time
-    (0 = off; checked at each write). close() flushes and finalises (MCAP
+    (0 = off; checked at each write) and every `flush_bytes` bytes (0 = off; an
+    MCAP chunk is one flush, so this bounds chunk size; 1 GiB is the hard cap).
+    close() flushes and finalises (MCAP
     footer and index, metadata.yaml), also when the `with` block ends with an
     exception.
     """
@@ -84,6 +86,7 @@ class BagWriter:
         version: int = 9,
         flush_messages: int = 0,
         flush_seconds: float = 1.0,
+        flush_bytes: int = 8 * 2**20,
     ) -> None:
         self.path = Path(path)
         if storage not in STORAGES:
@@ -96,6 +99,8 @@ class BagWriter:
             raise BagError(self.path, f"flush_messages must be an int >= 0, got {flush_messages!r}")
         if not isinstance(flush_seconds, int | float) or not flush_seconds >= 0:
             raise BagError(self.path, f"flush_seconds must be >= 0, got {flush_seconds!r}")
+        if isinstance(flush_bytes, bool) or not isinstance(flush_bytes, int) or flush_bytes < 0:
+            raise BagError(self.path, f"flush_bytes must be an int >= 0, got {flush_bytes!r}")
         if self.path.exists():
             raise BagError(self.path, "exists already; a bag is never overwritten, choose a new path")
         self.storage = storage
@@ -103,6 +108,7 @@ class BagWriter:
         self.compress = compress
         self.flush_messages = flush_messages
         self.flush_seconds = float(flush_seconds)
+        self.flush_bytes = flush_bytes
         self._definitions = MessageDefinitions()
         self._topics: dict[str, TopicRecord] = {}
         self._channel_ids: dict[str, int] = {}
@@ -194,6 +200,7 @@ class BagWriter:
         due = (
             (self.flush_messages and store.pending >= self.flush_messages)
             or (self.flush_seconds and time.monotonic() - self._last_flush >= self.flush_seconds)
+            or (self.flush_bytes and self._pending_bytes >= self.flush_bytes)
             or self._pending_bytes >= MAX_PENDING_BYTES
         )
         if due:
