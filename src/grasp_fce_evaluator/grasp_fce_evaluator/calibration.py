@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import minimize
+from scipy.special import expit
 
 from grasp_fce_evaluator.ahp import local_weights
 from grasp_fce_evaluator.calibration_data import LabelledFrame
@@ -260,7 +261,7 @@ class _Objective:
         if self.objective in ("outcomes", "both") and self.out_y.size:
             s = self.out_x @ w
             a = t * (s - c)
-            p = 1.0 / (1.0 + np.exp(-a))
+            p = expit(a)
             y = self.out_y
             scale = 1.0 / y.size
             loss += float((np.logaddexp(0.0, a) - y * a).sum() * scale)

@@ -159,10 +159,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         held["improved_minus_existing_after"] = difference(cv.after["improved"], cv.after["existing"],
                                                            args.bootstrap, args.seed)
         report["held_out"] = held
+    def shown(path: Any) -> str:   # relative to the working directory when below it (reproducible header)
+        try:
+            return str(Path(path).resolve().relative_to(Path.cwd()))
+        except ValueError:
+            return str(path)
+
     header = [
         "Evaluator parameters with CALIBRATED judgements (fce_calibrate; docs/fce.md 'Calibration').",
-        f"Input (options, tree, prior judgements): {config}",
-        f"Data: {', '.join(str(p) for p in args.data)} ({len(frames)} frames; groups {', '.join(calibrated.groups)})",
+        f"Input (options, tree, prior judgements): {shown(config)}",
+        f"Data: {', '.join(shown(p) for p in args.data)} ({len(frames)} frames; groups "
+        f"{', '.join(calibrated.groups)})",
         f"Objective {calibrated.objective}, scale {options.scale}, max ratio {options.max_ratio:g}, "
         f"regularisation {options.regularisation:g}, range quantile {options.range_quantile:g}.",
     ]

@@ -1,0 +1,1 @@
+../../../config/evaluator_calibrated.yaml
