@@ -479,3 +479,39 @@ def test_diagnostics_report_progress_and_skipped_topics(ros_context, spin):
         skipping.stop()
         skipping.destroy_node()
         h.close()
+
+
+def test_damaged_chunk_is_skipped_the_rest_arrives_and_diagnostics_warn(ros_context, spin, tmp_path):
+    """A chunk with a wrong CRC: its messages are not published, every other message arrives byte for
+    byte, the summary counts the loss and /diagnostics says WARN (issue 12)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from std_msgs.msg import String
+
+    bag = tmp_path / "dented"
+    sent = [serialize_message(String(data=f"message {i} " + "x" * 500)) for i in range(8)]
+    with BagWriter(bag, "mcap", flush_messages=2) as writer:
+        writer.add_topic("/chatter", "std_msgs/msg/String")
+        for i, data in enumerate(sent):
+            writer.write("/chatter", 1_000_000 * (i + 1), data)
+    with open_bag(bag) as reader:
+        third = reader._storages[0].chunks._indexes[2]
+    raw = bytearray((bag / "dented.mcap").read_bytes())
+    raw[third.chunk_start_offset + third.chunk_length - 10] ^= 0xFF  # inside the chunk's last message
+    (bag / "dented.mcap").write_bytes(bytes(raw))
+
+    h = Harness(ros_context, spin, bag=str(bag), rate=10.0, diagnostics_period=0.05)
+    reports: list = []
+    h.node.create_subscription(DiagnosticArray, "/diagnostics", reports.append, 10)
+    try:
+        h.play()
+        assert [bytes(d) for d in h.received["/chatter"]] == sent[:4] + sent[6:]
+        summary = h.player.summary()
+        assert summary.startswith("bag_play: published 6 messages (/chatter 6)")
+        assert summary.endswith("; skipped 1 damaged chunk(s) (2 messages)")
+
+        def warned():
+            return [st for d in reports for st in d.status
+                    if st.level == DiagnosticStatus.WARN and "1 damaged chunk(s) skipped" in st.message]
+        assert spin(h.executor, warned, timeout=5.0)
+    finally:
+        h.close()
