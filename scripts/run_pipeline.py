@@ -29,6 +29,14 @@ from pathlib import Path
 
 import yaml
 
+from grasp_fce_robot_sim.line_description import (
+    NodeDescription,
+    command,
+    cycle_overrides,
+    line_nodes,
+    override_document,
+)
+
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 FCE_METHODS = ("improved_fce", "existing_fce")
@@ -80,8 +88,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def robot_overrides(args: argparse.Namespace) -> dict:
     """The run's choices for robot_sim_node's cycle (the same for every method and the ceiling)."""
-    return {"batches": args.batches, "family": args.family, "seed": args.seed, "n_clusters": args.clusters,
-            "time_scale": args.time_scale, "reevaluate_after_each_pick": not args.open_loop}
+    return cycle_overrides(args.batches, args.family, args.seed, args.clusters, args.time_scale, not args.open_loop)
 
 
 # --- stage 2: processes -----------------------------------------------------------------------------------
@@ -93,18 +100,14 @@ def _exe(package: str, name: str) -> str:
     return str(path)
 
 
-def _params(*names: str) -> list[str]:
-    return [a for name in names for a in ("--params-file", str(CONFIG / name))]
-
-
-def _override_file(path: Path, node: str, params: dict) -> Path:
-    """The run's choices as a parameter file, given after the shipped ones.
-
-    `-p name:=value` binds to /** and loses to a /node_name section of a
-    parameter file (ROS precedence), so overrides go into a file of their own.
-    """
-    path.write_text(yaml.safe_dump({node: {"ros__parameters": params}}))
-    return path
+def _start_command(node: NodeDescription, log_dir: Path, method: str) -> list[str]:
+    """The node's command line from the shared line description (the launch file uses the same)."""
+    _exe(node.package, node.executable)   # a clear message when the build is missing
+    override = None
+    if node.overrides:
+        override = log_dir / f"{method}_{node.name}_overrides.yaml"
+        override.write_text(yaml.safe_dump(override_document(node)))
+    return command(node, ROOT / "install", CONFIG, override)
 
 
 def start_process(cmd: list[str], log_path: Path) -> subprocess.Popen:
@@ -113,25 +116,15 @@ def start_process(cmd: list[str], log_path: Path) -> subprocess.Popen:
 
 
 def start_evaluation_nodes(method: str, log_dir: Path) -> dict[str, subprocess.Popen]:
-    evaluator_overrides = _override_file(log_dir / f"{method}_evaluator_overrides.yaml", "/evaluator_node",
-                                         {"method": method})
-    return {
-        "evaluator_node": start_process(
-            [_exe("grasp_fce_evaluator", "evaluator_node"), "--ros-args", *_params("evaluator.yaml"),
-             "--params-file", str(evaluator_overrides)], log_dir / f"{method}_evaluator.log"),
-        "perception_node": start_process(
-            [_exe("grasp_fce_perception", "perception_node"), "--ros-args",
-             *_params("gripper.yaml", "camera.yaml", "perception.yaml")], log_dir / f"{method}_perception.log"),
-    }
+    nodes = {n.name: n for n in line_nodes(method)}
+    return {name: start_process(_start_command(nodes[name], log_dir, method), log_dir / f"{method}_{name}.log")
+            for name in ("evaluator_node", "perception_node")}
 
 
 def start_robot(method: str, args: argparse.Namespace, log_dir: Path) -> subprocess.Popen:
-    overrides = _override_file(log_dir / f"{method}_robot_sim_overrides.yaml", "/robot_sim_node",
-                               {"cycle": robot_overrides(args)})
-    return start_process(
-        [_exe("grasp_fce_robot_sim", "robot_sim_node"), "--ros-args",
-         *_params("gripper.yaml", "camera.yaml", "world.yaml", "robot.yaml"), "--params-file", str(overrides)],
-        log_dir / f"{method}_robot_sim.log")
+    robot = next(n for n in line_nodes(method if method in FCE_METHODS else FCE_METHODS[0], robot_overrides(args))
+                 if n.name == "robot_sim_node")
+    return start_process(_start_command(robot, log_dir, method), log_dir / f"{method}_robot_sim.log")
 
 
 def stop_processes(procs: dict[str, subprocess.Popen]) -> None:
