@@ -182,3 +182,24 @@ def test_writer_refuses_a_header_only_message(tmp_path):
         writer.add_topic("/s", "std_msgs/msg/String")
         with pytest.raises(BagError, match="4 bytes are too short for a CDR message"):
             writer.write("/s", 1, b"\x00\x01\x00\x00")
+
+
+def test_a_bag_being_recorded_reads_its_commits_or_says_it_is_locked(tmp_path):
+    bag = tmp_path / "live"
+    writer = BagWriter(bag, "sqlite3", flush_messages=2, flush_seconds=0)
+    writer.add_topic("/s", "std_msgs/msg/String")
+    for i in range(4):
+        writer.write("/s", 100 + i, _msg(i))
+    writer.flush_messages = 0
+    writer.write("/s", 104, _msg(4))  # an open transaction, still in the writer's page cache
+    warnings: list[str] = []
+    with open_bag(bag, on_warning=warnings.append) as reader:
+        assert [m.data for m in reader.messages()] == [_msg(i) for i in range(4)]
+    writer._store._conn.execute("PRAGMA cache_size=1")
+    for i in range(5, 40):  # now it spills into the file and holds the exclusive lock
+        writer.write("/s", 100 + i, _msg(i) * 20)
+    with pytest.raises(BagError, match="is being written by another process right now"):
+        open_bag(bag)
+    writer.close()  # the reader changed nothing: the recording finishes whole
+    with open_bag(bag) as reader:
+        assert reader.message_count == 40 and reader.warnings == []

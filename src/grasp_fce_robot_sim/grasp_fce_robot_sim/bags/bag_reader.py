@@ -359,16 +359,26 @@ class BagReader:
         if not leftovers:
             return
         try:
-            conn = sqlite3.connect(file)
+            conn = sqlite3.connect(file, timeout=0.5)
             try:
                 conn.execute("SELECT count(*) FROM sqlite_master").fetchone()
                 if Path(f"{file}-wal").exists():
                     conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
             finally:
                 conn.close()
+        except sqlite3.OperationalError as exc:
+            if "locked" in str(exc):
+                raise BagError(file, "is being written by another process right now (it holds the sqlite lock "
+                                     "while it writes); open it again after the recorder's next commit") from None
+            raise BagError(file, f"the recording was cut off and its unfinished transaction cannot be "
+                                 f"rolled back ({exc}); is the bag directory writable?") from None
         except sqlite3.Error as exc:
             raise BagError(file, f"the recording was cut off and its unfinished transaction cannot be "
                                  f"rolled back ({exc}); is the bag directory writable?") from None
+        if Path(f"{file}-journal").is_file() and Path(f"{file}-journal").stat().st_size:
+            # not hot: a writer holds it, the bag is being recorded right now
+            self._warn(f"{file.name} is being written (an open transaction); reading what was committed so far")
+            return
         self._warn(
             f"{file.name}: the recording was cut off during a write ({', '.join(p.name for p in leftovers)} left); "
             "sqlite rolled the unfinished transaction back, the bag holds what was committed before"
