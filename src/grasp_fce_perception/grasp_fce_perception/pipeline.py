@@ -481,11 +481,14 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             bad = [n for n, v in zip(fx.FACTOR_NAMES, values, strict=True) if not np.isfinite(v)]
             rejected.append(RejectedRegion(region, f"factors not finite: {', '.join(bad)}"))
             continue
-        # the published grasp: the planner's pose on the seen stalk (factors stay at the article's midpoint)
+        # the published grasp: the planner's pose on the seen stalk (e21/e22 stay at the article's midpoint;
+        # e211 is the move to the grasp the robot will make)
         ta = time.perf_counter()
         grasp_pt, grasp_yaw, _ = plan_seen_grasp(cfg.grasp_planner, gripper, seen_stalk_line(A, B, E, st.has_node),
                                                  np.vstack([st.p_a, st.p_b]), region, seg.regions, seen_berries,
                                                  scale.px_per_mm, grasp, yaw)
+        k211 = fx.FACTOR_NAMES.index("x211")
+        values[k211:k211 + 4] = fx.e211_pose_change(tool_pose, grasp_pt, grasp_yaw)
         t_grasp += time.perf_counter() - ta
         observations.append(ClusterObservation(
             id=len(observations) + 1, values=values, grasp_point=grasp_pt, grasp_yaw=grasp_yaw,
