@@ -71,6 +71,14 @@ def test_same_grasp_point_under_two_ids_is_refused():
     # 60 mm apart and on different clusters: both taken.
     d = q.submit(TargetBatch(3, (t(1, 1, x=0.10), t(2, 2, x=0.16))), robot_moving=False)
     assert [x.cluster_id for x in d.accepted] == [1, 2]
+    # 15 mm apart but on two different clusters' stalks (identify tells them apart): both taken.
+    d = q.submit(TargetBatch(3, (t(1, 1, x=0.14), t(2, 2, x=0.155))), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [1, 2]
+    # Without identification (a real robot), 15 mm apart is one grasp point.
+    blind = TargetQueue(reach)
+    blind.new_batch(3)
+    d = blind.submit(TargetBatch(3, (t(1, 1, x=0.14), t(2, 2, x=0.155))), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [1]
 
 
 def test_retry_needs_another_pose_or_a_changed_pile():

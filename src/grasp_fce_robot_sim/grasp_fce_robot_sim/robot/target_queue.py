@@ -11,9 +11,10 @@ than allowed, nor repeat a grasp that has just failed on an unchanged pile. The 
 2. while the robot moves: the array is not applied mid-pick but kept as the pending
    plan (a newer array for the same batch replaces an older pending one) and taken
    when the current pick ends.
-3. duplicate (REFUSED_DUPLICATE): a target whose cluster id, or whose grasp point within
-   `match_tolerance`, or whose cluster (as `identify` names it) came earlier in the same
-   array; a target whose cluster has had its `max_attempts` grasps in this batch; a
+3. duplicate (REFUSED_DUPLICATE): a target whose cluster id, or whose cluster (as `identify`
+   names it), or whose grasp point within `match_tolerance` came earlier in the same array
+   (the distance rule is waived when `identify` names two different clusters: stalks of a
+   pile can pass within 30 mm of each other); a target whose cluster has had its `max_attempts` grasps in this batch; a
    retry whose grasp pose repeats a failed one (point within `retry_min_shift` and yaw
    within `retry_min_yaw`) while the pile has not changed since that failure.
 4. unreachable: a grasp point that is not finite, or whose path A-B-C-D leaves the
@@ -182,7 +183,7 @@ class TargetQueue:
         decision = Decision()
         seen_ids: set[int] = set()
         seen_keys: set[Hashable] = set()
-        taken: list[Target] = []
+        taken: list[tuple[Target, Hashable]] = []
         order = sorted(range(len(batch.targets)), key=lambda i: (batch.targets[i].priority, i))
         for i in order:
             t = batch.targets[i]
@@ -194,8 +195,9 @@ class TargetQueue:
                               "is kept")
                 continue
             seen_ids.add(t.cluster_id)
-            near = next((o for o in taken if float(np.linalg.norm(np.asarray(o.grasp_point) - t.grasp_point))
-                         <= self.match_tolerance), None) if finite else None
+            near = next((o for o, ok in taken if float(np.linalg.norm(np.asarray(o.grasp_point) - t.grasp_point))
+                         <= self.match_tolerance and not (ok[0] == key[0] == "world" and ok != key)),
+                        None) if finite else None
             if near is not None or (key[0] == "world" and key in seen_keys):
                 other = near.cluster_id if near is not None else "another target"
                 self._refusal(decision, key, "same point", t,
@@ -225,7 +227,7 @@ class TargetQueue:
                 self._refusal(decision, key, "unreachable", t, PickResult.REFUSED_UNREACHABLE, reason)
                 continue
             decision.accepted.append(t)
-            taken.append(t)
+            taken.append((t, key))
         self.plan = list(decision.accepted)
         decision.message = (f"batch {self.batch_id}: accepted {len(decision.accepted)}, "
                             f"refused {len(decision.refused)}"
