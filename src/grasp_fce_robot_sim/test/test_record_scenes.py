@@ -86,3 +86,36 @@ def test_bad_options_and_existing_output_give_clear_errors(tmp_path, capsys):
     existing.mkdir()
     assert main(["-o", str(existing), "-n", "1", "--resolution", "64x48", "-q"]) == 1
     assert "exists already" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_flush_frames_sets_how_many_frames_make_one_chunk_or_commit(tmp_path, storage):
+    """--flush-frames 1 (default): one MCAP chunk / sqlite3 commit per frame; 3: every third frame."""
+    import sqlite3
+
+    from mcap.reader import make_reader
+
+    for flush_frames, expected_flushes in ((1, 4), (3, 2)):
+        bag = tmp_path / f"{storage}{flush_frames}"
+        assert main(["-o", str(bag), "-n", "2", "--picks-per-batch", "1", "--resolution", "64x48", "--seed", "2",
+                     "--storage", storage, "--flush-frames", str(flush_frames), "-q"]) == 0
+        if storage == "mcap":
+            with (bag / f"{bag.name}.mcap").open("rb") as fh:
+                summary = make_reader(fh).get_summary()
+                assert len(summary.chunk_indexes) == expected_flushes
+                assert all(c.message_end_time == c.message_start_time or flush_frames > 1
+                           for c in summary.chunk_indexes)  # one stamp per chunk: whole frames
+        with open_bag(bag) as reader:
+            assert reader.message_count == 20 and reader.warnings == []
+        if storage == "sqlite3":
+            with sqlite3.connect(bag / f"{bag.name}.db3") as db:
+                assert db.execute("SELECT count(*) FROM messages").fetchone()[0] == 20
+
+
+def test_flush_options_are_checked(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["-o", str(tmp_path / "x"), "--flush-frames", "0"])
+    assert exc.value.code == 2 and "must be >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["-o", str(tmp_path / "x"), "--flush-seconds", "-1"])
+    assert exc.value.code == 2 and "--flush-seconds must be >= 0" in capsys.readouterr().err

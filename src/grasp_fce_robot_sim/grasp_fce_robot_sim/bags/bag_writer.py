@@ -242,13 +242,14 @@ class BagWriter:
         """Flush, finish the storage file (MCAP summary and footer, sqlite3 metadata row) and
         write metadata.yaml; idempotent. After a write error it finishes what it can, quietly
         (the error was raised already)."""
-        store, failed = self._store, self.failure is not None
+        store = self._store
         if store is None:
             return
         try:
-            if not failed:
+            if self.failure is None:
                 self.flush()
         finally:
+            failed = self.failure is not None  # also when that last flush failed
             self._store = None
             try:
                 store.discard_pending()
@@ -280,9 +281,6 @@ class BagWriter:
             f"{what} failed ({_write_error_text(exc)}; disk full or a file-size limit?); "
             f"the bag keeps the {self.message_count} messages flushed before it"
         )
-        if store is not None and what == "finishing the bag":
-            store.release()
-            self._store = None
         return BagError(self.path, self.failure)
 
     def _information(self) -> dict:
