@@ -85,18 +85,56 @@ def estimate_belt_model(rgb: np.ndarray, min_share: float = 0.3, min_value: int 
     return BeltModel(rgb=col, source="frame", share=share)
 
 
-def foreground_saturation(rgb: np.ndarray, belt: BeltModel | None, s: np.ndarray | None = None) -> np.ndarray:
-    """Per-pixel foreground score, uint8 0-255: min(S, S after white-balancing by the belt colour).
+NOISE_ALLOWANCE = 8.0   # grey levels of channel difference that sensor noise explains
+S_PER_CHROMA = 3.2      # HSV S per unit of chromaticity offset from neutral, for the berry and stalk
+#                         colours (berries: 0.40 / 0.125, stalks: 0.53 / 0.168): keeps the score on S's scale
+_LUT_BITS = 5           # the score is tabulated on 32 levels per channel
 
-    With no belt model or a neutral belt this is the HSV S channel (the article's); `s`: that
-    channel if the caller has it already."""
-    if s is None:
-        s = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[:, :, 1]
+
+def _chromaticity(rgb: np.ndarray) -> np.ndarray:
+    rgb = np.asarray(rgb, np.float64)
+    return rgb / np.maximum(rgb.sum(axis=-1, keepdims=True), 1e-9)
+
+
+def belt_score_table(belt: BeltModel, noise_allowance: float = NOISE_ALLOWANCE) -> np.ndarray:
+    """Foreground score (uint8) of every RGB colour quantised to 32 levels per channel.
+
+    Background is any mix of a neutral colour (steel guards, highlights, shadow of a grey light)
+    and the belt's colour, i.e. the chromaticity segment from neutral to the belt; the score of a
+    colour is its chromaticity distance from that segment, less what sensor noise explains at its
+    brightness, on the S scale (S_PER_CHROMA)."""
+    q = (np.arange(1 << _LUT_BITS) + 0.5) * (256.0 / (1 << _LUT_BITS))
+    r, g, b = np.meshgrid(q, q, q, indexing="ij")
+    rgb = np.stack([r, g, b], axis=-1)
+    chrom = _chromaticity(rgb)
+    neutral = np.full(3, 1.0 / 3.0)
+    d = _chromaticity(belt.rgb) - neutral
+    o = chrom - neutral
+    t = np.clip((o @ d) / max(float(d @ d), 1e-12), 0.0, 1.0)
+    perp = np.linalg.norm(o - t[..., None] * d, axis=-1)
+    perp = np.maximum(perp - noise_allowance / np.maximum(rgb.sum(axis=-1), 1.0), 0.0)
+    return np.clip(255.0 * S_PER_CHROMA * perp, 0, 255).astype(np.uint8).ravel()
+
+
+_TABLES: dict[tuple, np.ndarray] = {}
+
+
+def foreground_saturation(rgb: np.ndarray, belt: BeltModel | None, s: np.ndarray | None = None) -> np.ndarray:
+    """Per-pixel foreground score, uint8 0-255 on the scale of HSV S.
+
+    With no belt model or a neutral belt this is the HSV S channel (the article's; `s`: that
+    channel if the caller has it already). On a coloured belt it is the chromaticity distance
+    from the neutral-to-belt segment (belt_score_table): the belt, its shadows and its mixtures
+    with the steel guards are background, berries and stalks keep a score close to their S."""
     if belt is None or belt.is_neutral:
-        return s
-    # von Kries balance: each channel times belt_min / belt_channel (<= 1, so uint8 never clips;
-    # S is scale-free, so only the ratios matter), then S of the balanced colour
-    gain = belt.rgb.min() / belt.rgb
-    balanced = cv2.merge([cv2.convertScaleAbs(rgb[:, :, c], alpha=float(gain[c])) for c in range(3)])
-    s_belt = cv2.cvtColor(balanced, cv2.COLOR_RGB2HSV)[:, :, 1]
-    return cv2.min(s, s_belt)
+        return s if s is not None else cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[:, :, 1]
+    key = tuple(np.round(belt.rgb, 1))
+    table = _TABLES.get(key)
+    if table is None:
+        if len(_TABLES) > 8:
+            _TABLES.clear()
+        table = _TABLES[key] = belt_score_table(belt)
+    shift = 8 - _LUT_BITS
+    r, g, b = (rgb[:, :, c] >> shift for c in range(3))
+    idx = (r.astype(np.uint16) << (2 * _LUT_BITS)) | (g.astype(np.uint16) << _LUT_BITS) | b
+    return table[idx]

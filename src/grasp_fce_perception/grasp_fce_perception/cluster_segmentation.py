@@ -32,6 +32,7 @@ from grasp_fce_perception.label_fill import nearest_label_fill
 class SegmentationConfig:
     pre_blur_sigma: float = 1.0           # Gaussian on RGB before S: S of dark noisy pixels is noise
     min_value: int = 40                   # V below this (shadows, dark gaps) cannot be cluster: S is undefined there
+    shadow_ratio: float = 0.45            # coloured belt: V below this share of the belt's V is shadow
     median_ksize: int = 5                 # odd, px
     smoothing: str = "none"               # "none" | "coherence" (shock filter) | "bilateral"
     coherence_iterations: int = 2
@@ -74,6 +75,8 @@ class SegmentationConfig:
         self.contour_config().validate()
         if not 0.0 < self.split_saddle_ratio < 1.0:
             raise ValueError(f"split_saddle_ratio must be in (0, 1), got {self.split_saddle_ratio}")
+        if not 0.0 <= self.shadow_ratio < 1.0:
+            raise ValueError(f"shadow_ratio must be in [0, 1), got {self.shadow_ratio}")
         if self.min_cluster_area_px < 1:
             raise ValueError(f"min_cluster_area_px must be >= 1, got {self.min_cluster_area_px}")
 
@@ -321,8 +324,13 @@ def guarded_saturation(rgb: np.ndarray, cfg: SegmentationConfig, belt: BeltModel
     src = cv2.GaussianBlur(rgb, (0, 0), cfg.pre_blur_sigma) if cfg.pre_blur_sigma > 0 else rgb
     hsv = cv2.cvtColor(check_rgb(src), cv2.COLOR_RGB2HSV)
     s = foreground_saturation(src, belt, hsv[:, :, 1].copy())
-    if cfg.min_value > 0:
-        s[hsv[:, :, 2] < cfg.min_value] = 0
+    v_min = float(cfg.min_value)
+    if belt is not None and not belt.is_neutral:
+        # a coloured belt's shadows keep little of its chroma: darker than this share of the
+        # belt's own V is shadow (0.45 of the grey belt's V ~ 89 is the default min_value 40)
+        v_min = max(v_min, cfg.shadow_ratio * float(belt.rgb.max()))
+    if v_min > 0:
+        s[hsv[:, :, 2] < v_min] = 0
     return s
 
 
