@@ -165,7 +165,15 @@ def _tilt_deg(rvec: np.ndarray) -> float:
 def calibrate_stereo(detections: Sequence[PairDetection], spec: PatternSpec,
                      options: CalibrationOptions | None = None) -> StereoCalibration:
     """Calibrate the pair from the usable detections; CalibrationError if too few remain."""
-    o = options or CalibrationOptions()
+    try:
+        return _calibrate_stereo(detections, spec, options or CalibrationOptions())
+    except cv2.error as exc:  # degenerate views (all alike, collinear points) make OpenCV give up
+        reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise CalibrationError(f"OpenCV cannot calibrate these views ({reason}): are they all alike?") from exc
+
+
+def _calibrate_stereo(detections: Sequence[PairDetection], spec: PatternSpec,
+                      o: CalibrationOptions) -> StereoCalibration:
     rejected = [(d.name, d.reason) for d in detections if not d.usable]
     views = [d for d in detections if d.usable]
     sizes = {d.size for d in detections}

@@ -136,6 +136,22 @@ def test_belt_plane_height_within_1_mm_and_tilt_within_0_2_deg(chain):
     rect = raw @ cal.R1.T
     z = rect @ T[:3, :3].T[:, 2] + T[2, 3]
     assert np.max(np.abs(z)) < 0.002 and abs(np.mean(z)) < 0.001
+    # A plate 5 mm thick: its top is 5 mm above the belt, so the belt is 5 mm further away.
+    assert abs(belt_plane(poses, 0.005).height_m - plane.height_m - 0.005) < 1e-9
+
+
+def test_plate_axes_put_the_world_origin_under_the_plate(chain):
+    cal = chain.calib
+    d = chain.belt_detections[0]
+    Rm, t, _ = plate_pose_stereo(chain.spec.object_points(), d.left, d.right, cal)
+    plane = belt_plane([(Rm, t)])
+    T = world_from_left_optical(plane, cal, axes="plate")
+    origin_w = T[:3, :3] @ (cal.R1 @ t) + T[:3, 3]
+    assert np.linalg.norm(origin_w) < 1e-6              # the plate's first point is the world origin (z = 0: thin)
+    x_w = T[:3, :3] @ (cal.R1 @ Rm[:, 0])
+    assert x_w[0] > 0.999                                # the plate's rows run along world x
+    with pytest.raises(ValueError, match="axes"):
+        world_from_left_optical(plane, cal, axes="robot")
 
 
 def test_a_reversed_right_grid_is_put_back_in_order(chain):
