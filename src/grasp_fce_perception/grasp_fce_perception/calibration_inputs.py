@@ -120,7 +120,7 @@ def _pair_by_stamp(left: list[tuple[int, np.ndarray]], right: list[tuple[int, np
         j = int(np.argmin(np.abs(right_stamps - stamp)))
         if abs(int(right_stamps[j]) - stamp) <= slop_s * 1e9 and j not in used:
             used.add(j)
-            pairs.append((f"t={stamp / 1e9:.3f}", img, right[j][1]))
+            pairs.append((f"t={stamp / 1e9:.6f}", img, right[j][1]))
     unpaired = (len(left) - len(pairs), len(right) - len(pairs))
     if not pairs:
         raise InputError(f"bag: no left image on {left_topic} has a right image on {right_topic} within "
