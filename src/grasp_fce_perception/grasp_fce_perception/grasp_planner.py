@@ -217,7 +217,7 @@ class PoseMargins:
     """Predicted margins of one pose (mm): what the outcome model would measure."""
 
     held_mm: float                   # stalk length between the fingers
-    own_clearance_mm: float          # finger sweep to the nearest own berry surface (inf: none)
+    own_clearance_mm: float          # finger sweep to the nearest own berry surface (inf: none within reach)
     neighbour_clearance_mm: float    # ... to the nearest neighbour berry surface
     underside_mm: float              # stalk underside above the belt
 
@@ -326,6 +326,20 @@ def plan_grasp(stalk: Any, gripper: Any, *, own_centres: Any = None, own_radii: 
         empty = PoseMargins(0.0, math.inf, math.inf, (float(mid[2]) - r_s - belt_z) * 1000.0)
         return GraspPlan(False, mid, 0.0, empty, -math.inf, "the stalk has no length: nothing to hold",
                          predicted_failure="stalk_too_short", stalk_length_mm=0.0)
+
+    # berries that cannot bind: farther (xy) from the stalk's box than the jaw's half-diagonal + their radius
+    # + cap + safety never lower a capped score, so they are left out (a clearance of inf: none within reach)
+    half_diag = math.hypot(jaw.length / 2.0, jaw.opening / 2.0 + jaw.finger)
+    lo, hi = line[:, :2].min(axis=0), line[:, :2].max(axis=0)
+    slack = half_diag + (cfg.margin_cap_mm + cfg.berry_safety_mm) / 1000.0
+
+    def within_reach(c: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        d = np.linalg.norm(np.maximum(np.maximum(lo - c[:, :2], c[:, :2] - hi), 0.0), axis=1)
+        keep = d - r <= slack
+        return c[keep], r[keep]
+
+    own_c, own_r = within_reach(own_c, own_r)
+    nb_c, nb_r = within_reach(nb_c, nb_r)
 
     # candidates: n points along the stalk x m yaw offsets, flattened point-major
     s = np.linspace(0.0, total, cfg.candidates_along_stalk)

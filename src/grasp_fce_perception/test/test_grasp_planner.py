@@ -148,3 +148,18 @@ def test_planner_parameters_reach_the_pipeline_config_and_bad_values_are_refused
     assert check_params({"grasp_planner.candidates_along_stalk": 1})
     with pytest.raises(ValueError, match="yaw_offsets_deg"):
         perception_config({"grasp_planner.yaw_offsets_deg": []})
+
+
+def test_berries_out_of_reach_change_nothing():
+    stalk = np.array([[0.0, 0.0, Z], [0.045, 0.0, Z]])
+    own = np.array([[0.055, 0.0, 0.012]])
+    near = np.array([[0.0, 0.026, 0.012]])
+    far = np.array([[0.3, 0.2, 0.012], [-0.2, -0.3, 0.05]])
+    a = plan_grasp(stalk, G, own_centres=own, own_radii=[0.01], neighbour_centres=near, neighbour_radii=[0.008],
+                   stalk_radius=R_S)
+    b = plan_grasp(stalk, G, own_centres=own, own_radii=[0.01], neighbour_centres=np.vstack([near, far]),
+                   neighbour_radii=[0.008, 0.01, 0.01], stalk_radius=R_S)
+    assert np.array_equal(a.point, b.point) and a.yaw == b.yaw and a.margins == b.margins
+    alone = plan_grasp(stalk, G, own_centres=own, own_radii=[0.01], neighbour_centres=far,
+                       neighbour_radii=[0.01, 0.01], stalk_radius=R_S)
+    assert alone.margins.neighbour_clearance_mm == np.inf
