@@ -263,10 +263,8 @@ def example_raw_rig(rng: np.random.Generator | None = None, size: tuple[int, int
 
     With `rng` every number is drawn around these values, so tests are not tuned to one rig.
     """
-    g = rng if rng is not None else None
-
     def jit(value: float, spread: float) -> float:
-        return value + (g.uniform(-spread, spread) if g is not None else 0.0)
+        return value + (rng.uniform(-spread, spread) if rng is not None else 0.0)
 
     sx, sy = size[0] / 1280.0, size[1] / 960.0
     K1 = np.array([[jit(1108.5, 20) * sx, 0, jit(642.3, 12) * sx], [0, 0, jit(481.1, 12) * sy], [0, 0, 1]])
@@ -278,7 +276,7 @@ def example_raw_rig(rng: np.random.Generator | None = None, size: tuple[int, int
     R = rotation_from_rpy(math.radians(jit(0.4, 0.5)), math.radians(jit(-0.6, 0.5)), math.radians(jit(0.3, 0.5)))
     T = np.array([-jit(0.0902, 0.01), jit(0.0008, 0.001), jit(-0.0012, 0.001)])
     tilt = math.radians(tilt_deg)
-    direction = g.uniform(0, 2 * math.pi) if g is not None else 0.6
+    direction = rng.uniform(0, 2 * math.pi) if rng is not None else 0.6
     world_from_left_raw = plate_pose((-0.045, 0.0, 0.80),
                                      (math.pi + tilt * math.cos(direction), tilt * math.sin(direction), 0.0))
     return raw_rig(size, K1, D1, K2, D2, R, T, world_from_left_raw)
