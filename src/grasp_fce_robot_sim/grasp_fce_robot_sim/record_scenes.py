@@ -101,7 +101,8 @@ def build_arg_parser() -> argparse.ArgumentParser:
                    help="make the bag durable (sqlite3 commit, MCAP chunk, metadata.yaml counts) every N frames "
                    "(default 1: a kill or a full disk loses at most the frame being written)")
     p.add_argument("--flush-seconds", type=float, default=0.0,
-                   help="also flush when this many seconds passed since the last flush (default 0: off)")
+                   help="also flush at the end of a frame when this many seconds passed since the last flush "
+                   "(default 0: off)")
     p.add_argument("--picks-per-batch", type=int, default=0,
                    help="after each frame remove the highest free cluster and render again, this many times")
     p.add_argument("--period", type=float, default=3.0,
@@ -147,7 +148,7 @@ def record(options: argparse.Namespace) -> dict[str, int]:
                                 lighting_variation=not options.no_lighting_variation, belt_srgb=options.belt_colour)
     renderer = StereoRenderer(camera, render_opts)
     bag = BagWriter(options.output, storage=options.storage, compress=options.compress,
-                    flush_messages=0, flush_seconds=options.flush_seconds, flush_bytes=0)  # whole frames only
+                    flush_messages=0, flush_seconds=0, flush_bytes=0)  # flushed here, at frame ends only
     try:
         _record_batches(options, bag, renderer, world_cfg, gripper)
     except BagError as exc:
@@ -169,6 +170,7 @@ def _record_batches(options: argparse.Namespace, bag: BagWriter, renderer: Stere
     cam = renderer.camera
     t0_ns = round(options.start_time * 1e9)
     frames_written = 0
+    last_flush = time.monotonic()
     with bag:
         bag.add_topic(TOPIC_LEFT, "sensor_msgs/msg/Image", qos="sensor_driver")
         bag.add_topic(TOPIC_RIGHT, "sensor_msgs/msg/Image", qos="sensor_driver")
@@ -190,8 +192,10 @@ def _record_batches(options: argparse.Namespace, bag: BagWriter, renderer: Stere
                 bag.write(TOPIC_RIGHT_INFO, stamp, serialize_message(camera_info_msg(cam.right, stamp)))
                 bag.write(TOPIC_TRUTH, stamp, serialize_message(scene_truth_msg(gt, stamp)))
                 frames_written += 1
-                if frames_written % options.flush_frames == 0:
+                overdue = options.flush_seconds and time.monotonic() - last_flush >= options.flush_seconds
+                if frames_written % options.flush_frames == 0 or overdue:
                     bag.flush()
+                    last_flush = time.monotonic()
                 if not options.quiet:
                     print(f"batch {batch_id} frame {f}: {len(world)} clusters, "
                           f"{time.perf_counter() - tic:.2f} s", flush=True)
