@@ -85,34 +85,46 @@ def estimate_belt_model(rgb: np.ndarray, min_share: float = 0.3, min_value: int 
     return BeltModel(rgb=col, source="frame", share=share)
 
 
-NOISE_ALLOWANCE = 8.0   # grey levels of channel difference that sensor noise explains
-S_PER_CHROMA = 3.2      # HSV S per unit of chromaticity offset from neutral, for the berry and stalk
-#                         colours (berries: 0.40 / 0.125, stalks: 0.53 / 0.168): keeps the score on S's scale
-_LUT_BITS = 5           # the score is tabulated on 32 levels per channel
+NOISE_ALLOWANCE = 4.0   # grey levels (sRGB) per channel that sensor noise explains
+S_PER_CHROMA = 1.8      # HSV S per unit of linear-light chromaticity offset from neutral, for the berry and
+#                         stalk colours (berries: 0.40 / 0.234, stalks: 0.53 / 0.287): keeps the score on S's scale
+_LUT_BITS = 6           # the score is tabulated on 64 levels per channel
 
 
-def _chromaticity(rgb: np.ndarray) -> np.ndarray:
-    rgb = np.asarray(rgb, np.float64)
-    return rgb / np.maximum(rgb.sum(axis=-1, keepdims=True), 1e-9)
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    """sRGB 0-255 -> linear light 0-1 (IEC 61966-2-1)."""
+    c = np.asarray(c, np.float64) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
-def belt_score_table(belt: BeltModel, noise_allowance: float = NOISE_ALLOWANCE) -> np.ndarray:
-    """Foreground score (uint8) of every RGB colour quantised to 32 levels per channel.
+def _chromaticity(rgb_linear: np.ndarray) -> np.ndarray:
+    rgb = np.asarray(rgb_linear, np.float64)
+    return rgb / np.maximum(rgb.sum(axis=-1, keepdims=True), 1e-12)
 
-    Background is any mix of a neutral colour (steel guards, highlights, shadow of a grey light)
-    and the belt's colour, i.e. the chromaticity segment from neutral to the belt; the score of a
-    colour is its chromaticity distance from that segment, less what sensor noise explains at its
+
+def belt_score_table(belt_chromaticity: np.ndarray, noise_allowance: float = NOISE_ALLOWANCE) -> np.ndarray:
+    """Foreground score (uint8) of every RGB colour quantised to 64 levels per channel, for a belt of
+    the given linear-light chromaticity (r, g, b summing to 1).
+
+    Background is any mix of a neutral colour (steel guards, highlights) and the belt's colour,
+    at any brightness: the segment from neutral to the belt's chromaticity, in linear light (a
+    shadow scales the light linearly, which in gamma-encoded sRGB would shift the chromaticity
+    towards the belt's strongest channel). A colour's score is its chromaticity distance from
+    that segment, less the shift `noise_allowance` grey levels per channel cause at its
     brightness, on the S scale (S_PER_CHROMA)."""
     q = (np.arange(1 << _LUT_BITS) + 0.5) * (256.0 / (1 << _LUT_BITS))
     r, g, b = np.meshgrid(q, q, q, indexing="ij")
-    rgb = np.stack([r, g, b], axis=-1)
-    chrom = _chromaticity(rgb)
+    srgb = np.stack([r, g, b], axis=-1)
+    lin = srgb_to_linear(srgb)
+    total = np.maximum(lin.sum(axis=-1), 1e-6)
+    chrom = lin / total[..., None]
     neutral = np.full(3, 1.0 / 3.0)
-    d = _chromaticity(belt.rgb) - neutral
+    d = np.asarray(belt_chromaticity, np.float64) - neutral
     o = chrom - neutral
     t = np.clip((o @ d) / max(float(d @ d), 1e-12), 0.0, 1.0)
     perp = np.linalg.norm(o - t[..., None] * d, axis=-1)
-    perp = np.maximum(perp - noise_allowance / np.maximum(rgb.sum(axis=-1), 1.0), 0.0)
+    shift = np.linalg.norm(srgb_to_linear(np.minimum(srgb + noise_allowance, 255.0)) - lin, axis=-1) / total
+    perp = np.maximum(perp - shift, 0.0)
     return np.clip(255.0 * S_PER_CHROMA * perp, 0, 255).astype(np.uint8).ravel()
 
 
@@ -128,13 +140,16 @@ def foreground_saturation(rgb: np.ndarray, belt: BeltModel | None, s: np.ndarray
     with the steel guards are background, berries and stalks keep a score close to their S."""
     if belt is None or belt.is_neutral:
         return s if s is not None else cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[:, :, 1]
-    key = tuple(np.round(belt.rgb, 1))
+    # the table depends only on the belt's chromaticity: frames of one belt share it (building
+    # one costs ~100 ms, a lookup ~5 ms); steps of 0.002 move the segment by less than the noise
+    chrom = np.round(_chromaticity(srgb_to_linear(belt.rgb)) / 0.002) * 0.002
+    key = tuple(chrom.round(4))
     table = _TABLES.get(key)
     if table is None:
         if len(_TABLES) > 8:
             _TABLES.clear()
-        table = _TABLES[key] = belt_score_table(belt)
+        table = _TABLES[key] = belt_score_table(chrom)
     shift = 8 - _LUT_BITS
     r, g, b = (rgb[:, :, c] >> shift for c in range(3))
-    idx = (r.astype(np.uint16) << (2 * _LUT_BITS)) | (g.astype(np.uint16) << _LUT_BITS) | b
+    idx = (r.astype(np.uint32) << (2 * _LUT_BITS)) | (g.astype(np.uint32) << _LUT_BITS) | b
     return table[idx]

@@ -66,8 +66,33 @@ def test_foreground_score_is_plain_s_for_a_neutral_belt():
     s = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)[:, :, 1]
     assert np.array_equal(foreground_saturation(img, BeltModel(rgb=(128, 128, 128), source="parameter")), s)
     assert np.array_equal(foreground_saturation(img, None), s)
-    blue = foreground_saturation(img, BeltModel(rgb=BELTS["blue"], source="parameter"))
-    assert np.all(blue <= s)                # never more foreground than plain S
+
+
+@pytest.mark.parametrize("name", ["green", "blue"])
+def test_shadows_and_guard_mixtures_of_a_coloured_belt_are_background(name):
+    """A shadow scales linear light; in sRGB that shifts the chromaticity (the weak channel drops
+    faster), so the belt test works in linear light. Mixtures with the neutral steel are background."""
+    from grasp_fce_perception.belt_model import srgb_to_linear
+
+    belt = np.asarray(BELTS[name], float)
+
+    def to_srgb(lin):
+        lin = np.clip(lin, 0, 1)
+        return np.where(lin <= 0.0031308, 12.92 * lin, 1.055 * lin ** (1 / 2.4) - 0.055) * 255.0
+
+    lit = srgb_to_linear(belt)
+    shades = [to_srgb(lit * k) for k in (1.0, 0.6, 0.35, 0.2)]
+    steel = srgb_to_linear(np.array([150.0, 152.0, 155.0]))
+    mixes = [to_srgb(a * lit + (1 - a) * steel) for a in (0.25, 0.5, 0.75)]
+    img = np.array([shades + mixes], np.float64).round().astype(np.uint8)
+    score = foreground_saturation(img, BeltModel(rgb=belt, source="parameter"))
+    assert score.max() <= 20, score
+    # the same shadows judged in sRGB chromaticity would look like a colour of their own
+    srgb_chroma = img[0, :4] / img[0, :4].sum(axis=1, keepdims=True)
+    assert np.ptp(srgb_chroma[:, 0]) > 0.02
+    # while berries and stalks stay foreground
+    colours = np.array([[[193, 192, 116], [108, 121, 57], [150, 160, 80]]], np.uint8)
+    assert foreground_saturation(colours, BeltModel(rgb=belt, source="parameter")).min() >= 45
 
 
 def test_learned_model_from_empty_belt_frames():
