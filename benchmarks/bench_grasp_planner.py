@@ -2,7 +2,7 @@
 
 Usage:
     python benchmarks/bench_grasp_planner.py [--seeds 1,2] [--batches 8] [--families a,b,...]
-        [--methods midpoint,planner,search] [--no-order] [--json]
+        [--methods midpoint,planner,search] [--no-order] [--perceived N] [--json]
 
 For each family, seed and batch (world = scene_generator.generate_batch(family, seed, batch)) and each
 grasp-pose method:
@@ -16,6 +16,10 @@ Counted (evaluate_grasp, config/robot.yaml defaults, as the judge):
   pick      every cluster judged once in the batch as generated (no cluster removed);
   order     the reference order (priority_oracle.oracle_order) run with those grasp poses: each pick
             changes the world; a failure is a failed attempt in that order.
+--perceived N also renders the first N batches of each family and seed at full resolution, runs
+perception (config/perception.yaml) and judges each detection's published grasp (the planner's, on what
+stereo saw) and the article's midpoint of the same perceived stalk, for the world cluster the detection
+overlaps most in the label image (duplicates and belt detections are left out).
 Columns: clusters, successes, FAILED_STALK_TOO_SHORT (short), FAILED_FINGER_COLLISION (coll),
 FAILED_STALK_TOO_LOW (low), FAILED_PINNED (pinned), and short+coll. Planner time per cluster is printed.
 With --json the last stdout line is one JSON object:
@@ -132,17 +136,74 @@ def run(families: Sequence[str], seeds: Sequence[int], batches: int, methods: Se
     return table, plan_time, planned
 
 
+def perceived_midpoint(o: object) -> GraspPose:
+    """The article's grasp of a perceived stalk: midpoint of A-B, of E-B for categories 5-6 (pipeline.py)."""
+    from grasp_fce_perception import factors as fx
+
+    a, b, e = (np.asarray(x, dtype=float) for x in (o.stalk_a, o.stalk_b, o.stalk_e))
+    if o.category in (5, 6):
+        return GraspPose(0.5 * (b + e), fx.grasp_yaw((b - e)[:2]))
+    return GraspPose(0.5 * (a + b), fx.grasp_yaw((a - b)[:2]))
+
+
+def run_perceived(families: Sequence[str], seeds: Sequence[int], batches: int) -> tuple[dict, list[float]]:
+    """Perception's grasps on rendered frames, judged against the true world: planner vs perceived midpoint."""
+    import cv2
+
+    from grasp_fce_perception.factors import GripperGeometry, ToolPose
+    from grasp_fce_perception.perception_params import load_param_file, perception_config
+    from grasp_fce_perception.pipeline import run_pipeline
+    from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+    from grasp_fce_robot_sim.world.renderer import StereoRenderer
+
+    gripper, outcome = GripperConfig(), OutcomeConfig()
+    geometry = GripperGeometry(gripper.finger_width_mm, gripper.finger_length_mm, gripper.opening_width_mm,
+                               gripper.finger_height_mm)
+    cfg = perception_config(load_param_file(ROOT / "config" / "perception.yaml"))
+    renderer = StereoRenderer(StereoCameraModel.default())
+    table: dict[str, dict[str, dict[str, int]]] = {}
+    grasp_ms: list[float] = []
+    for fam in families:
+        table[fam] = {"perceived_midpoint": {}, "perceived_planner": {}}
+        for seed in seeds:
+            for b in range(batches):
+                world = generate_batch(fam, seed, b)
+                frame = renderer.render(world)
+                res = run_pipeline(frame.left, frame.right, frame.camera, geometry, ToolPose(0.0, 0.0, 0.45, 0.0), cfg)
+                grasp_ms.append(1000.0 * res.timings.get("grasp", float("nan")))
+                seen: set[int] = set()
+                results: dict[str, list[PickResult]] = {"perceived_midpoint": [], "perceived_planner": []}
+                for o in res.observations:
+                    u, v = o.contour[:, 0], o.contour[:, 1]
+                    box = frame.label_left[max(0, v.min()):v.max() + 1, max(0, u.min()):u.max() + 1]
+                    inside = np.zeros_like(box, dtype=np.uint8)
+                    poly = np.stack([u - max(0, u.min()), v - max(0, v.min())], axis=1).astype(np.int32)
+                    cv2.fillPoly(inside, [poly], 1)
+                    labels, counts = np.unique(box[(inside > 0) & (box > 0)], return_counts=True)
+                    cid = int(labels[np.argmax(counts)]) if len(labels) else 0
+                    if cid == 0 or cid in seen:
+                        continue
+                    seen.add(cid)
+                    for name, g in (("perceived_midpoint", perceived_midpoint(o)),
+                                    ("perceived_planner", GraspPose(np.asarray(o.grasp_point, float),
+                                                                    float(o.grasp_yaw)))):
+                        results[name].append(evaluate_grasp(world, cid, g.point, g.yaw, gripper, outcome).result)
+                for name, rs in results.items():
+                    table[fam][name] = add(table[fam][name], count(rs))
+    return table, grasp_ms
+
+
 def print_table(table: dict, with_order: bool) -> None:
-    cols = ("clusters", "success", "short", "coll", "low", "pinned", "short_coll")
+    cols = ("clusters", "success", "short", "coll", "low", "pinned", "not_found", "short_coll")
     kinds = ("pick", "order") if with_order else ("pick",)
     for kind in kinds:
         print(f"\n[{kind}] " + ("every cluster judged once in the batch as generated" if kind == "pick"
                                 else "the reference order run with these grasp poses"))
-        print(f"{'family':<22}{'method':<10}" + "".join(f"{c:>11}" for c in cols))
+        print(f"{'family':<22}{'method':<20}" + "".join(f"{c:>11}" for c in cols))
         for fam, by_method in table.items():
             for m, rec in by_method.items():
                 row = rec[kind]
-                print(f"{fam:<22}{m:<10}" + "".join(f"{row.get(c, 0):>11}" for c in cols))
+                print(f"{fam:<22}{m:<20}" + "".join(f"{row.get(c, 0):>11}" for c in cols))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -152,6 +213,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--families", default=",".join(FAMILIES), help="comma-separated scene families")
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated: midpoint, planner, search")
     p.add_argument("--no-order", action="store_true", help="skip the reference-order runs (faster)")
+    p.add_argument("--perceived", type=int, default=0, metavar="N",
+                   help="also judge perception's grasps on the first N rendered batches per family and seed")
     p.add_argument("--json", action="store_true", help="last stdout line: one JSON object")
     a = p.parse_args(argv)
     try:
@@ -162,7 +225,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     families = [f.strip() for f in a.families.split(",") if f.strip()]
     methods = [m.strip() for m in a.methods.split(",") if m.strip()]
     bad = [f for f in families if f not in FAMILIES] + [m for m in methods if m not in METHODS]
-    if bad or not seeds or a.batches < 1 or not methods:
+    if bad or not seeds or a.batches < 1 or not methods or a.perceived < 0:
         print(f"bench_grasp_planner: unknown family/method {bad} or empty seeds/batches/methods "
               f"(families {list(FAMILIES)}, methods {list(METHODS)})", file=sys.stderr)
         return 2
@@ -179,13 +242,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("\ntotal short+coll (pick / order): " + ", ".join(
         f"{m} {totals[m]['pick'].get('short_coll', 0)} / {totals[m]['order'].get('short_coll', '-')}"
         for m in methods))
+    perceived = None
+    if a.perceived:
+        ptable, grasp_ms = run_perceived(families, seeds, a.perceived)
+        perceived = {"families": ptable, "grasp_stage_ms_median": float(np.median(grasp_ms))}
+        print("\n[perceived] each detection's grasp judged against the true world (perception on rendered frames)")
+        cols = ("clusters", "success", "short", "coll", "low", "pinned", "not_found", "short_coll")
+        print(f"{'family':<22}{'method':<20}" + "".join(f"{c:>11}" for c in cols))
+        for fam, by_method in ptable.items():
+            for m, row in by_method.items():
+                print(f"{fam:<22}{m:<20}" + "".join(f"{row.get(c, 0):>11}" for c in cols))
+        print(f"perception's grasp stage: median {perceived['grasp_stage_ms_median']:.1f} ms per frame")
     per_cluster_ms = 1000.0 * plan_time / planned if planned else float("nan")
     print(f"planner time: {per_cluster_ms:.1f} ms per cluster (true geometry, all other clusters as neighbours); "
           f"bench {time.perf_counter() - t0:.0f} s")
     if a.json:
         print(json.dumps({"families": table, "totals": totals, "planner_ms_per_cluster": per_cluster_ms,
+                          "perceived": perceived,
                           "options": {"seeds": seeds, "batches": a.batches, "families": families,
-                                      "methods": methods, "order": not a.no_order}}))
+                                      "methods": methods, "order": not a.no_order,
+                                      "perceived": a.perceived}}))
     return 0
 
 
