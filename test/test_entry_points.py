@@ -69,7 +69,8 @@ BROKEN_EVALUATOR_FILES = [
     ("not_yaml", "/evaluator_node:\n  ros__parameters:\n    model: [\n", "Couldn't parse params file"),
     ("out_of_range", "/evaluator_node:\n  ros__parameters:\n    sigma: -1.0\n", "sigma out of range"),
     ("wrong_type", "/evaluator_node:\n  ros__parameters:\n    sigma: abc\n", "expecting type 'DOUBLE'"),
-    ("bad_choice", "/evaluator_node:\n  ros__parameters:\n    operator: bogus\n", "operator must be one of weighted_average"),
+    ("bad_choice", "/evaluator_node:\n  ros__parameters:\n    operator: bogus\n",
+     "operator must be one of weighted_average"),
     ("inconsistent", "/evaluator_node:\n  ros__parameters:\n    sigma: 0.05\n",
      "subtree 'e12' (order 4) is inconsistent"),
 ]
