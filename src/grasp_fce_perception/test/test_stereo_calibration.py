@@ -242,3 +242,23 @@ def test_warnings_for_untilted_views_and_non_square_pixels():
     assert "never tilted" in text
     assert "not square" in text and "left camera" in text
     assert "only 6 views" in text
+
+
+@pytest.mark.parametrize("kind", sorted(PLATES))
+def test_a_plate_partly_out_of_view_is_rejected_not_misdetected(kind):
+    """Found where fully visible; cut by the image border (or covered), the view is rejected with its reason."""
+    spec = PLATES[kind]
+    rig = robot_sim_plate.example_raw_rig(np.random.default_rng(SEED), size=(640, 480))
+    inside = robot_sim_plate.centred_plate_pose(spec, (0.0, 0.0, 0.15), (math.pi, 0.0, 0.0))
+    cut = robot_sim_plate.centred_plate_pose(spec, (0.33, 0.0, 0.15), (math.pi, 0.0, 0.0))
+    pairs = [(name, *robot_sim_plate.render_plate_pair(rig, T, spec, lighting=LIGHT)) for name, T in
+             (("inside", inside), ("cut", cut))]
+    covered = pairs[0][2].copy()
+    truth = robot_sim_plate.plate_points_image(rig, inside, spec, "right")
+    u, v = np.round(truth[spec.count // 2]).astype(int)
+    covered[v - 40:v + 40, u - 40:u + 40] = 60                 # a hand over the middle of the plate
+    pairs.append(("covered", pairs[0][1], covered))
+    found = {d.name: d for d in detect_pairs(pairs, spec)}
+    assert found["inside"].usable
+    assert not found["cut"].usable and "not found in the" in found["cut"].reason
+    assert not found["covered"].usable and found["covered"].reason.endswith("not found in the right image")
