@@ -52,6 +52,11 @@
       centroid_weights: grey # f(x, y) of Eq 25: grey | saturation | uniform
       freshness_statistic: mean     # Eq 27: mean (article) | lit (see docs/perception.md)
       occlusion_line: cluster_axis  # Eq 23 halves: stalk (article's fitted stalk line) | cluster_axis (B -> centroid)
+    belt:                    # belt appearance for segmentation (docs/perception.md, "Any belt")
+      model: auto            # auto: learned (service ~/learn_belt) > colour_srgb > the frame's dominant colour | neutral (plain S)
+      colour_srgb: [0.0, 0.0, 0.0]   # a known belt colour (sRGB 0-255); 0, 0, 0 = not given
+      min_share: 0.3         # auto, nothing learned: the dominant colour is the belt when it covers this share
+      learn_frames: 5        # stereo sets of the empty belt ~/learn_belt averages
     output:
       grasp_frame_id: world
       publish_debug_image: true

@@ -1,0 +1,46 @@
+"""benchmarks/bench_perception.py: its --json line and its refusal of bad arguments (issue 10 item 6)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_perception.py"
+KEYS = {"own_stalk_recall", "false_detection_rate", "stalk_a_p90_mm", "stalk_b_p90_mm", "grasp_on_stalk_rate",
+        "time_median_ms"}
+
+
+def _run(*args: str, cache: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(BENCH), "--cache", str(cache), *args], capture_output=True,
+                          text=True, timeout=600)
+
+
+@pytest.mark.slow
+def test_json_is_the_last_line_with_every_key(tmp_path):
+    out = _run("--scenes", "1", "--families", "stalk_features", "--belt", "green", "--json", cache=tmp_path)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.strip().splitlines()
+    report = json.loads(lines[-1])
+    fam = report["families"]["stalk_features"]
+    assert set(fam) >= KEYS
+    assert report["belt"] == "green" and report["scenes"] == 1
+    assert report["time_median_ms"] > 0 and set(report["stage_median_ms"]) >= {"segmentation", "stalks", "total"}
+    # separated clusters on a green belt: found with their own stalk, the grasp point on it
+    assert fam["own_stalk_recall"] >= 0.75
+    assert fam["grasp_on_stalk_rate"] >= 0.75
+    assert fam["stalk_a_p90_mm"] < 15.0
+    assert "own_stalk_recall" in out.stdout and "per-stage time" in out.stdout   # the human table too
+
+
+@pytest.mark.parametrize(("args", "what"), [(("--belt", "purple"), "unknown belt 'purple'"),
+                                            (("--families", "nope"), "unknown family 'nope'"),
+                                            (("--scenes", "0"), "--scenes must be >= 1"),
+                                            (("--set", "no_such_field=1"), "no config field")])
+def test_bad_arguments_exit_2_with_one_line(tmp_path, args, what):
+    out = _run(*args, cache=tmp_path)
+    assert out.returncode == 2
+    assert what in out.stderr and len(out.stderr.strip().splitlines()) == 1
