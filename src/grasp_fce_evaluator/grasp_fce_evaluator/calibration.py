@@ -16,7 +16,11 @@ through the local weights of every subtree. We fit those local weights:
 - objective `outcomes` (logged pick outcomes): logistic regression of
   "success without damage" on t (s - c) over the labelled clusters (damaged and
   failed are both 0), also usable when only the picked cluster is labelled;
-- `both`: the sum; `auto`: reference when every frame has one, else outcomes;
+- objective `first_pick` (outcomes of every cluster of a frame): the conditional
+  logit P(the first pick is clean) = sum_clean exp(t s) / sum_labelled exp(t s),
+  the closed loop's first-pick safety made smooth;
+- `both`: reference + first_pick (what bench_prioritization scores: AP and
+  first-pick safety); `auto`: reference when every frame has one, else outcomes;
 - an L2 pull of the centred log-weights towards the prior judgements (the input
   file), `regularisation` x frames: with few frames the people's judgements stay;
 - L-BFGS-B with the analytic gradient (t and c are fitted too).
@@ -46,7 +50,7 @@ from grasp_fce_evaluator.consistency import ConsistencyReport
 from grasp_fce_evaluator.hierarchy import HierarchyModel
 from grasp_fce_evaluator.model_config import BaselineModel
 
-OBJECTIVES = ("auto", "reference", "outcomes", "both")
+OBJECTIVES = ("auto", "reference", "outcomes", "first_pick", "both")
 SCALES = ("saaty", "continuous")
 #: Saaty's fundamental scale with reciprocals, ascending.
 SAATY_VALUES = np.array([1.0 / k for k in range(9, 1, -1)] + [float(k) for k in range(1, 10)])
@@ -152,7 +156,7 @@ def resolve_objective(objective: str, frames: Sequence[LabelledFrame]) -> str:
         objective = "reference" if has_ref == len(frames) else "outcomes"
     if objective in ("reference", "both") and has_ref == 0:
         raise CalibrationError("objective 'reference' needs frames with a reference_order of 2 or more clusters")
-    if objective in ("outcomes", "both"):
+    if objective in ("outcomes", "first_pick", "both"):
         labels = [o for f in frames for o in f.outcomes.values()]
         if has_out == 0 or len(set(o == "success" for o in labels)) < 2:
             raise CalibrationError("objective 'outcomes' needs both successful and unsuccessful (damaged / failed) "
@@ -219,6 +223,18 @@ class _Objective:
         ys = [y for y, r in zip(data.outcome_labels, data.outcome_rows, strict=True) if r.size]
         self.out_y = np.concatenate(ys) if ys else np.zeros(0)
         self.n_frames = max(1, len(data.features))
+        # first pick: frames with a clean and an unclean labelled cluster, padded (F, B)
+        fp = [(x[r], y) for x, r, y in zip(data.features, data.outcome_rows, data.outcome_labels, strict=True)
+              if r.size and 0 < y.sum() < y.size]
+        self.n_fp = len(fp)
+        width = max((y.size for _, y in fp), default=1)
+        self.fp_x = np.zeros((self.n_fp, width, n_leaves))
+        self.fp_mask = np.zeros((self.n_fp, width), dtype=bool)
+        self.fp_clean = np.zeros((self.n_fp, width), dtype=bool)
+        for k, (x, y) in enumerate(fp):
+            self.fp_x[k, :y.size] = x
+            self.fp_mask[k, :y.size] = True
+            self.fp_clean[k, :y.size] = y > 0.5
 
     def local(self, params: np.ndarray) -> dict[str, np.ndarray]:
         out = {}
@@ -269,6 +285,17 @@ class _Objective:
             g_w += self.out_x.T @ (da * t)
             g_logt += float((da * a).sum())
             g_c += float(-(da * t).sum())
+        if self.objective in ("first_pick", "both") and self.n_fp:
+            s = self.fp_x @ w
+            z = np.where(self.fp_mask, t * s, -np.inf)
+            zc = np.where(self.fp_clean, z, -np.inf)
+            lse_all = np.logaddexp.reduce(z, axis=1)
+            lse_clean = np.logaddexp.reduce(zc, axis=1)
+            scale = 1.0 / self.n_fp
+            loss += float((lse_all - lse_clean).sum() * scale)
+            dz = (np.exp(z - lse_all[:, None]) - np.exp(zc - lse_clean[:, None])) * scale
+            g_w += np.einsum("fb,fbl->l", dz * t, self.fp_x)
+            g_logt += float((dz * np.where(self.fp_mask, t * s, 0.0)).sum())
         # chain rule to theta: d v_l / d theta_{n,c} = v_l ([l under c] - w_{n,c}) for l under n
         gv = g_w * w
         g_theta = np.zeros(self.n_theta)

@@ -110,7 +110,7 @@ def test_fitted_score_is_the_evaluators_order(flat_config):
         assert list(result.order) == list(np.lexsort((np.arange(len(s)), -result.scores)))
 
 
-@pytest.mark.parametrize("objective", ["reference", "outcomes", "both"])
+@pytest.mark.parametrize("objective", ["reference", "outcomes", "first_pick", "both"])
 def test_objective_gradient_matches_finite_differences(flat_config, objective):
     frames = planted_frames(flat_config, 12, seed=3, outcomes=True)
     ev = evaluators(flat_config)["improved"]
