@@ -102,6 +102,23 @@ def _chromaticity(rgb_linear: np.ndarray) -> np.ndarray:
     return rgb / np.maximum(rgb.sum(axis=-1, keepdims=True), 1e-12)
 
 
+_GRID: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _colour_grid(noise_allowance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Belt-independent part of the score table, computed once: the linear-light chromaticity
+    offset from neutral of every quantised colour, and the offset that noise explains there."""
+    if noise_allowance not in _GRID:
+        q = (np.arange(1 << _LUT_BITS, dtype=np.float32) + 0.5) * (256.0 / (1 << _LUT_BITS))
+        srgb = np.stack(np.meshgrid(q, q, q, indexing="ij"), axis=-1).reshape(-1, 3)
+        lin = srgb_to_linear(srgb).astype(np.float32)
+        total = np.maximum(lin.sum(axis=1), 1e-6)
+        offset = (lin / total[:, None] - 1.0 / 3.0).astype(np.float32)
+        moved = srgb_to_linear(np.minimum(srgb + noise_allowance, 255.0)).astype(np.float32)
+        _GRID[noise_allowance] = (offset, (np.linalg.norm(moved - lin, axis=1) / total).astype(np.float32))
+    return _GRID[noise_allowance]
+
+
 def belt_score_table(belt_chromaticity: np.ndarray, noise_allowance: float = NOISE_ALLOWANCE) -> np.ndarray:
     """Foreground score (uint8) of every RGB colour quantised to 64 levels per channel, for a belt of
     the given linear-light chromaticity (r, g, b summing to 1).
@@ -112,20 +129,12 @@ def belt_score_table(belt_chromaticity: np.ndarray, noise_allowance: float = NOI
     towards the belt's strongest channel). A colour's score is its chromaticity distance from
     that segment, less the shift `noise_allowance` grey levels per channel cause at its
     brightness, on the S scale (S_PER_CHROMA)."""
-    q = (np.arange(1 << _LUT_BITS) + 0.5) * (256.0 / (1 << _LUT_BITS))
-    r, g, b = np.meshgrid(q, q, q, indexing="ij")
-    srgb = np.stack([r, g, b], axis=-1)
-    lin = srgb_to_linear(srgb)
-    total = np.maximum(lin.sum(axis=-1), 1e-6)
-    chrom = lin / total[..., None]
-    neutral = np.full(3, 1.0 / 3.0)
-    d = np.asarray(belt_chromaticity, np.float64) - neutral
-    o = chrom - neutral
-    t = np.clip((o @ d) / max(float(d @ d), 1e-12), 0.0, 1.0)
-    perp = np.linalg.norm(o - t[..., None] * d, axis=-1)
-    shift = np.linalg.norm(srgb_to_linear(np.minimum(srgb + noise_allowance, 255.0)) - lin, axis=-1) / total
+    offset, shift = _colour_grid(float(noise_allowance))
+    d = (np.asarray(belt_chromaticity, np.float64) - 1.0 / 3.0).astype(np.float32)
+    t = np.clip(offset @ d / max(float(d @ d), 1e-12), 0.0, 1.0)
+    perp = np.linalg.norm(offset - t[:, None] * d[None, :], axis=1)
     perp = np.maximum(perp - shift, 0.0)
-    return np.clip(255.0 * S_PER_CHROMA * perp, 0, 255).astype(np.uint8).ravel()
+    return np.clip(255.0 * S_PER_CHROMA * perp, 0, 255).astype(np.uint8)
 
 
 _TABLES: dict[tuple, np.ndarray] = {}
@@ -141,8 +150,8 @@ def foreground_saturation(rgb: np.ndarray, belt: BeltModel | None, s: np.ndarray
     if belt is None or belt.is_neutral:
         return s if s is not None else cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[:, :, 1]
     # the table depends only on the belt's chromaticity: frames of one belt share it (building
-    # one costs ~100 ms, a lookup ~5 ms); steps of 0.002 move the segment by less than the noise
-    chrom = np.round(_chromaticity(srgb_to_linear(belt.rgb)) / 0.002) * 0.002
+    # one costs ~15 ms after the first, a lookup ~5 ms); steps of 0.004 move the score by ~2 levels
+    chrom = np.round(_chromaticity(srgb_to_linear(belt.rgb)) / 0.004) * 0.004
     key = tuple(chrom.round(4))
     table = _TABLES.get(key)
     if table is None:
