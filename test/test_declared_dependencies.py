@@ -55,6 +55,16 @@ def _optional_lines(tree: ast.AST) -> set[int]:
     return lines
 
 
+def _skipped_when_missing(tree: ast.AST) -> set[str]:
+    """Top-level packages a test asks for with pytest.importorskip("pkg..."): optional for that file."""
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and getattr(node.func, "attr", "") == "importorskip" and node.args \
+                and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
+            names.add(node.args[0].value.split(".")[0])
+    return names
+
+
 def imported_top_levels(path: Path) -> set[str]:
     tree = ast.parse(path.read_text(), str(path))
     optional = _optional_lines(tree)
@@ -66,7 +76,7 @@ def imported_top_levels(path: Path) -> set[str]:
             names.update(a.name.split(".")[0] for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             names.add(node.module.split(".")[0])
-    return names
+    return names - _skipped_when_missing(tree)
 
 
 def required_keys(files: list[Path], local: set[str]) -> dict[str, set[str]]:

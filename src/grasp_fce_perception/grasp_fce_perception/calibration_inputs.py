@@ -77,7 +77,12 @@ def bag_pairs(bag_dir: str, left_topic: str, right_topic: str, slop_s: float = 0
     from sensor_msgs.msg import CompressedImage, Image
 
     from grasp_fce_perception.image_conversion import ImageFormatError, image_to_rgb
-    from grasp_fce_robot_sim.bags.bag_io import BagError, open_bag
+
+    try:  # optional: the bag reader lives in grasp_fce_robot_sim, which depends on this package
+        from grasp_fce_robot_sim.bags.bag_io import BagError, open_bag
+    except ImportError:
+        raise InputError("--bag needs the package grasp_fce_robot_sim (its rosbag2 reader); install it, or "
+                         "give the images with --left/--right") from None
 
     types = {"sensor_msgs/msg/Image": Image, "sensor_msgs/msg/CompressedImage": CompressedImage}
     msgs: dict[str, list[tuple[int, np.ndarray]]] = {left_topic: [], right_topic: []}
