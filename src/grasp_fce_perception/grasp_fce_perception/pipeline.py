@@ -249,6 +249,20 @@ def _body_disparity(left_f: np.ndarray, right_f: np.ndarray, region: ClusterRegi
     return float(np.median(ds)) if ds.size else float("nan")
 
 
+def _plausible_stalk(stereo: StereoCameraModel, st: StalkObservation, d_a: float, d_b: float,
+                     max_height_mm: float, px_per_mm: float) -> bool:
+    """A stalk lies on the belt or on clusters: both ends between 15 mm below the belt and the
+    stereo range, and rising no more steeply than it runs (|z_A - z_B| <= its image length + 20 mm).
+    A stalk matched to the wrong place along its epipolar line fails this (measured: A 400 mm
+    below the belt), and the body's depth next to its foot is used instead."""
+    if not (np.isfinite(d_a) and np.isfinite(d_b)):
+        return False
+    A, B = stereo.pixel_disparity_to_world(np.vstack([st.p_a, st.p_b]), np.array([d_a, d_b])) * 1000.0
+    lo, hi = -15.0, max_height_mm + 15.0
+    run_mm = float(np.linalg.norm(st.p_a - st.p_b)) / px_per_mm
+    return bool(lo <= A[2] <= hi and lo <= B[2] <= hi and abs(A[2] - B[2]) <= run_mm + 20.0)
+
+
 def e25_of_region(centres: np.ndarray, centroid: np.ndarray, body_mask: np.ndarray,
                   offset: tuple[int, int]) -> float:
     """Eq 24's e25, defined also when no berry was accepted: the visible body then counts as one
@@ -407,7 +421,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         ta = time.perf_counter()
         d_a, d_b, _ = stalk_disparities(left_f, right_f, st.p_a, st.p_b, stalk_mask, (d_lo, d_hi), cfg.stereo)
         depth_source = "stalk"
-        if not (np.isfinite(d_a) and np.isfinite(d_b)):
+        if not (np.isfinite(d_a) and np.isfinite(d_b)) or \
+                not _plausible_stalk(stereo, st, d_a, d_b, cfg.max_height_mm, scale.px_per_mm):
             d_b = _body_disparity(left_f, right_f, region, st.body_mask, st.p_b, (d_lo, d_hi),
                                   cfg.stereo.patch_radius_px)
             d_a = d_b
@@ -415,6 +430,10 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         t_depth += time.perf_counter() - ta
         if not np.isfinite(d_b):
             rejected.append(RejectedRegion(region, "no stereo match for the stalk or the body"))
+            continue
+        if not _plausible_stalk(stereo, st, d_a, d_b, cfg.max_height_mm, scale.px_per_mm):
+            rejected.append(RejectedRegion(region, "stalk depth implausible (below the belt or above the "
+                                                   "stereo range)"))
             continue
 
         ta = time.perf_counter()
