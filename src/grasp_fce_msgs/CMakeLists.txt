@@ -18,6 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ClusterTruth.msg"
   "msg/SceneTruth.msg"
   "srv/EvaluateFactors.srv"
+  "srv/SetRate.srv"
   DEPENDENCIES std_msgs geometry_msgs sensor_msgs
 )
 

@@ -121,7 +121,8 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-lighting-variation", action="store_true", help="same lamp for every batch")
     p.add_argument("--belt-colour", type=_srgb, default=RenderOptions.belt_srgb,
                    help="belt sRGB colour R,G,B (default: the world's belt_colour, grey = 62,72,70)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress lines (per frame on stdout, k/N and ETA per batch on stderr)")
     return p
 
 
@@ -170,7 +171,7 @@ def _record_batches(options: argparse.Namespace, bag: BagWriter, renderer: Stere
     cam = renderer.camera
     t0_ns = round(options.start_time * 1e9)
     frames_written = 0
-    last_flush = time.monotonic()
+    last_flush = started = time.monotonic()
     with bag:
         bag.add_topic(TOPIC_LEFT, "sensor_msgs/msg/Image", qos="sensor_driver")
         bag.add_topic(TOPIC_RIGHT, "sensor_msgs/msg/Image", qos="sensor_driver")
@@ -181,6 +182,7 @@ def _record_batches(options: argparse.Namespace, bag: BagWriter, renderer: Stere
             batch_id = options.first_batch_id + k
             world = generate_batch(options.family, options.seed, batch_id, options.clusters, world_cfg)
             frames = 1 + max(0, options.picks_per_batch)
+            clusters = len(world)
             for f in range(frames):
                 tic = time.perf_counter()
                 stamp = t0_ns + round((k * options.period + f * options.frame_interval) * 1e9)
@@ -208,6 +210,12 @@ def _record_batches(options: argparse.Namespace, bag: BagWriter, renderer: Stere
                         print(f"  picked {pick}; moved: {moved}", flush=True)
                     if not world.clusters:
                         break
+            if not options.quiet:
+                from grasp_fce_robot_sim.bags.bag_progress import batch_progress_line
+
+                what = f"(batch id {batch_id}, {clusters} clusters, {frames_written} frames so far)"
+                print(f"record_scenes: {batch_progress_line(k + 1, options.batches, time.monotonic() - started, what)}",
+                      file=sys.stderr, flush=True)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -42,6 +42,8 @@ from mcap.records import (
     SummaryOffset,
 )
 
+from grasp_fce_robot_sim.bags.bag_metadata_file import ROS_DISTRO
+
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 LIBRARY = "grasp_fce_robot_sim.bags.bag_writer"
 
@@ -189,7 +191,11 @@ class McapStorage:
         """Metadata record, data end, summary and footer (raises OSError; the chunks stay either way)."""
         builder = RecordBuilder()
         metadata_start = self.good_end
-        Metadata(name="rosbag2", metadata={"serialized_metadata": rosbag2_metadata_text}).write(builder)
+        # 'serialized_metadata' is what rosbag2 writes since 0.25 (#1423, Jazzy); 'ROS_DISTRO' is the key
+        # rosbag2 0.24 (Iron) reads the distribution from, so either finds it.
+        Metadata(
+            name="rosbag2", metadata={"serialized_metadata": rosbag2_metadata_text, "ROS_DISTRO": ROS_DISTRO}
+        ).write(builder)
         metadata_length = builder.count
         DataEnd(data_section_crc=0).write(builder)
         summary_start = self.good_end + builder.count

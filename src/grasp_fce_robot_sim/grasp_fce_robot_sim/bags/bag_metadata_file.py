@@ -19,6 +19,11 @@ import yaml
 
 from grasp_fce_robot_sim.bags.bag_qos import QosProfile
 
+#: The distribution rosbag2 records in metadata.yaml (`ros_distro`, metadata version 8+), in the MCAP
+#: 'rosbag2' metadata record and in the sqlite3 `schema` table: the one this project targets (not the
+#: writing library's name, which is what rosbags puts there).
+ROS_DISTRO = "jazzy"
+
 
 @dataclass(frozen=True)
 class TopicRecord:
@@ -100,7 +105,7 @@ def bagfile_information(
             }
         ],
         "custom_data": custom_data or None,
-        "ros_distro": "jazzy",
+        "ros_distro": ROS_DISTRO,
     }
 
 

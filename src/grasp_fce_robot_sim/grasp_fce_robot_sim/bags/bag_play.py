@@ -4,12 +4,18 @@ Replays any rosbag2 bag (sqlite3 or MCAP, metadata versions 1-9, a bag
 directory or one storage file): every topic with its recorded type and timing,
 publishing the recorded CDR bytes as they are (no deserialisation, so what
 arrives is bit-identical to what was recorded). Options follow ros2 bag play:
---rate, --loop, --topics, --exclude-topics, --remap old:=new, --start-offset,
---qos-profile-overrides-path, --clock; plus --reliability/--durability as
-simple QoS overrides, --wait-for-subscribers, and --expect-stereo, which
-checks up front that the bag can feed the stereo pipeline. Every option is
-also a ROS parameter (`--ros-args --params-file ...`); an option given on the
-command line wins. The decisions themselves live in bag_playback (pure).
+--rate, --loop, --topics, --exclude-topics, --topics-regex, --exclude-regex,
+--remap old:=new, --start-offset, --playback-duration, --start-paused,
+--qos-profile-overrides-path, --clock (the bag's own /clock is then not
+replayed), --delay (before every loop); plus --reliability/--durability as
+simple QoS overrides, a discovery wait before the first message (on by
+default, --no-wait-for-subscribers turns it off), --progress, and
+--expect-stereo, which checks up front that the bag can feed the stereo
+pipeline. At run time ~/pause, ~/resume, ~/toggle_paused, ~/play_next
+(std_srvs/srv/Trigger) and ~/set_rate (grasp_fce_msgs/srv/SetRate) drive it.
+Every option is also a ROS parameter (`--ros-args --params-file ...`); an
+option given on the command line wins. The decisions themselves live in
+bag_playback, bag_play_control, bag_play_discovery and bag_progress (pure).
 """
 
 from __future__ import annotations
@@ -35,21 +41,28 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProf
 
 from grasp_fce_robot_sim.bags.bag_errors import BagError
 from grasp_fce_robot_sim.bags.bag_msgdefs import installed_type_hash
+from grasp_fce_robot_sim.bags.bag_play_control import PlaybackControl
+from grasp_fce_robot_sim.bags.bag_play_discovery import DiscoveryWait, GraphSnapshot
 from grasp_fce_robot_sim.bags.bag_playback import (
     PlaybackClock,
     PlaybackError,
     TopicPlan,
     cdr_problem,
+    compile_topic_regex,
     describe_topics,
+    end_time_ns,
     missing_stereo_topics,
     parse_remaps,
     plan_topics,
     start_time_ns,
 )
+from grasp_fce_robot_sim.bags.bag_progress import playback_progress_line
 from grasp_fce_robot_sim.bags.bag_qos import QosError, QosProfile, load_qos_overrides
 from grasp_fce_robot_sim.bags.bag_reader import BagReader, open_bag
 
 NODE_NAME = "bag_play"
+#: Default discovery wait (s): at most this long before the first message, ended early once discovery settled.
+DEFAULT_DISCOVERY_TIMEOUT = 2.0
 RELIABILITIES = ("", "reliable", "best_effort")
 DURABILITIES = ("", "volatile", "transient_local")
 
@@ -70,20 +83,47 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("-l", "--loop", action="store_const", const=True, help="play the bag again and again")
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
     p.add_argument("--exclude-topics", nargs="+", metavar="TOPIC", help="do not play these topics")
+    p.add_argument(
+        "-e", "--topics-regex", "--regex", dest="topics_regex", metavar="REGEX",
+        help="also play the topics whose whole name matches REGEX (with --topics: either)",
+    )
+    p.add_argument(
+        "-x", "--exclude-regex", metavar="REGEX", help="do not play the topics whose whole name matches REGEX"
+    )
     p.add_argument("-m", "--remap", nargs="+", metavar="OLD:=NEW", help="publish topic OLD as NEW")
     p.add_argument("--start-offset", type=float, metavar="SEC", help="skip the first SEC seconds of the bag")
+    p.add_argument(
+        "--playback-duration", type=float, metavar="SEC",
+        help="play at most SEC seconds of bag time from the start (offset), each loop",
+    )
+    p.add_argument(
+        "-p", "--start-paused", action="store_const", const=True,
+        help="start paused; ~/resume, ~/toggle_paused or ~/play_next go on",
+    )
     p.add_argument(
         "--qos-profile-overrides-path", metavar="YAML", help="per-topic QoS, {topic: {reliability: ..., ...}}"
     )
     p.add_argument("--reliability", choices=RELIABILITIES[1:], help="replay every topic with this reliability")
     p.add_argument("--durability", choices=DURABILITIES[1:], help="replay every topic with this durability")
-    p.add_argument("--clock", nargs="?", type=float, const=40.0, metavar="HZ", help="publish /clock at HZ (default 40)")
-    p.add_argument("-d", "--delay", type=float, metavar="SEC", help="wait SEC seconds before playing")
+    p.add_argument(
+        "--clock", nargs="?", type=float, const=40.0, metavar="HZ",
+        help="publish /clock at HZ (default 40) from the playback time; the bag's own /clock is not replayed",
+    )
+    p.add_argument("-d", "--delay", type=float, metavar="SEC", help="wait SEC seconds before playing (every loop)")
     p.add_argument(
         "--wait-for-subscribers",
         type=float,
         metavar="SEC",
-        help="before playing, wait up to SEC seconds until every topic has a subscriber",
+        help="discovery wait before the first message: at most SEC s (default "
+        f"{DEFAULT_DISCOVERY_TIMEOUT:g}), ended once subscribers were found and discovery settled",
+    )
+    p.add_argument(
+        "--no-wait-for-subscribers", action="store_true",
+        help="send the first message at once (messages sent before a subscriber is matched are lost)",
+    )
+    p.add_argument(
+        "--progress", action="store_const", const=True,
+        help="print the playback position every second (default: only when stdout is a terminal)",
     )
     p.add_argument(
         "--expect-stereo",
@@ -174,23 +214,33 @@ def _descriptor(
 # name -> (default or type, description, read_only, range)
 PARAMETERS: dict[str, tuple[Any, str, bool, tuple[float, float] | None]] = {
     "bag": ("", "bag directory, metadata.yaml or .mcap/.db3 file to play", True, None),
-    "rate": (1.0, "playback rate factor (> 0); may be changed while playing", False, (0.001, 1000.0)),
+    "rate": (1.0, "playback rate factor (> 0); may be changed while playing (also ~/set_rate)", False,
+             (0.001, 1000.0)),
     "loop": (False, "play the bag again and again", True, None),
     "topics": (Parameter.Type.STRING_ARRAY, "play only these bag topics (unset: all)", True, None),
     "exclude_topics": (Parameter.Type.STRING_ARRAY, "bag topics not to play", True, None),
+    "topics_regex": ("", "also play bag topics whose whole name matches this regular expression ('' = none)",
+                     True, None),
+    "exclude_regex": ("", "do not play bag topics whose whole name matches this regular expression", True, None),
+    "start_paused": (False, "start paused (~/resume, ~/toggle_paused, ~/play_next go on)", True, None),
+    "playback_duration": (0.0, "seconds of bag time to play from the start offset, each loop; 0 = all", True,
+                          (0.0, 1.0e9)),
     "remap": (Parameter.Type.STRING_ARRAY, "old:=new topic remappings", True, None),
     "start_offset": (0.0, "seconds of the bag to skip at the start", True, (0.0, 1.0e9)),
     "qos_profile_overrides_path": ("", "YAML file of per-topic QoS overrides (as ros2 bag play)", True, None),
     "reliability_override": ("", "'' (recorded), 'reliable' or 'best_effort' for every topic", True, None),
     "durability_override": ("", "'' (recorded), 'volatile' or 'transient_local' for every topic", True, None),
     "clock_hz": (0.0, "publish /clock with the bag time at this rate; 0 = off", True, (0.0, 10000.0)),
-    "delay": (0.0, "seconds to wait before playing", True, (0.0, 3600.0)),
+    "delay": (0.0, "seconds to wait before playing, before every loop", True, (0.0, 3600.0)),
     "wait_for_subscribers": (
-        0.0,
-        "seconds to wait until every topic has a subscriber; 0 = no wait",
+        DEFAULT_DISCOVERY_TIMEOUT,
+        "discovery wait before the first message, at most this many seconds (ends once a subscriber was "
+        "matched and the graph stood still for discovery_settle s); 0 = no wait",
         True,
         (0.0, 3600.0),
     ),
+    "discovery_settle": (0.5, "seconds without graph changes that end the discovery wait", True, (0.0, 60.0)),
+    "progress": (False, "print the playback position every second (on by default on a terminal)", True, None),
     "expect_stereo": (False, "refuse to play a bag without the stereo image/camera_info topics", True, None),
     "allow_type_mismatch": (
         False,
@@ -215,6 +265,11 @@ CLI_TO_PARAM = {
     "clock": "clock_hz",
     "delay": "delay",
     "wait_for_subscribers": "wait_for_subscribers",
+    "topics_regex": "topics_regex",
+    "exclude_regex": "exclude_regex",
+    "start_paused": "start_paused",
+    "playback_duration": "playback_duration",
+    "progress": "progress",
     "expect_stereo": "expect_stereo",
     "allow_type_mismatch": "allow_type_mismatch",
 }
@@ -227,7 +282,7 @@ def overrides_from_cli(options: argparse.Namespace) -> list[Parameter]:
         value = getattr(options, attr, None)
         if value is None:
             continue
-        if isinstance(value, int) and not isinstance(value, bool) and name not in ("loop", "expect_stereo"):
+        if isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         out.append(Parameter(name, value=list(value) if isinstance(value, list) else value))
     return out
@@ -270,9 +325,8 @@ class BagPlayer(Node):
             v = p.value
             if p.name == "rate" and not (isinstance(v, float) and v > 0):
                 return SetParametersResult(successful=False, reason=f"rate must be a number > 0, got {v!r}")
-            if p.name in ("start_offset", "clock_hz", "delay", "wait_for_subscribers", "diagnostics_period") and (
-                not isinstance(v, float) or v < 0
-            ):
+            if p.name in ("start_offset", "clock_hz", "delay", "wait_for_subscribers", "diagnostics_period",
+                          "discovery_settle", "playback_duration") and (not isinstance(v, float) or v < 0):
                 return SetParametersResult(successful=False, reason=f"{p.name} must be a number >= 0, got {v!r}")
             if p.name == "reliability_override" and v not in RELIABILITIES:
                 return SetParametersResult(
@@ -282,6 +336,11 @@ class BagPlayer(Node):
                 return SetParametersResult(
                     successful=False, reason=f"durability_override must be one of {DURABILITIES}"
                 )
+            if p.name in ("topics_regex", "exclude_regex"):
+                try:
+                    compile_topic_regex(v, p.name)
+                except PlaybackError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
             if p.name == "remap" and v:
                 try:
                     parse_remaps(v)
@@ -289,7 +348,7 @@ class BagPlayer(Node):
                     return SetParametersResult(successful=False, reason=str(exc))
         for p in params:
             if p.name == "rate" and self._started:
-                self._play_clock.set_rate(p.value)
+                self._control.set_rate(p.value)
                 self.get_logger().info(f"rate now {p.value}")
         return SetParametersResult(successful=True)
 
@@ -327,8 +386,12 @@ class BagPlayer(Node):
                 qos_overrides=overrides,
                 reliability=self._param("reliability_override") or None,
                 durability=self._param("durability_override") or None,
+                topics_regex=self._param("topics_regex") or None,
+                exclude_regex=self._param("exclude_regex") or None,
+                publish_clock=self._param("clock_hz") > 0,
             )
             self._first_ns = start_time_ns(reader.start_ns, self._param("start_offset"), reader.duration_ns)
+            self._last_ns = end_time_ns(self._first_ns, reader.end_ns, self._param("playback_duration"))
         except PlaybackError as exc:
             raise PlayerSetupError(str(exc)) from None
         for w in warnings:
@@ -367,7 +430,17 @@ class BagPlayer(Node):
             log.warning(f"nothing to play: no topic of {bag_path} can be published")
 
         self._play_clock = PlaybackClock(self._first_ns, self._param("rate"))
-        self._end_ns = reader.end_ns
+        self._control = PlaybackControl(self._play_clock, start_paused=self._param("start_paused"))
+        self._end_ns = self._last_ns
+        self._state = "waiting"  # waiting (discovery), delay, playing, finished
+        self._create_control_services()
+        if self._param("start_paused"):
+            log.info(f"paused at the start; resume with: ros2 service call {self._service_name('resume')} "
+                     "std_srvs/srv/Trigger")
+        self._progress_dirty = False
+        if self._param("progress"):
+            self._progress_tty = sys.stdout.isatty()
+            self.create_timer(0.5 if self._progress_tty else 1.0, self._print_progress)
         self._clock_pub = None
         if (hz := self._param("clock_hz")) > 0:
             from rosgraph_msgs.msg import Clock
@@ -381,6 +454,57 @@ class BagPlayer(Node):
 
             self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
             self.create_timer(period, self._publish_diagnostics)
+
+    # --------------------------------------------------------------- services
+    def _service_name(self, name: str) -> str:
+        ns = self.get_namespace().rstrip("/")
+        return f"{ns}/{self.get_name()}/{name}"
+
+    def _create_control_services(self) -> None:
+        """~/pause, ~/resume, ~/toggle_paused, ~/play_next (Trigger), ~/set_rate (SetRate), as rosbag2's player."""
+        from std_srvs.srv import Trigger
+
+        from grasp_fce_msgs.srv import SetRate
+
+        self.create_service(Trigger, "~/pause", self._on_pause)
+        self.create_service(Trigger, "~/resume", self._on_resume)
+        self.create_service(Trigger, "~/toggle_paused", self._on_toggle_paused)
+        self.create_service(Trigger, "~/play_next", self._on_play_next)
+        self.create_service(SetRate, "~/set_rate", self._on_set_rate)
+
+    def _where(self) -> str:
+        return f"bag time {self._control.bag_now_ns()} ns"
+
+    def _on_pause(self, _request: Any, response: Any) -> Any:
+        changed = self._control.pause()
+        response.success = True
+        response.message = f"paused at {self._where()}" if changed else f"already paused at {self._where()}"
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_resume(self, _request: Any, response: Any) -> Any:
+        changed = self._control.resume()
+        response.success = True
+        response.message = f"playing from {self._where()}" if changed else "already playing"
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_toggle_paused(self, _request: Any, response: Any) -> Any:
+        paused = self._control.toggle_paused()
+        response.success = True
+        response.message = f"paused at {self._where()}" if paused else f"playing from {self._where()}"
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_play_next(self, _request: Any, response: Any) -> Any:
+        response.success, response.message = self._control.play_next()
+        return response
+
+    def _on_set_rate(self, request: Any, response: Any) -> Any:
+        result = self.set_parameters([Parameter("rate", value=float(request.rate))])[0]
+        response.success = result.successful
+        response.message = f"rate now {request.rate:g}" if result.successful else result.reason
+        return response
 
     def _check_stereo(self, bag_path: str, reader: BagReader) -> None:
         """Refuse a bag that will not publish the stereo topics (resolved names, so rcl remaps count)."""
@@ -412,15 +536,25 @@ class BagPlayer(Node):
     def stop(self, timeout: float = 5.0) -> None:
         """Stop playback and wait for the thread."""
         self._stop.set()
+        if self._started:
+            self._control.stop()
         if self._thread is not None:
             self._thread.join(timeout)
         self._close_reader()
 
     def _run(self) -> None:
         try:
-            self._wait_before_playing()
+            self._wait_for_discovery()
+            delay = self._param("delay")
             while not self._stop.is_set():
+                if delay > 0:  # before every loop, as ros2 bag play --delay
+                    self._state = "delay"
+                    if self._control.sleep(delay):
+                        break
+                self._state = "playing"
                 self._play_once()
+                if self._stop.is_set():
+                    break
                 self.loops_done += 1
                 if not self._param("loop") or not self._topic_pubs:
                     break
@@ -433,43 +567,74 @@ class BagPlayer(Node):
                 self.error = f"{type(exc).__name__}: {exc}"
                 self.get_logger().error(f"playback stopped: {self.error}")
         finally:
+            self._state = "finished"
+            self._control.finish()
             self.finished = True
 
-    def _wait_before_playing(self) -> None:
-        if (wait := self._param("wait_for_subscribers")) > 0 and self._topic_pubs:
-            deadline = time.monotonic() + wait
-            while time.monotonic() < deadline and not self._stop.is_set():
-                lonely = [t for t, p in self._topic_pubs.items() if p.get_subscription_count() == 0]
-                if not lonely:
-                    break
-                self._stop.wait(0.05)
-            else:
-                if not self._stop.is_set():
-                    lonely = [t for t, p in self._topic_pubs.items() if p.get_subscription_count() == 0]
-                    if lonely:
-                        self.get_logger().warning(f"no subscriber after {wait} s on {lonely}; playing anyway")
-        if (delay := self._param("delay")) > 0:
-            self._stop.wait(delay)
+    def _graph_snapshot(self, pubs: list) -> GraphSnapshot:
+        nodes = frozenset(f"{ns.rstrip('/')}/{name}" for name, ns in self.get_node_names_and_namespaces())
+        return GraphSnapshot(
+            nodes=nodes,
+            known=tuple(self.count_subscribers(p.topic_name) for p in pubs),
+            matched=tuple(p.get_subscription_count() for p in pubs),
+        )
+
+    def _wait_for_discovery(self) -> None:
+        """Before the first message: until the subscribers already running are matched (bag_play_discovery)."""
+        timeout = self._param("wait_for_subscribers")
+        counts = {p.bag_topic: p.count for p in self._plans}
+        pubs = [p for t, p in self._topic_pubs.items() if counts.get(t, 0) > 0]
+        if timeout <= 0 or not pubs:
+            return
+        start = time.monotonic()
+        waiter = DiscoveryWait(start, timeout, self._param("discovery_settle"))
+        while not self._stop.is_set():
+            snapshot = self._graph_snapshot(pubs)
+            verdict = waiter.update(time.monotonic(), snapshot)
+            if verdict is not None:
+                break
+            self._stop.wait(0.05)
+        else:
+            return
+        with_subs = [p.topic_name for p, n in zip(pubs, snapshot.matched, strict=True) if n]
+        lonely = [p.topic_name for p, n in zip(pubs, snapshot.matched, strict=True) if not n]
+        took = time.monotonic() - start
+        if verdict == "settled":
+            self.get_logger().info(f"discovery settled after {took:.2f} s; subscribers on {with_subs}")
+        elif with_subs:
+            self.get_logger().info(f"discovery wait ended after {timeout} s; subscribers on {with_subs}")
+        else:
+            self.get_logger().warning(f"no subscriber after {timeout} s on {lonely}; playing anyway")
 
     def _play_once(self) -> None:
         assert self._reader is not None
         topics = list(self._topic_pubs)
         if not topics:
             return
-        self._play_clock.restart(self._first_ns)
+        control = self._control
+        control.restart(self._first_ns)
+        self._pass_published = 0
         for topic, _msgtype, stamp, data in self._reader.messages(topics=topics, start_ns=self._first_ns):
-            while (wait := self._play_clock.seconds_until(stamp)) > 0:
-                if self._stop.wait(min(wait, 0.1)):
-                    return
-            if self._stop.is_set():
+            if stamp > self._last_ns:  # --playback-duration
+                break
+            how = control.wait_until_due(stamp)
+            if how == "stopped":
                 return
-            if problem := cdr_problem(data):
-                self.malformed[topic] += 1
-                if self.malformed[topic] <= 3:
-                    self.get_logger().warning(f"{topic}: message at {stamp} ns not published: {problem}")
-                continue
-            self._topic_pubs[topic].publish(data)
-            self.published[topic] += 1
+            published = self._publish(topic, stamp, data)
+            if how == "next":
+                control.served(self._topic_pubs[topic].topic_name, stamp, published)
+
+    def _publish(self, topic: str, stamp: int, data: bytes) -> bool:
+        """Publish one recorded message unless its CDR framing is broken; True if published."""
+        if problem := cdr_problem(data):
+            self.malformed[topic] += 1
+            if self.malformed[topic] <= 3:
+                self.get_logger().warning(f"{topic}: message at {stamp} ns not published: {problem}")
+            return False
+        self._topic_pubs[topic].publish(data)
+        self.published[topic] += 1
+        self._pass_published += 1
+        return True
 
     def _flush(self) -> None:
         """Give reliable subscribers the last messages before the process goes away."""
@@ -484,7 +649,7 @@ class BagPlayer(Node):
         if self.finished:
             return
         msg = self._clock_msg_type()
-        ns = self._play_clock.bag_now_ns() if self._thread is not None else self._first_ns
+        ns = self._control.bag_now_ns() if self._state == "playing" else self._first_ns
         ns = min(ns, self._end_ns)
         msg.clock.sec, msg.clock.nanosec = divmod(int(ns), 1_000_000_000)
         self._clock_pub.publish(msg)
@@ -512,10 +677,36 @@ class BagPlayer(Node):
             KeyValue(key="messages_per_pass", value=str(total)),
             KeyValue(key="loops_done", value=str(self.loops_done)),
             KeyValue(key="rate", value=str(self._play_clock.rate)),
+            KeyValue(key="paused", value=str(self._control.paused).lower()),
         ] + [KeyValue(key=f"skipped {t}", value=why) for t, why in self.skip_reasons.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(array)
+
+    def _print_progress(self) -> None:
+        """The playback position on stdout: one rewritten line on a terminal, a line per second otherwise."""
+        if self.finished:
+            return
+        state = "paused" if self._control.paused and self._state == "playing" else self._state
+        bag_s = max(0, min(self._control.bag_now_ns(), self._end_ns) - self._first_ns) / 1e9
+        if state in ("waiting", "delay"):
+            bag_s = 0.0
+        line = playback_progress_line(
+            state, bag_s, (self._end_ns - self._first_ns) / 1e9, sum(self.published.values()),
+            None, self._control.rate, self.loops_done + 1,
+        )
+        if self._progress_tty:
+            sys.stdout.write("\r" + line.ljust(78))
+            self._progress_dirty = True
+        else:
+            sys.stdout.write(line + "\n")
+        sys.stdout.flush()
+
+    def end_progress_line(self) -> None:
+        """Finish a rewritten terminal line, so the summary starts on a line of its own."""
+        if self._progress_dirty:
+            sys.stdout.write("\n")
+            self._progress_dirty = False
 
     # ------------------------------------------------------------------ report
     def summary(self) -> str:
@@ -593,7 +784,16 @@ def main(args: list[str] | None = None) -> int:
     """Entry point; returns the exit code (0 at the end of the bag and on Ctrl-C)."""
     argv = list(sys.argv if args is None else args)
     cli, ros_args = split_ros_args(argv)
-    options = build_arg_parser().parse_args(cli)
+    parser = build_arg_parser()
+    options = parser.parse_args(cli)
+    if options.no_wait_for_subscribers:
+        if options.wait_for_subscribers is not None:
+            parser.error("--wait-for-subscribers and --no-wait-for-subscribers exclude each other")
+        options.wait_for_subscribers = 0.0
+    if options.playback_duration is not None and not options.playback_duration > 0:
+        parser.error(f"--playback-duration must be > 0 s, got {options.playback_duration}")
+    if options.progress is None and sys.stdout.isatty():
+        options.progress = True
     try:
         rclpy.init(args=argv[:1] + ros_args)
     except RuntimeError as error:  # rclpy's RCLError, e.g. a --params-file that is not valid YAML
@@ -623,6 +823,7 @@ def main(args: list[str] | None = None) -> int:
     finally:
         if node is not None:
             node.stop()
+            node.end_progress_line()
             print(node.summary(), flush=True)
             node.destroy_node()
         rclpy.try_shutdown()

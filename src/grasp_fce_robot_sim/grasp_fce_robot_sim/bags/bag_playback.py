@@ -1,14 +1,18 @@
 """What `ros2 bag play` decides before and while it publishes, without rclpy.
 
 Kept apart from the node so the decisions can be tested exactly: which topics
-play (selection, exclusion, remapping), with which QoS (recorded offers,
+play (selection and exclusion by name or regular expression, remapping, the
+bag's own /clock left out under --clock), with which QoS (recorded offers,
 override file, simple reliability/durability overrides), when each message is
-due (bag time -> wall time at a rate that may change during playback, start
-offset, loops), and whether a bag can feed a stereo consumer at all.
+due (bag time -> wall time at a rate that may change during playback, pause,
+start offset, playback duration, loops), and whether a bag can feed a stereo
+consumer at all.
 """
 
 from __future__ import annotations
 
+import math
+import re
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
@@ -46,6 +50,20 @@ def _absolute(topic: str) -> str:
     return topic if topic.startswith("/") else "/" + topic
 
 
+def compile_topic_regex(pattern: str | None, option: str) -> re.Pattern[str] | None:
+    """`pattern` compiled (None for None or ''), or PlaybackError naming `option`."""
+    if not pattern:
+        return None
+    try:
+        return re.compile(pattern)
+    except re.error as exc:
+        raise PlaybackError(f"{option} {pattern!r} is not a valid regular expression: {exc}") from None
+
+
+#: Where `--clock` publishes the playback time; a bag topic that would be replayed here is left out.
+CLOCK_TOPIC = "/clock"
+
+
 @dataclass(frozen=True)
 class TopicPlan:
     """One bag topic as it will be replayed."""
@@ -66,9 +84,17 @@ def plan_topics(
     qos_overrides: Mapping[str, QosProfile] | None = None,
     reliability: str | None = None,
     durability: str | None = None,
+    topics_regex: str | None = None,
+    exclude_regex: str | None = None,
+    publish_clock: bool = False,
 ) -> tuple[list[TopicPlan], list[str]]:
     """Topics to replay and warnings (selected topics the bag lacks, QoS disagreements).
 
+    Selection as `ros2 bag play`: a topic plays when it is in `selected` or its
+    name matches `topics_regex` in full (neither given: every topic), unless it
+    is in `exclude` or matches `exclude_regex` in full. With `publish_clock`
+    (--clock) a bag topic that would be published on /clock is left out: the
+    player publishes /clock itself, and two clocks on one topic would jump.
     `qos_overrides` is keyed by the *bag* topic name, as rosbag2 does.
     `reliability` / `durability` override every topic not in `qos_overrides`.
     """
@@ -76,14 +102,23 @@ def plan_topics(
     overrides = dict(qos_overrides or {})
     warnings: list[str] = []
     names = list(bag_topics)
-    if selected is not None:
-        wanted = [_absolute(t) for t in selected]
+    wanted_re = compile_topic_regex(topics_regex, "--topics-regex")
+    unwanted_re = compile_topic_regex(exclude_regex, "--exclude-regex")
+    if selected is not None or wanted_re is not None:
+        wanted = [_absolute(t) for t in selected or []]
         for t in wanted:
             if t not in bag_topics:
                 warnings.append(f"--topics {t}: the bag has no such topic (it holds {sorted(bag_topics)})")
-        names = [n for n in names if n in wanted]
+        names = [n for n in names if n in wanted or (wanted_re is not None and wanted_re.fullmatch(n))]
+        if wanted_re is not None and not any(wanted_re.fullmatch(n) for n in bag_topics):
+            warnings.append(f"--topics-regex {topics_regex!r} matches no topic of the bag ({sorted(bag_topics)})")
     excluded = {_absolute(t) for t in exclude}
-    names = [n for n in names if n not in excluded]
+    names = [n for n in names if n not in excluded and not (unwanted_re is not None and unwanted_re.fullmatch(n))]
+    if publish_clock:
+        clocks = [n for n in names if remaps.get(n, n) == CLOCK_TOPIC]
+        for n in clocks:
+            warnings.append(f"not replaying the bag's {n}: --clock publishes {CLOCK_TOPIC} from the playback time")
+        names = [n for n in names if n not in clocks]
     for old in remaps:
         if old not in bag_topics:
             warnings.append(f"--remap {old}:=...: the bag has no topic {old}")
@@ -136,11 +171,12 @@ def describe_topics(bag_topics: Mapping[str, tuple[str, int, list[QosProfile]]])
 
 
 class PlaybackClock:
-    """Bag time <-> wall time at a rate that may change while playing.
+    """Bag time <-> wall time at a rate that may change while playing, and may stand still (paused).
 
     Wall time runs from `now` (monotonic seconds by default); bag time starts
-    at `bag_start_ns`. A rate change re-anchors at the current bag time, so
-    playback never jumps.
+    at `bag_start_ns`. A rate change, a pause and a resume re-anchor at the
+    current bag time, so playback never jumps; only `jump_to` (play-next) does.
+    Not thread-safe by itself: bag_play_control serialises the callers.
     """
 
     def __init__(self, bag_start_ns: int, rate: float = 1.0, now: Callable[[], float] = time.monotonic) -> None:
@@ -148,20 +184,29 @@ class PlaybackClock:
             raise PlaybackError(f"rate must be > 0, got {rate}")
         self._now = now
         self.rate = rate
+        self.paused = False
         self._anchor_wall = now()
         self._anchor_bag_ns = bag_start_ns
 
     def restart(self, bag_start_ns: int) -> None:
-        """Bag time `bag_start_ns` is now (used at the start of every loop)."""
+        """Bag time `bag_start_ns` is now (used at the start of every loop); a pause stays."""
+        self.jump_to(bag_start_ns)
+
+    def jump_to(self, bag_ns: int) -> None:
+        """Bag time `bag_ns` is now (play-next moves the clock to the message it published)."""
         self._anchor_wall = self._now()
-        self._anchor_bag_ns = bag_start_ns
+        self._anchor_bag_ns = bag_ns
 
     def bag_now_ns(self) -> int:
-        """The bag time that corresponds to the wall clock now."""
+        """The bag time that corresponds to the wall clock now (frozen while paused)."""
+        if self.paused:
+            return self._anchor_bag_ns
         return self._anchor_bag_ns + int((self._now() - self._anchor_wall) * self.rate * 1e9)
 
     def seconds_until(self, bag_ns: int) -> float:
-        """Wall seconds to wait before a message recorded at `bag_ns` is due (<= 0: due)."""
+        """Wall seconds to wait before a message recorded at `bag_ns` is due (<= 0: due; inf while paused)."""
+        if self.paused:
+            return math.inf
         return (bag_ns - self._anchor_bag_ns) / 1e9 / self.rate - (self._now() - self._anchor_wall)
 
     def set_rate(self, rate: float) -> None:
@@ -170,6 +215,19 @@ class PlaybackClock:
         self._anchor_bag_ns = self.bag_now_ns()
         self._anchor_wall = self._now()
         self.rate = rate
+
+    def pause(self) -> None:
+        """Stop bag time where it is (idempotent)."""
+        if not self.paused:
+            self._anchor_bag_ns = self.bag_now_ns()
+            self._anchor_wall = self._now()
+            self.paused = True
+
+    def resume(self) -> None:
+        """Let bag time run on from where it stood (idempotent)."""
+        if self.paused:
+            self._anchor_wall = self._now()
+            self.paused = False
 
 
 def start_time_ns(bag_start_ns: int, start_offset_s: float, duration_ns: int) -> int:
@@ -182,6 +240,16 @@ def start_time_ns(bag_start_ns: int, start_offset_s: float, duration_ns: int) ->
             f"--start-offset {start_offset_s} s is beyond the end of the bag ({duration_ns / 1e9:.3f} s long)"
         )
     return bag_start_ns + offset_ns
+
+
+def end_time_ns(first_ns: int, bag_end_ns: int, playback_duration_s: float) -> int:
+    """Last bag time to play: the bag's end, or `--playback-duration` seconds of bag time after the
+    first played instant (the start offset), whichever comes first; 0 s means no limit."""
+    if not playback_duration_s >= 0:
+        raise PlaybackError(f"--playback-duration must be > 0 s (0 = whole bag), got {playback_duration_s}")
+    if playback_duration_s == 0:
+        return bag_end_ns
+    return min(bag_end_ns, first_ns + round(playback_duration_s * 1e9))
 
 
 #: Encapsulation ids a ROS 2 CDR message may start with (CDR / PL_CDR / XCDR2, big and little endian).

@@ -6,7 +6,8 @@ table plus a -journal, and a full disk ends in a traceback after which nothing
 is left. Here every flush() commits, so what was flushed is durable; a write
 error rolls back only the messages since the last flush. The schema is
 rosbag2's version 4 (the one rosbags writes, taken from rosbags so the two
-cannot drift). Rollback journal (DELETE mode): a transaction cut by SIGKILL
+cannot drift; only the schema table's ros_distro says jazzy, as rosbag2 writes
+it, instead of rosbags' 'rosbags'). Rollback journal (DELETE mode): a transaction cut by SIGKILL
 leaves a hot journal that sqlite rolls back on the next read-write open
 (bag_reader does that), restoring the last commit exactly.
 """
@@ -18,6 +19,8 @@ import sqlite3
 from pathlib import Path
 
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+
+from grasp_fce_robot_sim.bags.bag_metadata_file import ROS_DISTRO
 
 
 class SqliteStorage:
@@ -31,6 +34,7 @@ class SqliteStorage:
         self._conn.execute("PRAGMA journal_mode=DELETE")
         self._conn.execute("PRAGMA synchronous=NORMAL")  # a process kill cannot lose a commit; power loss may
         self._conn.executescript(Sqlite3Writer.SQLITE_SCHEMA)
+        self._conn.execute("UPDATE schema SET ros_distro = ?", (ROS_DISTRO,))
         self._conn.commit()
         self._pending = 0
         self._msgdef_types: set[str] = set()
