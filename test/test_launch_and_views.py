@@ -125,7 +125,7 @@ def test_the_views_name_topics_the_nodes_publish(ros_context, spin):
             published |= {name for name, _ in node.get_publisher_names_and_types_by_node(
                 node.get_name(), node.get_namespace())}
         topics = _view_topics()
-        assert {"/fce/markers", "/perception/debug_image", "/robot/markers"} <= topics
+        assert {"/fce/markers", "/perception/grasp_order_image", "/perception/debug_image", "/robot/markers"} <= topics
         assert topics <= published, f"views name topics nobody publishes: {sorted(topics - published)}"
     finally:
         for node in nodes:

@@ -32,9 +32,9 @@ from std_srvs.srv import Trigger
 
 from grasp_fce_common.node_main import run_node
 from grasp_fce_common.ros_parameters import descriptor
-from grasp_fce_msgs.msg import ClusterFactorArray, ClusterFactors, ConveyorState, RobotState
+from grasp_fce_msgs.msg import ClusterFactorArray, ClusterFactors, ConveyorState, GraspTargetArray, RobotState
 from grasp_fce_perception.belt_model import BeltModel, learn_belt_model
-from grasp_fce_perception.debug_drawing import annotate
+from grasp_fce_perception.debug_drawing import RankedTarget, annotate, annotate_order
 from grasp_fce_perception.factors import FACTOR_NAMES, ToolPose
 from grasp_fce_perception.image_conversion import (
     ImageFormatError,
@@ -120,7 +120,12 @@ class PerceptionNode(Node):
         self.create_subscription(RobotState, "robot/state", self._on_robot_state, reliable)
         self.create_subscription(ConveyorState, "conveyor/state", self._on_conveyor_state, latched)
         self._pub_factors = self.create_publisher(ClusterFactorArray, "fce/cluster_factors", reliable)
-        self._pub_debug = self.create_publisher(Image, "perception/debug_image", qos_profile_sensor_data)
+        # Pictures for people (RViz, Foxglove): reliable like a driver (REP-2003), one frame deep.
+        pictures = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
+        self._pub_debug = self.create_publisher(Image, "perception/debug_image", pictures)
+        self._pub_order = self.create_publisher(Image, "perception/grasp_order_image", pictures)
+        self._order_frame: tuple[int, np.ndarray, StereoCameraModel] | None = None
+        self.create_subscription(GraspTargetArray, "fce/grasp_targets", self._on_targets, reliable)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", reliable)
         self.create_service(Trigger, "~/learn_belt", self._on_learn_belt)
         self.create_timer(1.0, self._on_watchdog)
@@ -179,6 +184,28 @@ class PerceptionNode(Node):
             self.get_logger().warning("robot/state: tool pose is not finite; keeping the previous pose")
             return
         self._tool = ToolPose(*vals)
+
+    def _on_targets(self, msg: GraspTargetArray) -> None:
+        """The evaluator's order for the frame last processed, drawn on its left image."""
+        frame = self._order_frame
+        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        if frame is None or stamp != frame[0] or not self._values["output.publish_debug_image"]:
+            return
+        _, left, stereo, header = frame
+        ranked = []
+        for t in msg.targets:
+            p = np.array([[t.grasp_point.x, t.grasp_point.y, t.grasp_point.z]])
+            ahead = p + 0.01 * np.array([[math.cos(t.grasp_yaw), math.sin(t.grasp_yaw), 0.0]])
+            uv = stereo.project_left(np.vstack([p, ahead]))
+            if not np.all(np.isfinite(uv)):
+                continue
+            d = uv[1] - uv[0]
+            norm = float(np.hypot(*d)) or 1.0
+            ranked.append(RankedTarget(int(t.priority), float(t.score), int(t.grade), (float(uv[0][0]),
+                                       float(uv[0][1])), (float(d[0] / norm), float(d[1] / norm))))
+        img = fill_image(Image(), annotate_order(left, ranked))
+        img.header = header
+        self._pub_order.publish(img)
 
     def _on_conveyor_state(self, msg: ConveyorState) -> None:
         self._batch_id = int(msg.batch_id)
@@ -314,6 +341,7 @@ class PerceptionNode(Node):
             dbg = fill_image(Image(), annotate(left, result))
             dbg.header = s.left_image.header
             self._pub_debug.publish(dbg)
+            self._order_frame = (s.stamp_ns, left, stereo, s.left_image.header)
         self.last_problem = ""
         self._publish_diagnostics(DiagnosticStatus.OK, f"{len(result.observations)} cluster(s) in "
                                   f"{elapsed * 1000:.0f} ms", result)
