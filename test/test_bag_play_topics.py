@@ -515,3 +515,196 @@ def test_damaged_chunk_is_skipped_the_rest_arrives_and_diagnostics_warn(ros_cont
         assert spin(h.executor, warned, timeout=5.0)
     finally:
         h.close()
+
+
+# ------------------------------------------------------------------ issue 13: what users drive ros2 bag play with
+def _call(h: Harness, srv_type, name: str, request=None, timeout: float = 10.0):
+    """Call one of the player's services from the test node (through DDS) and return the response."""
+    client = h.node.create_client(srv_type, name)
+    assert h.spin(h.executor, client.service_is_ready, timeout=10.0), f"{name} not available"
+    future = client.call_async(request if request is not None else srv_type.Request())
+    assert h.spin(h.executor, future.done, timeout=timeout), f"{name} did not answer"
+    h.node.destroy_client(client)
+    return future.result()
+
+
+@needs_samples
+def test_services_pause_resume_play_next_and_set_rate(ros_context, spin):
+    """Started paused nothing arrives; ~/play_next sends exactly the next message each time; ~/set_rate
+    refuses 0 and changes the rate; ~/resume plays on; ~/pause stops it mid-bag, ~/toggle_paused goes on."""
+    from std_srvs.srv import Trigger
+
+    from grasp_fce_msgs.srv import SetRate
+
+    bag = SAMPLES / "mcap_talker"
+    expected = _recorded(bag, topics=["/topic"])["/topic"]
+    h = Harness(ros_context, spin, bag=str(bag), topics=["/topic"], start_paused=True, rate=1.0)
+    got = h.received["/topic"]
+    try:
+        assert spin(h.executor, h.matched, timeout=10.0)
+        h.player.start()
+        spin(h.executor, lambda: False, timeout=1.5)
+        assert got == []  # paused from the start
+        for i in range(2):
+            answer = _call(h, Trigger, "/bag_play/play_next")
+            assert answer.success, answer.message
+            assert "published /topic" in answer.message
+            assert spin(h.executor, lambda i=i: len(got) == i + 1, timeout=5.0)
+            spin(h.executor, lambda: False, timeout=0.3)
+            assert [bytes(d) for d in got] == expected[: i + 1]  # exactly one more, the next one
+        bad = _call(h, SetRate, "/bag_play/set_rate", SetRate.Request(rate=0.0))
+        assert not bad.success and "rate" in bad.message
+        good = _call(h, SetRate, "/bag_play/set_rate", SetRate.Request(rate=4.0))
+        assert good.success and h.player.get_parameter("rate").value == 4.0
+        answer = _call(h, Trigger, "/bag_play/resume")
+        assert answer.success and "playing from" in answer.message
+        assert spin(h.executor, lambda: len(got) >= 5, timeout=10.0)
+        answer = _call(h, Trigger, "/bag_play/pause")
+        assert answer.success and "paused at" in answer.message
+        spin(h.executor, lambda: False, timeout=0.3)  # one in flight may still land
+        held = len(got)
+        spin(h.executor, lambda: False, timeout=1.0)  # 1 s at rate 4 = 8 messages if it were playing
+        assert len(got) == held < 10
+        refused = _call(h, Trigger, "/bag_play/resume")
+        assert refused.success
+        answer = _call(h, Trigger, "/bag_play/toggle_paused")
+        assert answer.success and "paused at" in answer.message
+        answer = _call(h, Trigger, "/bag_play/toggle_paused")
+        assert answer.success and "playing from" in answer.message
+        assert spin(h.executor, lambda: h.player.finished and len(got) >= 10, timeout=10.0), h.player.summary()
+        spin(h.executor, lambda: False, timeout=0.2)
+        assert [bytes(d) for d in got] == expected  # every message once, in order
+        answer = _call(h, Trigger, "/bag_play/play_next")
+        assert not answer.success and "ended" in answer.message
+    finally:
+        h.close()
+
+
+@needs_samples
+def test_play_next_while_playing_is_refused(ros_context, spin):
+    from std_srvs.srv import Trigger
+
+    h = Harness(ros_context, spin, bag=str(SAMPLES / "sqlite3_talker"), topics=["/topic"], rate=0.2)
+    try:
+        assert spin(h.executor, h.matched, timeout=10.0)
+        h.player.start()
+        answer = _call(h, Trigger, "/bag_play/play_next")
+        assert not answer.success and "only while paused" in answer.message
+    finally:
+        h.close()
+
+
+@needs_samples
+def test_regex_filters_and_playback_duration(ros_context, spin):
+    bag = SAMPLES / "mcap_talker"
+    with open_bag(bag) as reader:
+        start = reader.start_ns
+        stamps = [s for t, _m, s, _d in reader.messages(topics=["/topic"])]
+    expected_all = _recorded(bag, topics=["/topic"])["/topic"]
+    keep = [d for d, s in zip(expected_all, stamps, strict=True) if s <= start + 2_100_000_000]
+    assert 3 <= len(keep) < 10
+    h = Harness(ros_context, spin, bag=str(bag), rate=10.0, topics_regex="/(topic|rosout)", exclude_regex="/ros.*",
+                playback_duration=2.1)
+    try:
+        assert [p.bag_topic for p in h.player._plans] == ["/topic"]
+        h.play()
+        assert [bytes(d) for d in h.received["/topic"]] == keep
+        assert dict(h.player.published) == {"/topic": len(keep)}
+    finally:
+        h.close()
+    with pytest.raises(rclpy.exceptions.InvalidParameterValueException, match="not a valid regular expression"):
+        BagPlayer([Parameter("bag", value=str(bag)), Parameter("topics_regex", value="(")], context=ros_context)
+
+
+def _bag_with_its_own_clock(path: Path) -> tuple[int, int]:
+    """/chatter and a recorded /clock whose values (42 s) are far from the bag's time line."""
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
+
+    t0 = 1_700_000_000_000_000_000
+    with BagWriter(path, "mcap") as bag:
+        bag.add_topic("/chatter", "std_msgs/msg/String")
+        bag.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+        for i in range(6):
+            stamp = t0 + i * 100_000_000
+            bag.write("/chatter", stamp, serialize_message(String(data=f"m{i}")))
+            clock = Clock()
+            clock.clock.sec = 42
+            bag.write("/clock", stamp, serialize_message(clock))
+    return t0, t0 + 500_000_000
+
+
+@pytest.mark.parametrize("clock_hz", [50.0, 0.0])
+def test_clock_publishes_playback_time_and_not_the_bags_clock(ros_context, spin, tmp_path, clock_hz):
+    from rosgraph_msgs.msg import Clock
+
+    start, end = _bag_with_its_own_clock(tmp_path / "bag")
+    h = Harness(ros_context, spin, bag=str(tmp_path / "bag"), rate=1.0, clock_hz=clock_hz)
+    clocks: list[int] = []
+    h.node.create_subscription(
+        Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), QoSProfile(depth=100)
+    )
+    try:
+        if clock_hz:
+            assert "/clock" not in [p.bag_topic for p in h.player._plans]
+            h.play(until=lambda: h.player.finished and len(clocks) >= 10)
+            assert dict(h.player.published) == {"/chatter": 6}
+            assert all(start <= c <= end for c in clocks), clocks  # never the bag's 42 s
+            assert clocks[-1] > clocks[0]
+        else:  # without --clock the bag's /clock is a topic like any other
+            h.play(until=lambda: h.player.finished and len(clocks) >= 6)
+            assert clocks == [42 * 10**9] * 6
+    finally:
+        h.close()
+
+
+@needs_samples
+def test_delay_applies_before_every_loop(ros_context, spin):
+    import itertools
+    import time
+
+    bag = SAMPLES / "sqlite3_talker"
+    h = Harness(ros_context, spin, bag=str(bag), rate=50.0, loop=True, topics=["/topic"], delay=0.8)
+    arrivals: list[float] = []
+    h.node.create_subscription(
+        import_message_class("std_msgs/msg/String"), "/topic", lambda _m: arrivals.append(time.monotonic()),
+        QoSProfile(depth=100),
+    )
+    try:
+        assert spin(h.executor, h.matched, timeout=10.0)
+        t0 = time.monotonic()
+        h.player.start()
+        assert spin(h.executor, lambda: len(arrivals) >= 21, timeout=20.0)
+        assert arrivals[0] - t0 >= 0.8  # before the first loop (after the discovery wait)
+        within = [b - a for a, b in itertools.pairwise(arrivals[:10])]
+        assert max(within) < 0.3  # 0.5 s of bag time / 50 = 0.01 s (plus scheduling)
+        assert arrivals[10] - arrivals[9] >= 0.75  # and again before the second loop
+        assert arrivals[20] - arrivals[19] >= 0.75  # and the third
+    finally:
+        h.close()
+
+
+@needs_samples
+@pytest.mark.slow
+def test_cli_progress_lines_and_option_errors(ros_context, spin):
+    proc = _run_cli([str(SAMPLES / "mcap_talker"), "--rate", "1.5", "--progress", "--no-wait-for-subscribers",
+                     "--topics", "/topic"])
+    out, errtext = proc.communicate(timeout=60)
+    assert proc.returncode == 0, errtext
+    lines = [line for line in out.splitlines() if line.startswith("[")]
+    assert lines and all("bag time" in line and "/4.5 s" in line for line in lines), out
+    assert lines[0].startswith("[playing]") or lines[0].startswith("[waiting]")
+    assert out.splitlines()[-1] == "bag_play: published 10 messages (/topic 10)"
+    quiet = _run_cli([str(SAMPLES / "mcap_talker"), "--rate", "20", "--topics", "/topic"])
+    out, errtext = quiet.communicate(timeout=60)
+    assert quiet.returncode == 0 and not any(line.startswith("[") for line in out.splitlines())  # a pipe
+    cases = [
+        (["--playback-duration", "0"], 2, "--playback-duration must be > 0"),
+        (["--no-wait-for-subscribers", "--wait-for-subscribers", "3"], 2, "exclude each other"),
+        (["--topics-regex", "("], 1, "is not a valid regular expression"),
+    ]
+    procs = [(_run_cli([str(SAMPLES / "mcap_talker"), *args]), code, text) for args, code, text in cases]
+    for proc, code, text in procs:
+        out, errtext = proc.communicate(timeout=60)
+        assert proc.returncode == code, (text, out, errtext)
+        assert text in errtext and "Traceback" not in errtext
