@@ -302,7 +302,7 @@ def test_rate_parameter_is_validated_and_applied(ros_context):
 INSTALLED = REPO / "install" / "grasp_fce_robot_sim" / "lib" / "grasp_fce_robot_sim" / "bag_play"
 
 
-def _run_cli(args: list[str], **kw) -> subprocess.Popen:
+def _run_cli(args: list[str], env_extra: dict[str, str] | None = None, **kw) -> subprocess.Popen:
     """The colcon-installed entry point (what `ros2 run` starts), else the module."""
     command = [str(INSTALLED)] if INSTALLED.is_file() else [sys.executable, "-m", "grasp_fce_robot_sim.bags.bag_play"]
     return subprocess.Popen(
@@ -310,7 +310,7 @@ def _run_cli(args: list[str], **kw) -> subprocess.Popen:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=dict(os.environ),
+        env={**os.environ, **(env_extra or {})},
         cwd=REPO,
         **kw,
     )
@@ -708,3 +708,71 @@ def test_cli_progress_lines_and_option_errors(ros_context, spin):
         out, errtext = proc.communicate(timeout=60)
         assert proc.returncode == code, (text, out, errtext)
         assert text in errtext and "Traceback" not in errtext
+
+
+def _spare_domains(n: int) -> list[int]:
+    """n ROS domain ids of their own for parallel runs: 101..232, away from conftest's 1..100, derived
+    from this run's domain so that two test runs on one machine pick different ones."""
+    base = int(os.environ["ROS_DOMAIN_ID"])
+    return [101 + (base * 10 + k) % 132 for k in range(n)]
+
+
+@needs_samples
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["mcap_talker", "sqlite3_talker"])
+def test_talker_sample_reaches_a_running_subscriber_10_of_10_in_10_of_10_runs_with_no_options(name):
+    """Issue 13: `bag_play <talker sample>` with no options, a subscriber already running: all 10 messages
+    on /topic arrive, in order and byte for byte, in every one of 10 runs (the default discovery wait;
+    without it 2 of 10 were lost in one of three runs). The 10 runs go in parallel, each in a domain of
+    its own, which also loads the machine the way a busy host would."""
+    import time
+
+    from std_msgs.msg import String
+
+    expected = _recorded(SAMPLES / name, topics=["/topic"])["/topic"]
+    assert len(expected) == 10
+    domains = _spare_domains(10)
+    contexts, nodes, executors = [], [], []
+    received: list[list[bytes]] = [[] for _ in domains]
+    try:
+        for k, domain in enumerate(domains):
+            ctx = rclpy.context.Context()
+            rclpy.init(context=ctx, domain_id=domain)
+            contexts.append(ctx)
+            node = rclpy.create_node(f"talker_listener_{k}", context=ctx, enable_rosout=False)
+            node.create_subscription(String, "/topic", received[k].append, QoSProfile(depth=100), raw=True)
+            nodes.append(node)
+            executor = SingleThreadedExecutor(context=ctx)
+            executor.add_node(node)
+            executors.append(executor)
+
+        def spin_all(seconds: float) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                for ex in executors:
+                    ex.spin_once(timeout_sec=0.005)
+
+        spin_all(0.5)  # the subscribers are up and running before any player starts
+        procs = [_run_cli([str(SAMPLES / name)], env_extra={"ROS_DOMAIN_ID": str(d)}) for d in domains]
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and any(p.poll() is None for p in procs):
+            spin_all(0.1)
+        spin_all(0.5)  # deliveries still in the subscribers' queues
+        outputs = []
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+            out, err = proc.communicate(timeout=10)
+            outputs.append((proc.returncode, out, err))
+        counts = [len(r) for r in received]
+        assert all(code == 0 for code, _o, _e in outputs), outputs
+        assert counts == [10] * 10, (counts, [e for _c, _o, e in outputs])
+        assert all([bytes(d) for d in r] == expected for r in received)  # in order, byte for byte
+        assert all("published 20 messages (/topic 10, /rosout 10" in o for _c, o, _e in outputs)
+    finally:
+        for ex, node, ctx in zip(executors, nodes, contexts, strict=False):
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+        for ctx in contexts[len(nodes):]:
+            rclpy.try_shutdown(context=ctx)
