@@ -1,7 +1,7 @@
 """fce_calibrate: judgements from labelled frames -> an evaluator parameter file, with a report.
 
     fce_calibrate DATA.json [DATA.json ...] --output evaluator_calibrated.yaml [--config evaluator.yaml]
-                  [--objective auto|reference|outcomes|both] [--scale saaty|continuous] [--max-ratio R]
+                  [--objective auto|reference|outcomes|first_pick|both] [--scale saaty|continuous] [--max-ratio R]
                   [--regularisation L] [--range-quantile Q] [--min-frames N] [--folds K] [--bootstrap B]
                   [--seed S] [--report REPORT.json] [--note TEXT] [--json]
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from grasp_fce_evaluator.ahp import eigenvector_weights
 from grasp_fce_evaluator.calibration import (
     CalibrationError,
     CalibrationOptions,
@@ -61,8 +62,6 @@ def _as_list(matrix: np.ndarray) -> list[float]:
 
 def _prior_local(evaluator: FceEvaluator) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Local weights of the input judgements: improved subtrees and baseline criteria / schemes."""
-    from grasp_fce_evaluator.ahp import eigenvector_weights
-
     improved = {n: np.asarray(w) for n, w in evaluator.local_weights.items()}
     base = {"criteria": eigenvector_weights(evaluator.baseline.criteria_matrix)}
     base.update({c: eigenvector_weights(m) for c, (_, m, _) in evaluator.baseline.schemes.items()})
