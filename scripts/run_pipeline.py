@@ -73,7 +73,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--ceiling-grasp", choices=("planner", "midpoint"), default="planner",
                         help="the ceiling's grasp poses on the true geometry: the grasp planner (default) or the "
                              "article's A-B / E-B midpoint")
-    parser.add_argument("--timeout", type=float, default=300.0, help="wall seconds per method (default 300)")
+    parser.add_argument("--timeout", type=float, default=None,
+                        help="wall seconds per method (default 90 per batch, at least 300)")
     parser.add_argument("--log-dir", default=str(ROOT / "log" / "pipeline"), help="node logs go here")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     args = parser.parse_args(argv)
@@ -83,6 +84,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error(f"--methods: unknown {unknown or 'empty list'}; choose from {', '.join((*FCE_METHODS, CEILING))}")
     if args.batches < 1:
         parser.error("--batches must be >= 1")
+    if args.timeout is None:
+        args.timeout = max(300.0, 90.0 * args.batches)
     return args
 
 
