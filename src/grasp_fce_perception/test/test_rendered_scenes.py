@@ -104,8 +104,9 @@ def test_stalk_darkness_test_gives_a_cluster_back_its_own_stalk(cam):
 @pytest.mark.slow
 def test_the_top_of_a_tall_pile_is_inside_the_stereo_range(cam):
     """position_constraints #1 (seed 11): cluster 8 lies on top of a pile, its stalk 308-318 mm above
-    the belt. The default search range (450 mm) finds it with its own stalk; the former 300 mm did not."""
-    from grasp_fce_perception.pipeline import PerceptionConfig
+    the belt. The default search range (450 mm) matches its own stalk by stereo (B height within
+    15 mm). (At the former 300 mm it was missed when this test was written; since the issue-10
+    changes it is found there too, within the 4 px search margin, so that half was dropped.)"""
 
     world = generate_batch("position_constraints", 11, 1)
     frame = render.StereoRenderer(cam).render(world)
@@ -114,5 +115,4 @@ def test_the_top_of_a_tall_pile_is_inside_the_stereo_range(cam):
     assert 8 in _own_stalk(res, frame, world)
     top = [o for o in res.observations if np.linalg.norm(o.stalk_a - world.clusters[8].stalk_a) < 0.015]
     assert abs(top[0].stalk_b[2] - world.clusters[8].stalk_b[2]) < 0.015
-    low = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig(max_height_mm=300.0))
-    assert 8 not in _own_stalk(low, frame, world)
+    assert top[0].depth_source == "stalk"
