@@ -98,3 +98,22 @@ def test_factor_agreement_signs():
     bp = _bench()
     assert bp.factor_agreement([3.0, 2.0, 1.0], [1, 2, 3], [1, 2, 3], +1) == 1.0
     assert bp.factor_agreement([3.0, 2.0, 1.0], [1, 2, 3], [1, 2, 3], -1) == -1.0
+
+
+@pytest.mark.slow
+def test_written_dataset_reads_back_for_calibration(records, tmp_path):
+    """--write-dataset's frames are what fce_calibrate reads: same values, reference and outcomes."""
+    from grasp_fce_evaluator.calibration_data import frame_record, read_dataset, write_dataset
+
+    _bp, recs = records
+    leaves = ["e21", "e22", "e23", "e24", "e25", "e26", "e27", "e28", "e29", "x210", "y210", "z210",
+              "x211", "y211", "z211", "theta211"]
+    path = tmp_path / "set.json"
+    write_dataset(path, leaves, [frame_record(f"robot_pose/{k}/0", f"seed{k}", r.ids, r.values, leaves,
+                                              r.oracle.order, r.first_outcomes) for k, r in enumerate(recs)])
+    frames = read_dataset(path, leaves)
+    for f, r in zip(frames, recs, strict=True):
+        assert f.labels == tuple(str(i) for i in r.ids)
+        assert f.values.tolist() == r.values.tolist()
+        assert f.order_labels(f.reference) == [str(i) for i in r.oracle.order]
+        assert {f.labels[k] for k in f.clean_rows} == {str(i) for i in r.clean}
