@@ -776,3 +776,33 @@ def test_talker_sample_reaches_a_running_subscriber_10_of_10_in_10_of_10_runs_wi
             rclpy.try_shutdown(context=ctx)
         for ctx in contexts[len(nodes):]:
             rclpy.try_shutdown(context=ctx)
+
+
+@needs_samples
+@pytest.mark.slow
+def test_cli_progress_is_on_by_default_on_a_terminal():
+    """stdout a terminal (a pty): one rewritten progress line (carriage returns), the summary on its own line."""
+    import pty
+    import time
+
+    leader, follower = pty.openpty()
+    command = [str(INSTALLED)] if INSTALLED.is_file() else [sys.executable, "-m", "grasp_fce_robot_sim.bags.bag_play"]
+    proc = subprocess.Popen([*command, str(SAMPLES / "sqlite3_talker"), "--rate", "2", "--topics", "/topic",
+                             "--no-wait-for-subscribers"], stdout=follower, stderr=subprocess.DEVNULL, cwd=REPO)
+    os.close(follower)
+    chunks: list[bytes] = []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            data = os.read(leader, 4096)
+        except OSError:  # the child closed the terminal
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(timeout=30)
+    os.close(leader)
+    text = b"".join(chunks).decode(errors="replace")
+    assert proc.returncode == 0
+    assert text.count("\r[") >= 2 and "bag time" in text  # rewritten in place, at least twice
+    assert "\nbag_play: published 10 messages (/topic 10)" in text.replace("\r\n", "\n")

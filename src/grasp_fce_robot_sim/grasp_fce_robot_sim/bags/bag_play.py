@@ -613,7 +613,6 @@ class BagPlayer(Node):
             return
         control = self._control
         control.restart(self._first_ns)
-        self._pass_published = 0
         for topic, _msgtype, stamp, data in self._reader.messages(topics=topics, start_ns=self._first_ns):
             if stamp > self._last_ns:  # --playback-duration
                 break
@@ -633,7 +632,6 @@ class BagPlayer(Node):
             return False
         self._topic_pubs[topic].publish(data)
         self.published[topic] += 1
-        self._pass_published += 1
         return True
 
     def _flush(self) -> None:
