@@ -10,12 +10,15 @@ instant evaluation, once per profile, and prints one table. Also prints the arti
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from grasp_fce_common.gripper import GripperGeometry
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
 from grasp_fce_robot_sim.robot.kinematics import ToolPose
 from grasp_fce_robot_sim.robot.robot_config import load_robot_config
@@ -23,7 +26,7 @@ from grasp_fce_robot_sim.robot.sorting_line import BatchDone, EvaluationRequest,
 from grasp_fce_robot_sim.robot.target_queue import Target, TargetBatch
 from grasp_fce_robot_sim.robot.trajectory import pick_trajectory, poly345_path_time, segment_time_a_to_d
 from grasp_fce_robot_sim.world.scene_generator import generate_batch
-from grasp_fce_robot_sim.world.true_factors import GripperGeometry, stalk_truth
+from grasp_fce_robot_sim.world.true_factors import stalk_truth
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILES = [
@@ -49,8 +52,7 @@ def targets_from_truth(world, gripper: GripperGeometry) -> TargetBatch:
 def run_profile(cfg, family: str, seed: int, batches: int) -> dict:
     cfg = replace(cfg, cycle=replace(cfg.cycle, batches=batches, family=family, seed=seed,
                                      reevaluate_after_each_pick=False))
-    g = cfg.gripper
-    gripper = GripperGeometry(g.finger_width_mm, g.finger_length_mm, g.opening_width_mm, g.finger_height_mm)
+    gripper = cfg.gripper      # the one GripperGeometry (grasp_fce_common.gripper)
     line = SortingLine(cfg, lambda b: generate_batch(family, seed, b))
     dt = 1.0 / cfg.motion.control_rate
     picks, done = [], []
@@ -83,7 +85,10 @@ def main() -> None:
     ap.add_argument("--batches", type=int, default=4)
     ap.add_argument("--family", default="mixed")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--json", action="store_true", help="one JSON object as the last stdout line")
+    ap.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write cycle_breakdown.png into DIR")
     args = ap.parse_args()
+    rows = []
     cfg = load_robot_config(ROOT / "config" / "robot.yaml", ROOT / "config" / "gripper.yaml")
     m = cfg.motion
     print(f"Article A->D (0.4 + 1.0 + 0.4 m, a_max {m.a_max} m/s^2), 3-4-5: "
@@ -100,10 +105,22 @@ def main() -> None:
         mc = replace(cfg, motion=replace(m, profile=profile, jerk_max=jerk))
         traj, _ = pick_trajectory(home, np.array([0.0, 0.0, 0.05]), 0.0, mc.path, mc.motion)
         r = run_profile(mc, args.family, args.seed, args.batches)
+        rows.append({"profile": label, "a_to_d_s": segment_time_a_to_d(traj), "cycle_mean_s": r["cycle_mean"],
+                     "cycle_success_s": r["cycle_success"], "eq37_window_s": r["window"],
+                     "batch_stop_s": r["batch_mean"], "picks": r["picks"], "successes": r["success"]})
+        print(f"  [{len(rows)}/{len(PROFILES)}] {label} done", file=sys.stderr, flush=True)
         print(f"{label:<26}{segment_time_a_to_d(traj):>8.3f}{r['cycle_mean']:>14.3f}{r['cycle_success']:>11.3f}"
               f"{r['window']:>12.3f}{r['batch_mean']:>14.3f}{r['picks']:>7d}{r['success']:>5d}{r['wall']:>12.2f}")
     print("\npick cycle: approach from C (or home) over B to A, grasp, lift, transfer, lower, release, return to C "
           "(failed grasps: lift back to B); batch stop: STOPPED_AT_EVALUATION to RESUMING.")
+    result = {"profiles": rows, "family": args.family, "seed": args.seed, "batches": args.batches}
+    if args.plot is not None:
+        import plots
+
+        for path in plots.cycle(result, args.plot):
+            print(f"wrote {path}")
+    if args.json:
+        print(json.dumps(result))
 
 
 if __name__ == "__main__":
