@@ -9,26 +9,16 @@ mm, percent, px, g, Q grey value, category, unit vector, degrees.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from grasp_fce_common.gripper import GripperGeometry
+from grasp_fce_common.pose import ToolPose
 
 FACTOR_NAMES: tuple[str, ...] = (
     "e21", "e22", "e23", "e24", "e25", "e26", "e27", "e28", "e29",
     "x210", "y210", "z210", "x211", "y211", "z211", "theta211",
 )
-
-
-@dataclass(frozen=True)
-class ToolPose:
-    """Current clamping-mechanism pose g in the world frame (m, rad) for e211."""
-
-    x: float = 0.0
-    y: float = 0.0
-    z: float = 0.3
-    yaw: float = 0.0
 
 
 # ---- Eq 18'-21: grasping position constraints on X and Y ---------------------------------------

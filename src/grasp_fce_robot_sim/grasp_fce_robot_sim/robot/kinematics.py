@@ -32,22 +32,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from grasp_fce_common.pose import ToolPose
 from grasp_fce_robot_sim.robot.robot_config import JointLimits, RobotGeometry
 
 E_Z = np.array([0.0, 0.0, 1.0])
-
-
-@dataclass(frozen=True)
-class ToolPose:
-    """Tool centre point (robot_base frame, m) and tool yaw about z (rad)."""
-
-    x: float
-    y: float
-    z: float
-    yaw: float = 0.0
-
-    def position(self) -> np.ndarray:
-        return np.array([self.x, self.y, self.z])
 
 
 class UnreachableError(ValueError):
