@@ -2,7 +2,7 @@
 
 Usage:
     python benchmarks/bench_grasp_planner.py [--seeds 1,2] [--batches 8] [--families a,b,...]
-        [--methods midpoint,planner,search] [--no-order] [--perceived N] [--json]
+        [--methods midpoint,planner,search] [--no-order] [--perceived N] [--ceiling N] [--json]
 
 For each family, seed and batch (world = scene_generator.generate_batch(family, seed, batch)) and each
 grasp-pose method:
@@ -20,6 +20,10 @@ Counted (evaluate_grasp, config/robot.yaml defaults, as the judge):
 perception (config/perception.yaml) and judges each detection's published grasp (the planner's, on what
 stereo saw) and the article's midpoint of the same perceived stalk, for the world cluster the detection
 overlaps most in the label image (duplicates and belt detections are left out).
+--ceiling N also runs the closed-loop ceiling (robot/closed_loop_ceiling.run_ceiling: perfect
+information, the outcome model as judge, safest pick first, poses planned again after every pick,
+config/robot.yaml defaults) on batches 1..N of each family and seed, with midpoint and planner poses,
+and prints the sorted share (the issue's "for scale" figure).
 Columns: clusters, successes, FAILED_STALK_TOO_SHORT (short), FAILED_FINGER_COLLISION (coll),
 FAILED_STALK_TOO_LOW (low), FAILED_PINNED (pinned), and short+coll. Planner time per cluster is printed.
 With --json the last stdout line is one JSON object:
@@ -193,6 +197,28 @@ def run_perceived(families: Sequence[str], seeds: Sequence[int], batches: int) -
     return table, grasp_ms
 
 
+def run_ceilings(families: Sequence[str], seeds: Sequence[int], batches: int) -> dict:
+    """Sorted / on belt of the closed-loop ceiling per family and grasp method (midpoint, planner)."""
+    from dataclasses import replace
+
+    from grasp_fce_robot_sim.robot.closed_loop_ceiling import run_ceiling
+    from grasp_fce_robot_sim.robot.robot_config import RobotConfig
+
+    base = RobotConfig()
+    config = replace(base, cycle=replace(base.cycle, batches=batches))
+    out: dict[str, dict[str, dict[str, int]]] = {}
+    for fam in families:
+        out[fam] = {}
+        for method in ("midpoint", "planner"):
+            on_belt = sorted_n = 0
+            for seed in seeds:
+                reports = run_ceiling(config, lambda b, f=fam, s=seed: generate_batch(f, s, b), seed, method)
+                on_belt += sum(r.on_belt for r in reports)
+                sorted_n += sum(r.sorted for r in reports)
+            out[fam][method] = {"on_belt": on_belt, "sorted": sorted_n}
+    return out
+
+
 def print_table(table: dict, with_order: bool) -> None:
     cols = ("clusters", "success", "short", "coll", "low", "pinned", "not_found", "short_coll")
     kinds = ("pick", "order") if with_order else ("pick",)
@@ -215,6 +241,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--no-order", action="store_true", help="skip the reference-order runs (faster)")
     p.add_argument("--perceived", type=int, default=0, metavar="N",
                    help="also judge perception's grasps on the first N rendered batches per family and seed")
+    p.add_argument("--ceiling", type=int, default=0, metavar="N",
+                   help="also run the closed-loop ceiling on batches 1..N per family and seed (midpoint, planner)")
     p.add_argument("--json", action="store_true", help="last stdout line: one JSON object")
     a = p.parse_args(argv)
     try:
@@ -225,7 +253,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     families = [f.strip() for f in a.families.split(",") if f.strip()]
     methods = [m.strip() for m in a.methods.split(",") if m.strip()]
     bad = [f for f in families if f not in FAMILIES] + [m for m in methods if m not in METHODS]
-    if bad or not seeds or a.batches < 1 or not methods or a.perceived < 0:
+    if bad or not seeds or a.batches < 1 or not methods or a.perceived < 0 or a.ceiling < 0:
         print(f"bench_grasp_planner: unknown family/method {bad} or empty seeds/batches/methods "
               f"(families {list(FAMILIES)}, methods {list(METHODS)})", file=sys.stderr)
         return 2
@@ -253,15 +281,23 @@ def main(argv: Sequence[str] | None = None) -> int:
             for m, row in by_method.items():
                 print(f"{fam:<22}{m:<20}" + "".join(f"{row.get(c, 0):>11}" for c in cols))
         print(f"perception's grasp stage: median {perceived['grasp_stage_ms_median']:.1f} ms per frame")
+    ceiling = None
+    if a.ceiling:
+        ceiling = run_ceilings(families, seeds, a.ceiling)
+        print(f"\n[ceiling] closed-loop ceiling, batches 1..{a.ceiling} per seed: sorted / on belt")
+        for fam, by_method in ceiling.items():
+            print(f"{fam:<22}" + "".join(
+                f"{m:>10} {r['sorted']:>3}/{r['on_belt']:<3} {100.0 * r['sorted'] / max(r['on_belt'], 1):5.1f} %"
+                for m, r in by_method.items()))
     per_cluster_ms = 1000.0 * plan_time / planned if planned else float("nan")
     print(f"planner time: {per_cluster_ms:.1f} ms per cluster (true geometry, all other clusters as neighbours); "
           f"bench {time.perf_counter() - t0:.0f} s")
     if a.json:
         print(json.dumps({"families": table, "totals": totals, "planner_ms_per_cluster": per_cluster_ms,
-                          "perceived": perceived,
+                          "perceived": perceived, "ceiling": ceiling,
                           "options": {"seeds": seeds, "batches": a.batches, "families": families,
                                       "methods": methods, "order": not a.no_order,
-                                      "perceived": a.perceived}}))
+                                      "perceived": a.perceived, "ceiling": a.ceiling}}))
     return 0
 
 
