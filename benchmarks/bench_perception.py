@@ -2,7 +2,8 @@
 
 Usage:
     python benchmarks/bench_perception.py [--scenes N] [--families a,b] [--seed S] [--belt COLOUR]
-                                          [--threads N] [--factors] [--json] [-v]
+                                          [--threads N] [--factors] [--set FIELD=VALUE]
+                                          [--perception-src DIR] [--json] [-v]
 
 Renders `--scenes` batches per family with the world's renderer (cached in
 --cache), runs the perception pipeline on one core by default (OpenCV
@@ -43,7 +44,10 @@ import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src" / "grasp_fce_perception"))
+# --perception-src DIR: benchmark another perception tree (e.g. an older commit's, for before/after)
+PERCEPTION_SRC = (Path(sys.argv[sys.argv.index("--perception-src") + 1]).resolve()
+                  if "--perception-src" in sys.argv[:-1] else ROOT / "src" / "grasp_fce_perception")
+sys.path.insert(0, str(PERCEPTION_SRC))
 sys.path.insert(0, str(ROOT / "src" / "grasp_fce_robot_sim"))
 
 from grasp_fce_perception.factors import FACTOR_NAMES, GripperGeometry, ToolPose  # noqa: E402
@@ -268,6 +272,9 @@ def main() -> None:
     ap.add_argument("--cache", default="/tmp/grasp_fce_bench_cache", help="rendered-scene cache ('' = none)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a PerceptionConfig field, e.g. depth_split.scale=0.25 (repeatable)")
+    ap.add_argument("--perception-src", default=str(PERCEPTION_SRC),
+                    help="directory holding the grasp_fce_perception package to run (default: this checkout's); "
+                    "e.g. `git archive <commit> src/grasp_fce_perception | tar -x -C /tmp/before`")
     ap.add_argument("--json", action="store_true", help="one JSON object as the last stdout line")
     ap.add_argument("-v", "--verbose", action="store_true")
     a = ap.parse_args()
@@ -293,7 +300,7 @@ def main() -> None:
         sys.exit(2)
     cache = Path(a.cache) if a.cache else None
     print(f"perception benchmark: {a.scenes} scene(s) per family, seed {a.seed}, belt {a.belt}, "
-          f"{cam.width}x{cam.height}, OpenCV threads {cv2.getNumThreads()}")
+          f"{cam.width}x{cam.height}, OpenCV threads {cv2.getNumThreads()}, perception from {PERCEPTION_SRC}")
     results = {}
     for fam in families:
         results[fam] = evaluate_family(fam, a, cam, cfg, gripper, tool, cache)
