@@ -403,3 +403,32 @@ def test_learn_belt_service_learns_the_belt_colour(ros_context, spin):
         assert spin(h.ex, lambda: (_diag_value(h, "belt_model") or "").startswith("learned"), timeout=20.0)
     finally:
         h.close()
+
+
+def test_every_stereo_set_is_processed_or_counted(ros_context, spin):
+    """Issue 10 item 4: sets arriving faster than frames are processed: the newest is processed, and
+    every set replaced before processing is counted (processed + superseded = sets sent)."""
+    import time
+
+    h = _Harness(ros_context)
+    try:
+        left, right = _scene_pair()
+        sets = [_messages(left, right, sec=60 + i) for i in range(6)]
+        h.publish(sets[0])
+        assert spin(h.ex, lambda: len(h.factors) >= 1, timeout=20.0)
+        for msgs in sets[1:]:
+            h.publish(msgs)
+            time.sleep(0.02)                  # faster than a frame is processed
+        n = len(sets)
+
+        def settled():
+            return h.node.frames_processed + h.node.sets_superseded >= n and h.node._pending is None
+
+        assert spin(h.ex, settled, timeout=30.0), (h.node.frames_processed, h.node.sets_superseded)
+        assert h.node.frames_processed + h.node.sets_superseded == n
+        assert h.node.sets_superseded >= 1, "sets sent faster than processed were all processed"
+        assert h.factors[-1].header.stamp.sec == 65, "the newest set was not the last one processed"
+        assert spin(h.ex, lambda: _diag_value(h, "stereo_sets_superseded") == str(h.node.sets_superseded),
+                    timeout=5.0)
+    finally:
+        h.close()
