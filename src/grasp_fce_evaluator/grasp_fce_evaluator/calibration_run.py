@@ -57,7 +57,8 @@ class Calibrated:
 
 
 def _as_list(matrix: np.ndarray) -> list[float]:
-    return [float(round(float(x), 6)) for x in np.asarray(matrix).ravel()]
+    """Row-major, 6 significant digits (a_ij a_ji stays within 1e-5 of 1 even for 1/1000)."""
+    return [float(f"{float(x):.6g}") for x in np.asarray(matrix).ravel()]
 
 
 def _prior_local(evaluator: FceEvaluator) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
