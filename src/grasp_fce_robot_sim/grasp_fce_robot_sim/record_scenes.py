@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 
 from grasp_fce_common.parameter_file import find_config
 from grasp_fce_perception.stereo_camera_model import CameraModelError, StereoCameraModel
+from grasp_fce_robot_sim.bags.bag_progress import batch_progress_line
 from grasp_fce_robot_sim.world.ground_truth import scene_ground_truth
 from grasp_fce_robot_sim.world.renderer import RenderOptions, StereoRenderer
 from grasp_fce_robot_sim.world.scene_generator import FAMILIES, generate_batch, load_world_config
@@ -211,8 +212,6 @@ def _record_batches(options: argparse.Namespace, bag: BagWriter, renderer: Stere
                     if not world.clusters:
                         break
             if not options.quiet:
-                from grasp_fce_robot_sim.bags.bag_progress import batch_progress_line
-
                 what = f"(batch id {batch_id}, {clusters} clusters, {frames_written} frames so far)"
                 print(f"record_scenes: {batch_progress_line(k + 1, options.batches, time.monotonic() - started, what)}",
                       file=sys.stderr, flush=True)
