@@ -472,6 +472,7 @@ def test_diagnostics_report_progress_and_skipped_topics(ros_context, spin):
         done = status("mcap_talker", lambda st: st.message == "finished")[-1]
         assert done.level == DiagnosticStatus.OK
         assert values(done)["published"] == "20" and values(done)["messages_per_pass"] == "20"
+        assert values(done)["paused"] == "false"
         warn = status("mcap_cdr_test", lambda st: True)[-1]
         assert warn.level == DiagnosticStatus.WARN and "skipped 2 topic(s)" in warn.message
         assert values(warn)["skipped /array_topic"].startswith("test_msgs/msg/Arrays")
@@ -806,3 +807,20 @@ def test_cli_progress_is_on_by_default_on_a_terminal():
     assert proc.returncode == 0
     assert text.count("\r[") >= 2 and "bag time" in text  # rewritten in place, at least twice
     assert "\nbag_play: published 10 messages (/topic 10)" in text.replace("\r\n", "\n")
+
+
+@needs_samples
+def test_control_services_live_under_the_nodes_namespace(ros_context):
+    """~/pause etc. are private names: under a namespace they move with the node (two players, one graph)."""
+    player = BagPlayer([Parameter("bag", value=str(SAMPLES / "mcap_talker"))], context=ros_context,
+                       namespace="/line2", enable_rosout=False)
+    try:
+        services = dict(player.get_service_names_and_types_by_node("bag_play", "/line2"))
+        assert services["/line2/bag_play/pause"] == ["std_srvs/srv/Trigger"]
+        assert services["/line2/bag_play/resume"] == ["std_srvs/srv/Trigger"]
+        assert services["/line2/bag_play/toggle_paused"] == ["std_srvs/srv/Trigger"]
+        assert services["/line2/bag_play/play_next"] == ["std_srvs/srv/Trigger"]
+        assert services["/line2/bag_play/set_rate"] == ["grasp_fce_msgs/srv/SetRate"]
+        assert "/bag_play/pause" not in services
+    finally:
+        player.destroy_node()
