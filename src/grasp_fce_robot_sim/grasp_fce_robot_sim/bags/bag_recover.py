@@ -28,6 +28,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
 from grasp_fce_robot_sim.bags.bag_errors import BagError
+from grasp_fce_robot_sim.bags.bag_metadata_file import ROS_DISTRO
 from grasp_fce_robot_sim.bags.bag_qos import QosError, parse_offered_qos
 from grasp_fce_robot_sim.bags.bag_reader import MCAP_MAGIC, open_bag
 
@@ -166,7 +167,7 @@ def _write_metadata(dst: Path, out_file: Path, channels: dict[int, tuple[int, Ch
                 }
             ],
             "custom_data": {"recovered_by": "grasp_fce_robot_sim.bags.bag_recover"},
-            "ros_distro": "jazzy",
+            "ros_distro": ROS_DISTRO,
         }
     (dst / "metadata.yaml").write_text(
         yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False), encoding="utf-8"
