@@ -48,9 +48,10 @@ ROOT = Path(__file__).resolve().parents[1]
 for _pkg in ("grasp_fce_robot_sim", "grasp_fce_perception", "grasp_fce_common"):
     sys.path.insert(0, str(ROOT / "src" / _pkg))
 
+from grasp_fce_common.gripper import GripperGeometry  # noqa: E402
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult, evaluate_grasp  # noqa: E402
 from grasp_fce_robot_sim.robot.priority_oracle import GraspPose, OracleConfig, oracle_order  # noqa: E402
-from grasp_fce_robot_sim.robot.robot_config import GripperConfig, OutcomeConfig  # noqa: E402
+from grasp_fce_robot_sim.robot.robot_config import OutcomeConfig  # noqa: E402
 from grasp_fce_robot_sim.robot.true_grasp_planning import planned_poses  # noqa: E402
 from grasp_fce_robot_sim.world.scene_generator import FAMILIES, generate_batch  # noqa: E402
 from grasp_fce_robot_sim.world.true_factors import stalk_truth  # noqa: E402
@@ -63,7 +64,7 @@ SEARCH_POINTS = 9
 SEARCH_YAWS_DEG = (-30.0, -15.0, 0.0, 15.0, 30.0)
 
 
-def midpoint_poses(world: object, gripper: GripperConfig) -> dict[int, GraspPose]:
+def midpoint_poses(world: object, gripper: GripperGeometry) -> dict[int, GraspPose]:
     out = {}
     for cid, cl in world.clusters.items():
         st = stalk_truth(cl, gripper)
@@ -71,7 +72,7 @@ def midpoint_poses(world: object, gripper: GripperConfig) -> dict[int, GraspPose
     return out
 
 
-def search_poses(world: object, gripper: GripperConfig, outcome: OutcomeConfig) -> dict[int, GraspPose]:
+def search_poses(world: object, gripper: GripperGeometry, outcome: OutcomeConfig) -> dict[int, GraspPose]:
     """The issue's plain search judged by evaluate_grasp: 9 points x 5 yaws along A-B (and E-B)."""
     mids = midpoint_poses(world, gripper)
     out = {}
@@ -112,7 +113,7 @@ def add(a: dict[str, int], b: dict[str, int]) -> dict[str, int]:
 
 def run(families: Sequence[str], seeds: Sequence[int], batches: int, methods: Sequence[str],
         with_order: bool) -> tuple[dict, float, int]:
-    gripper, outcome = GripperConfig(), OutcomeConfig()
+    gripper, outcome = GripperGeometry(), OutcomeConfig()
     table: dict[str, dict[str, dict[str, dict[str, int]]]] = {}
     plan_time, planned = 0.0, 0
     for fam in families:
@@ -160,9 +161,8 @@ def run_perceived(families: Sequence[str], seeds: Sequence[int], batches: int) -
     from grasp_fce_perception.stereo_camera_model import StereoCameraModel
     from grasp_fce_robot_sim.world.renderer import StereoRenderer
 
-    gripper, outcome = GripperConfig(), OutcomeConfig()
-    geometry = GripperGeometry(gripper.finger_width_mm, gripper.finger_length_mm, gripper.opening_width_mm,
-                               gripper.finger_height_mm)
+    gripper, outcome = GripperGeometry(), OutcomeConfig()
+    geometry = gripper      # one GripperGeometry type for the planner and the judge
     cfg = perception_config(load_param_file(ROOT / "config" / "perception.yaml"))
     renderer = StereoRenderer(StereoCameraModel.default())
     table: dict[str, dict[str, dict[str, int]]] = {}

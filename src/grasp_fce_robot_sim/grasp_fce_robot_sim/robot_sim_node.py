@@ -215,9 +215,7 @@ class RobotSimNode(Node):
         from grasp_fce_robot_sim.world.ground_truth import scene_ground_truth
         from grasp_fce_robot_sim.world.truth_conversion import scene_truth_msg
 
-        g = self._config.gripper
-        gripper = true_factors.GripperGeometry(g.finger_width_mm, g.finger_length_mm, g.opening_width_mm,
-                                               g.finger_height_mm)
+        gripper = self._config.gripper     # the one GripperGeometry
         pose = true_factors.ToolPose(float(tool_world[0]), float(tool_world[1]), float(tool_world[2]),
                                      float(tool_yaw))
         gt = scene_ground_truth(world, gripper, self._camera, frame, pose)

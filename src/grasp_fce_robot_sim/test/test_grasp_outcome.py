@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from fake_world import FakeWorld, blob
 
+from grasp_fce_common.gripper import GripperGeometry
 from grasp_fce_robot_sim.robot.grasp_outcome import (
     PickResult,
     distance_to_polyline,
@@ -15,9 +16,9 @@ from grasp_fce_robot_sim.robot.grasp_outcome import (
     execute_grasp,
     match_cluster,
 )
-from grasp_fce_robot_sim.robot.robot_config import GripperConfig, OutcomeConfig
+from grasp_fce_robot_sim.robot.robot_config import OutcomeConfig
 
-G = GripperConfig()          # g 8, l 40, w 24, h 30 mm (config/gripper.yaml)
+G = GripperGeometry()          # g 8, l 40, w 24, h 30 mm (config/gripper.yaml)
 OC = OutcomeConfig()
 
 

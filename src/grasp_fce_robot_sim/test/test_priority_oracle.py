@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from fake_world import FakeWorld, blob
 
+from grasp_fce_common.gripper import GripperGeometry
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
 from grasp_fce_robot_sim.robot.priority_oracle import (
     GraspPose,
@@ -16,9 +17,9 @@ from grasp_fce_robot_sim.robot.priority_oracle import (
     oracle_order,
     simulate_order,
 )
-from grasp_fce_robot_sim.robot.robot_config import GripperConfig, OutcomeConfig
+from grasp_fce_robot_sim.robot.robot_config import OutcomeConfig
 
-G = GripperConfig()
+G = GripperGeometry()
 OC = OutcomeConfig()
 
 

@@ -8,14 +8,15 @@ from functools import cache
 import numpy as np
 import pytest
 
+from grasp_fce_common.gripper import GripperGeometry
 from grasp_fce_perception.grasp_planner import GraspPlannerConfig
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult, evaluate_grasp
 from grasp_fce_robot_sim.robot.priority_oracle import OracleConfig, oracle_order, true_grasp_poses
-from grasp_fce_robot_sim.robot.robot_config import GripperConfig, OutcomeConfig
+from grasp_fce_robot_sim.robot.robot_config import OutcomeConfig
 from grasp_fce_robot_sim.robot.true_grasp_planning import planned_grasps, planner_config_for
 from grasp_fce_robot_sim.world.scene_generator import generate_batch
 
-G = GripperConfig()
+G = GripperGeometry()
 OC = OutcomeConfig()
 GEOMETRIC = (PickResult.FAILED_STALK_TOO_SHORT, PickResult.FAILED_FINGER_COLLISION)
 # seeds other than the ones the planner's defaults were looked at with (1, 2); stalk_features batches

@@ -41,10 +41,7 @@ Answer = Callable[[EvaluationRequest, SortingLine], "TargetBatch | None"]
 
 
 def _geometry_gripper(config: RobotConfig) -> Any:
-    from grasp_fce_perception.factors import GripperGeometry
-
-    g = config.gripper
-    return GripperGeometry(g.finger_width_mm, g.finger_length_mm, g.opening_width_mm, g.finger_height_mm)
+    return config.gripper    # the one GripperGeometry (grasp_fce_common.gripper) serves planner and judge
 
 
 #: Grasp poses of the ceiling: the grasp planner on the true geometry (true_grasp_planning) or "midpoint".

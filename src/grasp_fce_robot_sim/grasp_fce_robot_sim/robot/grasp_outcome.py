@@ -32,7 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from grasp_fce_robot_sim.robot.robot_config import MATCH_TOLERANCE, GripperConfig, OutcomeConfig
+from grasp_fce_common.gripper import GripperGeometry
+from grasp_fce_robot_sim.robot.robot_config import MATCH_TOLERANCE, OutcomeConfig
 
 
 class PickResult(IntEnum):
@@ -131,7 +132,7 @@ class JawGeometry:
     tip_z: float                # fingertips' height
 
     @staticmethod
-    def at(grasp_point: np.ndarray, yaw: float, stalk_radius: float, gripper: GripperConfig,
+    def at(grasp_point: np.ndarray, yaw: float, stalk_radius: float, gripper: GripperGeometry,
            outcome: OutcomeConfig) -> JawGeometry:
         p = np.asarray(grasp_point, dtype=float)
         return JawGeometry(
@@ -174,7 +175,7 @@ class JawGeometry:
 
 
 def evaluate_grasp(world: Any, cluster_id: int, grasp_point: np.ndarray, grasp_yaw: float,
-                   gripper: GripperConfig, outcome: OutcomeConfig, *, match_tolerance: float = MATCH_TOLERANCE,
+                   gripper: GripperGeometry, outcome: OutcomeConfig, *, match_tolerance: float = MATCH_TOLERANCE,
                    match_mode: str = "id") -> GraspOutcome:
     """Judge one grasp against the world's true geometry WITHOUT changing the world."""
     cid, why = match_cluster(world, cluster_id, grasp_point, match_tolerance, match_mode)
@@ -241,7 +242,7 @@ def evaluate_grasp(world: Any, cluster_id: int, grasp_point: np.ndarray, grasp_y
 
 
 def execute_grasp(world: Any, cluster_id: int, grasp_point: np.ndarray, grasp_yaw: float,
-                  gripper: GripperConfig, outcome: OutcomeConfig, *, match_tolerance: float = MATCH_TOLERANCE,
+                  gripper: GripperGeometry, outcome: OutcomeConfig, *, match_tolerance: float = MATCH_TOLERANCE,
                   match_mode: str = "id") -> GraspOutcome:
     """Judge the grasp and apply it to the world: a success removes the cluster; those that rested
     on it fall (re-settle) and are reported damaged. A failure leaves the world as it was."""

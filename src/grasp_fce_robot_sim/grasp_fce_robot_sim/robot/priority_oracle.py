@@ -45,8 +45,9 @@ from typing import Any
 
 import numpy as np
 
+from grasp_fce_common.gripper import GripperGeometry
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult, evaluate_grasp, execute_grasp
-from grasp_fce_robot_sim.robot.robot_config import MATCH_TOLERANCE, GripperConfig, OutcomeConfig, PathConfig
+from grasp_fce_robot_sim.robot.robot_config import MATCH_TOLERANCE, OutcomeConfig, PathConfig
 
 __all__ = [
     "GraspPose",
@@ -204,7 +205,7 @@ def _after_pick(point: np.ndarray, success: bool, path: PathConfig) -> np.ndarra
 class _Search:
     """Memoised worlds, outcomes and success probabilities per removed set."""
 
-    def __init__(self, world: Any, grasps: Mapping[int, GraspPose], gripper: GripperConfig,
+    def __init__(self, world: Any, grasps: Mapping[int, GraspPose], gripper: GripperGeometry,
                  outcome: OutcomeConfig, config: OracleConfig) -> None:
         self.grasps = grasps
         self.gripper = gripper
@@ -285,26 +286,21 @@ class _Search:
         return (tail[0] + int(s.success), tail[1] - len(s.damaged))
 
 
-def oracle_order(world: Any, gripper: GripperConfig | None = None, outcome: OutcomeConfig | None = None,
+def oracle_order(world: Any, gripper: GripperGeometry | None = None, outcome: OutcomeConfig | None = None,
                  grasps: Mapping[int, GraspPose] | None = None, config: OracleConfig | None = None,
                  path: PathConfig | None = None, geometry_gripper: Any = None) -> OracleResult:
     """The reference grasp order of `world` (the world itself is not changed).
 
     grasps: grasp pose per cluster id (default: the true ones, true_grasp_poses with
-    `geometry_gripper`, a grasp_fce_perception GripperGeometry built from `gripper`, by
+    `geometry_gripper`, default `gripper`: one GripperGeometry type serves both, by
     config.grasp_method: the planner, or the article's midpoint).
     """
-    gripper = gripper or GripperConfig()
+    gripper = gripper or GripperGeometry()
     outcome = outcome or OutcomeConfig()
     config = config or OracleConfig()
     path = path or PathConfig()
     if grasps is None:
-        if geometry_gripper is None:
-            from grasp_fce_perception.factors import GripperGeometry
-
-            geometry_gripper = GripperGeometry(gripper.finger_width_mm, gripper.finger_length_mm,
-                                               gripper.opening_width_mm, gripper.finger_height_mm)
-        grasps = true_grasp_poses(world, geometry_gripper, config.grasp_method, outcome)
+        grasps = true_grasp_poses(world, geometry_gripper or gripper, config.grasp_method, outcome)
     ids = frozenset(int(c) for c in world.clusters)
     missing = sorted(ids - set(grasps))
     if missing:
@@ -342,14 +338,14 @@ def oracle_order(world: Any, gripper: GripperConfig | None = None, outcome: Outc
 
 
 def simulate_order(world: Any, order: Sequence[int], grasps: Mapping[int, GraspPose],
-                   gripper: GripperConfig | None = None, outcome: OutcomeConfig | None = None,
+                   gripper: GripperGeometry | None = None, outcome: OutcomeConfig | None = None,
                    config: OracleConfig | None = None, path: PathConfig | None = None,
                    partial: bool = False) -> OrderOutcome:
     """Execute the picks of `order` on a copy of `world` (each pick changes it) with the outcome model.
 
     `order` must be a permutation of the world's ids, or with `partial` a subset of them without
     repeats (clusters never targeted, e.g. not seen by perception, are simply not attempted)."""
-    gripper = gripper or GripperConfig()
+    gripper = gripper or GripperGeometry()
     outcome = outcome or OutcomeConfig()
     config = config or OracleConfig()
     path = path or PathConfig()

@@ -114,7 +114,6 @@ class CycleConfig:
 
 
 MATCH_TOLERANCE = CycleConfig.grasp_match_tolerance  # the one default of the grasp match tolerance (m)
-GripperConfig = GripperGeometry  # the one gripper type (grasp_fce_common.gripper); old name kept for callers
 
 
 @dataclass(frozen=True)
