@@ -196,6 +196,8 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
             o = matched.get(cid)
             if o is not None and has_stalk:
                 n_own += float(np.linalg.norm(o.stalk_a - cl.stalk_a)) * 1000.0 < OWN_STALK_MM
+        if not a.quiet:
+            print(f"  [{fam} {k + 1}/{a.scenes}] {times[-1] * 1000:.0f} ms", file=sys.stderr, flush=True)
         if a.verbose:
             print(f"  {fam} #{k + 1}: {len(world.clusters)} clusters, published {len(res.observations)}, "
                   f"rejected {[r.reason for r in res.rejected]}, {times[-1] * 1000:.0f} ms", flush=True)
@@ -276,6 +278,9 @@ def main() -> None:
                     help="directory holding the grasp_fce_perception package to run (default: this checkout's); "
                     "e.g. `git archive <commit> src/grasp_fce_perception | tar -x -C /tmp/before`")
     ap.add_argument("--json", action="store_true", help="one JSON object as the last stdout line")
+    ap.add_argument("--plot", type=Path, default=None, metavar="DIR",
+                    help="write perception_errors.png and perception_stages.png into DIR")
+    ap.add_argument("-q", "--quiet", action="store_true", help="no k/N progress lines on stderr")
     ap.add_argument("-v", "--verbose", action="store_true")
     a = ap.parse_args()
     families = [f for f in a.families.split(",") if f]
@@ -318,13 +323,19 @@ def main() -> None:
     print("per-stage time, median over all frames (ms):")
     print("| " + " | ".join(stage_med) + " |")
     print("| " + " | ".join(f"{v:.1f}" for v in stage_med.values()) + " |")
+    for r in results.values():
+        r.pop("factor_error_median_p90", None)
+    result = {"families": results, "time_median_ms": float(np.median(all_times)) * 1000.0,
+              "cpu_median_ms": float(np.median(all_cpu)) * 1000.0,
+              "stage_median_ms": stage_med, "belt": a.belt, "seed": a.seed, "scenes": a.scenes,
+              "threads": a.threads}
+    if a.plot is not None:
+        import plots
+
+        for path in plots.perception(result, a.plot):
+            print(f"wrote {path}")
     if a.json:
-        for r in results.values():
-            r.pop("factor_error_median_p90", None)
-        print(json.dumps({"families": results, "time_median_ms": float(np.median(all_times)) * 1000.0,
-                          "cpu_median_ms": float(np.median(all_cpu)) * 1000.0,
-                          "stage_median_ms": stage_med, "belt": a.belt, "seed": a.seed, "scenes": a.scenes,
-                          "threads": a.threads}))
+        print(json.dumps(result))
 
 
 if __name__ == "__main__":
