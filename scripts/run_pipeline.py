@@ -76,6 +76,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--timeout", type=float, default=None,
                         help="wall seconds per method (default 90 per batch, at least 300)")
     parser.add_argument("--log-dir", default=str(ROOT / "log" / "pipeline"), help="node logs go here")
+    parser.add_argument("--evaluator-config", default="evaluator.yaml",
+                        help="evaluator parameter file: evaluator.yaml (article structure, hand-set judgements; "
+                             "default), evaluator_calibrated.yaml (judgements fitted by fce_calibrate, "
+                             "docs/fce.md), or a path of your own")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     args = parser.parse_args(argv)
     args.method_list = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -86,6 +90,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error("--batches must be >= 1")
     if args.timeout is None:
         args.timeout = max(300.0, 90.0 * args.batches)
+    if "/" in args.evaluator_config or not (CONFIG / args.evaluator_config).is_file():
+        path = Path(args.evaluator_config).resolve()
+        if not path.is_file():
+            parser.error(f"--evaluator-config: no file {args.evaluator_config} (in config/ or as a path)")
+        args.evaluator_config = str(path)
     return args
 
 
@@ -118,8 +127,9 @@ def start_process(cmd: list[str], log_path: Path) -> subprocess.Popen:
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
 
 
-def start_evaluation_nodes(method: str, log_dir: Path) -> dict[str, subprocess.Popen]:
-    nodes = {n.name: n for n in line_nodes(method)}
+def start_evaluation_nodes(method: str, log_dir: Path, evaluator_config: str = "evaluator.yaml"
+                           ) -> dict[str, subprocess.Popen]:
+    nodes = {n.name: n for n in line_nodes(method, evaluator_config=evaluator_config)}
     return {name: start_process(_start_command(nodes[name], log_dir, method), log_dir / f"{method}_{name}.log")
             for name in ("evaluator_node", "perception_node")}
 
@@ -202,7 +212,7 @@ class Observer:
 def run_line_method(method: str, args: argparse.Namespace, log_dir: Path) -> MethodRun:
     """One full run of `args.batches` batches with the evaluator set to `method`."""
     run = MethodRun(method)
-    procs = start_evaluation_nodes(method, log_dir)
+    procs = start_evaluation_nodes(method, log_dir, args.evaluator_config)
     observer = Observer(run)
     try:
         # Let perception and the evaluator join the graph before the line starts (the robot also waits

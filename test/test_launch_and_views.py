@@ -62,8 +62,8 @@ def test_the_launch_file_starts_the_runners_nodes_with_the_same_files(monkeypatc
     launch = _load_launch(monkeypatch)
     description = launch.generate_launch_description()
     declared = {a.args[0]: a.kwargs["default_value"] for a in description.args[0] if a.args}
-    assert set(declared) == {"namespace", "method", "family", "seed", "batches", "clusters", "time_scale",
-                             "closed_loop"}
+    assert set(declared) == {"namespace", "method", "evaluator_config", "family", "seed", "batches", "clusters",
+                             "time_scale", "closed_loop"}
     context = dict(declared, namespace="/line2", method="existing_fce", family="position_constraints", seed="4",
                    time_scale="0.0")
     opaque = description.args[0][-1]
@@ -181,3 +181,21 @@ def _executor(context, node):
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     return executor
+
+
+def test_the_runner_and_the_launch_file_take_the_calibrated_evaluator_file(monkeypatch, tmp_path):
+    import run_pipeline
+
+    args = run_pipeline.parse_args(["--evaluator-config", "evaluator_calibrated.yaml"])
+    monkeypatch.setattr(run_pipeline, "start_process", lambda cmd, log: cmd)
+    cmd = run_pipeline.start_evaluation_nodes("improved_fce", tmp_path, args.evaluator_config)["evaluator_node"]
+    files = [Path(cmd[i + 1]).name for i, a in enumerate(cmd) if a == "--params-file"]
+    assert files[0] == "evaluator_calibrated.yaml"
+    launch = _load_launch(monkeypatch)
+    context = {k: v.kwargs["default_value"] for k, v in
+               ((a.args[0], a) for a in launch.generate_launch_description().args[0] if a.args)}
+    context["evaluator_config"] = "evaluator_calibrated.yaml"
+    evaluator = next(n for n in launch.nodes_for(context) if n["name"] == "evaluator_node")
+    assert Path(evaluator["parameters"][0]).name == "evaluator_calibrated.yaml"
+    with pytest.raises(SystemExit):
+        run_pipeline.parse_args(["--evaluator-config", str(tmp_path / "missing.yaml")])

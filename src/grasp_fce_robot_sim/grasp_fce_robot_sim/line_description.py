@@ -37,12 +37,17 @@ def cycle_overrides(batches: int, family: str, seed: int, n_clusters: int = 0, t
             "time_scale": float(time_scale), "reevaluate_after_each_pick": bool(closed_loop)}
 
 
-def line_nodes(method: str = "improved_fce", cycle: Mapping[str, Any] | None = None) -> list[NodeDescription]:
-    """evaluator_node (ranking with `method`), perception_node, robot_sim_node (cycle overrides)."""
+def line_nodes(method: str = "improved_fce", cycle: Mapping[str, Any] | None = None,
+               evaluator_config: str = "evaluator.yaml") -> list[NodeDescription]:
+    """evaluator_node (ranking with `method`), perception_node, robot_sim_node (cycle overrides).
+
+    evaluator_config: the evaluator's parameter file, a name in config/ (evaluator.yaml with the
+    article-structure hand-set judgements, evaluator_calibrated.yaml) or a path of the user's.
+    """
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     return [
-        NodeDescription("grasp_fce_evaluator", "evaluator_node", ("evaluator.yaml",), {"method": method}),
+        NodeDescription("grasp_fce_evaluator", "evaluator_node", (evaluator_config,), {"method": method}),
         NodeDescription("grasp_fce_perception", "perception_node", ("gripper.yaml", "camera.yaml", "perception.yaml")),
         NodeDescription("grasp_fce_robot_sim", "robot_sim_node",
                         ("gripper.yaml", "camera.yaml", "world.yaml", "robot.yaml"),
@@ -66,7 +71,7 @@ def command(node: NodeDescription, install: Path, config: Path, override_file: P
     if namespace:
         cmd += ["-r", f"__ns:={namespace}"]
     for name in node.param_files:
-        cmd += ["--params-file", str(config / name)]
+        cmd += ["--params-file", str(config / name)]   # an absolute name stays as it is
     if override_file is not None:
         cmd += ["--params-file", str(override_file)]
     return cmd

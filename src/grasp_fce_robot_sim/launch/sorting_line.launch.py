@@ -22,6 +22,8 @@ from grasp_fce_robot_sim.line_description import cycle_overrides, line_nodes, ov
 ARGUMENTS = {
     "namespace": ("", "namespace of the whole line, e.g. /line2 (topics are relative)"),
     "method": ("improved_fce", "evaluator method: improved_fce or existing_fce"),
+    "evaluator_config": ("evaluator.yaml", "evaluator parameter file: evaluator.yaml (hand-set judgements), "
+                         "evaluator_calibrated.yaml, or a path"),
     "family": ("mixed", "scene family of the simulated world (docs/world.md)"),
     "seed": ("1", "world seed"),
     "batches": ("3", "conveyor batches, 0 = forever"),
@@ -36,10 +38,10 @@ def nodes_for(values: dict[str, str]) -> list[dict]:
     cycle = cycle_overrides(values["batches"], values["family"], values["seed"], values["clusters"],
                             float(values["time_scale"]), values["closed_loop"].strip().lower() in ("true", "1", "yes"))
     out = []
-    for node in line_nodes(values["method"], cycle):
+    for node in line_nodes(values["method"], cycle, values["evaluator_config"]):
         params: list[str] = []
         for name in node.param_files:
-            path = find_config(name)
+            path = Path(name) if Path(name).is_absolute() else find_config(name)
             if path is None:
                 raise RuntimeError(f"sorting_line.launch.py: no installed config/{name}")
             params.append(str(path))
