@@ -160,8 +160,7 @@ def make_context(seed: int = 1, orderings: Sequence[str] = ORDERINGS, evaluator_
             method="improved_fce", ordering=orderings[0] if orderings else "expected_grade", grades=0))
         evaluators["existing_calibrated"] = cal.with_settings(cal.settings.replace(method="existing_fce"))
     robot = load_robot_config(*robot_files) if robot_files else RobotConfig()
-    g = robot.gripper
-    gripper = GripperGeometry(g.finger_width_mm, g.finger_length_mm, g.opening_width_mm, g.finger_height_mm)
+    gripper = robot.gripper     # the one GripperGeometry (grasp_fce_common.gripper)
     camera = StereoCameraModel.load(camera_config) if camera_config else StereoCameraModel.default()
     height = max(1, round(render_width * camera.height / camera.width))
     renderer = StereoRenderer(camera, RenderOptions(width=render_width, height=height, shadows=False,
@@ -472,6 +471,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--write-dataset", type=Path, default=None, metavar="FILE",
                    help="write the batches as a calibration data set for fce_calibrate")
     p.add_argument("--json", action="store_true", help="last stdout line: one JSON object with every figure")
+    p.add_argument("--plot", type=Path, default=None, metavar="DIR",
+                   help="write prioritization_ap.png and prioritization_first_pick.png into DIR")
+    p.add_argument("-q", "--quiet", action="store_true", help="no k/N progress lines on stderr")
     a = p.parse_args(argv)
     families = [f for f in a.families.split(",") if f]
     orderings = [o for o in a.orderings.split(",") if o]
@@ -495,6 +497,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     by_family: dict[str, list[BatchRecord]] = {fam: [] for fam in families}
     dataset: list[dict] = []
     t0 = time.perf_counter()
+    total, done = len(a.seed) * len(families) * a.batches, 0
     for seed in a.seed:
         ctx = make_context(seed, orderings, a.evaluator_config, robot_files,
                            a.camera_config if a.camera_config.exists() else None, None, a.render_width, a.tool_pose,
@@ -507,6 +510,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             for b in range(a.batches):
                 rec = run_batch(fam, b, ctx)
                 by_family[fam].append(rec)
+                done += 1
+                if not a.quiet:
+                    spent = time.perf_counter() - t0
+                    print(f"  [{done}/{total}] {fam} seed {seed} batch {b}; elapsed {spent:.0f} s, "
+                          f"ETA {spent / done * (total - done):.0f} s", file=sys.stderr, flush=True)
                 if a.write_dataset is not None:
                     dataset.append(frame_record(f"{fam}/{seed}/{b}", f"seed{seed}", rec.ids, rec.values, leaves,
                                                 rec.oracle.order, rec.first_outcomes))
@@ -579,7 +587,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                              f"--families {','.join(families)}")
         print(f"\nwrote {len(dataset)} labelled frames to {a.write_dataset}")
     print(f"\nwall time {wall:.1f} s")
-    if a.json:
+    if a.json or a.plot is not None:
         out = {"methods": {m: {"mean_ap": mean_ap[m], "first_pick_safety": totals[m].first_pick_safety,
                                "ok_rate": totals[m].success_rate, "pooled_ap": totals[m].ap, "tau": totals[m].tau,
                                "damaged": totals[m].damaged, "successes": totals[m].successes,
@@ -592,7 +600,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                "options": {"seeds": a.seed, "batches": a.batches, "families": families,
                            "evaluator_config": str(a.evaluator_config),
                            "calibrated_config": str(calibrated) if calibrated else None}}
-        print(json.dumps(_finite(out), allow_nan=False))
+        if a.plot is not None:
+            import plots
+
+            for path in plots.prioritization(_finite(out), a.plot):
+                print(f"wrote {path}")
+        if a.json:
+            print(json.dumps(_finite(out), allow_nan=False))
     return 0
 
 
