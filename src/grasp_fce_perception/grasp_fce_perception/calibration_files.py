@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from grasp_fce_common.parameter_file import ParameterFileError, parse_yaml_text
 from grasp_fce_perception.stereo_camera_model import CameraModelError, PinholeCamera, StereoCameraModel
 
 ROS_KEYS = ("image_width", "image_height", "camera_name", "camera_matrix", "distortion_model",
@@ -67,8 +68,8 @@ def camera_from_ros_yaml(data: Mapping[str, Any], where: str = "camera YAML",
 def read_camera_info_yaml(path: str | Path, frame_id: str = "stereo_left_optical") -> PinholeCamera:
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
+        data = parse_yaml_text(path.read_text(), str(path))
+    except (OSError, UnicodeDecodeError, ParameterFileError) as exc:
         raise CameraModelError(f"{path}: cannot read ({exc})") from exc
     return camera_from_ros_yaml(data, str(path), frame_id)
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
-import yaml
+from grasp_fce_common.parameter_file import ParameterFileError, parse_yaml_text
 
 # rmw enum values (rmw/types.h); the names are what metadata version 9 writes.
 HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
@@ -148,9 +148,9 @@ def parse_offered_qos(value: Any, where: str = "offered_qos_profiles") -> list[Q
         return []
     if isinstance(value, str):
         try:
-            value = yaml.safe_load(value)
-        except yaml.YAMLError as exc:
-            raise QosError(f"{where}: not valid YAML: {' '.join(str(exc).split())}") from None
+            value = parse_yaml_text(value, where)   # bounded, no anchors/aliases: bag metadata is outside text
+        except ParameterFileError as exc:
+            raise QosError(str(exc)) from None
         if value is None:
             return []
     if not isinstance(value, list):
@@ -195,11 +195,11 @@ def load_qos_overrides(path: str) -> dict[str, QosProfile]:
     """`ros2 bag play --qos-profile-overrides-path` YAML: {topic: {reliability: ..., ...}}."""
     try:
         with open(path, encoding="utf-8") as fh:
-            data = yaml.safe_load(fh)
+            data = parse_yaml_text(fh.read(), f"QoS override file {path}")
     except OSError as exc:
         raise QosError(f"QoS override file {path}: cannot read: {exc.strerror}") from exc
-    except yaml.YAMLError as exc:
-        raise QosError(f"QoS override file {path}: not valid YAML: {' '.join(str(exc).split())}") from None
+    except (ParameterFileError, UnicodeDecodeError) as exc:
+        raise QosError(str(exc)) from None
     if data is None:
         return {}
     if not isinstance(data, dict):

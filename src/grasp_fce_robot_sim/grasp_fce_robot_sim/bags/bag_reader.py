@@ -28,10 +28,10 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePath
 from typing import Any, NamedTuple
 
-import yaml
 from rosbags.rosbag2 import Reader as RosbagsFileReader
 from rosbags.rosbag2 import ReaderError as RosbagsReaderError
 
+from grasp_fce_common.parameter_file import ParameterFileError, parse_yaml_text
 from grasp_fce_robot_sim.bags.bag_errors import BagError
 from grasp_fce_robot_sim.bags.bag_mcap_chunks import DamagedChunk, McapChunkReader
 from grasp_fce_robot_sim.bags.bag_qos import QosError, QosProfile, parse_offered_qos
@@ -243,11 +243,14 @@ class BagReader:
     def _read_metadata(self, meta: Path) -> None:
         bag = meta.parent
         try:
-            doc = yaml.safe_load(meta.read_text(encoding="utf-8"))
+            text = meta.read_text(encoding="utf-8")
+            doc = parse_yaml_text(text, "metadata.yaml")   # bounded, no anchors/aliases (an alias bomb hangs)
         except OSError as exc:
             raise BagError(meta, f"cannot read: {exc.strerror}") from None
-        except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        except UnicodeDecodeError as exc:
             raise BagError(meta, f"not valid YAML: {_one_line_yaml_error(exc)}") from None
+        except ParameterFileError as exc:
+            raise BagError(meta, str(exc).removeprefix("metadata.yaml: ")) from None
         if not isinstance(doc, dict) or not isinstance(doc.get("rosbag2_bagfile_information"), dict):
             raise BagError(meta, "not rosbag2 metadata: no 'rosbag2_bagfile_information' mapping")
         info = doc["rosbag2_bagfile_information"]

@@ -27,6 +27,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
+from grasp_fce_common.parameter_file import ParameterFileError, parse_yaml_text
 from grasp_fce_robot_sim.bags.bag_errors import BagError
 from grasp_fce_robot_sim.bags.bag_metadata_file import ROS_DISTRO
 from grasp_fce_robot_sim.bags.bag_qos import QosError, parse_offered_qos
@@ -72,10 +73,10 @@ def _source_file(src: Path) -> tuple[Path, dict[str, int]]:
         meta = src / "metadata.yaml"
         if meta.is_file():
             try:
-                info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+                info = parse_yaml_text(meta.read_text(), str(meta))["rosbag2_bagfile_information"]
                 for entry in info.get("topics_with_message_count") or []:
                     expected[str(entry["topic_metadata"]["name"])] = int(entry["message_count"])
-            except (yaml.YAMLError, KeyError, TypeError, ValueError):
+            except (ParameterFileError, KeyError, TypeError, ValueError):
                 expected = {}
         src = files[0]
     with src.open("rb") as fh:
