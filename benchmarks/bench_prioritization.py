@@ -67,6 +67,7 @@ for _pkg in ("grasp_fce_robot_sim", "grasp_fce_perception", "grasp_fce_evaluator
     sys.path.insert(0, str(ROOT / "src" / _pkg))
 
 from grasp_fce_evaluator.calibration_data import frame_record, write_dataset  # noqa: E402
+from grasp_fce_evaluator.cli import strict_json  # noqa: E402
 from grasp_fce_evaluator.evaluator import FceEvaluator  # noqa: E402
 from grasp_fce_evaluator.model_config import load_parameter_file  # noqa: E402
 from grasp_fce_evaluator.order_metrics import (  # noqa: E402
@@ -603,22 +604,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if a.plot is not None:
             import plots
 
-            for path in plots.prioritization(_finite(out), a.plot):
+            for path in plots.prioritization(strict_json(out), a.plot):
                 print(f"wrote {path}")
         if a.json:
-            print(json.dumps(_finite(out), allow_nan=False))
+            print(json.dumps(strict_json(out), allow_nan=False))
     return 0
-
-
-def _finite(value: object) -> object:
-    """NaN/inf -> None, recursively, so the JSON line is strict JSON."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
 
 
 if __name__ == "__main__":

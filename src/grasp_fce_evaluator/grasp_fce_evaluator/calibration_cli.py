@@ -44,6 +44,7 @@ from grasp_fce_evaluator.calibration_run import (
     summary,
     weight_table,
 )
+from grasp_fce_evaluator.cli import strict_json
 from grasp_fce_evaluator.hierarchy import ModelError
 from grasp_fce_evaluator.model_config import NODE_NAME, default_config_path, load_parameter_file
 from grasp_fce_evaluator.settings import SettingsError
@@ -220,16 +221,6 @@ def print_report(report: Mapping[str, Any]) -> None:
               f"{'accepted' if r['accepted'] else 'REJECTED'}")
 
 
-def _finite(value: Any) -> Any:
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -241,14 +232,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         _write_atomic(Path(args.output), text)
         if args.report:
-            _write_atomic(Path(args.report), json.dumps(_finite(report), indent=1, allow_nan=False) + "\n")
+            _write_atomic(Path(args.report), json.dumps(strict_json(report), indent=1, allow_nan=False) + "\n")
     except OSError as error:
         print(f"fce_calibrate: error: cannot write {error.filename}: {error.strerror}", file=sys.stderr)
         return EXIT_BAD_INPUT
     print_report(report)
     print(f"\nwrote {args.output}" + (f" and {args.report}" if args.report else ""))
     if args.json:
-        print(json.dumps(_finite(report), allow_nan=False))
+        print(json.dumps(strict_json(report), allow_nan=False))
     return 0
 
 
