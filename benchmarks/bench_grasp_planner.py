@@ -47,6 +47,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 for _pkg in ("grasp_fce_robot_sim", "grasp_fce_perception", "grasp_fce_common"):
     sys.path.insert(0, str(ROOT / "src" / _pkg))
+sys.path.insert(0, str(ROOT / "benchmarks"))  # progress, plots (also when loaded by file path)
+
+from progress import Progress  # noqa: E402
 
 from grasp_fce_common.gripper import GripperGeometry  # noqa: E402
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult, evaluate_grasp  # noqa: E402
@@ -116,11 +119,13 @@ def run(families: Sequence[str], seeds: Sequence[int], batches: int, methods: Se
     gripper, outcome = GripperGeometry(), OutcomeConfig()
     table: dict[str, dict[str, dict[str, dict[str, int]]]] = {}
     plan_time, planned = 0.0, 0
+    progress = Progress(len(families) * len(seeds) * batches)
     for fam in families:
         table[fam] = {m: {"pick": {}, "order": {}} for m in methods}
         for seed in seeds:
             for b in range(batches):
                 world = generate_batch(fam, seed, b)
+                progress.step(f"true geometry: {fam} seed {seed} batch {b}")
                 for m in methods:
                     if m == "midpoint":
                         poses = midpoint_poses(world, gripper)
@@ -167,11 +172,13 @@ def run_perceived(families: Sequence[str], seeds: Sequence[int], batches: int) -
     renderer = StereoRenderer(StereoCameraModel.default())
     table: dict[str, dict[str, dict[str, int]]] = {}
     grasp_ms: list[float] = []
+    progress = Progress(len(families) * len(seeds) * batches)
     for fam in families:
         table[fam] = {"perceived_midpoint": {}, "perceived_planner": {}}
         for seed in seeds:
             for b in range(batches):
                 world = generate_batch(fam, seed, b)
+                progress.step(f"perceived: {fam} seed {seed} batch {b}")
                 frame = renderer.render(world)
                 res = run_pipeline(frame.left, frame.right, frame.camera, geometry, ToolPose(0.0, 0.0, 0.45, 0.0), cfg)
                 grasp_ms.append(1000.0 * res.timings.get("grasp", float("nan")))
@@ -207,11 +214,13 @@ def run_ceilings(families: Sequence[str], seeds: Sequence[int], batches: int) ->
     base = RobotConfig()
     config = replace(base, cycle=replace(base.cycle, batches=batches))
     out: dict[str, dict[str, dict[str, int]]] = {}
+    progress = Progress(len(families) * 2 * len(seeds))
     for fam in families:
         out[fam] = {}
         for method in ("midpoint", "planner"):
             on_belt = sorted_n = 0
             for seed in seeds:
+                progress.step(f"ceiling: {fam} {method} seed {seed}")
                 reports = run_ceiling(config, lambda b, f=fam, s=seed: generate_batch(f, s, b), seed, method)
                 on_belt += sum(r.on_belt for r in reports)
                 sorted_n += sum(r.sorted for r in reports)

@@ -65,6 +65,9 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 for _pkg in ("grasp_fce_robot_sim", "grasp_fce_perception", "grasp_fce_evaluator"):
     sys.path.insert(0, str(ROOT / "src" / _pkg))
+sys.path.insert(0, str(ROOT / "benchmarks"))  # progress, plots (also when loaded by file path)
+
+from progress import Progress  # noqa: E402
 
 from grasp_fce_evaluator.calibration_data import frame_record, write_dataset  # noqa: E402
 from grasp_fce_evaluator.cli import strict_json  # noqa: E402
@@ -498,7 +501,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     by_family: dict[str, list[BatchRecord]] = {fam: [] for fam in families}
     dataset: list[dict] = []
     t0 = time.perf_counter()
-    total, done = len(a.seed) * len(families) * a.batches, 0
+    progress = Progress(len(a.seed) * len(families) * a.batches, a.quiet)
     for seed in a.seed:
         ctx = make_context(seed, orderings, a.evaluator_config, robot_files,
                            a.camera_config if a.camera_config.exists() else None, None, a.render_width, a.tool_pose,
@@ -511,11 +514,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for b in range(a.batches):
                 rec = run_batch(fam, b, ctx)
                 by_family[fam].append(rec)
-                done += 1
-                if not a.quiet:
-                    spent = time.perf_counter() - t0
-                    print(f"  [{done}/{total}] {fam} seed {seed} batch {b}; elapsed {spent:.0f} s, "
-                          f"ETA {spent / done * (total - done):.0f} s", file=sys.stderr, flush=True)
+                progress.step(f"{fam} seed {seed} batch {b}")
                 if a.write_dataset is not None:
                     dataset.append(frame_record(f"{fam}/{seed}/{b}", f"seed{seed}", rec.ids, rec.values, leaves,
                                                 rec.oracle.order, rec.first_outcomes))

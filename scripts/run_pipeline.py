@@ -155,7 +155,7 @@ def stop_processes(procs: dict[str, subprocess.Popen]) -> None:
 class Observer:
     """A ROS node of its own context that collects the robot's batch reports and pick outcomes."""
 
-    def __init__(self, run: MethodRun) -> None:
+    def __init__(self, run: MethodRun, total: int = 0) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
@@ -165,6 +165,7 @@ class Observer:
         from grasp_fce_robot_sim.node.ros_messages import batch_report_from_status
 
         self.run = run
+        self.start = time.monotonic()
         self._refused = (PickOutcome.REFUSED_STALE, PickOutcome.REFUSED_UNREACHABLE, PickOutcome.REFUSED_DUPLICATE)
         self.context = rclpy.context.Context()
         rclpy.init(context=self.context)
@@ -176,6 +177,11 @@ class Observer:
                 report = batch_report_from_status(st)
                 if report is not None and all(r.batch_id != report.batch_id for r in run.reports):
                     run.reports.append(report)
+                    spent = time.monotonic() - self.start
+                    k = len(run.reports)
+                    eta = f", ETA {spent / k * (total - k):.0f} s" if total else ""
+                    print(f"  [{run.method} {k}/{total or '?'}] batch {report.batch_id}: sorted {report.sorted} of "
+                          f"{report.on_belt}; elapsed {spent:.0f} s{eta}", file=sys.stderr, flush=True)
 
         def on_outcome(msg: PickOutcome) -> None:
             if msg.result not in self._refused:
@@ -213,7 +219,7 @@ def run_line_method(method: str, args: argparse.Namespace, log_dir: Path) -> Met
     """One full run of `args.batches` batches with the evaluator set to `method`."""
     run = MethodRun(method)
     procs = start_evaluation_nodes(method, log_dir, args.evaluator_config)
-    observer = Observer(run)
+    observer = Observer(run, args.batches)
     try:
         # Let perception and the evaluator join the graph before the line starts (the robot also waits
         # for their subscriptions to match before it publishes a frame).
