@@ -7,6 +7,7 @@ clusters lying 50 mm above the belt, the right image the left shifted by the dis
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -103,6 +104,10 @@ class _Harness:
     def publish(self, msgs, only=(0, 1, 2, 3)):
         for i in only:
             self.pubs[i].publish(msgs[i])
+        # A camera sends ~30 sets/s. A loop that sends sets back to back keeps the GIL so busy that the
+        # node's processing thread waits ~5 ms for it after every numpy/OpenCV call (convoy effect) and
+        # never finishes a frame; the pause keeps the test's rate like a camera's.
+        time.sleep(0.03)
 
     def warned(self, text: str) -> bool:
         return any(s.level == b"\x01" and text in s.message for a in self.diags for s in a.status)
