@@ -3,6 +3,7 @@ whose geometry must be exact (one berry here, one stalk there)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,3 +68,21 @@ def blob(cid: int, centre: tuple[float, float, float], n: int = 5, radius: float
     else:
         a, b = (np.array(p, dtype=float) for p in stalk)
     return FakeCluster(cid, centres, np.full(n, radius), a, b, mass_g=mass_g)
+
+
+def three_clusters(batch_id: int) -> FakeWorld:
+    """Three clusters lying apart, each with a free stalk (the sorting-line and ceiling tests' pile)."""
+    return FakeWorld([blob(1, (0.10, 0.0, 0.012)), blob(2, (-0.20, 0.15, 0.012)), blob(3, (0.0, -0.18, 0.012))],
+                     batch_id=batch_id)
+
+
+def targets_for(world: FakeWorld, order: list[int]) -> object:
+    """Targets at the A-B midpoints in `order` (priority 1 first)."""
+    from grasp_fce_robot_sim.robot.target_queue import Target, TargetBatch
+
+    ts = []
+    for prio, cid in enumerate(order, start=1):
+        cl = world.clusters[cid]
+        d = cl.stalk_a - cl.stalk_b
+        ts.append(Target(cid, prio, 0.5 * (cl.stalk_a + cl.stalk_b), math.atan2(d[1], d[0])))
+    return TargetBatch(world.batch_id, tuple(ts))

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from fake_world import FakeWorld, blob
+from fake_world import FakeWorld, blob, targets_for, three_clusters
 
 from grasp_fce_robot_sim.robot.batch_report import LEFT_REASONS, BatchReport, aggregate
 from grasp_fce_robot_sim.robot.closed_loop_ceiling import oracle_targets, run_ceiling, run_line
@@ -22,27 +21,13 @@ def cfg(**cycle) -> RobotConfig:
     return replace(base, cycle=replace(base.cycle, batches=1, **cycle))
 
 
-def apart(batch_id: int) -> FakeWorld:
-    return FakeWorld([blob(1, (0.10, 0.0, 0.012)), blob(2, (-0.20, 0.15, 0.012)), blob(3, (0.0, -0.18, 0.012))],
-                     batch_id=batch_id)
-
-
-def midpoint_targets(world, order) -> TargetBatch:
-    ts = []
-    for prio, cid in enumerate(order, start=1):
-        cl = world.clusters[cid]
-        d = cl.stalk_a - cl.stalk_b
-        ts.append(Target(cid, prio, 0.5 * (cl.stalk_a + cl.stalk_b), math.atan2(d[1], d[0])))
-    return TargetBatch(world.batch_id, tuple(ts))
-
-
 def test_closed_loop_takes_the_best_of_the_newest_frame_and_reports_every_count():
     frames = []
 
     def answer(req, line):
         frames.append(sorted(req.world.clusters))
-        return midpoint_targets(req.world, sorted(req.world.clusters, reverse=True))
-    line = run_line(cfg(), apart, answer, latency=0.3)
+        return targets_for(req.world, sorted(req.world.clusters, reverse=True))
+    line = run_line(cfg(), three_clusters, answer, latency=0.3)
     picks = [e for e in line.reports]
     assert frames == [[1, 2, 3], [1, 2], [1]]                      # one frame per pick, the pile as it now is
     r = picks[0]
@@ -56,7 +41,7 @@ def test_closed_loop_takes_the_best_of_the_newest_frame_and_reports_every_count(
 def test_a_late_evaluation_is_charged_as_robot_wait_and_fails_eq37():
     """3 s of latency: Eq 37 fails for every frame (window 2.42 s); the idle robot's wait is what its own
     motion since the frame did not cover: all 3 s for the first frame, 3 s - window for the later ones."""
-    line = run_line(cfg(), apart, lambda req, ln: midpoint_targets(req.world, sorted(req.world.clusters)),
+    line = run_line(cfg(), three_clusters, lambda req, ln: targets_for(req.world, sorted(req.world.clusters)),
                     latency=3.0)
     r = line.reports[0]
     checks = line.completed[0].eq37
@@ -67,8 +52,8 @@ def test_a_late_evaluation_is_charged_as_robot_wait_and_fails_eq37():
 
 
 def test_per_batch_budget_ends_the_batch_and_names_the_reason():
-    line = run_line(cfg(max_picks_per_batch=1), apart,
-                    lambda req, ln: midpoint_targets(req.world, sorted(req.world.clusters)))
+    line = run_line(cfg(max_picks_per_batch=1), three_clusters,
+                    lambda req, ln: targets_for(req.world, sorted(req.world.clusters)))
     r = line.reports[0]
     assert r.sorted == 1 and r.left["budget_spent"] == 2 and "budget spent" in r.resume_reason
 
@@ -114,7 +99,7 @@ def test_closed_loop_retries_a_pinned_cluster_once_the_pile_changed():
     """Ranked lower-first every frame: the lower fails (pinned), the upper is picked, the lower succeeds
     from the next frame at the same pose (the pile changed); open loop leaves it."""
     def lower_first(req, line):
-        return midpoint_targets(req.world, sorted(req.world.clusters))
+        return targets_for(req.world, sorted(req.world.clusters))
     closed = run_line(cfg(), pile, lower_first)
     opened = run_line(cfg(reevaluate_after_each_pick=False), pile, lower_first)
     assert closed.reports[0].sorted == 2 and closed.reports[0].attempts == 3
@@ -126,11 +111,11 @@ def test_refusals_are_reported_once_per_batch():
     events = []
 
     def answer(req, line):
-        b = midpoint_targets(req.world, sorted(req.world.clusters))
+        b = targets_for(req.world, sorted(req.world.clusters))
         far = Target(9, 9, np.array([0.0, -0.5, 0.05]), 0.0)
         events.extend(line.events)
         return TargetBatch(b.batch_id, (*b.targets, far))
-    line = run_line(cfg(), apart, answer)
+    line = run_line(cfg(), three_clusters, answer)
     assert line.reports[0].refused == 1 and line.reports[0].sorted == 3
     assert PickResult.REFUSED_UNREACHABLE.name
     assert not any(isinstance(e, PickReport) and e.result == PickResult.REFUSED_DUPLICATE for e in events)

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
-from fake_world import FakeWorld, blob
+from fake_world import targets_for, three_clusters
 
 from grasp_fce_robot_sim.robot.conveyor_cycle import BeltState
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
@@ -20,20 +19,6 @@ from grasp_fce_robot_sim.robot.sorting_line import (
 )
 from grasp_fce_robot_sim.robot.target_queue import Target, TargetBatch
 from grasp_fce_robot_sim.robot.trajectory import Phase
-
-
-def three_clusters(batch_id: int) -> FakeWorld:
-    return FakeWorld([blob(1, (0.10, 0.0, 0.012)), blob(2, (-0.20, 0.15, 0.012)), blob(3, (0.0, -0.18, 0.012))],
-                     batch_id=batch_id)
-
-
-def targets_for(world, order) -> TargetBatch:
-    ts = []
-    for prio, cid in enumerate(order, start=1):
-        cl = world.clusters[cid]
-        d = cl.stalk_a - cl.stalk_b
-        ts.append(Target(cid, prio, 0.5 * (cl.stalk_a + cl.stalk_b), math.atan2(d[1], d[0])))
-    return TargetBatch(world.batch_id, tuple(ts))
 
 
 def run(line: SortingLine, on_eval, max_ticks: int = 200000):
