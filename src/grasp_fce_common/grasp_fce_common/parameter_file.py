@@ -141,6 +141,7 @@ class NodeParameters:
     values: dict[str, Any] = field(default_factory=dict)
     sections: list[str] = field(default_factory=list)   # 'file: key' of every applied section
     own_sections: list[str] = field(default_factory=list)  # those naming the node (not a bare '/**')
+    own_names: set[str] = field(default_factory=set)       # parameter names those own sections give
 
     def block(self, name: str) -> dict[str, Any] | None:
         """The nested sub-block `name` (e.g. 'camera') of the merged parameters, or None."""
@@ -161,7 +162,9 @@ def node_parameters(document: Any, node_name: str, namespace: str = "/", *, wher
     is_param_file = any(isinstance(v, Mapping) and "ros__parameters" in v for v in document.values())
     if not is_param_file:
         if allow_bare and document:
-            result.values.update(flatten(document))
+            flat = flatten(document)
+            result.values.update(flat)
+            result.own_names.update(flat)
             result.sections.append(f"{where}: (bare)")
             result.own_sections.append(f"{where}: (bare)")
             return result
@@ -174,10 +177,12 @@ def node_parameters(document: Any, node_name: str, namespace: str = "/", *, wher
         params = section.get("ros__parameters") if isinstance(section, Mapping) else None
         if not isinstance(params, Mapping):
             raise ParameterFileError(f"{where}: section {key!r} needs a 'ros__parameters' mapping")
-        result.values.update(flatten(params))
+        flat = flatten(params)
+        result.values.update(flat)
         result.sections.append(f"{where}: {key}")
         if key.strip("/") != "**":
             result.own_sections.append(f"{where}: {key}")
+            result.own_names.update(flat)
     return result
 
 

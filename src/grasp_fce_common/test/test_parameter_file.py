@@ -56,6 +56,7 @@ def test_sections_apply_in_file_order_later_overriding_earlier():
     got = node_parameters(doc, "evaluator_node")
     assert got.values == {"method": "existing_fce", "sigma": 0.7}
     assert [s.split(": ")[1] for s in got.sections] == ["/**", "/evaluator_node", "/**/evaluator_node"]
+    assert got.own_names == {"method", "sigma"}          # sigma also from /**/evaluator_node, not only /**
     ns = node_parameters(doc, "evaluator_node", "/line2")
     assert ns.values == {"method": "improved_fce", "sigma": 0.7}
 
@@ -67,6 +68,7 @@ def test_later_files_override_earlier_ones(tmp_path):
     b.write_text("/robot_sim_node:\n  ros__parameters:\n    gripper: {finger_width_mm: 9.5}\n")
     got = read_node_parameters([a, b], "robot_sim_node")
     assert got.values == {"gripper.finger_width_mm": 9.5, "gripper.finger_length_mm": 40.0}
+    assert got.own_names == {"gripper.finger_width_mm"}   # the /** file's names are not the node's own
     assert got.block("gripper") == {"finger_width_mm": 9.5, "finger_length_mm": 40.0}
     assert len(got.own_sections) == 1
 

@@ -194,18 +194,14 @@ def load_param_file(path: str | Path, node_name: str = "perception_node", namesp
     """
     path = Path(path)
     try:
-        document = load_yaml(path)
-        found = node_parameters(document, node_name, namespace, where=str(path))
-        own = node_parameters({k: v for k, v in (document or {}).items() if str(k).strip("/") != "**"},
-                              node_name, namespace, where=str(path)) if found.own_sections else found
+        found = node_parameters(load_yaml(path), node_name, namespace, where=str(path))
     except ParameterFileError as exc:
         raise ValueError(str(exc)) from None
     if not found.sections:
         raise ValueError(f"{path}: no '/{node_name}' section")
-    if found.own_sections:
-        unknown = sorted(set(own.values) - set(SPECS))
-        if unknown:
-            raise ValueError(f"{path}: unknown parameter(s) for {node_name}: {', '.join(unknown)}")
+    unknown = sorted(found.own_names - set(SPECS))
+    if unknown:
+        raise ValueError(f"{path}: unknown parameter(s) for {node_name}: {', '.join(unknown)}")
     values = {k: v for k, v in found.values.items() if k in SPECS}
     errors = check_params(values)
     if errors:
