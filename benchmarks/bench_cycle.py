@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from progress import Progress
 
 from grasp_fce_common.gripper import GripperGeometry
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
@@ -89,6 +89,7 @@ def main() -> None:
     ap.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write cycle_breakdown.png into DIR")
     args = ap.parse_args()
     rows = []
+    progress = Progress(len(PROFILES))
     cfg = load_robot_config(ROOT / "config" / "robot.yaml", ROOT / "config" / "gripper.yaml")
     m = cfg.motion
     print(f"Article A->D (0.4 + 1.0 + 0.4 m, a_max {m.a_max} m/s^2), 3-4-5: "
@@ -108,7 +109,7 @@ def main() -> None:
         rows.append({"profile": label, "a_to_d_s": segment_time_a_to_d(traj), "cycle_mean_s": r["cycle_mean"],
                      "cycle_success_s": r["cycle_success"], "eq37_window_s": r["window"],
                      "batch_stop_s": r["batch_mean"], "picks": r["picks"], "successes": r["success"]})
-        print(f"  [{len(rows)}/{len(PROFILES)}] {label} done", file=sys.stderr, flush=True)
+        progress.step(f"{label} done")
         print(f"{label:<26}{segment_time_a_to_d(traj):>8.3f}{r['cycle_mean']:>14.3f}{r['cycle_success']:>11.3f}"
               f"{r['window']:>12.3f}{r['batch_mean']:>14.3f}{r['picks']:>7d}{r['success']:>5d}{r['wall']:>12.2f}")
     print("\npick cycle: approach from C (or home) over B to A, grasp, lift, transfer, lower, release, return to C "

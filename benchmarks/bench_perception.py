@@ -50,6 +50,8 @@ PERCEPTION_SRC = (Path(sys.argv[sys.argv.index("--perception-src") + 1]).resolve
 sys.path.insert(0, str(PERCEPTION_SRC))
 sys.path.insert(0, str(ROOT / "src" / "grasp_fce_robot_sim"))
 
+from progress import Progress  # noqa: E402
+
 from grasp_fce_perception.factors import FACTOR_NAMES, GripperGeometry, ToolPose  # noqa: E402
 from grasp_fce_perception.pipeline import PerceptionConfig, run_pipeline  # noqa: E402
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel  # noqa: E402
@@ -131,7 +133,8 @@ def _stats(v: list[float], q: float) -> float:
 
 
 def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg: PerceptionConfig,
-                    gripper: GripperGeometry, tool: ToolPose, cache: Path | None) -> dict:
+                    gripper: GripperGeometry, tool: ToolPose, cache: Path | None,
+                    progress: Progress | None = None) -> dict:
     """Run the pipeline on the family's scenes and score it against the world."""
     times: list[float] = []
     cpu: list[float] = []
@@ -196,8 +199,8 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
             o = matched.get(cid)
             if o is not None and has_stalk:
                 n_own += float(np.linalg.norm(o.stalk_a - cl.stalk_a)) * 1000.0 < OWN_STALK_MM
-        if not a.quiet:
-            print(f"  [{fam} {k + 1}/{a.scenes}] {times[-1] * 1000:.0f} ms", file=sys.stderr, flush=True)
+        if progress is not None:
+            progress.step(f"{fam} scene {k + 1}: {times[-1] * 1000:.0f} ms")
         if a.verbose:
             print(f"  {fam} #{k + 1}: {len(world.clusters)} clusters, published {len(res.observations)}, "
                   f"rejected {[r.reason for r in res.rejected]}, {times[-1] * 1000:.0f} ms", flush=True)
@@ -307,8 +310,9 @@ def main() -> None:
     print(f"perception benchmark: {a.scenes} scene(s) per family, seed {a.seed}, belt {a.belt}, "
           f"{cam.width}x{cam.height}, OpenCV threads {cv2.getNumThreads()}, perception from {PERCEPTION_SRC}")
     results = {}
+    progress = Progress(len(families) * a.scenes, a.quiet)
     for fam in families:
-        results[fam] = evaluate_family(fam, a, cam, cfg, gripper, tool, cache)
+        results[fam] = evaluate_family(fam, a, cam, cfg, gripper, tool, cache, progress)
         print_family(fam, results[fam])
     all_times = [t for r in results.values() for t in r.pop("_times")]
     all_cpu = [t for r in results.values() for t in r.pop("_cpu")]

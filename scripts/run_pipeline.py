@@ -104,22 +104,17 @@ def robot_overrides(args: argparse.Namespace) -> dict:
 
 
 # --- stage 2: processes -----------------------------------------------------------------------------------
-def _exe(package: str, name: str) -> str:
-    path = ROOT / "install" / package / "lib" / package / name
-    if not path.is_file():
-        print(f"run_pipeline: {path} is missing; run scripts/setup_env.sh first", file=sys.stderr)
-        raise SystemExit(2)
-    return str(path)
-
-
 def _start_command(node: NodeDescription, log_dir: Path, method: str) -> list[str]:
     """The node's command line from the shared line description (the launch file uses the same)."""
-    _exe(node.package, node.executable)   # a clear message when the build is missing
     override = None
     if node.overrides:
         override = log_dir / f"{method}_{node.name}_overrides.yaml"
         override.write_text(yaml.safe_dump(override_document(node)))
-    return command(node, ROOT / "install", CONFIG, override)
+    cmd = command(node, ROOT / "install", CONFIG, override)
+    if not Path(cmd[0]).is_file():
+        print(f"run_pipeline: {cmd[0]} is missing; run scripts/setup_env.sh first", file=sys.stderr)
+        raise SystemExit(2)
+    return cmd
 
 
 def start_process(cmd: list[str], log_path: Path) -> subprocess.Popen:
