@@ -7,6 +7,8 @@ Usage:
         [--calibrated-config F|none] [--robot-config F] [--gripper-config F] [--camera-config F]
         [--travel-reference robot|start] [--set OPTION=VALUE ...] [--factor-analysis] [--perceived N]
         [--perception-config F] [--per-batch] [--write-dataset FILE] [--json]
+    python benchmarks/bench_prioritization.py --perceived-dataset FILE [--perceived-states K] [--seed S,...]
+        [--batches N] [--families a,b,...]
 
 Methods: improved (hand-set judgements of --evaluator-config, default config/evaluator.yaml; its
 first --orderings rule, more rules as improved/<rule>), improved_calibrated (the judgements of
@@ -42,7 +44,14 @@ use the PERCEIVED grasp poses, clusters perception missed are never attempted (a
 order, for the AP).
 --write-dataset FILE writes every batch run as a calibration data set for fce_calibrate (true
 factors, the reference order, and each cluster's outcome if it were picked first: success / damaged
-/ failed; group "seed<S>"). --json prints one JSON object as the last stdout line:
+/ failed; group "seed<S>").
+--perceived-dataset FILE only writes a data set of what the closed-loop line sees and logs, and stops:
+per batch and seed the pile and (--perceived-states K) the piles after 1..K-1 clean picks, rendered
+at full resolution and run through perception; per frame the PERCEIVED factors of every detection and
+the outcome /robot/pick_outcome would report if the line picked that detection first at its perceived
+grasp pose (the robot matches the target by its grasp point, robot.yaml match_mode; a false detection
+gets what the robot then finds). No reference order (detections are not world clusters): calibrate it
+with --objective first_pick or outcomes. --json prints one JSON object as the last stdout line:
 {"methods": {name: {"mean_ap", "first_pick_safety", "ok_rate", ...}}, "comparisons": {...}}.
 Reproducible: the same options give the same figures (the options are printed first).
 """
@@ -252,8 +261,6 @@ class PerceivedRecord:
 
 def run_perceived_batch(family: str, batch: int, ctx: BenchContext, perception_cfg: object) -> PerceivedRecord:
     """Render the batch at full resolution, extract the factors with perception, rank and pick."""
-    import cv2
-
     from grasp_fce_perception.pipeline import extract_factors
     from grasp_fce_robot_sim.robot.priority_oracle import GraspPose
 
@@ -265,22 +272,10 @@ def run_perceived_batch(family: str, batch: int, ctx: BenchContext, perception_c
     obs = extract_factors(frame.left, frame.right, frame.camera, ctx.gripper, ctx.tool, perception_cfg)
     dt = time.perf_counter() - t0
     ids = sorted(world.clusters)
-    world_id: list[int] = []
-    seen: set[int] = set()
-    false_det = 0
-    for o in obs:   # the world cluster a detection is: the label it overlaps most (0 = belt, or a duplicate)
-        u, v = o.contour[:, 0], o.contour[:, 1]
-        box = frame.label_left[max(0, v.min()):v.max() + 1, max(0, u.min()):u.max() + 1]
-        inside = np.zeros_like(box, dtype=np.uint8)
-        cv2.fillPoly(inside, [np.stack([u - max(0, u.min()), v - max(0, v.min())], axis=1).astype(np.int32)], 1)
-        labels, counts = np.unique(box[(inside > 0) & (box > 0)], return_counts=True)
-        cid = int(labels[np.argmax(counts)]) if len(labels) else 0
-        if cid == 0 or cid in seen:
-            false_det += 1
-            cid = 0
-        seen.add(cid)
-        world_id.append(cid)
-    rec = PerceivedRecord(family, batch, ids, list(oracle.order), len(seen - {0}), false_det, perception_seconds=dt)
+    world_id = match_detections(obs, frame.label_left)
+    false_det = world_id.count(0)
+    rec = PerceivedRecord(family, batch, ids, list(oracle.order), len(set(world_id) - {0}), false_det,
+                          perception_seconds=dt)
     grasps = {cid: GraspPose(np.asarray(o.grasp_point, float), float(o.grasp_yaw))
               for cid, o in zip(world_id, obs, strict=True) if cid}
     missed = [cid for cid in ids if cid not in grasps]
@@ -297,6 +292,84 @@ def run_perceived_batch(family: str, batch: int, ctx: BenchContext, perception_c
         rec.outcomes[name] = simulate_order(world, targeted, grasps, r.gripper, r.outcome, ctx.oracle, r.path,
                                             partial=True)
     return rec
+
+
+def match_detections(obs: Sequence[object], label_left: np.ndarray) -> list[int]:
+    """The world cluster each detection is: the label its outline overlaps most (0 = the belt, or a
+    duplicate of a cluster an earlier detection already took: a false detection)."""
+    import cv2
+
+    world_id: list[int] = []
+    seen: set[int] = set()
+    for o in obs:
+        u, v = o.contour[:, 0], o.contour[:, 1]
+        box = label_left[max(0, v.min()):v.max() + 1, max(0, u.min()):u.max() + 1]
+        inside = np.zeros_like(box, dtype=np.uint8)
+        cv2.fillPoly(inside, [np.stack([u - max(0, u.min()), v - max(0, v.min())], axis=1).astype(np.int32)], 1)
+        labels, counts = np.unique(box[(inside > 0) & (box > 0)], return_counts=True)
+        cid = int(labels[np.argmax(counts)]) if len(labels) else 0
+        if cid in seen:
+            cid = 0
+        seen.add(cid)
+        world_id.append(cid)
+    return world_id
+
+
+def perceived_outcome(world: object, point: np.ndarray, yaw: float, ctx: BenchContext) -> str:
+    """What /robot/pick_outcome reports when the line picks this target first from `world` at the perceived
+    grasp pose: the robot finds the cluster by the grasp point (robot.yaml match_mode), as in the line."""
+    import copy
+
+    from grasp_fce_robot_sim.robot.grasp_outcome import execute_grasp
+
+    r = ctx.robot
+    out = execute_grasp(copy.deepcopy(world), 0, np.asarray(point, dtype=float), float(yaw), r.gripper, r.outcome,
+                        match_tolerance=ctx.oracle.match_tolerance, match_mode=ctx.oracle.match_mode)
+    return "failed" if not out.success else ("damaged" if out.damaged else "success")
+
+
+def perceived_frames(family: str, batch: int, ctx: BenchContext, perception_cfg: object,
+                     states: int) -> list[dict]:
+    """Calibration frames as the closed-loop line sees them: the pile of batch `batch` and, for states > 1,
+    the piles after 1 .. states-1 clean picks (a seeded random one of the clusters the outcome model
+    picks cleanly), each rendered at full resolution and run through perception. Per frame the
+    PERCEIVED factors of every detection (ids 1..m, perception's own numbering) and the outcome the line
+    would log if it picked that detection first at its perceived grasp pose (false detections included:
+    the robot's match by grasp point decides what happens)."""
+    import copy
+
+    from grasp_fce_perception.pipeline import extract_factors
+    from grasp_fce_robot_sim.robot.grasp_outcome import execute_grasp
+
+    r = ctx.robot
+    world = copy.deepcopy(generate_batch(family, ctx.seed, batch))
+    grasps = true_grasp_poses(world, ctx.gripper)
+    rng = np.random.default_rng([ctx.seed & 0xFFFFFFFF, batch, 0x7374617465])
+    renderer = StereoRenderer(ctx.camera)
+    leaves = next(iter(ctx.evaluators.values())).leaves
+    out = []
+    for state in range(states):
+        if not world.clusters:
+            break
+        frame = renderer.render(world)
+        obs = extract_factors(frame.left, frame.right, frame.camera, ctx.gripper, ctx.tool, perception_cfg)
+        if len(obs) >= 2:
+            ids = list(range(1, len(obs) + 1))
+            values = np.array([o.values for o in obs], dtype=float)
+            outcomes = {k: perceived_outcome(world, o.grasp_point, o.grasp_yaw, ctx) for k, o in zip(ids, obs,
+                                                                                                   strict=True)}
+            if np.all(np.isfinite(values)):
+                out.append(frame_record(f"perceived/{family}/{ctx.seed}/{batch}/{state}", f"seed{ctx.seed}", ids,
+                                        values, leaves, None, outcomes))
+        first = first_pick_outcomes(world, sorted(world.clusters), grasps, ctx)
+        clean = sorted(c for c, o in first.items() if o == "success")
+        if not clean:
+            break
+        cid = int(rng.choice(clean))
+        g = grasps[cid]
+        execute_grasp(world, cid, g.point, g.yaw, r.gripper, r.outcome, match_tolerance=ctx.oracle.match_tolerance,
+                      match_mode="id")
+    return out
 
 
 def print_perceived(records: dict[str, list[PerceivedRecord]]) -> None:
@@ -445,6 +518,38 @@ def _seed_list(text: str) -> list[int]:
         raise argparse.ArgumentTypeError("seeds are integers separated by commas, e.g. 1,2,3") from None
 
 
+def write_perceived_dataset(a: argparse.Namespace, families: Sequence[str], robot_files: Sequence[Path],
+                            overrides: dict[str, object]) -> int:
+    """--perceived-dataset: the closed-loop line's view of --batches batches per family and seed."""
+    from grasp_fce_perception.perception_params import load_param_file as load_perception_params
+    from grasp_fce_perception.perception_params import perception_config
+
+    if a.perceived_states < 1:
+        raise SystemExit("bench_prioritization: --perceived-states must be >= 1")
+    pcfg = perception_config(load_perception_params(a.perception_config)) if a.perception_config.exists() else None
+    frames: list[dict] = []
+    t0 = time.perf_counter()
+    progress = Progress(len(a.seed) * len(families) * a.batches, a.quiet)
+    leaves: Sequence[str] = ()
+    for seed in a.seed:
+        ctx = make_context(seed, ["expected_grade"], a.evaluator_config, robot_files,
+                           a.camera_config if a.camera_config.exists() else None, None, a.render_width, a.tool_pose,
+                           overrides, None)
+        leaves = ctx.evaluators["improved"].leaves
+        for fam in families:
+            for b in range(a.batches):
+                frames.extend(perceived_frames(fam, b, ctx, pcfg, a.perceived_states))
+                progress.step(f"{fam} seed {seed} batch {b}")
+    labels = [o for f in frames for o in f["outcomes"].values()]
+    write_dataset(a.perceived_dataset, leaves, frames,
+                  source=f"bench_prioritization --perceived-dataset --seed {','.join(map(str, a.seed))} --batches "
+                         f"{a.batches} --perceived-states {a.perceived_states} --families {','.join(families)}")
+    print(f"wrote {len(frames)} perceived frames ({len(labels)} detections: {labels.count('success')} success, "
+          f"{labels.count('damaged')} damaged, {labels.count('failed')} failed) to {a.perceived_dataset} in "
+          f"{time.perf_counter() - t0:.0f} s")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--batches", type=int, default=20, help="batches per family (batch ids 0..N-1)")
@@ -474,6 +579,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--per-batch", action="store_true", help="print every batch's orders")
     p.add_argument("--write-dataset", type=Path, default=None, metavar="FILE",
                    help="write the batches as a calibration data set for fce_calibrate")
+    p.add_argument("--perceived-dataset", type=Path, default=None, metavar="FILE",
+                   help="only write a calibration data set of PERCEIVED frames (perception on full renders, the "
+                        "line's first-pick outcomes at the perceived grasp poses) for --batches per family and "
+                        "seed, and stop")
+    p.add_argument("--perceived-states", type=int, default=1, metavar="K",
+                   help="with --perceived-dataset: per batch the pile and the piles after 1..K-1 clean picks")
     p.add_argument("--json", action="store_true", help="last stdout line: one JSON object with every figure")
     p.add_argument("--plot", type=Path, default=None, metavar="DIR",
                    help="write prioritization_ap.png and prioritization_first_pick.png into DIR")
@@ -498,6 +609,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             p.error(f"--calibrated-config {calibrated}: no such file")
         calibrated = None
     robot_files = [f for f in (a.robot_config, a.gripper_config) if f and f.exists()]
+    if a.perceived_dataset is not None:
+        return write_perceived_dataset(a, families, robot_files, overrides)
     by_family: dict[str, list[BatchRecord]] = {fam: [] for fam in families}
     dataset: list[dict] = []
     t0 = time.perf_counter()
