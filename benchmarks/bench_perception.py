@@ -128,6 +128,18 @@ def distance_to_stalk(p: np.ndarray, stalk: object) -> float:
     return d
 
 
+def _spearman(pairs: list[tuple[float, float]]) -> float:
+    """Rank correlation of the seen e24 with the true visible share (NaN below 3 pairs or no spread)."""
+    if len(pairs) < 3:
+        return float("nan")
+    from scipy.stats import spearmanr
+
+    a, b = np.array(pairs, float).T
+    if np.ptp(a) == 0 or np.ptp(b) == 0:
+        return float("nan")
+    return float(spearmanr(a, b)[0])
+
+
 def _stats(v: list[float], q: float) -> float:
     return float(np.percentile(v, q)) if len(v) else float("nan")
 
@@ -142,6 +154,7 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
     n_true = n_stalk = n_det = n_false = n_wrong = n_dup = n_nothing = n_own = n_grasp_on = 0
     n_seen_hidden = n_hidden_published = 0
     a_err, b_err, area_err, node_ok = [], [], [], []
+    e24_pairs: list[tuple[float, float]] = []      # (seen e24, true visible share %) of the found clusters
     fac_err: dict[str, list[float]] = {n: [] for n in FACTOR_NAMES}
     for k in range(a.scenes):
         fr = render_scene(fam, a.seed, k + 1, cam, cache, a.belt)
@@ -183,6 +196,9 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
             b_err.append(float(np.linalg.norm(o.stalk_b - cl.stalk_b)) * 1000.0)
             area_err.append(abs(o.visible_area_px - visible[cid]) / max(visible[cid], 1))
             node_ok.append(bool(o.has_node) == bool(cl.has_node))
+            vis_px, tot_px = fr["areas"].get(cid, (0.0, 0.0))
+            if tot_px > 0:
+                e24_pairs.append((float(o.values[FACTOR_NAMES.index("e24")]), 100.0 * vis_px / tot_px))
             n_grasp_on += distance_to_stalk(np.asarray(o.grasp_point, float), cl.stalk) * 1000.0 <= a.on_stalk_mm
             tv = truth_tab.get(cid)
             if tv is not None:
@@ -218,6 +234,7 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
         "no_cluster": n_nothing, "seen_not_graspable": n_seen_hidden, "hidden_stalk_published": n_hidden_published,
         "visible_area_error_median": _stats(area_err, 50),
         "node_flag_correct": float(np.mean(node_ok)) if node_ok else float("nan"),
+        "e24_spearman": _spearman(e24_pairs),
         "stage_median_ms": {s: float(np.median(v)) for s, v in stages.items()},
         "_times": times, "_cpu": cpu, "_stages": stages,
         "factor_error_median_p90": {n: (_stats(v, 50), _stats(v, 90)) for n, v in fac_err.items() if v},
@@ -238,7 +255,7 @@ def print_family(fam: str, r: dict) -> None:
           f"B median {r['stalk_b_median_mm']:.1f} mm, p90 {r['stalk_b_p90_mm']:.1f} mm")
     print(f"  grasp point on the own stalk: {r['grasp_on_stalk_rate']:.1%} of the found; "
           f"visible area error median {r['visible_area_error_median']:.1%}; node flag correct "
-          f"{r['node_flag_correct']:.1%}")
+          f"{r['node_flag_correct']:.1%}; e24 vs true visible share: Spearman {r['e24_spearman']:.2f}")
     if r["factor_error_median_p90"]:
         print("  factor |error| median / p90: " + ", ".join(
             f"{n} {m:.2f}/{p:.2f}" for n, (m, p) in r["factor_error_median_p90"].items()))

@@ -52,6 +52,9 @@
       centroid_weights: grey # f(x, y) of Eq 25: grey | saturation | uniform
       freshness_statistic: mean     # Eq 27: mean (article) | lit (see docs/perception.md)
       occlusion_line: cluster_axis  # Eq 23 halves: stalk (article's fitted stalk line) | cluster_axis (B -> centroid)
+      occlusion_estimate: stereo    # e24: stereo (outline under a higher neighbour) | halves (the article's Eq 23)
+      occlusion_ring_mm: 6.0        # stereo e24: ring just outside the cluster that is inspected
+      occlusion_step_mm: 15.0       # stereo e24: a neighbour this much higher there lies on the cluster
     belt:                    # belt appearance for segmentation (docs/perception.md, "Any belt")
       model: auto            # auto: learned (service ~/learn_belt) > colour_srgb > the frame's dominant colour | neutral (plain S)
       colour_srgb: [0.0, 0.0, 0.0]   # a known belt colour (sRGB 0-255); 0, 0, 0 = not given

@@ -99,6 +99,13 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("factors.occlusion_line", _CFG.occlusion_line, "Eq 23: line splitting the cluster into halves: "
               "stalk (the fitted stalk line, article) or cluster_axis (stalk foot B to the centroid)",
               choices=("stalk", "cluster_axis")),
+    ParamSpec("factors.occlusion_estimate", _CFG.occlusion_estimate, "e24: stereo (share of the outline "
+              "that a higher neighbour covers, docs/perception.md 'Occlusion') or halves (the article's Eq 23)",
+              choices=("stereo", "halves")),
+    ParamSpec("factors.occlusion_ring_mm", _CFG.occlusion_ring_mm, "stereo e24: width of the ring just outside "
+              "the cluster that is inspected (mm)", 1.0, 50.0),
+    ParamSpec("factors.occlusion_step_mm", _CFG.occlusion_step_mm, "stereo e24: a neighbour this much higher "
+              "than the cluster's edge lies on it (mm)", 1.0, 200.0),
     ParamSpec("factors.freshness_statistic", _CFG.freshness_statistic, "Eq 27 over the stalk region: mean "
               "(article) or lit (10th percentile of Q - 127.5: the lit side, less pulled to neutral by shading)",
               choices=("mean", "lit")),
@@ -166,6 +173,9 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         berry_max_diameter_mm=float(v["berries.max_diameter_mm"]),
         berry_mean_weight_g=float(v["berries.mean_weight_g"]), max_height_mm=float(v["stereo.max_height_mm"]),
         centroid_weights=v["factors.centroid_weights"], occlusion_line=v["factors.occlusion_line"],
+        occlusion_estimate=v["factors.occlusion_estimate"],
+        occlusion_ring_mm=float(v["factors.occlusion_ring_mm"]),
+        occlusion_step_mm=float(v["factors.occlusion_step_mm"]),
         freshness_statistic=v["factors.freshness_statistic"],
         grasp_planner=GraspPlannerConfig.from_values(v),
         belt_model=v["belt.model"], belt_min_share=float(v["belt.min_share"]),
