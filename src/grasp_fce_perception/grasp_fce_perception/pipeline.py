@@ -34,6 +34,7 @@ from grasp_fce_perception.stalk_detection import StalkConfig, StalkObservation, 
 from grasp_fce_perception.stalk_split import StalkSplitConfig, split_by_stalk_seeds
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 from grasp_fce_perception.stereo_depth import StereoMatchConfig, match_disparity, stalk_disparities
+from grasp_fce_perception.stereo_occlusion import e24_stereo
 
 
 @dataclass
@@ -63,6 +64,10 @@ class PerceptionConfig:
     centroid_weights: str = "grey"            # Eq 25 f(x, y): "grey" | "saturation" | "uniform"
     freshness_statistic: str = "mean"         # Eq 27: "mean" (article) | "lit" (10th percentile of Q - 127.5)
     occlusion_line: str = "cluster_axis"      # Eq 23 split line: "stalk" (article) | "cluster_axis" (B -> centroid)
+    occlusion_estimate: str = "stereo"        # e24: "stereo" (outline share under a higher neighbour,
+    #                                           stereo_occlusion.py) | "halves" (the article's Eq 23)
+    occlusion_ring_mm: float = 6.0            # "stereo": width of the ring outside the region that is inspected
+    occlusion_step_mm: float = 15.0           # "stereo": a neighbour this much higher there lies on the cluster
     grasp_planner: GraspPlannerConfig = field(default_factory=GraspPlannerConfig)   # published grasp pose
     belt_model: str = "auto"                  # "auto": learned / configured belt colour, else estimated per frame;
     #                                           "neutral": the article's plain S (a grey belt)
@@ -89,6 +94,11 @@ class PerceptionConfig:
             raise ValueError(f"stalk_seed_depth_mm must be >= 0, got {self.stalk_seed_depth_mm}")
         if self.freshness_statistic not in ("mean", "lit"):
             raise ValueError(f"freshness_statistic must be mean|lit, got {self.freshness_statistic!r}")
+        if self.occlusion_estimate not in ("stereo", "halves"):
+            raise ValueError(f"occlusion_estimate must be stereo|halves, got {self.occlusion_estimate!r}")
+        for name in ("occlusion_ring_mm", "occlusion_step_mm"):
+            if not np.isfinite(getattr(self, name)) or getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be a positive number, got {getattr(self, name)}")
         if self.occlusion_line not in ("stalk", "cluster_axis"):
             raise ValueError(f"occlusion_line must be stalk|cluster_axis, got {self.occlusion_line!r}")
         if self.centroid_weights not in ("grey", "saturation", "uniform"):
@@ -366,6 +376,14 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         seg.regions = regions_from_labels(labels)
         timings["stalk_split"] = time.perf_counter() - t
 
+    use_stereo_e24 = cfg.occlusion_estimate == "stereo" and bool(seg.regions)
+    if use_stereo_e24 and heights is None:
+        t = time.perf_counter()
+        fg_box = cv2.boundingRect(np.vstack([r.contour for r in seg.regions]))
+        heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
+        timings["heights"] = time.perf_counter() - t
+    ring_px = max(round(scale.px(cfg.occlusion_ring_mm)), 1)
+
     t = time.perf_counter()
     grey = grey_channel(left_rgb)
     weights = {"grey": lambda: grey, "saturation": lambda: saturation_channel(left_rgb),
@@ -486,7 +504,9 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             fx.e21_x_constraint(d_mx, gripper),
             fx.e22_y_constraint(d_my, gripper),
             fx.e23_z_constraint(A_mm[2], B_mm[2], gripper),
-            fx.e24_occlusion(a1, a2),
+            (e24_stereo(seg.labels, region.label, heights, ring_px, cfg.occlusion_step_mm,
+                        (region.x, region.y, region.w, region.h))
+             if use_stereo_e24 else fx.e24_occlusion(a1, a2)),
             e25_of_region(centres, centroid, st.body_mask, (region.x, region.y)),
             fx.e26_weight(len(berries), cfg.berry_mean_weight_g),
             fx.e27_freshness(q_vals, cfg.freshness_statistic),
