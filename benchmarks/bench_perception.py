@@ -128,6 +128,32 @@ def distance_to_stalk(p: np.ndarray, stalk: object) -> float:
     return d
 
 
+def _pick_test(world: object, observations: list, gripper: GripperGeometry, picks: dict[str, int],
+               true_picks: dict[str, int]) -> None:
+    """Judge every published grasp with the robot's outcome model on the pile as it lies (the cluster
+    grasped is the one whose true stalk passes nearest the grasp point, as robot_sim does), and the
+    true-geometry planner's grasp of the same cluster: what the first pick of each target would do."""
+    from grasp_fce_robot_sim.robot.grasp_outcome import evaluate_grasp, match_cluster
+    from grasp_fce_robot_sim.robot.priority_oracle import true_grasp_poses
+    from grasp_fce_robot_sim.robot.robot_config import MATCH_TOLERANCE, OutcomeConfig
+
+    outcome = OutcomeConfig()
+    truth = true_grasp_poses(world, gripper, "planner", outcome)
+    for o in observations:
+        point = np.asarray(o.grasp_point, float)
+        out = evaluate_grasp(world, 0, point, float(o.grasp_yaw), gripper, outcome, match_mode="nearest_stalk")
+        picks[out.result.name] = picks.get(out.result.name, 0) + 1
+        cid, _ = match_cluster(world, 0, point, MATCH_TOLERANCE, "nearest_stalk")
+        if cid and cid in truth:
+            t = evaluate_grasp(world, cid, truth[cid].point, truth[cid].yaw, gripper, outcome)
+            true_picks[t.result.name] = true_picks.get(t.result.name, 0) + 1
+
+
+def _ok_rate(counts: dict[str, int]) -> float:
+    n = sum(counts.values())
+    return counts.get("SUCCESS", 0) / n if n else float("nan")
+
+
 def _spearman(pairs: list[tuple[float, float]]) -> float:
     """Rank correlation of the seen e24 with the true visible share (NaN below 3 pairs or no spread)."""
     if len(pairs) < 3:
@@ -155,6 +181,8 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
     n_seen_hidden = n_hidden_published = 0
     a_err, b_err, area_err, node_ok = [], [], [], []
     e24_pairs: list[tuple[float, float]] = []      # (seen e24, true visible share %) of the found clusters
+    picks: dict[str, int] = {}                      # published grasps judged on the pile as it lies
+    true_picks: dict[str, int] = {}                 # the true-geometry planner's grasps of the same clusters
     fac_err: dict[str, list[float]] = {n: [] for n in FACTOR_NAMES}
     for k in range(a.scenes):
         fr = render_scene(fam, a.seed, k + 1, cam, cache, a.belt)
@@ -205,6 +233,8 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
                 for i, n in enumerate(FACTOR_NAMES):
                     if i < len(tv) and np.isfinite(tv[i]):
                         fac_err[n].append(abs(o.values[i] - tv[i]))
+        if a.pick_test:
+            _pick_test(world, res.observations, gripper, picks, true_picks)
         n_seen_hidden += sum(1 for r in res.rejected if r.reason.startswith("no stalk visible"))
         for cid, cl in world.clusters.items():
             if visible[cid] < MIN_VISIBLE_PX:
@@ -235,6 +265,8 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
         "visible_area_error_median": _stats(area_err, 50),
         "node_flag_correct": float(np.mean(node_ok)) if node_ok else float("nan"),
         "e24_spearman": _spearman(e24_pairs),
+        "pick_results": picks, "pick_ok_rate": _ok_rate(picks),
+        "true_planner_pick_results": true_picks, "true_planner_pick_ok_rate": _ok_rate(true_picks),
         "stage_median_ms": {s: float(np.median(v)) for s, v in stages.items()},
         "_times": times, "_cpu": cpu, "_stages": stages,
         "factor_error_median_p90": {n: (_stats(v, 50), _stats(v, 90)) for n, v in fac_err.items() if v},
@@ -256,6 +288,11 @@ def print_family(fam: str, r: dict) -> None:
     print(f"  grasp point on the own stalk: {r['grasp_on_stalk_rate']:.1%} of the found; "
           f"visible area error median {r['visible_area_error_median']:.1%}; node flag correct "
           f"{r['node_flag_correct']:.1%}; e24 vs true visible share: Spearman {r['e24_spearman']:.2f}")
+    if r["pick_results"]:
+        print(f"  published grasps judged on the pile as it lies: success {r['pick_ok_rate']:.1%} "
+              f"({', '.join(f'{k} {v}' for k, v in sorted(r['pick_results'].items()))}); the true-geometry "
+              f"planner on the same clusters: success {r['true_planner_pick_ok_rate']:.1%} "
+              f"({', '.join(f'{k} {v}' for k, v in sorted(r['true_planner_pick_results'].items()))})")
     if r["factor_error_median_p90"]:
         print("  factor |error| median / p90: " + ", ".join(
             f"{n} {m:.2f}/{p:.2f}" for n, (m, p) in r["factor_error_median_p90"].items()))
@@ -291,6 +328,9 @@ def main() -> None:
     ap.add_argument("--on-stalk-mm", type=float, default=10.0,
                     help="a grasp point within this 3-D distance of the true stalk line is on the stalk")
     ap.add_argument("--factors", action="store_true", help="also compare the 16 factors with true_factors")
+    ap.add_argument("--pick-test", action="store_true",
+                    help="judge every published grasp with the robot's outcome model on the pile as it lies, "
+                         "next to the true-geometry planner's grasp of the same cluster")
     ap.add_argument("--cache", default="/tmp/grasp_fce_bench_cache", help="rendered-scene cache ('' = none)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a PerceptionConfig field, e.g. depth_split.scale=0.25 (repeatable)")
