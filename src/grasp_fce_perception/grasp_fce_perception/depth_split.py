@@ -22,11 +22,18 @@ from grasp_fce_perception.label_fill import nearest_label_fill
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 
 
+_SGBM_MODES = {"3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY, "sgbm": cv2.STEREO_SGBM_MODE_SGBM,
+               "hh4": cv2.STEREO_SGBM_MODE_HH4}
+
+
 @dataclass
 class DepthSplitConfig:
     enabled: bool = True
     scale: float = 0.5                 # disparity map resolution relative to the image
     block_size: int = 5
+    sgbm_mode: str = "sgbm"            # OpenCV SGBM paths: "sgbm" (5 paths) | "3way" (MODE_SGBM_3WAY) | "hh4".
+    #                                    3way: same height error (median 4.1 vs 4.2 mm) in 0.72 the time, but the
+    #                                    split then keeps fewer clusters apart (cluster_features own stalk 75 -> 56 %)
     jump_mm_per_px: float = 2.5        # height gradient (mm per full-res px) that marks an occlusion edge
     edge_dilate_px: int = 3
     merge_height_mm: float = 12.0      # adjacent pieces closer than this in height across their border merge
@@ -40,6 +47,8 @@ class DepthSplitConfig:
             raise ValueError(f"depth split scale must be in [0.1, 1], got {self.scale}")
         if self.block_size < 3 or self.block_size % 2 == 0:
             raise ValueError(f"depth split block_size must be odd and >= 3, got {self.block_size}")
+        if self.sgbm_mode not in _SGBM_MODES:
+            raise ValueError(f"depth split sgbm_mode must be one of {sorted(_SGBM_MODES)}, got {self.sgbm_mode!r}")
         if self.jump_mm_per_px <= 0:
             raise ValueError(f"jump_mm_per_px must be > 0, got {self.jump_mm_per_px}")
 
@@ -77,7 +86,8 @@ def height_map(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCamera
     num = int(np.ceil((d_hi - min_d) / 16.0)) * 16
     b = cfg.block_size
     sgbm = cv2.StereoSGBM_create(minDisparity=min_d, numDisparities=max(num, 16), blockSize=b, P1=8 * b * b,
-                                 P2=32 * b * b, uniquenessRatio=5, speckleWindowSize=50, speckleRange=2)
+                                 P2=32 * b * b, uniquenessRatio=5, speckleWindowSize=50, speckleRange=2,
+                                 mode=_SGBM_MODES[cfg.sgbm_mode])
     disp = sgbm.compute(lg, rg).astype(np.float32) / 16.0 * sx
     disp[disp < min_d * sx] = np.nan
     z = stereo.depth_from_disparity(disp).astype(np.float32)
