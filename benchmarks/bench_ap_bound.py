@@ -3,7 +3,7 @@
 Usage:
     python benchmarks/bench_ap_bound.py [--seed 1,2] [--batches 12] [--families a,b,...]
         [--exhaustive-max K] [--noise-samples K] [--render-width W] [--evaluator-config F]
-        [--calibrated-config F|none] [--search-steps N] [--save FILE] [--load FILE] [--json] [-q]
+        [--calibrated-config F|none] [--also NAME=FILE ...] [--search-steps N] [--save FILE] [--load FILE] [--json] [-q]
 
 Why: issue 11 asks for a calibrated FCE with mean AP >= 45 % against the reference order of
 robot/priority_oracle.py. That reference is a greedy (exhaustive up to 7 clusters) over the pile as it
@@ -29,6 +29,8 @@ reachable at all from one frame:
     b1 first_frame_sort   sort by the reference's own key evaluated on the pile as it lies: tier (clean <
                     damaging < failing), clusters damaged, -success probability, travel from the start,
                     id. This is the strongest PER-CLUSTER score (what the FCE is) that needs no fitting;
+    b1t first_frame_sort_tray b1 with the travel measured from the drop point C of a pick at the start
+                    pose (where every pick leaves the robot), still one key per cluster;
     b2 first_frame_planned the same key chosen greedily, with the travel measured from where the robot
                     will be after each planned pick (at C after a predicted success, at B after a
                     failure): a sequential planner with frame-0 knowledge, stronger than any sort;
@@ -40,9 +42,11 @@ reachable at all from one frame:
                     travel from the start pose instead of the robot's position: what is lost to
                     "where the robot stands" alone.
 Also scored on the same frames: improved (hand-set), improved_calibrated, existing (hand-set ranges),
-random. Printed per family and method: AP % (Eq 35 pooled over the family's clusters), the agreement
-at positions 1, 2, 3 and >= 4, and the mean AP over the families (what the issue's target is on);
-a 95 % bootstrap interval (batches resampled) of the pooled AP. --json: one JSON object as the last
+random, and the improved FCE of any --also NAME=FILE. Printed per family and method: AP % (Eq 35
+pooled over the family's clusters), the agreement at positions 1, 2, 3 and >= 4, and the mean AP over
+the families (what the issue's target is on); a 95 % bootstrap interval (batches resampled) of the
+pooled AP; safe1 = first-pick safety (the first cluster is clean on the pile as it lies, among the
+frames that have a clean pick). --json: one JSON object as the last
 stdout line. --save FILE writes every batch's frame (values, reference, first-frame outcome keys,
 c1 order) as JSON; --load FILE reruns the analysis from such a file in seconds (no simulation).
 
@@ -89,7 +93,7 @@ from grasp_fce_robot_sim.robot.priority_oracle import (  # noqa: E402
 from grasp_fce_robot_sim.world.scene_generator import generate_batch  # noqa: E402
 
 IN_SAMPLE = ("fce_linear", "signed_linear", "oracle_features_linear")
-FIRST_FRAME = ("first_frame_sort", "first_frame_planned", "first_frame_lookahead")
+FIRST_FRAME = ("first_frame_sort", "first_frame_sort_tray", "first_frame_planned", "first_frame_lookahead")
 RESIMULATED = ("resimulated_start",)
 FCE_METHODS = ("improved", "improved_calibrated", "existing", "random")
 ORACLE_FEATURES = ("clean", "damaging", "n_damaged", "success_probability", "travel_start")
@@ -112,6 +116,7 @@ class Frame:
     travel_start: list[float]
     lookahead: list[list[int]] | None         # per row (successes, -damage) of the best order starting there
     orders: dict[str, list[int]] = field(default_factory=dict)   # first-frame and resimulated orders
+    grasp_points: list[list[float]] | None = None   # per row, the true grasp point (m, world)
 
 
 def _static_frame(world: object, ids: list[int], grasps: dict, ctx: bp.BenchContext) -> tuple[dict, _Search]:
@@ -145,6 +150,11 @@ def first_frame_orders(info: dict, ids: list[int], grasps: dict, ctx: bp.BenchCo
     out = {"first_frame_sort": sorted(ids, key=lambda c: _key(info, rows[c], info["travel_start"][rows[c]], c,
                                                               False))}
     start = np.asarray(ctx.oracle.start, dtype=float)
+    # b1 with the travel from the drop point C of a pick at the start pose: still one key per cluster,
+    # but measured from where every pick leaves the robot (C = B + s_bc * place_direction)
+    tray = _after_pick(start - np.array([0.0, 0.0, ctx.robot.path.s_ab]), True, ctx.robot.path)
+    out["first_frame_sort_tray"] = sorted(ids, key=lambda c: _key(
+        info, rows[c], float(np.linalg.norm(grasps[c].point - tray)), c, False))
     for name, look in (("first_frame_planned", False), ("first_frame_lookahead", True)):
         left, position, order = set(ids), start.copy(), []
         while left:
@@ -206,7 +216,8 @@ def run_frame(family: str, batch: int, ctx: bp.BenchContext) -> Frame:
                            f"from oracle_order {list(oracle.order)}")
     orders["resimulated_start"] = resimulated_order(search, ids, grasps, ctx, travel_from_robot=False)
     return Frame(family, ctx.seed, batch, [int(c) for c in ids], values.tolist(), [int(c) for c in oracle.order],
-                 oracle.method, orders=orders, **info)
+                 oracle.method, orders=orders, grasp_points=[[float(v) for v in grasps[c].point] for c in ids],
+                 **info)
 
 
 # ---------------------------------------------------------------- in-sample fits (the a bounds)
@@ -357,12 +368,23 @@ def position_agreement(orders: Sequence[Sequence[int]], frames: Sequence[Frame])
     return [h / c if c else float("nan") for h, c in zip(hits, counts, strict=True)]
 
 
+def first_pick_safety(orders: Sequence[Sequence[int]], frames: Sequence[Frame]) -> float:
+    """Share of frames whose first cluster is a clean pick (tier 0 on the pile as it lies), among the frames
+    that have one: bench_prioritization's safe1."""
+    flags = []
+    for o, f in zip(orders, frames, strict=True):
+        tier = dict(zip(f.ids, f.tier, strict=True))
+        if 0 in f.tier:
+            flags.append(tier[o[0]] == 0)
+    return sum(flags) / len(flags) if flags else float("nan")
+
+
 def score(orders: Sequence[Sequence[int]], frames: Sequence[Frame], seed: int) -> dict:
     co = [sum(a == b for a, b in zip(o, f.reference, strict=True)) for o, f in zip(orders, frames, strict=True)]
     n = [len(f.ids) for f in frames]
     ap, lo, hi = paired_bootstrap(co, [0.0] * len(co), n, seed=seed)
     return {"ap": ap, "ap_interval": [lo, hi], "positions": position_agreement(orders, frames),
-            "correct": int(sum(co)), "clusters": int(sum(n))}
+            "correct": int(sum(co)), "clusters": int(sum(n)), "first_pick_safety": first_pick_safety(orders, frames)}
 
 
 def fce_orders(frames: Sequence[Frame], evaluators: dict[str, FceEvaluator]) -> dict[str, list[list[int]]]:
@@ -390,6 +412,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--robot-config", type=Path, default=ROOT / "config" / "robot.yaml")
     p.add_argument("--gripper-config", type=Path, default=ROOT / "config" / "gripper.yaml")
     p.add_argument("--camera-config", type=Path, default=ROOT / "config" / "camera.yaml")
+    p.add_argument("--also", action="append", default=[], metavar="NAME=FILE",
+                   help="also score the improved FCE of another parameter file under NAME (repeatable)")
     p.add_argument("--search-steps", type=int, default=4000,
                    help="direct AP search steps per start for the in-sample bounds")
     p.add_argument("--save", type=Path, default=None, metavar="FILE", help="write the frames as JSON")
@@ -432,14 +456,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     ctx = bp.make_context(a.seed[0], ["expected_grade"], a.evaluator_config, robot_files, None, None, 64, None,
                           None, calibrated)
     evaluators = {m: ev for m, ev in ctx.evaluators.items() if m in ("improved", "improved_calibrated", "existing")}
+    extra = []
+    for item in a.also:
+        name, sep, path = item.partition("=")
+        if not sep or not Path(path).is_file() or name in evaluators:
+            p.error(f"--also {item!r}: expected NAME=FILE with an existing file and a new name")
+        ev = bp._evaluator(Path(path), None)
+        evaluators[name] = ev.with_settings(ev.settings.replace(method="improved_fce", grades=0))
+        extra.append(name)
     t1 = time.perf_counter()
     orders = fce_orders(frames, evaluators)
     for name in FIRST_FRAME + RESIMULATED:
-        orders[name] = [f.orders[name] for f in frames]
+        if all(name in f.orders for f in frames):   # files saved before a bound existed lack it
+            orders[name] = [f.orders[name] for f in frames]
     fitted, weights = in_sample_orders(frames, evaluators["improved"], a.search_steps, a.seed[0])
     orders.update(fitted)
     fit_wall = time.perf_counter() - t1
-    methods = [m for m in (*FCE_METHODS, *IN_SAMPLE, *FIRST_FRAME, *RESIMULATED) if m in orders]
+    methods = [m for m in (*FCE_METHODS, *extra, *IN_SAMPLE, *FIRST_FRAME, *RESIMULATED) if m in orders]
     idx = {fam: [k for k, f in enumerate(frames) if f.family == fam] for fam in families}
     results: dict[str, dict] = {}
     for m in methods:
@@ -449,10 +482,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         total = score(orders[m], frames, a.seed[0])
         results[m] = {"mean_ap": statistics.fmean(per_family[f]["ap"] for f in families), **total,
                       "per_family": per_family}
-    kind = {**{m: "FCE / floor" for m in FCE_METHODS}, **{m: "(a) in-sample fit" for m in IN_SAMPLE},
+    kind = {**{m: "FCE / floor" for m in (*FCE_METHODS, *extra)}, **{m: "(a) in-sample fit" for m in IN_SAMPLE},
             **{m: "(b) first frame" for m in FIRST_FRAME}, **{m: "(c) re-simulated" for m in RESIMULATED}}
     head = f"{'method':24s} {'kind':18s} {'mean AP':>7s} " + " ".join(f"{f[:12]:>12s}" for f in families) + \
-           f" {'pooled [95 %]':>22s} {'pos1':>5s} {'pos2':>5s} {'pos3':>5s} {'pos4+':>5s}"
+           f" {'pooled [95 %]':>22s} {'pos1':>5s} {'pos2':>5s} {'pos3':>5s} {'pos4+':>5s} {'safe1':>5s}"
     print()
     print(head)
     print("-" * len(head))
@@ -462,13 +495,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{m:24s} {kind[m]:18s} {100 * r['mean_ap']:7.2f} "
               + " ".join(f"{100 * r['per_family'][f]['ap']:12.2f}" for f in families)
               + f" {100 * r['ap']:6.2f} [{100 * lo:5.2f}, {100 * hi:5.2f}] "
-              + " ".join(f"{100 * v:5.1f}" for v in r["positions"]))
+              + " ".join(f"{100 * v:5.1f}" for v in r["positions"]) + f" {100 * r['first_pick_safety']:5.1f}")
     n_ex = sum(f.method == "exhaustive" for f in frames)
     sizes = [len(f.ids) for f in frames]
     print(f"\n{len(frames)} frames, {sum(sizes)} clusters ({min(sizes)}-{max(sizes)} per frame), reference "
           f"exhaustive in {n_ex}; positions: share of frames with the reference's cluster at position 1, 2, 3, "
           "and of clusters at 4 and later")
-    best_one_frame = max(results[m]["mean_ap"] for m in IN_SAMPLE + FIRST_FRAME)
+    best_one_frame = max(results[m]["mean_ap"] for m in IN_SAMPLE + FIRST_FRAME if m in results)
     print(f"best one-frame bound (a or b): mean AP {100 * best_one_frame:.2f} % (issue 11 target: 45 %)")
     print("fitted in-sample weights (a bounds), largest |w| first:")
     for name, w in weights.items():
