@@ -54,11 +54,16 @@
       evaluation_retries: 12     # frames published again (evaluator outage) before the batch is given up: ~2 min
       grasp_match_tolerance: 0.03         # m, target grasp point to the cluster's true stalk
       match_mode: nearest_stalk  # perception ids are its own: match by grasp point | id (sim-only: id = world id) | id_then_nearest
-      max_attempts: 2            # grasps per cluster and batch (docs/robot.md, "Retries")
+      max_attempts: 3            # grasps per cluster and batch (docs/robot.md, "Retries": measured 2 vs 3 vs 4)
       max_picks_per_batch: 0     # per-batch budget: grasps, 0 = no limit
       max_batch_time: 0.0        # per-batch budget: s from the belt stop after which no pick starts, 0 = no limit
       retry_min_shift: 0.005     # m: a retry must move the grasp point this much from a failed one ...
       retry_min_yaw_deg: 10.0    # ... or turn the yaw this much, unless a pick has changed the pile since
+      retry_alternatives: true   # a retry of a failed pose takes the target's first published alternative pose
+      retry_same_pose_after_change: true  # once a pick changed the pile, a failed pose may be tried again as it is
+      retry_order: fresh_first   # fresh_first: clusters that have not failed in this batch first | priority
+      defer_predicted_failures: false     # true: targets whose planner score is below -defer_margin_miss_mm go last
+      defer_margin_miss_mm: 5.0
     outcome:                     # grasp outcome rules (docs/robot.md); gripper sizes: config/gripper.yaml
       collision_radius_scale: 1.0         # berry bounding sphere scale in the finger sweep test
       finger_tip_margin_mm: 1.0           # fingertips close this far below the stalk's underside

@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
@@ -26,7 +27,14 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
-from grasp_fce_msgs.msg import ConveyorState, GraspTarget, GraspTargetArray, PickOutcome, SceneTruth  # noqa: E402
+from grasp_fce_msgs.msg import (  # noqa: E402
+    ConveyorState,
+    GraspTarget,
+    GraspTargetArray,
+    PickOutcome,
+    RobotState,
+    SceneTruth,
+)
 from grasp_fce_robot_sim.node.ros_messages import BATCH_REPORT_STATUS, LINE_STATUS, batch_report_from_status  # noqa: E402
 from grasp_fce_robot_sim.robot_sim_node import RobotSimNode  # noqa: E402
 
@@ -138,7 +146,8 @@ def test_a_pinned_pile_is_sorted_completely_in_the_closed_loop_only(ros_context,
             assert len(judged) == 2 and len(line.truths) == 1
             assert (report.on_belt, report.sorted, report.attempts) == (2, 1, 2)
             assert report.left_on_belt == 1 and report.left["failed"] == 1, report
-            assert "1 of 2, last: FAILED_PINNED" in report.left_detail[0], report.left_detail
+            tries = line.sim.line.config.cycle.max_attempts
+            assert f"1 of {tries}, last: FAILED_PINNED" in report.left_detail[0], report.left_detail
         assert not [o for o in line.outcomes if o.result in REFUSED]        # nothing refused, nothing counted twice
     finally:
         line.close()
@@ -160,8 +169,9 @@ def _bad_pose(truth: SceneTruth, cid: int, shift_mm: float) -> tuple[Point, floa
 def test_a_cluster_that_fails_twice_is_left_on_the_belt_with_its_reason(ros_context, spin):
     """Cluster X is offered first in every frame at a pose against its own berries, 6 mm further along the
     stalk each frame (a retry must differ from the failed pose). It fails twice (cycle.max_attempts 2), the
-    third offer is refused once as 'attempts used up', and the batch report names X with its last failure."""
-    line = Line(ros_context, **{"cycle.n_clusters": 3, "cycle.max_attempts": 2})
+    third offer is refused once as 'attempts used up', and the batch report names X with its last failure.
+    (retry_order priority: X stays first in every frame, as the stand-in ranks it.)"""
+    line = Line(ros_context, **{"cycle.n_clusters": 3, "cycle.max_attempts": 2, "cycle.retry_order": "priority"})
     frames = []
 
     def answer(truth: SceneTruth) -> GraspTargetArray:
@@ -186,6 +196,60 @@ def test_a_cluster_that_fails_twice_is_left_on_the_belt_with_its_reason(ros_cont
         refused = [o for o in line.outcomes if o.result in REFUSED]
         assert [(o.cluster_id, o.result) for o in refused] == [(x, PickOutcome.REFUSED_DUPLICATE)], refused
         assert report.refused == 1 and "used up" in refused[0].detail
+    finally:
+        line.close()
+
+
+@pytest.mark.slow
+def test_a_failed_grasp_is_retried_at_the_targets_alternative_pose(ros_context, spin):
+    """Cluster X is offered alone at a pose against its own berries (FAILED_STALK_TOO_SHORT) with two published
+    alternatives: one 2 mm away (a repeat by the 5 mm / 10 deg rule, skipped) and the truth's grasp pose. The
+    robot retries X at the second one on the same frame (the pile is unchanged after a failure, no new frame
+    comes), it succeeds, and the two grasps (tool position at GRASP on /robot/state) lie > 5 mm apart."""
+    line = Line(ros_context, **{"cycle.n_clusters": 3})
+    grasps: list[tuple[int, tuple[float, float, float]]] = []
+    base = line.sim.line.config.geometry.base_height
+
+    def on_state(msg: RobotState) -> None:
+        if msg.phase == RobotState.GRASP:
+            grasps.append((int(msg.cluster_id), (msg.tool_position.x, msg.tool_position.y,
+                                                 msg.tool_position.z + base)))
+
+    line.node.create_subscription(RobotState, "/robot/state", on_state, RELIABLE)
+    bad: dict[str, Point] = {}
+
+    def answer(truth: SceneTruth) -> GraspTargetArray:
+        x = min(c.id for c in line.truths[0].clusters)
+        ids = sorted(c.id for c in truth.clusters)
+        if x not in ids:
+            return _targets(truth, ids)
+        point, yaw = _bad_pose(truth, x, 0.0)
+        bad["p"] = point
+        out = _targets(truth, [x], {x: (point, yaw)})
+        c = next(c for c in truth.clusters if c.id == x)
+        near = Point(x=point.x + 0.002, y=point.y, z=point.z)
+        out.targets[0].alternative_grasp_points = [near, c.grasp_point]
+        out.targets[0].alternative_grasp_yaws = [yaw, c.grasp_yaw]
+        out.targets[0].alternative_grasp_scores = [5.0, 4.0]
+        return out
+
+    line.answer = answer
+    try:
+        assert spin(line.ex, lambda: line.reports, 90.0), [(o.cluster_id, o.result, o.detail) for o in line.outcomes]
+        x = min(c.id for c in line.truths[0].clusters)
+        xs = [(o.result, o.detail) for o in line.judged() if o.cluster_id == x]
+        assert [r for r, _ in xs] == [PickOutcome.FAILED_STALK_TOO_SHORT, PickOutcome.SUCCESS], xs
+        report = line.reports[0]
+        assert report.sorted == 3 and report.attempts == 4 and report.left_on_belt == 0, report
+        assert not [o for o in line.outcomes if o.result in REFUSED]
+        at_x = [p for cid, p in grasps if cid == x]
+        first = np.array(at_x[0])
+        second = np.array(at_x[-1])
+        truth_x = next(c for c in line.truths[0].clusters if c.id == x).grasp_point
+        assert np.linalg.norm(first - [bad["p"].x, bad["p"].y, bad["p"].z]) < 1e-3
+        assert np.linalg.norm(second - [truth_x.x, truth_x.y, truth_x.z]) < 1e-3
+        assert np.linalg.norm(second - first) > line.sim.line.config.cycle.retry_min_shift
+        assert any("retried at an alternative pose" in m.msg for m in line.logs)
     finally:
         line.close()
 

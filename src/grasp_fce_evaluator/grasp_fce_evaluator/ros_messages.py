@@ -106,6 +106,10 @@ def targets_message(
         target.grasp_frame_id = cluster.grasp_frame_id
         target.grasp_point = cluster.grasp_point
         target.grasp_yaw = float(cluster.grasp_yaw)
+        target.grasp_score = float(cluster.grasp_score)
+        target.alternative_grasp_points = list(cluster.alternative_grasp_points)
+        target.alternative_grasp_yaws = [float(y) for y in cluster.alternative_grasp_yaws]
+        target.alternative_grasp_scores = [float(x) for x in cluster.alternative_grasp_scores]
         target.explanation = result.explanations[index]
         target.contribution_names = list(result.contribution_names)
         target.contributions = [float(x) for x in result.contributions[index]]

@@ -24,3 +24,15 @@ float32 centroid_u
 float32 centroid_v
 sensor_msgs/RegionOfInterest bbox
 geometry_msgs/Point32[] contour    # x = u, y = v, z unused
+
+# Grasp planner (docs/perception.md, "Grasp-pose planner"; docs/robot.md, "Retries").
+# grasp_score: the planner's score of grasp_point/grasp_yaw in mm, the tightest weighted margin excess
+# (>= 0: every margin kept; < 0: the pose is predicted to miss one; NaN: not planned, e.g. the midpoint).
+float64 grasp_score
+# Alternative grasp poses for a retry after a failed grasp, best first, in grasp_frame_id: each differs
+# from grasp_point/grasp_yaw and from every alternative before it by more than the planner's
+# alternative_min_shift_mm in the point or alternative_min_yaw_deg in yaw. The three arrays have one
+# entry per alternative; empty: none (method midpoint, or alternatives 0).
+geometry_msgs/Point[] alternative_grasp_points
+float64[] alternative_grasp_yaws   # rad
+float64[] alternative_grasp_scores # mm, as grasp_score

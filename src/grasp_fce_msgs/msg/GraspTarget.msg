@@ -10,3 +10,10 @@ float64 grasp_yaw
 string explanation                 # short text: which factors decided
 string[] contribution_names        # categories and leaves
 float64[] contributions            # their contribution to the score
+
+# Forwarded from the cluster's ClusterFactors (same frame, same meaning): the planner's score of
+# grasp_point/grasp_yaw (mm, NaN = not planned) and the alternative poses for a retry, best first.
+float64 grasp_score
+geometry_msgs/Point[] alternative_grasp_points
+float64[] alternative_grasp_yaws
+float64[] alternative_grasp_scores

@@ -44,15 +44,18 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "ALTERNATIVE_SCOPES",
     "FALLBACKS",
     "MARGIN_NAMES",
     "METHODS",
     "PLANNER_PARAMETERS",
+    "GraspAlternative",
     "GraspPlan",
     "GraspPlannerConfig",
     "JawDims",
     "PlannerParam",
     "PoseMargins",
+    "distinct_alternatives",
     "plan_grasp",
 ]
 
@@ -61,6 +64,9 @@ MARGIN_NAMES = ("held", "own_berries", "neighbour_berries", "belt")
 #: Where the published grasp comes from, and what a cluster gets when no pose is acceptable.
 METHODS = ("planner", "midpoint")
 FALLBACKS = ("best", "midpoint")
+#: Which candidates may be published as retry alternatives: every candidate in score order (acceptable ones
+#: rank first anyway), or only acceptable ones.
+ALTERNATIVE_SCOPES = ("any", "acceptable")
 
 
 @dataclass(frozen=True)
@@ -86,12 +92,17 @@ class GraspPlannerConfig:
     weight_belt: float = 1.0
     margin_cap_mm: float = 10.0               # an excess beyond this adds nothing to the score
     sample_spacing_mm: float = 1.0            # stalk centre-line sampling for the held length
+    alternatives: int = 3                     # retry poses published besides the chosen one (0 = none)
+    alternative_min_shift_mm: float = 6.0     # an alternative moves the grasp point more than this ...
+    alternative_min_yaw_deg: float = 11.0     # ... or turns the jaw more than this, from every pose before it
+    alternative_scope: str = "any"            # any (score order) | acceptable (only poses keeping every margin)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "yaw_offsets_deg", tuple(float(v) for v in self.yaw_offsets_deg))
-        if isinstance(self.candidates_along_stalk, bool) or not isinstance(self.candidates_along_stalk, int):
-            raise ValueError(f"grasp_planner.candidates_along_stalk must be an integer, "
-                             f"got {self.candidates_along_stalk!r}")
+        for name in ("candidates_along_stalk", "alternatives"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"grasp_planner.{name} must be an integer, got {value!r}")
         for spec in PLANNER_PARAMETERS:
             value = getattr(self, spec.name)
             low, high = spec.low, spec.high
@@ -187,6 +198,15 @@ PLANNER_PARAMETERS: tuple[PlannerParam, ...] = (
     _p("weight_belt", "Weight of the stalk height above the belt in the score", 0.0, 100.0),
     _p("margin_cap_mm", "A margin's excess beyond this adds nothing to the score (mm)", 0.1, 1000.0),
     _p("sample_spacing_mm", "Sampling of the stalk centre line for the held length (mm)", 0.05, 10.0),
+    _p("alternatives", "Alternative grasp poses published per cluster for a retry after a failed grasp, best "
+       "first (0 = none)", 0, 20),
+    _p("alternative_min_shift_mm", "An alternative's grasp point lies more than this from the chosen pose's and "
+       "every earlier alternative's, or its yaw differs by more than alternative_min_yaw_deg (mm; keep it above "
+       "the robot's cycle.retry_min_shift)", 0.0, 200.0),
+    _p("alternative_min_yaw_deg", "... or its jaw yaw differs from theirs by more than this (deg; keep it above the "
+       "robot's cycle.retry_min_yaw_deg)", 0.0, 90.0),
+    _p("alternative_scope", "Candidates published as alternatives: any (the planner's score order; acceptable "
+       "poses rank first) or acceptable (only poses that keep every margin)", choices=ALTERNATIVE_SCOPES),
 )
 
 
@@ -227,6 +247,18 @@ class PoseMargins:
 
 
 @dataclass(frozen=True)
+class GraspAlternative:
+    """A retry pose: a candidate other than the chosen one, in the planner's score order."""
+
+    point: np.ndarray                # world, m
+    yaw: float                       # rad, wrapped to (-pi/2, pi/2]
+    score: float                     # mm, as GraspPlan.score (< 0: misses a margin)
+    acceptable: bool
+    arc_mm: float = 0.0
+    yaw_offset_deg: float = 0.0
+
+
+@dataclass(frozen=True)
 class GraspPlan:
     """The chosen pose, its predicted margins, and whether it is acceptable (else why not).
 
@@ -245,6 +277,8 @@ class GraspPlan:
     candidates: int = 0
     stalk_length_mm: float = 0.0
     all_margins: np.ndarray = field(default=None, repr=False)   # (candidates, 4) mm, MARGIN_NAMES order
+    alternatives: tuple[GraspAlternative, ...] = ()              # retry poses, best first (distinct_alternatives)
+    ranked: tuple[GraspAlternative, ...] = field(default=(), repr=False)   # every candidate, best first
 
 
 def _wrap_half_turn(yaw: np.ndarray) -> np.ndarray:
@@ -401,12 +435,45 @@ def plan_grasp(stalk: Any, gripper: Any, *, own_centres: Any = None, own_radii: 
         failure = "stalk_too_low"
     elif m[0] < cfg.min_held_stalk_mm or m[1] < 0.0:
         failure = "stalk_too_short"
+    wrapped = _wrap_half_turn(yaw)
+    all_ok = ok.all(axis=1)
+    ranked = tuple(GraspAlternative(p[i].copy(), float(wrapped[i]), float(score[i]), bool(all_ok[i]),
+                                    float(arc[i]) * 1000.0, float(math.degrees(off[i]))) for i in order)
+    chosen = (p[best].copy(), float(wrapped[best]))
     return GraspPlan(
-        acceptable=acceptable, point=p[best].copy(), yaw=float(_wrap_half_turn(yaw[best])), margins=pose_margins,
+        acceptable=acceptable, point=chosen[0], yaw=chosen[1], margins=pose_margins,
         score=float(score[best]), reason=reason, arc_mm=float(arc[best]) * 1000.0,
         yaw_offset_deg=float(math.degrees(off[best])), predicted_failure=failure, candidates=len(p),
         stalk_length_mm=total * 1000.0, all_margins=margins,
+        alternatives=distinct_alternatives(ranked, [chosen], cfg), ranked=ranked,
     )
+
+
+def _yaw_gap(a: float, b: float) -> float:
+    """Smallest angle between two two-finger jaw yaws (period pi)."""
+    d = (a - b) % math.pi
+    return min(d, math.pi - d)
+
+
+def distinct_alternatives(ranked: Any, taken: Any, cfg: GraspPlannerConfig) -> tuple[GraspAlternative, ...]:
+    """Up to cfg.alternatives poses of `ranked` (best first), each differing from every pose of `taken`
+    ((point, yaw) pairs: the published one) and from every alternative before it by more than
+    alternative_min_shift_mm in the point or alternative_min_yaw_deg in yaw; with alternative_scope
+    acceptable only poses that keep every margin. Why distinct: a retry the robot would call a repeat of
+    the failed pose (cycle.retry_min_shift / retry_min_yaw_deg) is worth nothing."""
+    shift = cfg.alternative_min_shift_mm / 1000.0
+    turn = math.radians(cfg.alternative_min_yaw_deg)
+    kept: list[tuple[np.ndarray, float]] = [(np.asarray(q, dtype=float), float(y)) for q, y in taken]
+    out: list[GraspAlternative] = []
+    for cand in ranked:
+        if len(out) >= cfg.alternatives:
+            break
+        if cfg.alternative_scope == "acceptable" and not cand.acceptable:
+            continue
+        if all(float(np.linalg.norm(cand.point - q)) > shift or _yaw_gap(cand.yaw, y) > turn for q, y in kept):
+            out.append(cand)
+            kept.append((cand.point, cand.yaw))
+    return tuple(out)
 
 
 def _why_not(margins: np.ndarray, ok: np.ndarray, best: int, cfg: GraspPlannerConfig) -> str:

@@ -134,6 +134,8 @@ class ClusterObservation:
     stalk_b_px: np.ndarray
     depth_source: str                  # "stalk" | "body" (fallback when the stalk did not match)
     region_label: int = 0              # label of the region in PipelineResult.labels
+    alternatives: tuple = ()           # grasp_planner.GraspAlternative retry poses, best first (seen_grasp)
+    grasp_score: float = float("nan")  # planner score of the grasp pose, mm (< 0: misses a margin; nan: midpoint)
 
     def factor(self, name: str) -> float:
         return float(self.values[fx.FACTOR_NAMES.index(name)])
@@ -523,9 +525,9 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         # the published grasp: the planner's pose on the seen stalk (e21/e22 stay at the article's midpoint;
         # e211 is the move to the grasp the robot will make)
         ta = time.perf_counter()
-        grasp_pt, grasp_yaw, _ = plan_seen_grasp(cfg.grasp_planner, gripper, seen_stalk_line(A, B, E, st.has_node),
-                                                 np.vstack([st.p_a, st.p_b]), region, seg.regions, seen_berries,
-                                                 scale.px_per_mm, grasp, yaw)
+        grasp_pt, grasp_yaw, grasp_plan = plan_seen_grasp(
+            cfg.grasp_planner, gripper, seen_stalk_line(A, B, E, st.has_node), np.vstack([st.p_a, st.p_b]),
+            region, seg.regions, seen_berries, scale.px_per_mm, grasp, yaw)
         k211 = fx.FACTOR_NAMES.index("x211")
         values[k211:k211 + 4] = fx.e211_pose_change(tool_pose, grasp_pt, grasp_yaw)
         t_grasp += time.perf_counter() - ta
@@ -536,6 +538,9 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             berry_count=len(berries), berry_centres_px=centres, visible_area_px=region.area_px,
             stalk_a_px=st.p_a, stalk_b_px=st.p_b, depth_source=depth_source,
             region_label=region.label,
+            alternatives=grasp_plan.alternatives if grasp_plan is not None else (),
+            grasp_score=(grasp_plan.score if grasp_plan is not None and np.array_equal(grasp_pt, grasp_plan.point)
+                         else float("nan")),
         ))
     timings.update(berries=t_berry, depth=t_depth, factors=t_fac, grasp=t_grasp, total=time.perf_counter() - t0)
     return PipelineResult(observations=observations, rejected=rejected, labels=seg.labels, timings=timings,

@@ -24,11 +24,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from grasp_fce_perception.grasp_planner import GraspPlan, GraspPlannerConfig, plan_grasp
+from grasp_fce_perception.grasp_planner import GraspPlan, GraspPlannerConfig, distinct_alternatives, plan_grasp
 
 __all__ = ["RegionBerries", "berry_spheres", "plan_seen_grasp", "seen_stalk_line"]
 
@@ -138,7 +139,8 @@ def plan_seen_grasp(cfg: GraspPlannerConfig, gripper: Any, line: np.ndarray, sta
                     regions: Sequence[Any], berries: RegionBerries, px_per_mm: float,
                     midpoint: np.ndarray, midpoint_yaw: float) -> tuple[np.ndarray, float, GraspPlan | None]:
     """(grasp point, yaw, plan) for one seen cluster; the article's midpoint when cfg.method is midpoint, or
-    when no pose is acceptable and cfg.fallback is midpoint (plan None only for method midpoint)."""
+    when no pose is acceptable and cfg.fallback is midpoint (plan None only for method midpoint).
+    plan.alternatives are the retry poses, distinct from the pose returned (also when it is the midpoint)."""
     if cfg.method == "midpoint":
         return midpoint, midpoint_yaw, None
     reach_mm = math.hypot(float(gripper.finger_length_mm) / 2.0,
@@ -151,5 +153,6 @@ def plan_seen_grasp(cfg: GraspPlannerConfig, gripper: Any, line: np.ndarray, sta
     plan = plan_grasp(line, gripper, own_centres=own_c, own_radii=own_r, neighbour_centres=nb_c,
                       neighbour_radii=nb_r, belt_z=0.0, config=cfg)
     if not plan.acceptable and cfg.fallback == "midpoint":
-        return midpoint, midpoint_yaw, plan
+        alts = distinct_alternatives(plan.ranked, [(midpoint, midpoint_yaw)], cfg)
+        return midpoint, midpoint_yaw, replace(plan, alternatives=alts)
     return plan.point, plan.yaw, plan

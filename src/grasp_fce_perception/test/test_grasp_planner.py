@@ -163,3 +163,45 @@ def test_berries_out_of_reach_change_nothing():
     alone = plan_grasp(stalk, G, own_centres=own, own_radii=[0.01], neighbour_centres=far,
                        neighbour_radii=[0.01, 0.01], stalk_radius=R_S)
     assert alone.margins.neighbour_clearance_mm == np.inf
+
+
+def _pose_gap(a: np.ndarray, ya: float, b: np.ndarray, yb: float) -> tuple[float, float]:
+    d = (ya - yb) % math.pi
+    return float(np.linalg.norm(a - b)) * 1000.0, math.degrees(min(d, math.pi - d))
+
+
+def test_alternatives_are_distinct_ranked_retry_poses():
+    """The planner publishes its best few other poses, best first, each differing from the chosen pose and
+    from every earlier alternative by more than alternative_min_shift_mm or alternative_min_yaw_deg."""
+    stalk = np.array([[0.0, 0.0, Z], [0.060, 0.0, Z]])
+    own = np.array([[0.068, 0.0, 0.012]])
+    for shift, turn in ((6.0, 11.0), (12.0, 90.0)):
+        cfg = GraspPlannerConfig(alternatives=4, alternative_min_shift_mm=shift, alternative_min_yaw_deg=turn)
+        plan = plan_grasp(stalk, G, own_centres=own, own_radii=[0.010], stalk_radius=R_S, config=cfg)
+        assert len(plan.alternatives) == 4 if shift < 10 else len(plan.alternatives) >= 3   # 60 mm of stalk
+        poses = [(plan.point, plan.yaw)] + [(a.point, a.yaw) for a in plan.alternatives]
+        for i in range(len(poses)):
+            for j in range(i):
+                gap_mm, gap_deg = _pose_gap(*poses[i], *poses[j])
+                assert gap_mm > shift or gap_deg > turn, (i, j, gap_mm, gap_deg)
+        scores = [plan.score] + [a.score for a in plan.alternatives]
+        assert scores == sorted(scores, reverse=True)           # the planner's order
+        assert all(abs(a.point[1]) < 1e-9 for a in plan.alternatives)   # on the stalk
+    assert plan_grasp(stalk, G, config=GraspPlannerConfig(alternatives=0)).alternatives == ()
+    with pytest.raises(ValueError, match="alternatives"):
+        GraspPlannerConfig(alternatives=2.5)
+    with pytest.raises(ValueError, match="alternative_scope"):
+        GraspPlannerConfig(alternative_scope="some")
+
+
+def test_alternative_scope_acceptable_keeps_only_poses_that_keep_every_margin():
+    # a 22 mm stalk: only a few poses hold 13 mm of it with the fingers clear of the own berries
+    stalk = np.array([[0.0, 0.0, Z], [0.022, 0.0, Z]])
+    own = np.array([[0.032, 0.0, 0.012]])
+    anyone = plan_grasp(stalk, G, own_centres=own, own_radii=[0.010], stalk_radius=R_S,
+                        config=GraspPlannerConfig(alternatives=6))
+    picky = plan_grasp(stalk, G, own_centres=own, own_radii=[0.010], stalk_radius=R_S,
+                       config=GraspPlannerConfig(alternatives=6, alternative_scope="acceptable"))
+    assert all(a.acceptable for a in picky.alternatives)
+    assert len(picky.alternatives) < len(anyone.alternatives) == 6
+    assert any(not a.acceptable for a in anyone.alternatives)

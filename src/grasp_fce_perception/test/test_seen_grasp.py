@@ -75,6 +75,14 @@ def test_a_neighbour_without_berries_is_its_outline_at_its_height_and_blocks_the
     _, _, alone = plan_seen_grasp(GraspPlannerConfig(), g, line, stalk_px, own, [own], berries, px_per_mm, mid, 0.0)
     assert alone.margins.neighbour_clearance_mm == np.inf
     assert np.linalg.norm(alone.point - point) > 1e-4 or abs(alone.yaw - yaw) > 1e-6
+    # alternatives for a retry: distinct from the published pose; with the midpoint fallback, from the midpoint
+    assert plan.alternatives and all(np.linalg.norm(a.point - point) > 0.006 or abs(a.yaw - yaw) > 0.19
+                                     for a in plan.alternatives)
+    tight = GraspPlannerConfig(held_safety_mm=100.0, fallback="midpoint")      # no pose is acceptable
+    p, y, fb = plan_seen_grasp(tight, g, line, stalk_px, own, [own, nb], berries, px_per_mm, mid, 0.0)
+    assert not fb.acceptable and np.array_equal(p, mid)
+    assert fb.alternatives and all(np.linalg.norm(a.point - mid) > 0.006 or abs(a.yaw) > 0.19
+                                   for a in fb.alternatives)
     # method midpoint: the article's point, no plan
     p, y, none = plan_seen_grasp(GraspPlannerConfig(method="midpoint"), g, line, stalk_px, own, [own, nb], berries,
                                  px_per_mm, mid, 0.3)

@@ -62,6 +62,16 @@ def test_targets_in_robot_base_and_unknown_frames():
     arr.targets.append(GraspTarget(cluster_id=1, priority=1, grasp_frame_id="robot_base"))
     arr.targets[0].grasp_point.z = -1.95
     arr.targets.append(GraspTarget(cluster_id=2, priority=2, grasp_frame_id="camera"))
+    from geometry_msgs.msg import Point
+
+    arr.targets[0].alternative_grasp_points = [Point(x=0.01, y=0.0, z=-1.96), Point(x=0.02, y=0.0, z=-1.97)]
+    arr.targets[0].alternative_grasp_yaws = [0.3, 0.6, 0.9]          # one more yaw than points: paired up
+    arr.targets[0].alternative_grasp_scores = [4.0]                  # a missing score is nan
+    arr.targets[0].grasp_score = -3.0
     targets, refused = msgs.targets_from_msg(arr, base_height=2.0)
     assert len(targets) == 1 and targets[0].grasp_point[2] == pytest.approx(0.05)
     assert [r.target.cluster_id for r in refused] == [2] and "unknown" in refused[0].detail
+    alts = targets[0].alternatives
+    assert len(alts) == 2 and targets[0].plan_score == -3.0
+    assert alts[0][0] == pytest.approx([0.01, 0.0, 0.04]) and alts[1][0][2] == pytest.approx(0.03)   # world frame
+    assert (alts[0][1], alts[0][2], alts[1][1]) == (0.3, 4.0, 0.6) and math.isnan(alts[1][2])

@@ -142,3 +142,97 @@ def test_new_batch_forgets():
     q.new_batch(4)
     d = q.submit(TargetBatch(4, (t(1, 1),)), robot_moving=False)
     assert [x.cluster_id for x in d.accepted] == [1]
+
+
+def alt(target: Target, *poses: tuple[float, float, float]) -> Target:
+    """`target` with alternative poses (x, y, yaw) at its z, best first."""
+    return Target(target.cluster_id, target.priority, target.grasp_point, target.grasp_yaw,
+                  alternatives=tuple((np.array([x, y, target.grasp_point[2]]), yaw, 1.0) for x, y, yaw in poses))
+
+
+def test_a_failed_grasp_is_retried_at_its_first_distinct_alternative_after_the_frames_other_targets():
+    """Right after a failure the cluster's first alternative that differs from the failed pose by more than
+    the thresholds joins the end of the plan; one within 5 mm and 10 deg of the failed pose is skipped."""
+    q = queue(max_attempts=3)
+    first = alt(t(2, 1), (0.203, 0.0, 0.05), (0.212, 0.0, 0.0), (0.2, 0.0, 0.6))
+    q.submit(TargetBatch(3, (first, t(3, 2))), robot_moving=False)
+    taken = q.next_target()
+    retry = q.failed(taken)
+    assert retry is not None and retry.cluster_id == 2
+    assert np.allclose(retry.grasp_point, [0.212, 0.0, 0.05]) and retry.grasp_yaw == 0.0     # 12 mm on
+    assert np.linalg.norm(retry.grasp_point - taken.grasp_point) > q.retry_min_shift
+    assert [x.cluster_id for x in q.remaining()] == [3, 2]           # the frame's other target first
+    assert q.next_target().cluster_id == 3
+    again = q.next_target()
+    assert again is retry and q.attempts[q.key(again)] == 2          # counted on the same cluster
+    third = q.failed(again)                                          # next: the yaw alternative (34 deg)
+    assert third is not None and math.isclose(third.grasp_yaw, 0.6) and np.allclose(third.grasp_point[:2], [0.2, 0])
+    q.next_target()
+    assert q.failed(third) is None                                   # 3 of 3 attempts used
+
+
+def test_a_later_frame_repeating_the_failed_pose_is_taken_at_an_alternative():
+    """The next frame offers the failed pose again on an unchanged pile: the target is accepted at its first
+    alternative that differs from every failed pose; without one it is refused as a repeat."""
+    q = queue(max_attempts=3)
+    q.submit(TargetBatch(3, (t(2, 1),)), robot_moving=False)
+    q.failed(q.next_target())
+    q.plan.clear()
+    d = q.submit(TargetBatch(3, (alt(t(2, 1), (0.201, 0.0, 0.0), (0.2, 0.02, 0.0)),)), robot_moving=False)
+    assert len(d.accepted) == 1 and np.allclose(d.accepted[0].grasp_point, [0.2, 0.02, 0.05])
+    assert d.accepted[0].origin_point is not None
+    q2 = queue(max_attempts=3)
+    q2.submit(TargetBatch(3, (t(2, 1),)), robot_moving=False)
+    q2.failed(q2.next_target())
+    d = q2.submit(TargetBatch(3, (alt(t(2, 1), (0.201, 0.0, 0.0)),)), robot_moving=False)
+    assert not d.accepted and "no published alternative differs" in d.refused[0].detail
+    off = TargetQueue(reach, 3, identify=lambda tg: round(tg.grasp_point[0] * 10) or None, use_alternatives=False)
+    off.new_batch(3)
+    off.submit(TargetBatch(3, (alt(t(2, 1), (0.2, 0.02, 0.0)),)), robot_moving=False)
+    assert off.failed(off.next_target()) is None and not off.remaining()
+
+
+def test_same_pose_after_a_pile_change_or_its_alternative():
+    """After a pick changed the pile the failed pose itself is accepted again (default); with
+    same_pose_after_change False its alternative is taken instead."""
+    for same, expect in ((True, [0.2, 0.0]), (False, [0.2, 0.02])):
+        q = TargetQueue(reach, 3, identify=lambda tg: round(tg.grasp_point[0] * 10) or None,
+                        same_pose_after_change=same)
+        q.new_batch(3)
+        q.submit(TargetBatch(3, (t(2, 1),)), robot_moving=False)
+        q.failed(q.next_target())
+        q.pile_changed(drop_plan=True)
+        d = q.submit(TargetBatch(3, (alt(t(2, 1), (0.2, 0.02, 0.0)),)), robot_moving=False)
+        assert np.allclose(d.accepted[0].grasp_point[:2], expect)
+
+
+def test_a_pinned_cluster_is_not_retried_on_the_same_pile_at_any_pose():
+    """FAILED_PINNED does not depend on the pose: no alternative joins the plan, a later frame on the same pile
+    is refused ('pinned'), and once a pick changed the pile the cluster is accepted again."""
+    q = queue(max_attempts=3)
+    q.submit(TargetBatch(3, (alt(t(2, 1), (0.2, 0.02, 0.0)),)), robot_moving=False)
+    assert q.failed(q.next_target(), any_pose=True) is None and not q.remaining()
+    d = q.submit(TargetBatch(3, (alt(t(2, 1, y=0.03), (0.2, 0.05, 0.0)),)), robot_moving=False)
+    assert not d.accepted and "pinned" in d.refused[0].detail
+    q.pile_changed(drop_plan=True)
+    d = q.submit(TargetBatch(3, (t(2, 1),)), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [2]
+
+
+def test_fresh_first_order_and_deferred_predicted_failures():
+    """fresh_first: clusters that failed in this batch go after the others (each group in priority order);
+    defer_below_score: targets the planner predicts to miss a margin go last; an unknown score is not deferred."""
+    q = TargetQueue(reach, 3, identify=lambda tg: round(tg.grasp_point[0] * 10) or None, order="fresh_first")
+    q.new_batch(3)
+    q.submit(TargetBatch(3, (t(2, 1),)), robot_moving=False)
+    q.failed(q.next_target())
+    q.pile_changed(drop_plan=True)
+    d = q.submit(TargetBatch(3, (t(2, 1), t(3, 2), t(4, 3))), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [3, 4, 2]
+    p = TargetQueue(reach, 3, defer_below_score=-5.0)
+    p.new_batch(3)
+    doomed = Target(1, 1, np.array([0.1, 0.0, 0.05]), 0.0, plan_score=-8.0)
+    tight = Target(2, 2, np.array([0.2, 0.0, 0.05]), 0.0, plan_score=-2.0)
+    unknown = Target(3, 3, np.array([0.3, 0.0, 0.05]), 0.0)
+    d = p.submit(TargetBatch(3, (doomed, tight, unknown)), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [2, 3, 1]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from grasp_fce_common.param_spec import ParamSpec, spec_table
 from grasp_fce_common.parameter_file import flatten
-from grasp_fce_robot_sim.robot.robot_config import MATCH_MODES, PLACE_MODES, PROFILES, flat_defaults
+from grasp_fce_robot_sim.robot.robot_config import MATCH_MODES, PLACE_MODES, PROFILES, RETRY_ORDERS, flat_defaults
 
 # Descriptions of the robot parameters (config/robot.yaml holds the same words as comments).
 DESCRIPTIONS = {
@@ -67,6 +67,16 @@ DESCRIPTIONS = {
     "cycle.max_batch_time": "per-batch budget: simulated s from the belt stop after which no pick starts, 0 = none",
     "cycle.retry_min_shift": "a retry's grasp point must lie this far from a failed one (m) ...",
     "cycle.retry_min_yaw_deg": "... or its yaw differ this much (deg), unless a pick changed the pile since",
+    "cycle.retry_alternatives": "a retry of a failed pose takes the target's first published alternative pose that "
+                                "differs from every failed one; after a failure that alternative is tried once the "
+                                "frame's other targets are used up",
+    "cycle.retry_same_pose_after_change": "once a pick has changed the pile, a failed pose may be tried again as it is "
+                                          "(false: its alternative is preferred then too)",
+    "cycle.defer_predicted_failures": "targets whose published grasp-planner score says the pose misses a margin "
+                                      "(by more than defer_margin_miss_mm) are tried after the frame's others",
+    "cycle.defer_margin_miss_mm": "planner score (mm) below minus this counts as a predicted failure",
+    "cycle.retry_order": "order of a frame's accepted targets: priority (the evaluator's) or fresh_first (clusters "
+                         "that have not failed in this batch first, each group in the evaluator's order)",
     "gripper.finger_width_mm": "g: finger width (mm)",
     "gripper.finger_length_mm": "l: finger length along the stalk (mm)",
     "gripper.opening_width_mm": "w: opening between the fingers (mm)",
@@ -80,7 +90,8 @@ DESCRIPTIONS = {
     "outcome.pin_mass_ratio": "mass resting on a cluster above this ratio of its own pins it",
 }
 READ_ONLY_PREFIXES = ("geometry.", "limits.", "motion.control_rate", "cycle.time_scale")
-CHOICES = {"path.place_mode": PLACE_MODES, "motion.profile": PROFILES, "cycle.match_mode": MATCH_MODES}
+CHOICES = {"path.place_mode": PLACE_MODES, "motion.profile": PROFILES, "cycle.match_mode": MATCH_MODES,
+           "cycle.retry_order": RETRY_ORDERS}
 
 # The node's own parameters (not part of the robot config).
 NODE_PARAMS = (

@@ -36,7 +36,8 @@ def stamp_ns(header: Header) -> int:
 
 
 def targets_from_msg(msg: GraspTargetArray, base_height: float) -> tuple[list[Target], list[Refusal]]:
-    """World-frame targets of an array, and the targets refused for an unknown frame."""
+    """World-frame targets of an array (with their alternative retry poses, in the same frame as the grasp
+    point; points and yaws are paired up to the shorter array), and the targets refused for an unknown frame."""
     targets, refused = [], []
     for t in msg.targets:
         p = np.array([t.grasp_point.x, t.grasp_point.y, t.grasp_point.z], dtype=float)
@@ -48,7 +49,14 @@ def targets_from_msg(msg: GraspTargetArray, base_height: float) -> tuple[list[Ta
                                    PickResult.REFUSED_UNREACHABLE,
                                    f"grasp frame {frame!r} unknown (world or robot_base)"))
             continue
-        targets.append(Target(int(t.cluster_id), int(t.priority), p, float(t.grasp_yaw), float(t.score)))
+        lift = np.array([0.0, 0.0, base_height]) if frame == BASE_FRAME else np.zeros(3)
+        scores = list(t.alternative_grasp_scores)
+        alternatives = tuple(
+            (np.array([q.x, q.y, q.z], dtype=float) + lift, float(yaw),
+             float(scores[k]) if k < len(scores) else math.nan)
+            for k, (q, yaw) in enumerate(zip(t.alternative_grasp_points, t.alternative_grasp_yaws, strict=False)))
+        targets.append(Target(int(t.cluster_id), int(t.priority), p, float(t.grasp_yaw), float(t.score),
+                              alternatives=alternatives, plan_score=float(t.grasp_score)))
     return targets, refused
 
 

@@ -106,11 +106,16 @@ class CycleConfig:
     evaluation_retries: int = 12        # frames published again (evaluator outage) before the batch is given up
     grasp_match_tolerance: float = 0.03 # m, grasp point to the true stalk segment
     match_mode: str = "id"              # id | id_then_nearest | nearest_stalk (docs/robot.md, outcome rule 1)
-    max_attempts: int = 2               # grasps per cluster and batch (docs/robot.md, "Retries")
+    max_attempts: int = 3               # grasps per cluster and batch (docs/robot.md, "Retries")
     max_picks_per_batch: int = 0        # per-batch budget of grasps, 0 = no limit
     max_batch_time: float = 0.0         # s (simulated) from the belt stop; no pick starts after it, 0 = no limit
     retry_min_shift: float = 0.005      # m: a retry's grasp point must differ this much from a failed one ...
     retry_min_yaw_deg: float = 10.0     # ... or its yaw this much, unless the pile changed since the failure
+    retry_alternatives: bool = True     # a retry of a failed pose takes the target's first distinct alternative
+    retry_same_pose_after_change: bool = True   # after a pick changed the pile a failed pose may be tried as is
+    retry_order: str = "fresh_first"    # priority (evaluator's order) | fresh_first (never-failed clusters first)
+    defer_predicted_failures: bool = False   # targets whose planner score says a margin is missed go last
+    defer_margin_miss_mm: float = 5.0   # ... when the score is below minus this (mm)
 
 
 MATCH_TOLERANCE = CycleConfig.grasp_match_tolerance  # the one default of the grasp match tolerance (m)
@@ -143,6 +148,7 @@ class RobotConfig:
 _SECTIONS = {"geometry": RobotGeometry, "limits": JointLimits, "path": PathConfig,
              "motion": MotionConfig, "cycle": CycleConfig, "gripper": GripperGeometry, "outcome": OutcomeConfig}
 MATCH_MODES = ("id", "id_then_nearest", "nearest_stalk")
+RETRY_ORDERS = ("priority", "fresh_first")
 
 
 def flat_defaults(config: RobotConfig | None = None) -> dict[str, Any]:
@@ -273,12 +279,14 @@ def validate(config: RobotConfig) -> None:
         if getattr(c, name) < 0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     for name in ("conveyor_transport_time", "resume_time", "max_batch_time", "retry_min_shift",
-                 "retry_min_yaw_deg"):
+                 "retry_min_yaw_deg", "defer_margin_miss_mm"):
         if getattr(c, name) < 0.0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     _positive("cycle.target_timeout", c.target_timeout)
     if c.match_mode not in MATCH_MODES:
         raise ConfigError(f"cycle.match_mode: must be one of {MATCH_MODES}, got {c.match_mode!r}")
+    if c.retry_order not in RETRY_ORDERS:
+        raise ConfigError(f"cycle.retry_order: must be one of {RETRY_ORDERS}, got {c.retry_order!r}")
     if c.max_attempts < 1:
         raise ConfigError(f"cycle.max_attempts: must be >= 1, got {c.max_attempts}")
     gr, oc = config.gripper, config.outcome

@@ -143,7 +143,9 @@ class SortingLine:
         c = config.cycle
         self.queue = TargetQueue(self._reachability, c.max_attempts, identify=self._identify,
                                  match_tolerance=c.grasp_match_tolerance, retry_min_shift=c.retry_min_shift,
-                                 retry_min_yaw_deg=c.retry_min_yaw_deg)
+                                 retry_min_yaw_deg=c.retry_min_yaw_deg, use_alternatives=c.retry_alternatives,
+                                 same_pose_after_change=c.retry_same_pose_after_change, order=c.retry_order,
+                                 defer_below_score=-c.defer_margin_miss_mm if c.defer_predicted_failures else None)
         self.ledger: BatchLedger | None = None
         self.reports: list[BatchReport] = []
         self._line_mark = 0.0             # simulated time the belt started bringing the current batch
@@ -464,7 +466,12 @@ class SortingLine:
         if oc.success:
             self.queue.pile_changed(drop_plan=self.config.cycle.reevaluate_after_each_pick)
             return
-        self.queue.failed(t)
+        retry = self.queue.failed(t, any_pose=oc.result == PickResult.FAILED_PINNED)
+        if retry is not None:
+            shift = float(np.linalg.norm(np.asarray(retry.grasp_point) - np.asarray(t.grasp_point))) * 1000.0
+            self._log("info", f"batch {self.conveyor.batch_id}: cluster {t.cluster_id} will be retried at an "
+                      f"alternative pose ({shift:.0f} mm, yaw {math.degrees(retry.grasp_yaw):.0f} deg) after the "
+                      "frame's other targets")
         # Fingers open; lift back to B empty, from where the next approach starts.
         here = act.path.a
         retreat = build_trajectory([(act.path.b, Phase.RETURN, 0.0)], here, self.config.motion)

@@ -37,12 +37,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Hashable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
-from grasp_fce_robot_sim.robot.robot_config import MATCH_TOLERANCE
+from grasp_fce_robot_sim.robot.robot_config import MATCH_TOLERANCE, RETRY_ORDERS
 
 
 @dataclass(frozen=True)
@@ -54,6 +54,10 @@ class Target:
     grasp_point: np.ndarray       # world, m
     grasp_yaw: float
     score: float = 0.0
+    alternatives: tuple[tuple[np.ndarray, float, float], ...] = ()   # retry poses (world point, yaw, planner
+    #                                                                  score mm or nan), best first
+    origin_point: np.ndarray | None = None   # a retry at an alternative: the offered point (identifies the cluster)
+    plan_score: float = math.nan  # the grasp planner's score of the pose, mm (< 0: a margin missed; nan: unknown)
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,7 @@ class _Failure:
     point: np.ndarray
     yaw: float
     pile_version: int
+    any_pose: bool = False        # the failure does not depend on the pose (pinned): no pose helps on this pile
 
 
 def _yaw_gap(a: float, b: float) -> float:
@@ -97,13 +102,29 @@ def _yaw_gap(a: float, b: float) -> float:
 
 
 class TargetQueue:
-    """The current batch's plan and the bookkeeping the rules need."""
+    """The current batch's plan and the bookkeeping the rules need.
+
+    Retries (docs/robot.md, "Retries"): with `use_alternatives`, a target whose pose repeats a failed one
+    of its cluster is taken at its first published alternative that differs from every failed pose of that
+    cluster (`retry_min_shift`, `retry_min_yaw_deg`), and right after a failure the cluster's next such
+    alternative is put at the end of the current plan (tried when the frame's other targets are used up).
+    `same_pose_after_change`: once a pick has changed the pile, a failed pose may be offered again as it
+    is (else an alternative is preferred then too). `order`: priority (the evaluator's order) or
+    fresh_first (clusters that never failed in this batch first, each group in the evaluator's order)."""
 
     def __init__(self, reachability: Callable[[Target], str | None], max_attempts: int = 1,
                  identify: Callable[[Target], int | None] | None = None, match_tolerance: float = MATCH_TOLERANCE,
-                 retry_min_shift: float = 0.005, retry_min_yaw_deg: float = 10.0) -> None:
+                 retry_min_shift: float = 0.005, retry_min_yaw_deg: float = 10.0, use_alternatives: bool = True,
+                 same_pose_after_change: bool = True, order: str = "priority",
+                 defer_below_score: float | None = None) -> None:
+        if order not in RETRY_ORDERS:
+            raise ValueError(f"order must be one of {RETRY_ORDERS}, got {order!r}")
         self._reachability = reachability
         self._identify = identify or (lambda t: None)
+        self.use_alternatives = use_alternatives
+        self.same_pose_after_change = same_pose_after_change
+        self.order = order
+        self.defer_below_score = defer_below_score
         self.max_attempts = max_attempts
         self.match_tolerance = match_tolerance
         self.retry_min_shift = retry_min_shift
@@ -134,7 +155,9 @@ class TargetQueue:
             self.plan = []
 
     def key(self, target: Target) -> Hashable:
-        wid = self._identify(target)
+        named = target if target.origin_point is None else replace(target, grasp_point=target.origin_point,
+                                                                   origin_point=None)
+        wid = self._identify(named)
         return ("world", int(wid)) if wid else ("target", int(target.cluster_id))
 
     def submit(self, batch: TargetBatch, robot_moving: bool) -> Decision:
@@ -170,14 +193,50 @@ class TargetQueue:
         wid = key[1] if isinstance(key, tuple) and key[0] == "world" else 0
         decision.refused.append(Refusal(target, result, detail, wid))
 
-    def _repeated_failure(self, key: Hashable, target: Target) -> _Failure | None:
+    def _same_pose(self, point: np.ndarray, yaw: float, f: _Failure) -> bool:
+        return (float(np.linalg.norm(np.asarray(point, dtype=float) - f.point)) <= self.retry_min_shift
+                and _yaw_gap(yaw, f.yaw) <= self.retry_min_yaw)
+
+    def _repeated_failure(self, key: Hashable, target: Target, any_pile: bool = False) -> _Failure | None:
+        """A failure of this cluster at the target's pose on the pile as it is now (any_pile: on any pile)."""
         for f in self._failures.get(key, ()):
-            same_point = float(np.linalg.norm(np.asarray(target.grasp_point, dtype=float) - f.point)) \
-                <= self.retry_min_shift
-            if same_point and _yaw_gap(target.grasp_yaw, f.yaw) <= self.retry_min_yaw \
-                    and f.pile_version == self.pile_version:
+            if self._same_pose(target.grasp_point, target.grasp_yaw, f) and (any_pile or
+                                                                               f.pile_version == self.pile_version):
                 return f
         return None
+
+    def _alternative(self, key: Hashable, target: Target) -> Target | None:
+        """The target at its first alternative that differs from every failed pose of its cluster, or None."""
+        if not self.use_alternatives:
+            return None
+        failures = self._failures.get(key, ())
+        for k, alt in enumerate(target.alternatives):
+            point, yaw = np.asarray(alt[0], dtype=float), float(alt[1])
+            score = float(alt[2]) if len(alt) > 2 else math.nan
+            if not all(math.isfinite(float(v)) for v in (*point, yaw)):
+                continue
+            if not any(self._same_pose(point, yaw, f) for f in failures):
+                origin = target.origin_point if target.origin_point is not None else target.grasp_point
+                return replace(target, grasp_point=point, grasp_yaw=yaw, plan_score=score,
+                               alternatives=target.alternatives[k + 1:], origin_point=np.asarray(origin, dtype=float))
+        return None
+
+    def _pinned_here(self, key: Hashable) -> bool:
+        return any(f.any_pose and f.pile_version == self.pile_version for f in self._failures.get(key, ()))
+
+    def _retry_pose(self, key: Hashable, target: Target) -> Target | None:
+        """The pose to try `target` at: itself, an alternative, or None (a repeat of a failed pose)."""
+        if self._pinned_here(key):
+            return None
+        if self._repeated_failure(key, target, any_pile=True) is None:
+            return target
+        alternative = self._alternative(key, target)
+        unchanged = self._repeated_failure(key, target) is not None
+        if unchanged:
+            return alternative
+        if self.same_pose_after_change or alternative is None:
+            return target
+        return alternative
 
     def _apply(self, batch: TargetBatch) -> Decision:
         decision = Decision()
@@ -215,24 +274,42 @@ class TargetQueue:
                 self._refusal(decision, key, "finite", t, PickResult.REFUSED_UNREACHABLE,
                               "grasp point or yaw is not finite")
                 continue
-            failed = self._repeated_failure(key, t)
-            if failed is not None:
+            retry = self._retry_pose(key, t)
+            if retry is None and self._pinned_here(key):
+                self._refusal(decision, key, "pinned", t, PickResult.REFUSED_DUPLICATE,
+                              f"cluster {t.cluster_id} was held but could not be lifted (pinned) and the pile has "
+                              "not changed since: no grasp pose can help")
+                continue
+            if retry is None:
                 self._refusal(decision, key, "repeat", t, PickResult.REFUSED_DUPLICATE,
                               f"cluster {t.cluster_id}: the grasp pose repeats a failed one (within "
-                              f"{self.retry_min_shift * 1000:.0f} mm and {math.degrees(self.retry_min_yaw):.0f} deg) "
-                              "and the pile has not changed since")
+                              f"{self.retry_min_shift * 1000:.0f} mm and {math.degrees(self.retry_min_yaw):.0f} deg), "
+                              "the pile has not changed since"
+                              + (" and no published alternative differs from every failed pose"
+                                 if self.use_alternatives else ""))
                 continue
+            t = retry
             reason = self._reachability(t)
             if reason:
                 self._refusal(decision, key, "unreachable", t, PickResult.REFUSED_UNREACHABLE, reason)
                 continue
             decision.accepted.append(t)
             taken.append((t, key))
+        decision.accepted.sort(key=self._group)     # stable: each group keeps the evaluator's order
         self.plan = list(decision.accepted)
         decision.message = (f"batch {self.batch_id}: accepted {len(decision.accepted)}, "
                             f"refused {len(decision.refused)}"
                             + (f" (+{decision.repeats} refused again, not repeated)" if decision.repeats else ""))
         return decision
+
+    def deferred(self, target: Target) -> bool:
+        """The planner predicts this pose misses a margin by more than the allowance: tried after the others."""
+        return (self.defer_below_score is not None and math.isfinite(target.plan_score)
+                and target.plan_score < self.defer_below_score)
+
+    def _group(self, target: Target) -> tuple[bool, bool]:
+        """Order of the groups of a frame's accepted targets (False first): predicted to fail, failed before."""
+        return self.deferred(target), self.order == "fresh_first" and self.key(target) in self._failures
 
     def next_target(self) -> Target | None:
         """Pop the highest-priority remaining target and count the attempt."""
@@ -245,10 +322,24 @@ class TargetQueue:
             return t
         return None
 
-    def failed(self, target: Target) -> None:
-        """The grasp of `target` failed: the same pose is not retried until the pile changes."""
-        self._failures.setdefault(self.key(target), []).append(
-            _Failure(np.asarray(target.grasp_point, dtype=float).copy(), float(target.grasp_yaw), self.pile_version))
+    def failed(self, target: Target, any_pose: bool = False) -> Target | None:
+        """The grasp of `target` failed: the same pose is not retried until the pile changes. With
+        alternatives, the cluster's next distinct alternative joins the end of the plan (returned), if its
+        attempts allow and the robot can reach it. any_pose: the failure does not depend on the pose
+        (FAILED_PINNED: the cluster was held but could not be lifted), so no pose is tried again until a
+        pick has changed the pile."""
+        key = self.key(target)
+        self._failures.setdefault(key, []).append(
+            _Failure(np.asarray(target.grasp_point, dtype=float).copy(), float(target.grasp_yaw), self.pile_version,
+                     any_pose))
+        if any_pose or self.attempts.get(key, 0) >= self.max_attempts:
+            return None
+        retry = self._alternative(key, target)
+        while retry is not None and self._reachability(retry):
+            retry = self._alternative(key, retry)          # the next one after an unreachable alternative
+        if retry is not None:
+            self.plan.append(retry)
+        return retry
 
     def remaining(self) -> Sequence[Target]:
         return tuple(self.plan)
