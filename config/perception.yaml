@@ -85,3 +85,7 @@
       weight_belt: 1.0
       margin_cap_mm: 10.0
       sample_spacing_mm: 1.0
+      alternatives: 3               # retry poses published per cluster (docs/robot.md, "Retries"); 0 = none
+      alternative_min_shift_mm: 6.0 # each differs from the chosen pose and the earlier ones by more than this...
+      alternative_min_yaw_deg: 11.0 # ... or by more than this in yaw (above the robot's 5 mm / 10 deg retry rule)
+      alternative_scope: any        # any (score order, acceptable poses first) | acceptable (margins kept only)

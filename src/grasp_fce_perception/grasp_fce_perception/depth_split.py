@@ -21,7 +21,6 @@ from grasp_fce_perception.cluster_segmentation import SegmentationConfig, split_
 from grasp_fce_perception.label_fill import nearest_label_fill
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 
-
 _SGBM_MODES = {"3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY, "sgbm": cv2.STEREO_SGBM_MODE_SGBM,
                "hh4": cv2.STEREO_SGBM_MODE_HH4}
 
