@@ -236,3 +236,25 @@ def test_fresh_first_order_and_deferred_predicted_failures():
     unknown = Target(3, 3, np.array([0.3, 0.0, 0.05]), 0.0)
     d = p.submit(TargetBatch(3, (doomed, tight, unknown)), robot_moving=False)
     assert [x.cluster_id for x in d.accepted] == [2, 3, 1]
+
+
+def test_a_late_answer_for_a_sorted_cluster_is_refused_not_attempted():
+    """An array that answers an older frame names clusters that are gone: a target whose grasp point
+    names no present cluster where a grasp sorted one in this batch is refused, once."""
+    present = {1, 2}
+    q = TargetQueue(reach, 2, identify=lambda tg: (round(tg.grasp_point[0] * 10) or None)
+                    if round(tg.grasp_point[0] * 10) in present else None)
+    q.new_batch(3)
+    q.submit(TargetBatch(3, (t(1, 1), t(2, 2))), robot_moving=False)
+    first = q.next_target()
+    q.succeeded(first)
+    present.discard(first.cluster_id)
+    q.pile_changed(drop_plan=False)
+    late = q.submit(TargetBatch(3, (t(1, 1), t(2, 2))), robot_moving=False)
+    assert [x.cluster_id for x in late.accepted] == [2]
+    assert [(r.target.cluster_id, r.result) for r in late.refused] == [(1, PickResult.REFUSED_DUPLICATE)]
+    assert "sorted" in late.refused[0].detail
+    # a cluster that is still there at that point (one lying below, say) is not refused
+    present.add(1)
+    again = q.submit(TargetBatch(3, (t(1, 1),)), robot_moving=False)
+    assert [x.cluster_id for x in again.accepted] == [1]

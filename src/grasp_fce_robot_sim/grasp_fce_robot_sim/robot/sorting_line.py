@@ -464,6 +464,7 @@ class SortingLine:
         if self.ledger is not None:
             self.ledger.attempted(oc.cluster_id, oc.success, f"{oc.result.name}: {oc.detail}", oc.damaged)
         if oc.success:
+            self.queue.succeeded(t)
             self.queue.pile_changed(drop_plan=self.config.cycle.reevaluate_after_each_pick)
             return
         retry = self.queue.failed(t, any_pose=oc.result == PickResult.FAILED_PINNED)

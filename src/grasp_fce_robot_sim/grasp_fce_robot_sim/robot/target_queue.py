@@ -16,7 +16,9 @@ than allowed, nor repeat a grasp that has just failed on an unchanged pile. The 
    (the distance rule is waived when `identify` names two different clusters: stalks of a
    pile can pass within 30 mm of each other); a target whose cluster has had its `max_attempts` grasps in this batch; a
    retry whose grasp pose repeats a failed one (point within `retry_min_shift` and yaw
-   within `retry_min_yaw`) while the pile has not changed since that failure.
+   within `retry_min_yaw`) while the pile has not changed since that failure; a target that names no
+   present cluster and whose grasp point lies within `match_tolerance` of a grasp that sorted a
+   cluster in this batch (a late answer to an older frame: the cluster it means is gone).
 4. unreachable: a grasp point that is not finite, or whose path A-B-C-D leaves the
    workspace or the joint limits -> REFUSED_UNREACHABLE with the kinematic reason.
 Accepted targets are executed in priority order (1 first; ties keep array order).
@@ -136,6 +138,7 @@ class TargetQueue:
         self._failures: dict[Hashable, list[_Failure]] = {}
         self._reported: set[tuple[Hashable, str]] = set()
         self.pile_version = 0
+        self._sorted_points: list[np.ndarray] = []
 
     def new_batch(self, batch_id: int) -> None:
         """The batch at the evaluation position changed: forget the old plan, attempts and refusals."""
@@ -146,6 +149,18 @@ class TargetQueue:
         self._failures = {}
         self._reported = set()
         self.pile_version = 0
+        self._sorted_points = []
+
+    def succeeded(self, target: Target) -> None:
+        """`target`'s grasp sorted its cluster: a later target that names no present cluster at this
+        point means the cluster that is gone (refused, rule 3)."""
+        self._sorted_points.append(np.asarray(target.grasp_point, dtype=float).copy())
+
+    def _sorted_here(self, key: Hashable, target: Target) -> bool:
+        if key[0] == "world":
+            return False
+        p = np.asarray(target.grasp_point if target.origin_point is None else target.origin_point, dtype=float)
+        return any(float(np.linalg.norm(p - q)) <= self.match_tolerance for q in self._sorted_points)
 
     def pile_changed(self, drop_plan: bool) -> None:
         """A pick removed a cluster: a grasp that failed before may succeed now (rule 3). With
@@ -265,6 +280,11 @@ class TargetQueue:
                               f"(grasp points within {self.match_tolerance * 1000:.0f} mm)")
                 continue
             seen_keys.add(key)
+            if finite and self._sorted_here(key, t):
+                self._refusal(decision, key, "sorted", t, PickResult.REFUSED_DUPLICATE,
+                              f"target {t.cluster_id}: the cluster at its grasp point was sorted in batch "
+                              f"{self.batch_id} already (an answer to an older frame)")
+                continue
             if self.attempts.get(key, 0) >= self.max_attempts:
                 self._refusal(decision, key, "attempts", t, PickResult.REFUSED_DUPLICATE,
                               f"cluster {t.cluster_id}: its {self.max_attempts} attempt(s) of batch "
