@@ -1,7 +1,8 @@
-"""Fill any ROS message with pseudo-random, exactly representable field values.
+"""Messages for the DDS tests: any ROS message filled with pseudo-random, exactly representable
+field values, and a stereo set (Image + CameraInfo of both cameras) from two images and a rig.
 
-Used by the interface round-trip tests: a message whose every field differs
-from its default shows a field lost or truncated on the way through DDS.
+Used by the interface round-trip tests (a message whose every field differs from its default
+shows a field lost or truncated on the way through DDS) and by the perception topic tests.
 """
 
 from __future__ import annotations
@@ -56,3 +57,24 @@ def filled_message(cls: type, rnd: random.Random | None = None) -> object:
     for field, type_str in cls.get_fields_and_field_types().items():
         setattr(msg, field, _value(type_str, rnd))
     return msg
+
+
+def stereo_messages(left, right, rig, sec: int) -> list:
+    """[left Image, left CameraInfo, right Image, right CameraInfo] of one stereo set stamped `sec`,
+    the camera infos from `rig` (a StereoCameraModel), frames stereo_left/right_optical."""
+    from sensor_msgs.msg import CameraInfo, Image
+
+    from grasp_fce_perception.image_conversion import fill_image
+
+    out = []
+    for img, cam, frame in ((left, rig.left, "stereo_left_optical"), (right, rig.right, "stereo_right_optical")):
+        im = fill_image(Image(), img)
+        im.header.frame_id = frame
+        im.header.stamp.sec = sec
+        info = CameraInfo()
+        d = cam.to_camera_info_dict()
+        info.header = im.header
+        info.width, info.height, info.distortion_model = d["width"], d["height"], d["distortion_model"]
+        info.d, info.k, info.r, info.p = d["d"], d["k"], d["r"], d["p"]
+        out += [im, info]
+    return out

@@ -15,31 +15,12 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
+from message_factory import stereo_messages  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
-
-
-def _stereo_messages(frame, cam, sec: int) -> list:
-    from sensor_msgs.msg import CameraInfo, Image
-
-    from grasp_fce_perception.image_conversion import fill_image
-
-    msgs = []
-    for img, pin, frame_id in ((frame.left, cam.left, "stereo_left_optical"),
-                               (frame.right, cam.right, "stereo_right_optical")):
-        im = fill_image(Image(), img)
-        im.header.frame_id = frame_id
-        im.header.stamp.sec = sec
-        info = CameraInfo()
-        d = pin.to_camera_info_dict()
-        info.header = im.header
-        info.width, info.height, info.distortion_model = d["width"], d["height"], d["distortion_model"]
-        info.d, info.k, info.r, info.p = d["d"], d["k"], d["r"], d["p"]
-        msgs += [im, info]
-    return msgs
 
 
 def _yaw_gap_deg(a: float, b: float) -> float:
@@ -86,7 +67,7 @@ def test_alternative_grasp_poses_survive_perception_evaluator_and_robot(ros_cont
     ex = SingleThreadedExecutor(context=ros_context)
     for n in (perception, evaluator, io):
         ex.add_node(n)
-    msgs = _stereo_messages(frame, cam, 40)
+    msgs = stereo_messages(frame.left, frame.right, cam, 40)
 
     def sent() -> bool:
         if not factors:

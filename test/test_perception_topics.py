@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "grasp_fce_perception" / "test"))
+from message_factory import stereo_messages
 
 pytestmark = pytest.mark.ros
 
@@ -54,24 +55,8 @@ def _overrides():
 
 
 def _messages(left: np.ndarray, right: np.ndarray, sec: int):
-    from sensor_msgs.msg import CameraInfo, Image
-
-    from grasp_fce_perception.image_conversion import fill_image
-
-    rig = _rig()
-    out = []
-    for img, cam, frame in ((left, rig.left, "stereo_left_optical"), (right, rig.right, "stereo_right_optical")):
-        im = fill_image(Image(), img)
-        im.header.frame_id = frame
-        im.header.stamp.sec = sec
-        info = CameraInfo()
-        d = cam.to_camera_info_dict()
-        info.header = im.header
-        info.width, info.height = d["width"], d["height"]
-        info.distortion_model = d["distortion_model"]
-        info.d, info.k, info.r, info.p = d["d"], d["k"], d["r"], d["p"]
-        out += [im, info]
-    return out   # left image, left info, right image, right info
+    """Left image, left info, right image, right info of the test rig."""
+    return stereo_messages(left, right, _rig(), sec)
 
 
 class _Harness:
