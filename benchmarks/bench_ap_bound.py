@@ -51,8 +51,9 @@ stdout line. --save FILE writes every batch's frame (values, reference, first-fr
 c1 order) as JSON; --load FILE reruns the analysis from such a file in seconds (no simulation).
 
 The b bounds are computed with the oracle's own search class (priority_oracle._Search: identical
-outcome model, memoised worlds, noise draws); the reference itself comes from oracle_order and the
-benchmark checks that its reconstruction of the reference's choices reproduces it.
+outcome model, memoised worlds, noise draws); the reference itself and c1 come from oracle_order (c1
+with travel_reference start), and the benchmark checks that its outcome keys of the reference's first
+pick equal oracle_order's.
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ import statistics
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -119,7 +120,7 @@ class Frame:
     grasp_points: list[list[float]] | None = None   # per row, the true grasp point (m, world)
 
 
-def _static_frame(world: object, ids: list[int], grasps: dict, ctx: bp.BenchContext) -> tuple[dict, _Search]:
+def _static_frame(world: object, ids: list[int], grasps: dict, ctx: bp.BenchContext) -> dict:
     r = ctx.robot
     search = _Search(world, grasps, r.gripper, r.outcome, ctx.oracle)
     empty: frozenset[int] = frozenset()
@@ -133,7 +134,7 @@ def _static_frame(world: object, ids: list[int], grasps: dict, ctx: bp.BenchCont
         "travel_start": [float(np.linalg.norm(grasps[c].point - start)) for c in ids],
         "lookahead": [list(search.move_value(empty, empty, all_ids, c)) for c in ids] if exhaustive else None,
     }
-    return info, search
+    return info
 
 
 def _key(info: dict, k: int, travel: float, cid: int, lookahead: bool) -> tuple:
@@ -170,51 +171,24 @@ def first_frame_orders(info: dict, ids: list[int], grasps: dict, ctx: bp.BenchCo
     return out
 
 
-def resimulated_order(search: _Search, ids: list[int], grasps: dict, ctx: bp.BenchContext,
-                      travel_from_robot: bool) -> list[int]:
-    """The reference's own greedy (exhaustive filter up to exhaustive_max) on the true pile after each pick;
-    travel from the robot's position (True: reproduces oracle_order) or from the start pose (c1)."""
-    cfg = ctx.oracle
-    all_ids = frozenset(ids)
-    exhaustive = len(ids) <= cfg.exhaustive_max
-    removed: frozenset[int] = frozenset()
-    attempted: frozenset[int] = frozenset()
-    start = np.asarray(cfg.start, dtype=float)
-    position = start.copy()
-    order = []
-    while attempted != all_ids:
-        cand = sorted(all_ids - attempted)
-        if exhaustive:
-            values = {c: search.move_value(removed, attempted, all_ids, c) for c in cand}
-            top = max(values.values())
-            cand = [c for c in cand if values[c] == top]
-        else:
-            best = min(search.tier(removed, c) for c in cand)
-            cand = [c for c in cand if search.tier(removed, c) == best]
-        ref = position if travel_from_robot else start
-        chosen = min(cand, key=lambda c: search.choice_key(removed, c, ref))
-        success = search.step(removed, chosen).success
-        order.append(chosen)
-        position = _after_pick(grasps[chosen].point, success, ctx.robot.path)
-        attempted = attempted | {chosen}
-        if success:
-            removed = removed | {chosen}
-    return order
-
-
 def run_frame(family: str, batch: int, ctx: bp.BenchContext) -> Frame:
     world = generate_batch(family, ctx.seed, batch)
     grasps = true_grasp_poses(world, ctx.gripper)
     r = ctx.robot
     oracle = oracle_order(world, r.gripper, r.outcome, grasps, ctx.oracle, r.path)
     ids, values, _ = bp.factor_table(world, ctx)
-    info, search = _static_frame(world, ids, grasps, ctx)
+    info = _static_frame(world, ids, grasps, ctx)
+    first = int(oracle.order[0])
+    row = ids.index(first)
+    # the bounds' outcome keys must be the reference's own, else the bounds are off
+    if (info["tier"][row], info["probability"][row]) != (oracle.tiers[first], oracle.success_probability[first]):
+        raise RuntimeError(f"{family} seed {ctx.seed} batch {batch}: the outcome keys of cluster {first} "
+                           f"(tier {info['tier'][row]}, p {info['probability'][row]}) differ from oracle_order's "
+                           f"(tier {oracle.tiers[first]}, p {oracle.success_probability[first]})")
     orders = first_frame_orders(info, ids, grasps, ctx)
-    again = resimulated_order(search, ids, grasps, ctx, travel_from_robot=True)
-    if again != list(oracle.order):   # the reconstruction must be the reference, else the bounds are off
-        raise RuntimeError(f"{family} seed {ctx.seed} batch {batch}: reconstructed reference {again} differs "
-                           f"from oracle_order {list(oracle.order)}")
-    orders["resimulated_start"] = resimulated_order(search, ids, grasps, ctx, travel_from_robot=False)
+    # c1: the reference's own greedy, the travel measured from the start pose
+    orders["resimulated_start"] = [int(c) for c in oracle_order(
+        world, r.gripper, r.outcome, grasps, replace(ctx.oracle, travel_reference="start"), r.path).order]
     return Frame(family, ctx.seed, batch, [int(c) for c in ids], values.tolist(), [int(c) for c in oracle.order],
                  oracle.method, orders=orders, grasp_points=[[float(v) for v in grasps[c].point] for c in ids],
                  **info)
