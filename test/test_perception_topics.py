@@ -210,9 +210,7 @@ def test_rendered_stereo_frame_through_topics(ros_context, spin):
     """A pair rendered by the simulated world: one ClusterFactors per separated cluster."""
     render = pytest.importorskip("grasp_fce_robot_sim.world.renderer")
     from rclpy.parameter import Parameter
-    from sensor_msgs.msg import CameraInfo, Image
 
-    from grasp_fce_perception.image_conversion import fill_image
     from grasp_fce_perception.stereo_camera_model import StereoCameraModel
     from grasp_fce_robot_sim.world.scene_generator import generate_batch
 
@@ -228,18 +226,7 @@ def test_rendered_stereo_frame_through_topics(ros_context, spin):
             Parameter("berries.min_diameter_mm", value=12.0), Parameter("berries.max_diameter_mm", value=32.0),
             Parameter("clusters.min_area_mm2", value=2500.0), Parameter("stalk.max_width_mm", value=10.0)])
         assert all(r.successful for r in results)
-        msgs = []
-        for img, pin, frame_id in ((frame.left, cam.left, "stereo_left_optical"),
-                                   (frame.right, cam.right, "stereo_right_optical")):
-            im = fill_image(Image(), img)
-            im.header.frame_id = frame_id
-            im.header.stamp.sec = 30
-            info = CameraInfo()
-            d = pin.to_camera_info_dict()
-            info.header = im.header
-            info.width, info.height, info.distortion_model = d["width"], d["height"], d["distortion_model"]
-            info.d, info.k, info.r, info.p = d["d"], d["k"], d["r"], d["p"]
-            msgs += [im, info]
+        msgs = stereo_messages(frame.left, frame.right, cam, 30)
 
         def publish():
             if not h.factors:
