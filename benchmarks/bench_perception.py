@@ -133,9 +133,9 @@ def _pick_test(world: object, observations: list, gripper: GripperGeometry, pick
     """Judge every published grasp with the robot's outcome model on the pile as it lies (the cluster
     grasped is the one whose true stalk passes nearest the grasp point, as robot_sim does), and the
     true-geometry planner's grasp of the same cluster: what the first pick of each target would do."""
-    from grasp_fce_robot_sim.robot.grasp_outcome import evaluate_grasp, match_cluster
+    from grasp_fce_robot_sim.robot.grasp_outcome import evaluate_grasp
     from grasp_fce_robot_sim.robot.priority_oracle import true_grasp_poses
-    from grasp_fce_robot_sim.robot.robot_config import MATCH_TOLERANCE, OutcomeConfig
+    from grasp_fce_robot_sim.robot.robot_config import OutcomeConfig
 
     outcome = OutcomeConfig()
     truth = true_grasp_poses(world, gripper, "planner", outcome)
@@ -143,7 +143,7 @@ def _pick_test(world: object, observations: list, gripper: GripperGeometry, pick
         point = np.asarray(o.grasp_point, float)
         out = evaluate_grasp(world, 0, point, float(o.grasp_yaw), gripper, outcome, match_mode="nearest_stalk")
         picks[out.result.name] = picks.get(out.result.name, 0) + 1
-        cid, _ = match_cluster(world, 0, point, MATCH_TOLERANCE, "nearest_stalk")
+        cid = out.cluster_id                        # the cluster the fingers closed on (0: none)
         if cid and cid in truth:
             t = evaluate_grasp(world, cid, truth[cid].point, truth[cid].yaw, gripper, outcome)
             true_picks[t.result.name] = true_picks.get(t.result.name, 0) + 1
