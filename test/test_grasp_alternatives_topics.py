@@ -17,6 +17,8 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 from message_factory import stereo_messages  # noqa: E402
 
+from grasp_fce_common.pose import jaw_yaw_gap  # noqa: E402
+
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,8 +26,7 @@ CONFIG = ROOT / "config"
 
 
 def _yaw_gap_deg(a: float, b: float) -> float:
-    d = (a - b) % math.pi
-    return math.degrees(min(d, math.pi - d))
+    return math.degrees(jaw_yaw_gap(a, b))
 
 
 def _xyz(p) -> np.ndarray:

@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from grasp_fce_common.pose import jaw_yaw_gap
+
 __all__ = [
     "ALTERNATIVE_SCOPES",
     "FALLBACKS",
@@ -449,11 +451,6 @@ def plan_grasp(stalk: Any, gripper: Any, *, own_centres: Any = None, own_radii: 
     )
 
 
-def _yaw_gap(a: float, b: float) -> float:
-    """Smallest angle between two two-finger jaw yaws (period pi)."""
-    d = (a - b) % math.pi
-    return min(d, math.pi - d)
-
 
 def distinct_alternatives(ranked: Any, taken: Any, cfg: GraspPlannerConfig) -> tuple[GraspAlternative, ...]:
     """Up to cfg.alternatives poses of `ranked` (best first), each differing from every pose of `taken`
@@ -470,7 +467,7 @@ def distinct_alternatives(ranked: Any, taken: Any, cfg: GraspPlannerConfig) -> t
             break
         if cfg.alternative_scope == "acceptable" and not cand.acceptable:
             continue
-        if all(float(np.linalg.norm(cand.point - q)) > shift or _yaw_gap(cand.yaw, y) > turn for q, y in kept):
+        if all(float(np.linalg.norm(cand.point - q)) > shift or jaw_yaw_gap(cand.yaw, y) > turn for q, y in kept):
             out.append(cand)
             kept.append((cand.point, cand.yaw))
     return tuple(out)

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from grasp_fce_common.pose import jaw_yaw_gap
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
 from grasp_fce_robot_sim.robot.robot_config import MATCH_TOLERANCE, RETRY_ORDERS
 
@@ -96,11 +97,6 @@ class _Failure:
     pile_version: int
     any_pose: bool = False        # the failure does not depend on the pose (pinned): no pose helps on this pile
 
-
-def _yaw_gap(a: float, b: float) -> float:
-    """Smallest angle between two two-finger grasp yaws (period pi)."""
-    d = (a - b) % math.pi
-    return min(d, math.pi - d)
 
 
 class TargetQueue:
@@ -210,7 +206,7 @@ class TargetQueue:
 
     def _same_pose(self, point: np.ndarray, yaw: float, f: _Failure) -> bool:
         return (float(np.linalg.norm(np.asarray(point, dtype=float) - f.point)) <= self.retry_min_shift
-                and _yaw_gap(yaw, f.yaw) <= self.retry_min_yaw)
+                and jaw_yaw_gap(yaw, f.yaw) <= self.retry_min_yaw)
 
     def _repeated_failure(self, key: Hashable, target: Target, any_pile: bool = False) -> _Failure | None:
         """A failure of this cluster at the target's pose on the pile as it is now (any_pile: on any pile)."""
