@@ -367,8 +367,8 @@ class PerceptionNode(Node):
             c.bbox = RegionOfInterest(x_offset=int(x), y_offset=int(y), width=int(w), height=int(h))
             poly = cv2.approxPolyDP(o.contour.reshape(-1, 1, 2).astype(np.int32), 1.0, True).reshape(-1, 2)
             c.contour = [Point32(x=float(u), y=float(v), z=0.0) for u, v in poly]
-            c.grasp_score = float(getattr(o, "grasp_score", math.nan))
-            alternatives = tuple(getattr(o, "alternatives", ()))
+            c.grasp_score = float(o.grasp_score)
+            alternatives = tuple(o.alternatives)
             c.alternative_grasp_points = [_point(a.point) for a in alternatives]
             c.alternative_grasp_yaws = [float(a.yaw) for a in alternatives]
             c.alternative_grasp_scores = [float(a.score) for a in alternatives]
