@@ -258,7 +258,9 @@ class RobotSimNode(Node):
 
     # --- targets ------------------------------------------------------------------------------------
     def _on_targets(self, msg: GraspTargetArray) -> None:
-        why = self._stamps.stale_reason(int(msg.batch_id), rm.stamp_ns(msg.header))
+        world = self.line.world     # the pile as it is now: an array must answer a frame of it
+        current = None if world is None else (int(self.line.conveyor.batch_id), tuple(getattr(world, "removed", ())))
+        why = self._stamps.stale_reason(int(msg.batch_id), rm.stamp_ns(msg.header), current)
         if why:
             for t in msg.targets:
                 self._publish_outcome(PickReport(int(msg.batch_id), int(t.cluster_id), int(t.priority),

@@ -39,6 +39,21 @@ def test_stale_frame_rule():
     assert fs.stale_reason(2, 200) is None                     # another batch: the batch rule decides
 
 
+def test_an_array_arriving_between_a_pick_and_the_next_frame_is_stale():
+    """The late answer to a frame published again (same world) must not pass for the re-evaluation's answer."""
+    fs = FrameStamps()
+    fs.published((1, ()), 100)
+    fs.published((1, ()), 200)                                 # published again after a timeout
+    assert fs.stale_reason(1, 200, current_key=(1, ())) is None
+    why = fs.stale_reason(1, 200, current_key=(1, (4,)))       # cluster 4 picked, next frame not out yet
+    assert why and "before the last pick" in why
+    assert fs.stale_reason(1, 0, current_key=(1, (4,))) is None      # stamp unset: not checked
+    fs.published((1, (4,)), 300)
+    assert fs.stale_reason(1, 300, current_key=(1, (4,))) is None
+    assert "older frame" in fs.stale_reason(1, 200, current_key=(1, (4,)))
+    assert fs.stale_reason(2, 200, current_key=(2, ())) is None     # another batch: the batch rule decides
+
+
 def test_batch_report_status_round_trip():
     msgs = pytest.importorskip("grasp_fce_robot_sim.node.ros_messages")
     from diagnostic_msgs.msg import DiagnosticStatus

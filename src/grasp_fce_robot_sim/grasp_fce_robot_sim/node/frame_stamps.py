@@ -6,6 +6,14 @@ from the images by perception and the evaluator) says which frame an array answe
 rule: an array of the current batch stamped before the first frame that shows the world
 as it is now is stale. A frame published again because no targets came (same world) keeps
 the older stamp valid; stamp 0 (header not set) is not checked. Pure (no rclpy).
+
+Between a pick and the publication of the next frame no frame shows the world as it is:
+every array arriving then answers a frame from before the pick (e.g. the answer to a
+frame that was published again after a timeout, arriving late). With the world's current
+key given, such an array is stale too. Measured before this rule (2026-12-15, two shared
+cores under load): the late answer to a repeated first frame arrived after the first
+pick, was taken for the re-evaluation's answer, named only the cluster just sorted, and
+ended the batch with 6 of its 8 clusters never offered.
 """
 
 from __future__ import annotations
@@ -26,10 +34,18 @@ class FrameStamps:
             self.world_key = key
             self.world_stamp_ns = int(stamp_ns)
 
-    def stale_reason(self, batch_id: int, stamp_ns: int) -> str | None:
-        """Why an array of `batch_id` stamped `stamp_ns` answers an outdated frame, or None."""
-        if (stamp_ns == 0 or self.world_key is None or int(batch_id) not in (0, self.world_key[0])
-                or stamp_ns >= self.world_stamp_ns):
+    def stale_reason(self, batch_id: int, stamp_ns: int,
+                     current_key: tuple[int, Hashable] | None = None) -> str | None:
+        """Why an array of `batch_id` stamped `stamp_ns` answers an outdated frame, or None.
+
+        `current_key`: the key of the world as it is now; when a pick changed it after the last published
+        frame, no array can answer the world as it is yet."""
+        if stamp_ns == 0 or self.world_key is None or int(batch_id) not in (0, self.world_key[0]):
+            return None
+        if current_key is not None and current_key[0] == self.world_key[0] and current_key != self.world_key:
+            return (f"array stamped {stamp_ns * 1e-9:.3f} s answers a frame of batch {self.world_key[0]} from before "
+                    "the last pick (no frame of the pile as it is now has been published yet)")
+        if stamp_ns >= self.world_stamp_ns:
             return None
         return (f"array stamped {stamp_ns * 1e-9:.3f} s answers an older frame of batch {self.world_key[0]}: "
                 f"the world changed (pick) before the frame stamped {self.world_stamp_ns * 1e-9:.3f} s")
