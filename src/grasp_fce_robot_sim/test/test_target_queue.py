@@ -258,30 +258,3 @@ def test_a_late_answer_for_a_sorted_cluster_is_refused_not_attempted():
     present.add(1)
     again = q.submit(TargetBatch(3, (t(1, 1),)), robot_moving=False)
     assert [x.cluster_id for x in again.accepted] == [1]
-
-
-def test_change_radius_a_pick_far_away_leaves_a_pinned_cluster_pinned():
-    """With change_radius, only a pick near a failed grasp counts as a change of the pile for it."""
-    q = TargetQueue(reach, 3, identify=lambda tg: round(tg.grasp_point[0] * 10) or None, change_radius=0.15)
-    q.new_batch(3)
-    q.submit(TargetBatch(3, (t(1, 1), t(5, 2), t(2, 3))), robot_moving=False)
-    pinned = q.next_target()
-    assert pinned.cluster_id == 1 and q.failed(pinned, any_pose=True) is None
-    far = q.next_target()                                      # cluster 5, 0.4 m away: sorted
-    q.succeeded(far)
-    q.pile_changed(drop_plan=True, at=far.grasp_point)
-    d = q.submit(TargetBatch(3, (t(1, 1), t(2, 2))), robot_moving=False)
-    assert [x.cluster_id for x in d.accepted] == [2]
-    assert d.refused[0].target.cluster_id == 1 and "pinned" in d.refused[0].detail
-    near = q.next_target()                                     # cluster 2, 0.1 m from cluster 1: sorted
-    q.succeeded(near)
-    q.pile_changed(drop_plan=True, at=near.grasp_point)
-    d = q.submit(TargetBatch(3, (t(1, 1),)), robot_moving=False)
-    assert [x.cluster_id for x in d.accepted] == [1]
-    # radius 0 (the default): any pick changes the pile for every failure
-    q0 = TargetQueue(reach, 3, identify=lambda tg: round(tg.grasp_point[0] * 10) or None)
-    q0.new_batch(3)
-    q0.submit(TargetBatch(3, (t(1, 1), t(5, 2))), robot_moving=False)
-    q0.failed(q0.next_target(), any_pose=True)
-    q0.pile_changed(drop_plan=True, at=q0.next_target().grasp_point)
-    assert [x.cluster_id for x in q0.submit(TargetBatch(3, (t(1, 1),)), robot_moving=False).accepted] == [1]

@@ -72,8 +72,6 @@ DESCRIPTIONS = {
                                 "frame's other targets are used up",
     "cycle.retry_same_pose_after_change": "once a pick has changed the pile, a failed pose may be tried again as it is "
                                           "(false: its alternative is preferred then too)",
-    "cycle.retry_change_radius": "a pick changes the pile for a failed grasp (pinned, collision) only when its "
-                                 "grasp point lies this close to the failed one (m); 0 = every pick does",
     "cycle.defer_predicted_failures": "targets whose published grasp-planner score says the pose misses a margin "
                                       "(by more than defer_margin_miss_mm) are tried after the frame's others",
     "cycle.defer_margin_miss_mm": "planner score (mm) below minus this counts as a predicted failure",

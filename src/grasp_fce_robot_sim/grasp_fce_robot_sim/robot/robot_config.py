@@ -113,7 +113,6 @@ class CycleConfig:
     retry_min_yaw_deg: float = 10.0     # ... or its yaw this much, unless the pile changed since the failure
     retry_alternatives: bool = True     # a retry of a failed pose takes the target's first distinct alternative
     retry_same_pose_after_change: bool = True   # after a pick changed the pile a failed pose may be tried as is
-    retry_change_radius: float = 0.0    # m: only a pick this close to a failed grasp changes the pile for it (0 = any)
     retry_order: str = "fresh_first"    # priority (evaluator's order) | fresh_first (never-failed clusters first)
     defer_predicted_failures: bool = False   # targets whose planner score says a margin is missed go last
     defer_margin_miss_mm: float = 5.0   # ... when the score is below minus this (mm)
@@ -280,7 +279,7 @@ def validate(config: RobotConfig) -> None:
         if getattr(c, name) < 0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     for name in ("conveyor_transport_time", "resume_time", "max_batch_time", "retry_min_shift",
-                 "retry_min_yaw_deg", "defer_margin_miss_mm", "retry_change_radius"):
+                 "retry_min_yaw_deg", "defer_margin_miss_mm"):
         if getattr(c, name) < 0.0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     _positive("cycle.target_timeout", c.target_timeout)

@@ -145,8 +145,7 @@ class SortingLine:
                                  match_tolerance=c.grasp_match_tolerance, retry_min_shift=c.retry_min_shift,
                                  retry_min_yaw_deg=c.retry_min_yaw_deg, use_alternatives=c.retry_alternatives,
                                  same_pose_after_change=c.retry_same_pose_after_change, order=c.retry_order,
-                                 defer_below_score=-c.defer_margin_miss_mm if c.defer_predicted_failures else None,
-                                 change_radius=c.retry_change_radius)
+                                 defer_below_score=-c.defer_margin_miss_mm if c.defer_predicted_failures else None)
         self.ledger: BatchLedger | None = None
         self.reports: list[BatchReport] = []
         self._line_mark = 0.0             # simulated time the belt started bringing the current batch
@@ -466,7 +465,7 @@ class SortingLine:
             self.ledger.attempted(oc.cluster_id, oc.success, f"{oc.result.name}: {oc.detail}", oc.damaged)
         if oc.success:
             self.queue.succeeded(t)
-            self.queue.pile_changed(drop_plan=self.config.cycle.reevaluate_after_each_pick, at=t.grasp_point)
+            self.queue.pile_changed(drop_plan=self.config.cycle.reevaluate_after_each_pick)
             return
         retry = self.queue.failed(t, any_pose=oc.result == PickResult.FAILED_PINNED)
         if retry is not None:

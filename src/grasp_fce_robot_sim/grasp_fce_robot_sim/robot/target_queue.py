@@ -107,17 +107,14 @@ class TargetQueue:
     cluster (`retry_min_shift`, `retry_min_yaw_deg`), and right after a failure the cluster's next such
     alternative is put at the end of the current plan (tried when the frame's other targets are used up).
     `same_pose_after_change`: once a pick has changed the pile, a failed pose may be offered again as it
-    is (else an alternative is preferred then too). `change_radius` (m, 0 = any pick): a pick changes the
-    pile for a failure only when its grasp point lies this close to the failed grasp point (a cluster
-    that pins another or blocks its fingers lies next to it, so a pick at the far end of the belt leaves
-    that failure as it was). `order`: priority (the evaluator's order) or fresh_first (clusters that
-    never failed in this batch first, each group in the evaluator's order)."""
+    is (else an alternative is preferred then too). `order`: priority (the evaluator's order) or
+    fresh_first (clusters that never failed in this batch first, each group in the evaluator's order)."""
 
     def __init__(self, reachability: Callable[[Target], str | None], max_attempts: int = 1,
                  identify: Callable[[Target], int | None] | None = None, match_tolerance: float = MATCH_TOLERANCE,
                  retry_min_shift: float = 0.005, retry_min_yaw_deg: float = 10.0, use_alternatives: bool = True,
                  same_pose_after_change: bool = True, order: str = "priority",
-                 defer_below_score: float | None = None, change_radius: float = 0.0) -> None:
+                 defer_below_score: float | None = None) -> None:
         if order not in RETRY_ORDERS:
             raise ValueError(f"order must be one of {RETRY_ORDERS}, got {order!r}")
         self._reachability = reachability
@@ -126,9 +123,6 @@ class TargetQueue:
         self.same_pose_after_change = same_pose_after_change
         self.order = order
         self.defer_below_score = defer_below_score
-        if not math.isfinite(change_radius) or change_radius < 0.0:
-            raise ValueError(f"change_radius must be >= 0, got {change_radius}")
-        self.change_radius = change_radius
         self.max_attempts = max_attempts
         self.match_tolerance = match_tolerance
         self.retry_min_shift = retry_min_shift
@@ -141,7 +135,6 @@ class TargetQueue:
         self._reported: set[tuple[Hashable, str]] = set()
         self.pile_version = 0
         self._sorted_points: list[np.ndarray] = []
-        self._change_points: list[np.ndarray | None] = []   # grasp point of the pick that made version k + 1
 
     def new_batch(self, batch_id: int) -> None:
         """The batch at the evaluation position changed: forget the old plan, attempts and refusals."""
@@ -153,7 +146,6 @@ class TargetQueue:
         self._reported = set()
         self.pile_version = 0
         self._sorted_points = []
-        self._change_points = []
 
     def succeeded(self, target: Target) -> None:
         """`target`'s grasp sorted its cluster: a later target that names no present cluster at this
@@ -166,12 +158,10 @@ class TargetQueue:
         p = np.asarray(target.grasp_point if target.origin_point is None else target.origin_point, dtype=float)
         return any(float(np.linalg.norm(p - q)) <= self.match_tolerance for q in self._sorted_points)
 
-    def pile_changed(self, drop_plan: bool, at: np.ndarray | None = None) -> None:
-        """A pick removed a cluster (at its grasp point `at`, if known): a grasp that failed before may succeed
-        now (rule 3). With drop_plan (closed loop) the rest of the plan, made on the pile before the pick,
-        is dropped."""
+    def pile_changed(self, drop_plan: bool) -> None:
+        """A pick removed a cluster: a grasp that failed before may succeed now (rule 3). With
+        drop_plan (closed loop) the rest of the plan, made on the pile before the pick, is dropped."""
         self.pile_version += 1
-        self._change_points.append(None if at is None else np.asarray(at, dtype=float).copy())
         if drop_plan:
             self.plan = []
 
@@ -218,17 +208,11 @@ class TargetQueue:
         return (float(np.linalg.norm(np.asarray(point, dtype=float) - f.point)) <= self.retry_min_shift
                 and jaw_yaw_gap(yaw, f.yaw) <= self.retry_min_yaw)
 
-    def _unchanged_since(self, f: _Failure) -> bool:
-        """No pick since failure `f` changed the pile near it (any pick does with change_radius 0)."""
-        for q in self._change_points[f.pile_version:]:
-            if q is None or self.change_radius <= 0.0 or float(np.linalg.norm(q - f.point)) <= self.change_radius:
-                return False
-        return True
-
     def _repeated_failure(self, key: Hashable, target: Target, any_pile: bool = False) -> _Failure | None:
         """A failure of this cluster at the target's pose on the pile as it is now (any_pile: on any pile)."""
         for f in self._failures.get(key, ()):
-            if self._same_pose(target.grasp_point, target.grasp_yaw, f) and (any_pile or self._unchanged_since(f)):
+            if self._same_pose(target.grasp_point, target.grasp_yaw, f) and (any_pile or
+                                                                               f.pile_version == self.pile_version):
                 return f
         return None
 
@@ -249,7 +233,7 @@ class TargetQueue:
         return None
 
     def _pinned_here(self, key: Hashable) -> bool:
-        return any(f.any_pose and self._unchanged_since(f) for f in self._failures.get(key, ()))
+        return any(f.any_pose and f.pile_version == self.pile_version for f in self._failures.get(key, ()))
 
     def _retry_pose(self, key: Hashable, target: Target) -> Target | None:
         """The pose to try `target` at: itself, an alternative, or None (a repeat of a failed pose)."""
