@@ -136,23 +136,32 @@ def fill_holes(mask: np.ndarray, max_area_px: float | None = None) -> np.ndarray
 
     Only pockets up to `max_area_px` are filled: the belt seen between the two arms
     of a stalk node and the cluster is a pocket too, and must stay background.
+    Each pocket is measured by its own flood fill (4-connected, as a component labelling
+    would count it): a frame has tens of pockets, and labelling the whole mask cost 4x more.
     """
     m = mask.astype(np.uint8)
     h, w = m.shape
     flood = np.zeros((h + 2, w + 2), np.uint8)
     flood[1:-1, 1:-1] = m
     cv2.floodFill(flood, None, (0, 0), 1)      # the padded border is background, so (0,0) reaches it
-    holes = flood[1:-1, 1:-1] == 0
-    if max_area_px is not None and holes.any():
-        n, lab, stats, _ = cv2.connectedComponentsWithStats(holes.astype(np.uint8), connectivity=4)
-        small = np.zeros(n, bool)
-        small[1:] = stats[1:, cv2.CC_STAT_AREA] <= max_area_px
-        holes = small[lab]
-    return mask.astype(bool) | holes
+    if max_area_px is None:
+        return mask.astype(bool) | (flood[1:-1, 1:-1] == 0)
+    vs, us = np.nonzero(flood == 0)
+    for v, u in zip(vs.tolist(), us.tolist(), strict=True):
+        if flood[v, u] != 0:
+            continue
+        if cv2.floodFill(flood, None, (u, v), 2)[0] > max_area_px:
+            cv2.floodFill(flood, None, (u, v), 3)      # too large: stays background
+    return mask.astype(bool) | (flood[1:-1, 1:-1] == 2)
 
 
 def foreground_mask(s_filtered: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
-    """Cluster (berries + stalk) pixels as a bool mask."""
+    """Cluster (berries + stalk) pixels as a bool mask.
+
+    The threshold is taken over the whole image (Otsu needs its histogram); the morphology and
+    the hole filling run inside the thresholded pixels' bounding box only (padded by twice the
+    largest kernel, so every pixel comes out as on the whole image: the clusters cover ~10 % of
+    a frame, and hole filling over the whole frame cost 14 ms)."""
     if cfg.threshold == "fixed":
         m = s_filtered > cfg.s_threshold
     elif cfg.threshold == "otsu":
@@ -163,6 +172,19 @@ def foreground_mask(s_filtered: np.ndarray, cfg: SegmentationConfig) -> np.ndarr
                                   cfg.local_block_px, cfg.local_offset).astype(bool)
         m &= s_filtered > cfg.s_threshold
     m8 = m.astype(np.uint8)
+    out = np.zeros(m.shape, bool)
+    x, y, w, h = cv2.boundingRect(m8)
+    if w == 0 or h == 0:
+        return out
+    pad = 2 * max(cfg.close_px, cfg.open_px, 1) + 2
+    x0, y0 = max(x - pad, 0), max(y - pad, 0)
+    x1, y1 = min(x + w + pad, m.shape[1]), min(y + h + pad, m.shape[0])
+    out[y0:y1, x0:x1] = _clean_mask(m8[y0:y1, x0:x1], cfg)
+    return out
+
+
+def _clean_mask(m8: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
+    """Closing, hole filling and opening of a thresholded mask (uint8 0/1)."""
     if cfg.close_px > 0:
         m8 = cv2.morphologyEx(m8, cv2.MORPH_CLOSE,
                               cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.close_px, cfg.close_px)))
@@ -342,7 +364,12 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
     s = preprocess_saturation(guarded_saturation(rgb, cfg, belt), cfg)
     fg = foreground_mask(s, cfg)
     labels = np.zeros(fg.shape, np.int32)
-    n, comp, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
+    # components inside the foreground's bounding box (same order and pixels as over the whole image)
+    fg8 = fg.astype(np.uint8)
+    bx, by, bw, bh = cv2.boundingRect(fg8)
+    if bw == 0 or bh == 0:
+        return SegmentationResult(labels=labels, regions=[], s_filtered=s, foreground=fg)
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(fg8[by:by + bh, bx:bx + bw], connectivity=8)
     next_label = 1
     for i in range(1, n):
         x, y, w, h, area = (int(v) for v in stats[i])
@@ -350,11 +377,11 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
             continue
         crop = comp[y:y + h, x:x + w] == i
         sub = split_region(crop, cfg)
+        view = labels[by + y:by + y + h, bx + x:bx + x + w]
         for k in range(1, int(sub.max()) + 1):
             part = sub == k
             if part.sum() < cfg.min_cluster_area_px:
                 continue
-            view = labels[y:y + h, x:x + w]
             view[part] = next_label
             next_label += 1
     # small leftovers of a split go to nothing; build the region list from the final labels

@@ -12,6 +12,7 @@ core it reaches first (breadth-first growth inside the region).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -113,7 +114,8 @@ def _smoothed_height(height: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, 
 
 
 def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray | None, cfg: DepthSplitConfig,
-                    seg_cfg: SegmentationConfig, anchors: list[np.ndarray] | None = None) -> np.ndarray:
+                    seg_cfg: SegmentationConfig,
+                    anchors: list[np.ndarray] | Callable[[], list[np.ndarray]] | None = None) -> np.ndarray:
     """Label image (0 = outside, 1..k) of one region (bool crop) split at occlusion edges.
 
     1. over-segment: cut the region where the height gradient exceeds `jump_mm_per_px` and
@@ -122,7 +124,10 @@ def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray 
        less than `merge_height_mm` and whose mean colours (Lab a*, b*) differ by less than
        `merge_colour`: only a real occlusion edge (a cluster lying on another) separates;
     3. `anchors` (crop (u, v) of stalk feet, one per visible stalk) forbid merges: one
-       cluster has one stalk, so two pieces holding two different stalks stay apart.
+       cluster has one stalk, so two pieces holding two different stalks stay apart. A callable
+       is called only when the region has pieces to merge (finding the feet costs a stalk search).
+
+    `colour_ab` may be uint8 (it is averaged per piece in float).
     """
     hs, den = _smoothed_height(height, mask)
     hz = np.nan_to_num(hs, nan=0.0)
@@ -142,7 +147,7 @@ def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray 
     grown = [cv2.dilate((pieces == i).astype(np.uint8), band).astype(bool) for i in range(1, k + 1)]
     ab = [None] * k
     if colour_ab is not None:
-        ab = [colour_ab[pieces == i].mean(axis=0) for i in range(1, k + 1)]
+        ab = [colour_ab[pieces == i].astype(np.float32).mean(axis=0) for i in range(1, k + 1)]
     pairs = []
     for i in range(k):
         for j in range(i + 1, k):
@@ -158,6 +163,8 @@ def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray 
                 pairs.append((dh, i, j))
     parent = list(range(k))
     owned: dict[int, set[int]] = {i: set() for i in range(k)}
+    if callable(anchors):
+        anchors = anchors()
     for n_anchor, (u, v) in enumerate(anchors or []):
         iu = int(np.clip(round(float(u)), 0, mask.shape[1] - 1))
         iv = int(np.clip(round(float(v)), 0, mask.shape[0] - 1))

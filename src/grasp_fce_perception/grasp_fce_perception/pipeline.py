@@ -224,6 +224,18 @@ def _pixel_configs(cfg: PerceptionConfig, scale: _Scale) -> tuple[SegmentationCo
     return seg, stalk, berry
 
 
+def _lab_in_box(rgb: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+    """Lab of the blurred image inside `box` (x, y, w, h), zero elsewhere: the blur reads 8 px
+    around the box, so the values inside are those of the whole image (a third of the time)."""
+    x, y, w, h = box
+    x0, y0 = max(x - 8, 0), max(y - 8, 0)
+    x1, y1 = min(x + w + 8, rgb.shape[1]), min(y + h + 8, rgb.shape[0])
+    out = np.zeros(rgb.shape, np.uint8)
+    lab = cv2.cvtColor(cv2.GaussianBlur(rgb[y0:y1, x0:x1], (0, 0), 1.0), cv2.COLOR_RGB2Lab)
+    out[y:y + h, x:x + w] = lab[y - y0:y - y0 + h, x - x0:x - x0 + w]
+    return out
+
+
 def _crop(img: np.ndarray | None, crop: tuple[slice, slice]) -> np.ndarray | None:
     return None if img is None else img[crop]
 
@@ -246,7 +258,7 @@ def _border_points(width: int, height: int, step: int = 8) -> np.ndarray:
     ])
 
 
-def _body_disparity(left_f: np.ndarray, right_f: np.ndarray, region: ClusterRegion, body: np.ndarray,
+def _body_disparity(left: np.ndarray, right: np.ndarray, region: ClusterRegion, body: np.ndarray,
                     near_px: np.ndarray, d_range: tuple[float, float], radius: int) -> float:
     """Fallback depth: median disparity of textured body patches nearest the stalk foot."""
     vs, us = np.nonzero(body)
@@ -256,7 +268,7 @@ def _body_disparity(left_f: np.ndarray, right_f: np.ndarray, region: ClusterRegi
     order = np.argsort(np.linalg.norm(pts - near_px, axis=1))
     sel = pts[order[: max(len(order) // 10, 1)]]
     picks = sel[np.linspace(0, len(sel) - 1, min(7, len(sel))).astype(int)]
-    ds = [match_disparity(left_f, right_f, p, d_range[0], d_range[1], radius + 2)[0] for p in picks]
+    ds = [match_disparity(left, right, p, d_range[0], d_range[1], radius + 2)[0] for p in picks]
     ds = np.array([d for d in ds if np.isfinite(d)])
     return float(np.median(ds)) if ds.size else float("nan")
 
@@ -314,25 +326,27 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     t = time.perf_counter()
     belt = resolve_belt(left_rgb, cfg, belt)
     seg = segment_clusters(left_rgb, seg_cfg, belt)
+    # the clusters' bounding box: every later stage works inside it (every region lies in it)
+    fg_box = cv2.boundingRect(np.vstack([r.contour for r in seg.regions])) if seg.regions else None
     # Lab of the left image, once: L for the stalk darkness test (stalks are darker than the
     # berries), a* b* for the height split's colour test
-    lab = (cv2.cvtColor(cv2.GaussianBlur(left_rgb, (0, 0), 1.0), cv2.COLOR_RGB2Lab)
+    lab = (_lab_in_box(left_rgb, fg_box)
            if seg.regions and (cfg.stalk_min_darkening > 0 or cfg.depth_split.enabled) else None)
     light = lab[:, :, 0] if lab is not None and cfg.stalk_min_darkening > 0 else None
     timings["segmentation"] = time.perf_counter() - t
     heights = None
     if cfg.depth_split.enabled and seg.regions:
         t = time.perf_counter()
-        fg_box = cv2.boundingRect(np.vstack([r.contour for r in seg.regions]))
         heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
         ab = lab[:, :, 1:]
         labels = np.zeros_like(seg.labels)
         nxt = 1
         for r in seg.regions:
             crop = (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))
-            feet = stalk_feet(r.mask, stalk_cfg, _crop(light, crop)) if cfg.depth_split.stalk_anchors else []
-            parts = split_by_height(r.mask, heights[crop], ab[crop].astype(np.float32), cfg.depth_split, seg_cfg,
-                                    feet)
+            # the stalk feet only when the split has pieces to keep apart (a stalk search per region)
+            feet = ((lambda r=r, crop=crop: stalk_feet(r.mask, stalk_cfg, _crop(light, crop)))
+                    if cfg.depth_split.stalk_anchors else [])
+            parts = split_by_height(r.mask, heights[crop], ab[crop], cfg.depth_split, seg_cfg, feet)
             for k in range(1, int(parts.max()) + 1):
                 piece = parts == k
                 if piece.sum() >= seg_cfg.min_cluster_area_px:
@@ -381,7 +395,6 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     use_stereo_e24 = cfg.occlusion_estimate == "stereo" and bool(seg.regions)
     if use_stereo_e24 and heights is None:
         t = time.perf_counter()
-        fg_box = cv2.boundingRect(np.vstack([r.contour for r in seg.regions]))
         heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
         timings["heights"] = time.perf_counter() - t
     ring_px = max(round(scale.px(cfg.occlusion_ring_mm)), 1)
@@ -396,9 +409,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         for r in seg.regions}
     timings["stalks"] = time.perf_counter() - t
 
-    # stereo inputs: float colour images and a mask of all stalk pixels
-    left_f = left_rgb.astype(np.float32)
-    right_f = right_rgb.astype(np.float32)
+    # stereo input: a mask of all stalk pixels (match_disparity takes its colour patches in float)
     stalk_mask = np.zeros(grey.shape, bool)
     for st in stalks.values():
         if st is not None:
@@ -414,9 +425,14 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     heights_med = None
     if heights is not None:
         # contour points sit on the region's edge: take the highest valid height within 5 px
-        hfill = np.nan_to_num(heights, nan=-1e3).astype(np.float32)
-        heights_med = cv2.dilate(hfill, np.ones((11, 11), np.uint8))
-        heights_med[heights_med < -100.0] = np.nan
+        # (contours lie in the clusters' box: the dilation runs there only)
+        heights_med = np.full(heights.shape, np.nan, np.float32)
+        bx, by, bw, bh = fg_box
+        inner = (slice(by, by + bh), slice(bx, bx + bw))
+        y0, x0 = max(by - 6, 0), max(bx - 6, 0)
+        hfill = np.nan_to_num(heights[y0:by + bh + 6, x0:bx + bw + 6], nan=-1e3).astype(np.float32)
+        dil = cv2.dilate(hfill, np.ones((11, 11), np.uint8))[by - y0:by - y0 + bh, bx - x0:bx - x0 + bw]
+        heights_med[inner] = np.where(dil < -100.0, np.nan, dil)
 
     observations: list[ClusterObservation] = []
     rejected: list[RejectedRegion] = []
@@ -439,11 +455,11 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         t_berry += time.perf_counter() - ta
 
         ta = time.perf_counter()
-        d_a, d_b, _ = stalk_disparities(left_f, right_f, st.p_a, st.p_b, stalk_mask, (d_lo, d_hi), cfg.stereo)
+        d_a, d_b, _ = stalk_disparities(left_rgb, right_rgb, st.p_a, st.p_b, stalk_mask, (d_lo, d_hi), cfg.stereo)
         depth_source = "stalk"
         if not (np.isfinite(d_a) and np.isfinite(d_b)) or \
                 not _plausible_stalk(stereo, st, d_a, d_b, cfg.max_height_mm, scale.px_per_mm):
-            d_b = _body_disparity(left_f, right_f, region, st.body_mask, st.p_b, (d_lo, d_hi),
+            d_b = _body_disparity(left_rgb, right_rgb, region, st.body_mask, st.p_b, (d_lo, d_hi),
                                   cfg.stereo.patch_radius_px)
             d_a = d_b
             depth_source = "body"

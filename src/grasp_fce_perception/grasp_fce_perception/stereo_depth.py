@@ -40,7 +40,8 @@ def match_disparity(left: np.ndarray, right: np.ndarray, uv: np.ndarray, d_min: 
                     radius: int, mask: np.ndarray | None = None) -> tuple[float, float]:
     """Sub-pixel disparity of left pixel `uv` by masked SSD along its row; (nan, inf) when out of range.
 
-    `left`/`right`: float32 images (HxW or HxWxC) of a rectified pair; `mask`: bool
+    `left`/`right`: images (HxW or HxWxC, uint8 or float32; the patches are matched in float32)
+    of a rectified pair; `mask`: bool
     image of the pixels that belong to the matched object (None = whole patch).
     Returns (disparity, normalised SSD at the minimum).
     """
@@ -56,8 +57,8 @@ def match_disparity(left: np.ndarray, right: np.ndarray, uv: np.ndarray, d_min: 
         c0 = 0
     if c1 > w or dmax - dmin < 2:
         return float("nan"), float("inf")
-    templ = left[v - radius:v + radius + 1, u - radius:u + radius + 1]
-    strip = right[v - radius:v + radius + 1, c0:c1]
+    templ = left[v - radius:v + radius + 1, u - radius:u + radius + 1].astype(np.float32)
+    strip = right[v - radius:v + radius + 1, c0:c1].astype(np.float32)
     if mask is not None:
         m = mask[v - radius:v + radius + 1, u - radius:u + radius + 1].astype(np.float32)
         if m.sum() < 4:
