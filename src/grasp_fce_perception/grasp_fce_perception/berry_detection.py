@@ -70,12 +70,19 @@ def detect_berries(grey: np.ndarray, body_mask: np.ndarray, offset: tuple[int, i
     cells = flood_from_markers(relief, markers, body_mask.astype(bool), levels=32, coarse_above_px=40000)
     fits: list[BerryFit] = []
     off = np.asarray(offset, float)
-    for i in range(1, n):
-        cell = (cells == i).astype(np.uint8)
+    from scipy import ndimage
+
+    h, w = cells.shape
+    # each cell inside its own box (1 px margin: the same outline as in the whole crop)
+    for i, box in enumerate(ndimage.find_objects(cells, max_label=n - 1), start=1):
+        if box is None:
+            continue
+        y0, x0 = max(box[0].start - 1, 0), max(box[1].start - 1, 0)
+        cell = (cells[y0:min(box[0].stop + 1, h), x0:min(box[1].stop + 1, w)] == i).astype(np.uint8)
         if cell.sum() < 0.25 * np.pi * (cfg.min_diameter_px / 2) ** 2:
             continue
         cnts, _ = cv2.findContours(cell, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        c = max(cnts, key=len)
+        c = max(cnts, key=len) + np.array([x0, y0], np.int32)
         if len(c) < 6:
             continue
         (cu, cv_), (a1, a2), ang = cv2.fitEllipse(c)

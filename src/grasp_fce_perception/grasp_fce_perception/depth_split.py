@@ -143,19 +143,35 @@ def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray 
     k = int(pieces.max())
     if k <= 1:
         return mask.astype(np.int32)
+    from scipy import ndimage
+
     band = np.ones((2 * cfg.border_band_px + 1,) * 2, np.uint8)
     grown = [cv2.dilate((pieces == i).astype(np.uint8), band).astype(bool) for i in range(1, k + 1)]
     ab = [None] * k
     if colour_ab is not None:
         ab = [colour_ab[pieces == i].astype(np.float32).mean(axis=0) for i in range(1, k + 1)]
+    # a pair's border sides lie where one piece's box meets the other's grown by the band
+    boxes = ndimage.find_objects(pieces, max_label=k)
+    bb = cfg.border_band_px
     pairs = []
     for i in range(k):
         for j in range(i + 1, k):
-            side_i = (pieces == i + 1) & grown[j]
-            side_j = (pieces == j + 1) & grown[i]
+            win = (slice(None), slice(None))
+            if cfg.min_border_px > 0:      # else even pieces apart are compared
+                if boxes[i] is None or boxes[j] is None:
+                    continue
+                y0 = max(boxes[i][0].start, boxes[j][0].start) - bb
+                y1 = min(boxes[i][0].stop, boxes[j][0].stop) + bb
+                x0 = max(boxes[i][1].start, boxes[j][1].start) - bb
+                x1 = min(boxes[i][1].stop, boxes[j][1].stop) + bb
+                if y0 >= y1 or x0 >= x1:
+                    continue
+                win = (slice(max(y0, 0), y1), slice(max(x0, 0), x1))
+            side_i = (pieces[win] == i + 1) & grown[j][win]
+            side_j = (pieces[win] == j + 1) & grown[i][win]
             if side_i.sum() < cfg.min_border_px or side_j.sum() < cfg.min_border_px:
                 continue
-            hi, hj = hs[side_i], hs[side_j]
+            hi, hj = hs[win][side_i], hs[win][side_j]
             hi, hj = hi[np.isfinite(hi)], hj[np.isfinite(hj)]
             dh = abs(float(np.median(hi)) - float(np.median(hj))) if hi.size and hj.size else 0.0
             dc = float(np.linalg.norm(ab[i] - ab[j])) if ab[i] is not None else 0.0
