@@ -349,7 +349,7 @@ def _immerse_uint8(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, leve
     kernel = np.ones((3, 3), np.uint8)
     for k in range(len(levels)):
         allowed = cv2.bitwise_and(cv2.compare(first, k, cv2.CMP_LE), cv2.compare(lab, 0, cv2.CMP_EQ))
-        while True:
+        while cv2.countNonZero(allowed):
             new = cv2.bitwise_and(cv2.dilate(lab, kernel), allowed)
             if not cv2.countNonZero(new):
                 break
@@ -413,18 +413,23 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
             view[part] = next_label
             next_label += 1
     # small leftovers of a split go to nothing; build the region list from the final labels
-    regions = regions_from_labels(labels)
+    regions = regions_from_labels(labels, (bx, by, bw, bh))
     return SegmentationResult(labels=labels, regions=regions, s_filtered=s, foreground=fg)
 
 
-def regions_from_labels(labels: np.ndarray) -> list[ClusterRegion]:
-    """ClusterRegion per positive label (largest outer contour of each label); one pass for the boxes."""
+def regions_from_labels(labels: np.ndarray, within: tuple[int, int, int, int] | None = None) -> list[ClusterRegion]:
+    """ClusterRegion per positive label (largest outer contour of each label); one pass for the boxes.
+
+    `within` (x, y, w, h): a box holding every labelled pixel (the boxes are searched there only)."""
     from scipy import ndimage
 
+    x0, y0 = (0, 0) if within is None else (int(within[0]), int(within[1]))
+    view = labels if within is None else labels[y0:y0 + int(within[3]), x0:x0 + int(within[2])]
     regions = []
-    for i, box in enumerate(ndimage.find_objects(labels), start=1):
-        if box is None:
+    for i, sub in enumerate(ndimage.find_objects(view), start=1):
+        if sub is None:
             continue
+        box = (slice(sub[0].start + y0, sub[0].stop + y0), slice(sub[1].start + x0, sub[1].stop + x0))
         y, x = box[0].start, box[1].start
         crop = (labels[box] == i).astype(np.uint8)
         cnts, _ = cv2.findContours(crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)

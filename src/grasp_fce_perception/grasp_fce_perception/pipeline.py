@@ -353,7 +353,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
                     labels[crop][piece] = nxt
                     nxt += 1
         seg.labels = labels
-        seg.regions = regions_from_labels(labels)
+        seg.regions = regions_from_labels(labels, fg_box)
         timings["depth_split"] = time.perf_counter() - t
 
     if cfg.split_by_stalks and seg.regions:
@@ -389,7 +389,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
                     labels[crop][piece] = nxt
                     nxt += 1
         seg.labels = labels
-        seg.regions = regions_from_labels(labels)
+        seg.regions = regions_from_labels(labels, fg_box)
         timings["stalk_split"] = time.perf_counter() - t
 
     use_stereo_e24 = cfg.occlusion_estimate == "stereo" and bool(seg.regions)
