@@ -137,9 +137,9 @@ def _appendages(m: np.ndarray, cfg: StalkConfig,
         if stats[i, cv2.CC_STAT_AREA] < 6:
             continue
         x, y, w, h = (int(v) for v in stats[i, :4])
-        comp = np.zeros(m.shape, bool)
-        comp[y:y + h, x:x + w] = lab[y:y + h, x:x + w] == i
-        vs, us = np.nonzero(comp)
+        own = lab[y:y + h, x:x + w] == i          # the component inside its own box
+        vs, us = np.nonzero(own)
+        vs, us = vs + y, us + x
         db = dist_body[vs, us]
         if db.min() > 4.0:
             continue
@@ -147,6 +147,8 @@ def _appendages(m: np.ndarray, cfg: StalkConfig,
         width = float(len(vs) / max(reach, 1.0))
         if reach < cfg.min_length_px or reach / max(width, 1.0) < cfg.min_elongation / 2.0:
             continue
+        comp = np.zeros(m.shape, bool)
+        comp[y:y + h, x:x + w] = own
         cands.append((reach, comp, np.column_stack([us, vs]).astype(np.float64), db))
     if light is not None and cfg.min_darkening > 0 and cands:
         body_l = float(np.median(light[body]))
