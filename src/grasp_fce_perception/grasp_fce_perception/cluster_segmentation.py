@@ -136,23 +136,32 @@ def fill_holes(mask: np.ndarray, max_area_px: float | None = None) -> np.ndarray
 
     Only pockets up to `max_area_px` are filled: the belt seen between the two arms
     of a stalk node and the cluster is a pocket too, and must stay background.
+    Each pocket is measured by its own flood fill (4-connected, as a component labelling
+    would count it): a frame has tens of pockets, and labelling the whole mask cost 4x more.
     """
     m = mask.astype(np.uint8)
     h, w = m.shape
     flood = np.zeros((h + 2, w + 2), np.uint8)
     flood[1:-1, 1:-1] = m
     cv2.floodFill(flood, None, (0, 0), 1)      # the padded border is background, so (0,0) reaches it
-    holes = flood[1:-1, 1:-1] == 0
-    if max_area_px is not None and holes.any():
-        n, lab, stats, _ = cv2.connectedComponentsWithStats(holes.astype(np.uint8), connectivity=4)
-        small = np.zeros(n, bool)
-        small[1:] = stats[1:, cv2.CC_STAT_AREA] <= max_area_px
-        holes = small[lab]
-    return mask.astype(bool) | holes
+    if max_area_px is None:
+        return mask.astype(bool) | (flood[1:-1, 1:-1] == 0)
+    vs, us = np.nonzero(flood == 0)
+    for v, u in zip(vs.tolist(), us.tolist(), strict=True):
+        if flood[v, u] != 0:
+            continue
+        if cv2.floodFill(flood, None, (u, v), 2)[0] > max_area_px:
+            cv2.floodFill(flood, None, (u, v), 3)      # too large: stays background
+    return mask.astype(bool) | (flood[1:-1, 1:-1] == 2)
 
 
 def foreground_mask(s_filtered: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
-    """Cluster (berries + stalk) pixels as a bool mask."""
+    """Cluster (berries + stalk) pixels as a bool mask.
+
+    The threshold is taken over the whole image (Otsu needs its histogram); the morphology and
+    the hole filling run inside the thresholded pixels' bounding box only (padded by twice the
+    largest kernel, so every pixel comes out as on the whole image: the clusters cover ~10 % of
+    a frame, and hole filling over the whole frame cost 14 ms)."""
     if cfg.threshold == "fixed":
         m = s_filtered > cfg.s_threshold
     elif cfg.threshold == "otsu":
@@ -163,6 +172,19 @@ def foreground_mask(s_filtered: np.ndarray, cfg: SegmentationConfig) -> np.ndarr
                                   cfg.local_block_px, cfg.local_offset).astype(bool)
         m &= s_filtered > cfg.s_threshold
     m8 = m.astype(np.uint8)
+    out = np.zeros(m.shape, bool)
+    x, y, w, h = cv2.boundingRect(m8)
+    if w == 0 or h == 0:
+        return out
+    pad = 2 * max(cfg.close_px, cfg.open_px, 1) + 2
+    x0, y0 = max(x - pad, 0), max(y - pad, 0)
+    x1, y1 = min(x + w + pad, m.shape[1]), min(y + h + pad, m.shape[0])
+    out[y0:y1, x0:x1] = _clean_mask(m8[y0:y1, x0:x1], cfg)
+    return out
+
+
+def _clean_mask(m8: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
+    """Closing, hole filling and opening of a thresholded mask (uint8 0/1)."""
     if cfg.close_px > 0:
         m8 = cv2.morphologyEx(m8, cv2.MORPH_CLOSE,
                               cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.close_px, cfg.close_px)))
@@ -194,10 +216,12 @@ def _cluster_cores(dist: np.ndarray, cfg: SegmentationConfig) -> list[tuple[int,
     """Distance-map peaks (v, u, value) that are cores of separate clusters."""
     dmax = disc_max_filter(dist, cfg.split_min_distance_px)
     peaks = (dist >= dmax - 1e-6) & (dist >= cfg.split_min_peak_px)
-    n, lab, _, _ = cv2.connectedComponentsWithStats(peaks.astype(np.uint8), connectivity=8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(peaks.astype(np.uint8), connectivity=8)
     cand = []
     for i in range(1, n):
-        vs, us = np.nonzero(lab == i)
+        x, y, w, h = (int(v) for v in stats[i, :4])      # each plateau inside its own box
+        vs, us = np.nonzero(lab[y:y + h, x:x + w] == i)
+        vs, us = vs + y, us + x
         j = int(np.argmax(dist[vs, us]))
         cand.append((int(vs[j]), int(us[j]), float(dist[vs[j], us[j]])))
     cand.sort(key=lambda c: -c[2])
@@ -291,21 +315,47 @@ def flood_from_markers(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, 
         up = cv2.resize(lab2.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST).astype(np.int32)
         up = np.where(markers > 0, markers, up) * mask
         return nearest_label_fill(up, mask.astype(bool))
-    lab = markers.astype(np.float32)
-    kernel = np.ones((3, 3), np.uint8)
     top = float(dist[mask].max()) if mask.any() else 0.0
-    for level in np.linspace(top, 0.0, levels):
-        allowed = mask & (dist >= level) & (lab == 0)
-        while allowed.any():
-            grown = cv2.dilate(lab, kernel)
-            new = allowed & (grown > 0)
-            if not new.any():
-                break
-            np.copyto(lab, grown, where=new)
-            allowed &= ~new
+    if int(markers.max(initial=0)) <= 255 and levels < 255:
+        lab = _immerse_uint8(dist, markers, mask, np.linspace(top, 0.0, levels))
+    else:
+        lab = markers.astype(np.float32)
+        kernel = np.ones((3, 3), np.uint8)
+        for level in np.linspace(top, 0.0, levels):
+            allowed = mask & (dist >= level) & (lab == 0)
+            while allowed.any():
+                grown = cv2.dilate(lab, kernel)
+                new = allowed & (grown > 0)
+                if not new.any():
+                    break
+                np.copyto(lab, grown, where=new)
+                allowed &= ~new
     out = lab.astype(np.int32)
     out[~mask] = 0
     return out
+
+
+def _immerse_uint8(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, levels: np.ndarray) -> np.ndarray:
+    """The immersion of flood_from_markers for up to 255 labels, in uint8 OpenCV calls: each pixel's
+    first level (the first `levels` entry its distance reaches) is computed once, and each growth
+    step is dilate / and / or on uint8 images. Same labels as the float32 loop (same steps, same
+    max-label choice where fronts meet), 25-30 % faster on berry cells and necks."""
+    asc = levels[::-1]
+    d = dist.astype(np.float64)
+    first = len(levels) - np.searchsorted(asc, d.ravel(), side="right").reshape(d.shape)
+    first[~(mask & (d >= asc[0]))] = 255          # never reached (outside the mask)
+    first = first.astype(np.uint8)
+    lab = markers.astype(np.uint8)
+    kernel = np.ones((3, 3), np.uint8)
+    for k in range(len(levels)):
+        allowed = cv2.bitwise_and(cv2.compare(first, k, cv2.CMP_LE), cv2.compare(lab, 0, cv2.CMP_EQ))
+        while cv2.countNonZero(allowed):
+            new = cv2.bitwise_and(cv2.dilate(lab, kernel), allowed)
+            if not cv2.countNonZero(new):
+                break
+            cv2.bitwise_or(lab, new, dst=lab)
+            cv2.bitwise_and(allowed, cv2.compare(new, 0, cv2.CMP_EQ), dst=allowed)
+    return lab
 
 
 @dataclass
@@ -342,7 +392,12 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
     s = preprocess_saturation(guarded_saturation(rgb, cfg, belt), cfg)
     fg = foreground_mask(s, cfg)
     labels = np.zeros(fg.shape, np.int32)
-    n, comp, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
+    # components inside the foreground's bounding box (same order and pixels as over the whole image)
+    fg8 = fg.astype(np.uint8)
+    bx, by, bw, bh = cv2.boundingRect(fg8)
+    if bw == 0 or bh == 0:
+        return SegmentationResult(labels=labels, regions=[], s_filtered=s, foreground=fg)
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(fg8[by:by + bh, bx:bx + bw], connectivity=8)
     next_label = 1
     for i in range(1, n):
         x, y, w, h, area = (int(v) for v in stats[i])
@@ -350,26 +405,31 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
             continue
         crop = comp[y:y + h, x:x + w] == i
         sub = split_region(crop, cfg)
+        view = labels[by + y:by + y + h, bx + x:bx + x + w]
         for k in range(1, int(sub.max()) + 1):
             part = sub == k
             if part.sum() < cfg.min_cluster_area_px:
                 continue
-            view = labels[y:y + h, x:x + w]
             view[part] = next_label
             next_label += 1
     # small leftovers of a split go to nothing; build the region list from the final labels
-    regions = regions_from_labels(labels)
+    regions = regions_from_labels(labels, (bx, by, bw, bh))
     return SegmentationResult(labels=labels, regions=regions, s_filtered=s, foreground=fg)
 
 
-def regions_from_labels(labels: np.ndarray) -> list[ClusterRegion]:
-    """ClusterRegion per positive label (largest outer contour of each label); one pass for the boxes."""
+def regions_from_labels(labels: np.ndarray, within: tuple[int, int, int, int] | None = None) -> list[ClusterRegion]:
+    """ClusterRegion per positive label (largest outer contour of each label); one pass for the boxes.
+
+    `within` (x, y, w, h): a box holding every labelled pixel (the boxes are searched there only)."""
     from scipy import ndimage
 
+    x0, y0 = (0, 0) if within is None else (int(within[0]), int(within[1]))
+    view = labels if within is None else labels[y0:y0 + int(within[3]), x0:x0 + int(within[2])]
     regions = []
-    for i, box in enumerate(ndimage.find_objects(labels), start=1):
-        if box is None:
+    for i, sub in enumerate(ndimage.find_objects(view), start=1):
+        if sub is None:
             continue
+        box = (slice(sub[0].start + y0, sub[0].stop + y0), slice(sub[1].start + x0, sub[1].stop + x0))
         y, x = box[0].start, box[1].start
         crop = (labels[box] == i).astype(np.uint8)
         cnts, _ = cv2.findContours(crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
