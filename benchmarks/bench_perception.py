@@ -2,8 +2,8 @@
 
 Usage:
     python benchmarks/bench_perception.py [--scenes N] [--families a,b] [--seed S] [--belt COLOUR]
-                                          [--threads N] [--factors] [--set FIELD=VALUE]
-                                          [--perception-src DIR] [--json] [-v]
+                                          [--threads N] [--factors] [--pick-test] [--explain]
+                                          [--set FIELD=VALUE] [--perception-src DIR] [--json] [-v]
 
 Renders `--scenes` batches per family with the world's renderer (cached in
 --cache), runs the perception pipeline on one core by default (OpenCV
@@ -149,6 +149,72 @@ def _pick_test(world: object, observations: list, gripper: GripperGeometry, pick
             true_picks[t.result.name] = true_picks.get(t.result.name, 0) + 1
 
 
+MISS_CAUSES = ("own stalk published on a region mostly another cluster",
+               "its region holds its stalk but was published with another",
+               "its region has no stalk candidate there (stalk over berries, or cut)",
+               "its stalk lies in a region rejected as stalk-less", "its stalk lies in no kept region")
+FALSE_CAUSES = ("a cut stalk or a sliver (A far from every true A)", "another cluster's whole stalk",
+                "a second detection of one cluster", "no cluster under the region")
+
+
+def _explain(world: object, label: np.ndarray, part: np.ndarray, res: object, cam: StereoCameraModel,
+             cfg: PerceptionConfig, left: np.ndarray, misses: dict[str, int], falses: dict[str, int]) -> None:
+    """Why each cluster with a visible stalk was not found with it, and what each false detection is
+    (docs/perception.md, "Fourth round"); the stalk candidates are the pipeline's own (stalk_candidates)."""
+    from grasp_fce_perception.cluster_segmentation import regions_from_labels
+    from grasp_fce_perception.pipeline import _pixel_configs, _Scale
+    from grasp_fce_perception.stalk_detection import stalk_candidates
+
+    scale = _Scale(cam)
+    _, stalk_cfg, _ = _pixel_configs(cfg, scale)
+    light = cv2.cvtColor(cv2.GaussianBlur(left, (0, 0), 1.0), cv2.COLOR_RGB2Lab)[:, :, 0]
+    true_a = {cid: np.asarray(cl.stalk_a, float) for cid, cl in world.clusters.items()}
+    seen: set[int] = set()
+    found: set[int] = set()
+    for o in res.observations:
+        ids, cnt = np.unique(label[res.labels == o.region_label], return_counts=True)
+        cnt, ids = cnt[ids > 0], ids[ids > 0]
+        if not len(ids):
+            falses[FALSE_CAUSES[3]] = falses.get(FALSE_CAUSES[3], 0) + 1
+            continue
+        cid = int(ids[np.argmax(cnt)])
+        if cid in seen:
+            falses[FALSE_CAUSES[2]] = falses.get(FALSE_CAUSES[2], 0) + 1
+            continue
+        seen.add(cid)
+        if float(np.linalg.norm(o.stalk_a - true_a[cid])) * 1000.0 < OWN_STALK_MM:
+            found.add(cid)
+            continue
+        near_any = min(float(np.linalg.norm(o.stalk_a - a)) for a in true_a.values()) * 1000.0 < OWN_STALK_MM
+        k = FALSE_CAUSES[1] if near_any else FALSE_CAUSES[0]
+        falses[k] = falses.get(k, 0) + 1
+    rejected = {r.region.label for r in res.rejected}
+    published = {o.region_label for o in res.observations}
+    regions = {r.label: r for r in regions_from_labels(res.labels)}
+    for cid in world.clusters:
+        own = (label == cid) & (part == 3)
+        if (label == cid).sum() < MIN_VISIBLE_PX or own.sum() <= MIN_STALK_PX or cid in found:
+            continue
+        if any(float(np.linalg.norm(o.stalk_a - true_a[cid])) * 1000.0 < OWN_STALK_MM for o in res.observations):
+            k = MISS_CAUSES[0]
+        else:
+            regs, cnt = np.unique(res.labels[own], return_counts=True)
+            r = int(regs[np.argmax(cnt)])
+            if r == 0 or r not in regions:
+                k = MISS_CAUSES[4]
+            elif r in rejected and r not in published:
+                k = MISS_CAUSES[3]
+            else:
+                reg = regions[r]
+                a_px = cam.project_left(true_a[cid][None])[0]
+                crop = (slice(reg.y, reg.y + reg.h), slice(reg.x, reg.x + reg.w))
+                tips = [c.pixels[int(np.argmax(np.linalg.norm(c.pixels - c.foot, axis=1)))] + [reg.x, reg.y]
+                        for c in stalk_candidates(reg.mask, stalk_cfg, light[crop])]
+                has = any(float(np.linalg.norm(tp - a_px)) < scale.px(OWN_STALK_MM) for tp in tips)
+                k = MISS_CAUSES[1] if has else MISS_CAUSES[2]
+        misses[k] = misses.get(k, 0) + 1
+
+
 def _ok_rate(counts: dict[str, int]) -> float:
     n = sum(counts.values())
     return counts.get("SUCCESS", 0) / n if n else float("nan")
@@ -181,6 +247,8 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
     n_seen_hidden = n_hidden_published = 0
     a_err, b_err, area_err, node_ok = [], [], [], []
     e24_pairs: list[tuple[float, float]] = []      # (seen e24, true visible share %) of the found clusters
+    misses: dict[str, int] = {}                     # --explain: why a cluster was not found with its stalk
+    falses: dict[str, int] = {}                     # --explain: what each false detection is
     picks: dict[str, int] = {}                      # published grasps judged on the pile as it lies
     true_picks: dict[str, int] = {}                 # the true-geometry planner's grasps of the same clusters
     fac_err: dict[str, list[float]] = {n: [] for n in FACTOR_NAMES}
@@ -235,6 +303,8 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
                         fac_err[n].append(abs(o.values[i] - tv[i]))
         if a.pick_test:
             _pick_test(world, res.observations, gripper, picks, true_picks)
+        if a.explain:
+            _explain(world, label, part, res, cam, cfg, fr["left"], misses, falses)
         n_seen_hidden += sum(1 for r in res.rejected if r.reason.startswith("no stalk visible"))
         for cid, cl in world.clusters.items():
             if visible[cid] < MIN_VISIBLE_PX:
@@ -265,6 +335,7 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
         "visible_area_error_median": _stats(area_err, 50),
         "node_flag_correct": float(np.mean(node_ok)) if node_ok else float("nan"),
         "e24_spearman": _spearman(e24_pairs),
+        "miss_causes": misses, "false_causes": falses,
         "pick_results": picks, "pick_ok_rate": _ok_rate(picks),
         "true_planner_pick_results": true_picks, "true_planner_pick_ok_rate": _ok_rate(true_picks),
         "stage_median_ms": {s: float(np.median(v)) for s, v in stages.items()},
@@ -293,6 +364,10 @@ def print_family(fam: str, r: dict) -> None:
               f"({', '.join(f'{k} {v}' for k, v in sorted(r['pick_results'].items()))}); the true-geometry "
               f"planner on the same clusters: success {r['true_planner_pick_ok_rate']:.1%} "
               f"({', '.join(f'{k} {v}' for k, v in sorted(r['true_planner_pick_results'].items()))})")
+    if r["miss_causes"] or r["false_causes"]:
+        print("  not found with their own stalk: " + (", ".join(f"{v} {k}" for k, v in r["miss_causes"].items())
+                                                      or "none"))
+        print("  false detections: " + (", ".join(f"{v} {k}" for k, v in r["false_causes"].items()) or "none"))
     if r["factor_error_median_p90"]:
         print("  factor |error| median / p90: " + ", ".join(
             f"{n} {m:.2f}/{p:.2f}" for n, (m, p) in r["factor_error_median_p90"].items()))
@@ -331,6 +406,9 @@ def main() -> None:
     ap.add_argument("--pick-test", action="store_true",
                     help="judge every published grasp with the robot's outcome model on the pile as it lies, "
                          "next to the true-geometry planner's grasp of the same cluster")
+    ap.add_argument("--explain", action="store_true",
+                    help="classify why each cluster was not found with its own stalk and what each false "
+                         "detection is (miss_causes, false_causes in --json)")
     ap.add_argument("--cache", default="/tmp/grasp_fce_bench_cache", help="rendered-scene cache ('' = none)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a PerceptionConfig field, e.g. depth_split.scale=0.25 (repeatable)")

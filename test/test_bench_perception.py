@@ -36,6 +36,21 @@ def test_json_is_the_last_line_with_every_key(tmp_path):
     assert "own_stalk_recall" in out.stdout and "per-stage time" in out.stdout   # the human table too
 
 
+@pytest.mark.slow
+def test_explain_accounts_for_every_miss_and_every_false_detection(tmp_path):
+    """--explain: the causes add up to the misses and the false detections the benchmark counts."""
+    out = _run("--scenes", "1", "--families", "position_constraints", "--seed", "7", "--explain", "--json",
+               cache=tmp_path)
+    assert out.returncode == 0, out.stderr
+    fam = json.loads(out.stdout.strip().splitlines()[-1])["families"]["position_constraints"]
+    misses = fam["with_visible_stalk"] - fam["found_own_stalk"]
+    assert misses > 0 and fam["false_detections"] > 0           # a stacked pile: there is something to explain
+    assert sum(fam["miss_causes"].values()) == misses
+    assert sum(fam["false_causes"].values()) == fam["false_detections"]
+    assert fam["false_causes"].get("a second detection of one cluster", 0) == fam["duplicates"]
+    assert "not found with their own stalk:" in out.stdout
+
+
 @pytest.mark.parametrize(("args", "what"), [(("--belt", "purple"), "unknown belt 'purple'"),
                                             (("--families", "nope"), "unknown family 'nope'"),
                                             (("--scenes", "0"), "--scenes must be >= 1"),
