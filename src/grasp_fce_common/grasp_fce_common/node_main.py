@@ -4,6 +4,14 @@ Every node refuses to start on a parameter that is wrong at start-up (a file
 that is not YAML, a value out of range, an unknown name in its own section):
 one line naming the problem on stderr, exit status 2. A node that kept its
 default instead would run with a configuration nobody wrote.
+
+Ctrl-C (SIGINT) is a normal stop, exit status 0. rclpy's signal handler shuts the
+context down at once, so a timer callback that is still running then fails to
+publish ("publisher's context is invalid"), or the executor fails to build its next
+wait set; both raise RCLError out of spin. Seen at the end of scripts/main.sh runs
+as tracebacks in the robot's and perception's logs. An RCLError after the context
+was shut down is therefore the stop itself; one while the context is valid is a
+real failure and propagates.
 """
 
 from __future__ import annotations
@@ -37,6 +45,10 @@ def run_node(name: str, factory: Callable[[], Any], args: list[str] | None = Non
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError as error:  # rclpy's RCLError (a RuntimeError): a stop, or a real failure
+        if rclpy.ok():
+            raise
+        del error                  # the context was shut down (SIGINT) while a callback was at work
     except (StartupError, InvalidParameterValueException, InvalidParameterTypeException, ParameterException,
             *refusals) as error:
         print(f"{name}: refusing to start: {error}", file=sys.stderr)
