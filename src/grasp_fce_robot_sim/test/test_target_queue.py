@@ -68,6 +68,12 @@ def test_same_grasp_point_under_two_ids_is_refused():
     assert [x.cluster_id for x in d.accepted] == [1, 3]
     assert [(r.target.cluster_id, r.result) for r in d.refused] == [(2, PickResult.REFUSED_DUPLICATE)]
     assert "same cluster as target 1" in d.refused[0].detail and "30 mm" in d.refused[0].detail
+    # 40 mm apart on the same cluster's stalk (identify names one cluster): one taken, and the refusal
+    # says why in plain words
+    d = q.submit(TargetBatch(3, (t(7, 1, x=0.68), t(8, 2, x=0.72))), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [7]
+    assert "same cluster as another target of higher priority (both name the same world cluster)" in \
+        d.refused[0].detail
     # 60 mm apart and on different clusters: both taken.
     d = q.submit(TargetBatch(3, (t(1, 1, x=0.10), t(2, 2, x=0.16))), robot_moving=False)
     assert [x.cluster_id for x in d.accepted] == [1, 2]

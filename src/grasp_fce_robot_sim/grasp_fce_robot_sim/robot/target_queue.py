@@ -269,11 +269,12 @@ class TargetQueue:
                          <= self.match_tolerance and not (ok[0] == key[0] == "world" and ok != key)),
                         None) if finite else None
             if near is not None or (key[0] == "world" and key in seen_keys):
-                other = near.cluster_id if near is not None else "another target"
+                other = f"target {near.cluster_id}" if near is not None else "another target"
+                why = (f"(grasp points within {self.match_tolerance * 1000:.0f} mm)" if near is not None
+                       else "(both name the same world cluster)")
                 self._refusal(decision, key, "same point", t,
                               PickResult.REFUSED_DUPLICATE,
-                              f"target {t.cluster_id} grasps the same cluster as target {other} of higher priority "
-                              f"(grasp points within {self.match_tolerance * 1000:.0f} mm)")
+                              f"target {t.cluster_id} grasps the same cluster as {other} of higher priority {why}")
                 continue
             seen_keys.add(key)
             if finite and self._sorted_here(key, t):
