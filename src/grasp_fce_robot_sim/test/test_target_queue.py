@@ -264,3 +264,28 @@ def test_a_late_answer_for_a_sorted_cluster_is_refused_not_attempted():
     present.add(1)
     again = q.submit(TargetBatch(3, (t(1, 1),)), robot_moving=False)
     assert [x.cluster_id for x in again.accepted] == [1]
+
+
+def test_a_pose_that_failed_for_the_clusters_own_stalk_is_not_repeated_after_a_pile_change():
+    """FAILED_STALK_TOO_SHORT / TOO_LOW depend on the cluster alone: after a pick elsewhere the same pose is
+    not tried again (an alternative is), while a collision's pose is (the neighbour may be gone)."""
+    q = TargetQueue(reach, 3, identify=lambda tg: round(tg.grasp_point[0] * 10) or None, use_alternatives=False)
+    q.new_batch(3)
+    q.submit(TargetBatch(3, (t(1, 1), t(2, 2), t(5, 3))), robot_moving=False)
+    q.failed(q.next_target(), own_geometry=True)                 # cluster 1: stalk too short at this pose
+    q.failed(q.next_target())                                   # cluster 2: a finger collision
+    q.succeeded(q.next_target())                                # cluster 5 sorted: the pile changed
+    q.pile_changed(drop_plan=True)
+    d = q.submit(TargetBatch(3, (t(1, 1), t(2, 2))), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [2]
+    assert d.refused[0].target.cluster_id == 1 and "own stalk" in d.refused[0].detail
+    # with an alternative pose published, cluster 1 is taken at it
+    alt = Target(1, 1, np.array([0.1, 0.02, 0.05]), 0.0, alternatives=((np.array([0.1, 0.02, 0.05]), 0.0, 1.0),))
+    q2 = TargetQueue(reach, 3, identify=lambda tg: round(tg.grasp_point[0] * 10) or None)
+    q2.new_batch(3)
+    q2.submit(TargetBatch(3, (t(1, 1), t(5, 2))), robot_moving=False)
+    q2.failed(q2.next_target(), own_geometry=True)
+    q2.pile_changed(drop_plan=True)
+    offered = Target(1, 1, np.array([0.1, 0.0, 0.05]), 0.0, alternatives=alt.alternatives)
+    d = q2.submit(TargetBatch(3, (offered,)), robot_moving=False)
+    assert len(d.accepted) == 1 and abs(d.accepted[0].grasp_point[1] - 0.02) < 1e-9

@@ -467,7 +467,9 @@ class SortingLine:
             self.queue.succeeded(t)
             self.queue.pile_changed(drop_plan=self.config.cycle.reevaluate_after_each_pick)
             return
-        retry = self.queue.failed(t, any_pose=oc.result == PickResult.FAILED_PINNED)
+        retry = self.queue.failed(t, any_pose=oc.result == PickResult.FAILED_PINNED,
+                                  own_geometry=oc.result in (PickResult.FAILED_STALK_TOO_SHORT,
+                                                             PickResult.FAILED_STALK_TOO_LOW))
         if retry is not None:
             shift = float(np.linalg.norm(np.asarray(retry.grasp_point) - np.asarray(t.grasp_point))) * 1000.0
             self._log("info", f"batch {self.conveyor.batch_id}: cluster {t.cluster_id} will be retried at an "

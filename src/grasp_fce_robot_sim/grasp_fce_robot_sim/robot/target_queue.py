@@ -96,6 +96,8 @@ class _Failure:
     yaw: float
     pile_version: int
     any_pose: bool = False        # the failure does not depend on the pose (pinned): no pose helps on this pile
+    own_geometry: bool = False    # the failure depends on the cluster alone (stalk too short or too low): a
+    #                               change of the pile does not mend this pose
 
 
 
@@ -211,8 +213,8 @@ class TargetQueue:
     def _repeated_failure(self, key: Hashable, target: Target, any_pile: bool = False) -> _Failure | None:
         """A failure of this cluster at the target's pose on the pile as it is now (any_pile: on any pile)."""
         for f in self._failures.get(key, ()):
-            if self._same_pose(target.grasp_point, target.grasp_yaw, f) and (any_pile or
-                                                                               f.pile_version == self.pile_version):
+            if self._same_pose(target.grasp_point, target.grasp_yaw, f) and (
+                    any_pile or f.own_geometry or f.pile_version == self.pile_version):
                 return f
         return None
 
@@ -298,10 +300,12 @@ class TargetQueue:
                               "not changed since: no grasp pose can help")
                 continue
             if retry is None:
+                same = self._repeated_failure(key, t)
                 self._refusal(decision, key, "repeat", t, PickResult.REFUSED_DUPLICATE,
                               f"cluster {t.cluster_id}: the grasp pose repeats a failed one (within "
                               f"{self.retry_min_shift * 1000:.0f} mm and {math.degrees(self.retry_min_yaw):.0f} deg), "
-                              "the pile has not changed since"
+                              + ("which failed for the cluster's own stalk (a pile change cannot mend it)"
+                                 if same is not None and same.own_geometry else "the pile has not changed since")
                               + (" and no published alternative differs from every failed pose"
                                  if self.use_alternatives else ""))
                 continue
@@ -339,16 +343,18 @@ class TargetQueue:
             return t
         return None
 
-    def failed(self, target: Target, any_pose: bool = False) -> Target | None:
+    def failed(self, target: Target, any_pose: bool = False, own_geometry: bool = False) -> Target | None:
         """The grasp of `target` failed: the same pose is not retried until the pile changes. With
         alternatives, the cluster's next distinct alternative joins the end of the plan (returned), if its
         attempts allow and the robot can reach it. any_pose: the failure does not depend on the pose
         (FAILED_PINNED: the cluster was held but could not be lifted), so no pose is tried again until a
-        pick has changed the pile."""
+        pick has changed the pile. own_geometry: the failure depends on the cluster alone (its stalk too
+        short or too low for the jaw at that pose), so that pose is not tried again even after a pick has
+        changed the pile (a cluster that re-settles is seen at another pose)."""
         key = self.key(target)
         self._failures.setdefault(key, []).append(
             _Failure(np.asarray(target.grasp_point, dtype=float).copy(), float(target.grasp_yaw), self.pile_version,
-                     any_pose))
+                     any_pose, own_geometry))
         if any_pose or self.attempts.get(key, 0) >= self.max_attempts:
             return None
         retry = self._alternative(key, target)
