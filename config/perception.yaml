@@ -37,6 +37,7 @@
       branch_offset_mm: 8.0
       require: true
       min_darkening: 20.0    # Lab L: stalk candidates darker than the berries by this (drops berry slivers); 0 = off
+      tip_touch_mm: 3.0      # a candidate whose far end touches another region is a cut stalk / sliver; 0 = off
       split_regions: false   # k visible stalks -> k clusters (both methods measured worse, docs/perception.md)
       split_method: seeded   # seeded (stalk seeds grow geodesically around height jumps) | nearest_foot
       seed_depth_mm: 30.0    # seeded: the seed runs this far past the stalk foot into the cluster

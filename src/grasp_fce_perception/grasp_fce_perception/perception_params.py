@@ -75,6 +75,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stalk.min_darkening", _CFG.stalk_min_darkening, "A stalk candidate must be darker than its "
               "region's berries by this (Lab L, 0-255; peduncles are green to brown, a thin sliver of berries is "
               "not darker); 0 = off", 0.0, 255.0),
+    ParamSpec("stalk.tip_touch_mm", _CFG.stalk_tip_touch_mm, "A stalk candidate whose far end lies this close "
+              "to another region is a stalk cut by that region or a sliver between the two, not a free end A: "
+              "not taken (mm, 0 = off)", 0.0, 50.0),
     ParamSpec("stalk.split_regions", _CFG.split_by_stalks, "Cut a region with k visible stalks into k "
               "clusters (method: stalk.split_method); off by default, see docs/perception.md"),
     ParamSpec("stalk.split_method", _CFG.stalk_split_method, "With split_regions: seeded (each stalk plus "
@@ -167,6 +170,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         stalk_max_width_mm=float(v["stalk.max_width_mm"]), stalk_min_length_mm=float(v["stalk.min_length_mm"]),
         stalk_branch_offset_mm=float(v["stalk.branch_offset_mm"]), require_stalk=bool(v["stalk.require"]),
         stalk_min_darkening=float(v["stalk.min_darkening"]),
+        stalk_tip_touch_mm=float(v["stalk.tip_touch_mm"]),
         split_by_stalks=bool(v["stalk.split_regions"]), stalk_split_method=v["stalk.split_method"],
         stalk_seed_depth_mm=float(v["stalk.seed_depth_mm"]),
         berry_min_diameter_mm=float(v["berries.min_diameter_mm"]),

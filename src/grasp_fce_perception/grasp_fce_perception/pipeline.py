@@ -51,6 +51,8 @@ class PerceptionConfig:
     stalk_min_length_mm: float = 8.0
     stalk_branch_offset_mm: float = 8.0
     stalk_min_darkening: float = 20.0         # stalk candidates darker than the berries by this (Lab L); 0 = off
+    stalk_tip_touch_mm: float = 3.0           # a candidate whose far end lies this close to another region is a
+    #                                           cut stalk or a sliver, not a stalk's free end A; 0 = off
     berry_min_diameter_mm: float = 12.0
     berry_max_diameter_mm: float = 32.0
     berry_mean_weight_g: float = 7.5          # k_a of Eq 26
@@ -86,6 +88,8 @@ class PerceptionConfig:
                 raise ValueError(f"{name} must be a positive number, got {v}")
         if self.berry_min_diameter_mm >= self.berry_max_diameter_mm:
             raise ValueError("berry_min_diameter_mm must be smaller than berry_max_diameter_mm")
+        if not np.isfinite(self.stalk_tip_touch_mm) or self.stalk_tip_touch_mm < 0:
+            raise ValueError(f"stalk_tip_touch_mm must be >= 0, got {self.stalk_tip_touch_mm}")
         if not np.isfinite(self.stalk_min_darkening) or self.stalk_min_darkening < 0:
             raise ValueError(f"stalk_min_darkening must be >= 0, got {self.stalk_min_darkening}")
         if self.stalk_split_method not in ("seeded", "nearest_foot"):
@@ -301,6 +305,18 @@ def e25_of_region(centres: np.ndarray, centroid: np.ndarray, body_mask: np.ndarr
     return float(np.linalg.norm(pts - np.asarray(centroid, float), axis=1).mean())
 
 
+def _near_other_regions(labels: np.ndarray, region: ClusterRegion, touch_px: int) -> np.ndarray:
+    """Bool crop of `region`'s box: pixels within `touch_px` of another region (for the stalk's free end)."""
+    H, W = labels.shape
+    x0, y0 = max(region.x - touch_px, 0), max(region.y - touch_px, 0)
+    x1, y1 = min(region.x + region.w + touch_px, W), min(region.y + region.h + touch_px, H)
+    sub = labels[y0:y1, x0:x1]
+    other = ((sub > 0) & (sub != region.label)).astype(np.uint8)
+    if other.any():
+        other = cv2.dilate(other, np.ones((2 * touch_px + 1, 2 * touch_px + 1), np.uint8))
+    return other[region.y - y0:region.y - y0 + region.h, region.x - x0:region.x - x0 + region.w].astype(bool)
+
+
 def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel,
                  gripper: fx.GripperGeometry, tool_pose: fx.ToolPose,
                  cfg: PerceptionConfig | None = None, belt: BeltModel | None = None) -> PipelineResult:
@@ -403,9 +419,11 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     grey = grey_channel(left_rgb)
     weights = {"grey": lambda: grey, "saturation": lambda: saturation_channel(left_rgb),
                "uniform": lambda: np.ones_like(grey)}[cfg.centroid_weights]()
+    touch_px = max(round(scale.px(cfg.stalk_tip_touch_mm)), 1) if cfg.stalk_tip_touch_mm > 0 else 0
     stalks: dict[int, StalkObservation | None] = {
         r.label: detect_stalk(r.mask, (r.x, r.y), stalk_cfg,
-                              _crop(light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))))
+                              _crop(light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))),
+                              _near_other_regions(seg.labels, r, touch_px) if touch_px else None)
         for r in seg.regions}
     timings["stalks"] = time.perf_counter() - t
 

@@ -209,8 +209,19 @@ def stalk_candidates(mask: np.ndarray, cfg: StalkConfig | None = None,
     return out
 
 
+def _tip_is_free(cand: tuple, blocked: np.ndarray | None, pad: int) -> bool:
+    """The candidate's far end does not touch `blocked` (other regions near the crop, bool crop)."""
+    if blocked is None:
+        return True
+    _, _, pts, db = cand
+    u, v = (int(c) - pad for c in pts[int(np.argmax(db))])
+    h, w = blocked.shape
+    return not (0 <= v < h and 0 <= u < w and blocked[v, u])
+
+
 def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
-                 cfg: StalkConfig | None = None, light: np.ndarray | None = None) -> StalkObservation | None:
+                 cfg: StalkConfig | None = None, light: np.ndarray | None = None,
+                 blocked: np.ndarray | None = None) -> StalkObservation | None:
     """Find the stalk of one cluster region (bool crop at `offset` = (x, y) in the image).
 
     Candidates are thin parts touching the body; the one reaching furthest from the
@@ -218,6 +229,12 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     distance to the body, a stalk without a node stays one piece; a stalk with a node
     splits into the two arms B->D, B->C: the band where it splits is the node B.
     Returns None when no thin appendage qualifies (stalk hidden or lying over the body).
+
+    `blocked` (bool crop like `mask`): pixels next to another region. A stalk's far end
+    is free; a candidate whose far end touches another region is a stalk cut where a
+    neighbour's region begins (the stalk goes on there, so its A is not there) or a sliver
+    between two regions, and the longest candidate with a free end is taken instead
+    (measured: docs/perception.md, "Stalk ends that touch a neighbour").
     """
     cfg = cfg or StalkConfig()
     pad = int(cfg.max_width_px) + 2
@@ -227,6 +244,7 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
         return None
     _, _, cands = found
     touch_px = 4.0
+    cands = [c for c in cands if _tip_is_free(c, blocked, pad)]
     best = max(cands, key=lambda c: c[0]) if cands else None
     if best is None:
         return None

@@ -148,6 +148,33 @@ def test_stalk_with_node_finds_the_branch_point():
         assert len(st.branch_ends) == 2
 
 
+def test_a_stalk_whose_far_end_touches_another_region_is_not_taken():
+    """A stalk's A is a free end: a candidate ending at another region (a stalk cut there, or a sliver
+    between two regions) is not the stalk; the region's other, free candidate is taken instead."""
+    cs = [SynthCluster((200, 180), (70, 45), -30, stalk_length=70)]
+    img = render(cs)
+    res = segment_clusters(img, SegmentationConfig(min_cluster_area_px=800))
+    (region,) = res.regions
+    free = detect_stalk(region.mask, (region.x, region.y))
+    assert free is not None
+    # another region begins just past the stalk's tip: the only candidate is blocked
+    blocked = np.zeros(region.mask.shape, bool)
+    tu, tv = (round(float(c)) for c in free.p_a - np.array([region.x, region.y]))
+    blocked[max(tv - 4, 0):tv + 5, max(tu - 4, 0):tu + 5] = True
+    assert detect_stalk(region.mask, (region.x, region.y), blocked=blocked) is None
+    # a second, shorter appendage with a free end (a thin strip off the body): that one is taken
+    mask = region.mask.copy()
+    vs, us = np.nonzero(mask)
+    v0, u0 = int(vs.max()) - 12, int(us[vs == vs.max()].mean())
+    mask[v0:v0 + 12, max(u0 - 2, 0):u0 + 3] = True
+    mask = np.pad(mask, ((0, 30), (0, 0)))
+    mask[v0 + 12:v0 + 40, max(u0 - 2, 0):u0 + 3] = True
+    blocked = np.pad(blocked, ((0, 30), (0, 0)))
+    other = detect_stalk(mask, (region.x, region.y), blocked=blocked)
+    assert other is not None and np.linalg.norm(other.p_a - free.p_a) > 20.0
+    assert other.p_a[1] > free.p_b[1]      # the strip's end, below the body
+
+
 def test_no_stalk_returns_none():
     img = render([SynthCluster((200, 180), (70, 45), 0, stalk_length=0.0, stalk_width=1)])
     res = segment_clusters(img, SegmentationConfig(min_cluster_area_px=800))
