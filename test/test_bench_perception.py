@@ -39,7 +39,7 @@ def test_json_is_the_last_line_with_every_key(tmp_path):
 @pytest.mark.slow
 def test_explain_accounts_for_every_miss_and_every_false_detection(tmp_path):
     """--explain: the causes add up to the misses and the false detections the benchmark counts."""
-    out = _run("--scenes", "1", "--families", "position_constraints", "--seed", "7", "--explain", "--json",
+    out = _run("--scenes", "2", "--families", "position_constraints", "--seed", "7", "--explain", "--json",
                cache=tmp_path)
     assert out.returncode == 0, out.stderr
     fam = json.loads(out.stdout.strip().splitlines()[-1])["families"]["position_constraints"]

@@ -6,7 +6,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from std_msgs.msg import String  # noqa: E402
+from rcl_interfaces.msg import Log  # noqa: E402
 
 from grasp_fce_common.node_main import STARTUP_EXIT_CODE, StartupError, run_node  # noqa: E402
 
@@ -16,11 +16,11 @@ pytestmark = [pytest.mark.ros]
 def _publishing_after_shutdown():
     """A node whose timer shuts the context down and then publishes, as a callback does under SIGINT."""
     node = rclpy.create_node("stops_mid_callback")
-    pub = node.create_publisher(String, "run_node_test", 1)
+    pub = node.create_publisher(Log, "run_node_test", 1)
 
     def tick() -> None:
         rclpy.shutdown()
-        pub.publish(String(data="after shutdown"))       # raises RCLError: the context is invalid
+        pub.publish(Log(msg="after shutdown"))       # raises RCLError: the context is invalid
 
     node.create_timer(0.01, tick)
     return node
