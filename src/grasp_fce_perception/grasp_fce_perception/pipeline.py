@@ -462,7 +462,12 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     for region in seg.regions:
         st = stalks[region.label]
         if st is None and cfg.require_stalk:
-            rejected.append(RejectedRegion(region, "no stalk visible"))
+            cut = touch_px and detect_stalk(region.mask, (region.x, region.y), stalk_cfg,
+                                            _crop(light, (slice(region.y, region.y + region.h),
+                                                          slice(region.x, region.x + region.w)))) is not None
+            rejected.append(RejectedRegion(region, "no stalk visible" + (
+                ": its only stalk candidate ends at a neighbour's region (a stalk cut there, or a sliver)"
+                if cut else "")))
             continue
         if st is None:
             rejected.append(RejectedRegion(region, "no stalk visible (require_stalk false, but the factors need one)"))

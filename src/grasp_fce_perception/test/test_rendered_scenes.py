@@ -116,3 +116,21 @@ def test_the_top_of_a_tall_pile_is_inside_the_stereo_range(cam):
     top = [o for o in res.observations if np.linalg.norm(o.stalk_a - world.clusters[8].stalk_a) < 0.015]
     assert abs(top[0].stalk_b[2] - world.clusters[8].stalk_b[2]) < 0.015
     assert top[0].depth_source == "stalk"
+
+
+@pytest.mark.slow
+def test_stalk_pieces_ending_at_a_neighbour_are_not_published(cam):
+    """position_constraints #1 (seed 3): without the free-end rule, regions publish stalk candidates whose
+    far end touches another region. With it (`stalk_tip_touch_mm`, default 3 mm) those regions are
+    reported as seen but not graspable, saying why, and no detection carrying its own stalk is lost."""
+    from grasp_fce_perception.pipeline import PerceptionConfig
+
+    world = generate_batch("position_constraints", 3, 1)
+    frame = render.StereoRenderer(cam).render(world)
+    gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
+    with_rule = run_pipeline(frame.left, frame.right, cam, gripper, tool)
+    without = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig(stalk_tip_touch_mm=0.0))
+    cut = [r for r in with_rule.rejected if "ends at a neighbour's region" in r.reason]
+    assert cut and all(r.reason.startswith("no stalk visible") for r in cut)
+    assert len(with_rule.observations) == len(without.observations) - len(cut)
+    assert _own_stalk(without, frame, world) <= _own_stalk(with_rule, frame, world)
