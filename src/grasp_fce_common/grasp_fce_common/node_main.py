@@ -45,10 +45,9 @@ def run_node(name: str, factory: Callable[[], Any], args: list[str] | None = Non
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError as error:  # rclpy's RCLError (a RuntimeError): a stop, or a real failure
+    except RuntimeError:  # rclpy's RCLError: after shutdown (SIGINT mid-callback) a stop, else a real failure
         if rclpy.ok():
             raise
-        del error                  # the context was shut down (SIGINT) while a callback was at work
     except (StartupError, InvalidParameterValueException, InvalidParameterTypeException, ParameterException,
             *refusals) as error:
         print(f"{name}: refusing to start: {error}", file=sys.stderr)

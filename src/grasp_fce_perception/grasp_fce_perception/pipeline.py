@@ -30,7 +30,13 @@ from grasp_fce_perception.grasp_planner import GraspPlannerConfig
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_grey_from_rgb_values, saturation_channel
 from grasp_fce_perception.label_fill import nearest_label_fill
 from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line
-from grasp_fce_perception.stalk_detection import StalkConfig, StalkObservation, detect_stalk, stalk_feet
+from grasp_fce_perception.stalk_detection import (
+    StalkConfig,
+    StalkObservation,
+    detect_stalk,
+    stalk_candidates,
+    stalk_feet,
+)
 from grasp_fce_perception.stalk_split import StalkSplitConfig, split_by_stalk_seeds
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 from grasp_fce_perception.stereo_depth import StereoMatchConfig, match_disparity, stalk_disparities
@@ -462,9 +468,9 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     for region in seg.regions:
         st = stalks[region.label]
         if st is None and cfg.require_stalk:
-            cut = touch_px and detect_stalk(region.mask, (region.x, region.y), stalk_cfg,
-                                            _crop(light, (slice(region.y, region.y + region.h),
-                                                          slice(region.x, region.x + region.w)))) is not None
+            # without the free-end rule a candidate would have been taken: the only ones end at a neighbour
+            cut = touch_px and bool(stalk_candidates(region.mask, stalk_cfg, _crop(light, (
+                slice(region.y, region.y + region.h), slice(region.x, region.x + region.w)))))
             rejected.append(RejectedRegion(region, "no stalk visible" + (
                 ": its only stalk candidate ends at a neighbour's region (a stalk cut there, or a sliver)"
                 if cut else "")))

@@ -37,7 +37,7 @@ from grasp_fce_common.ros_parameters import descriptor
 from grasp_fce_msgs.msg import ConveyorState, GraspTargetArray, PickOutcome, RobotState, SceneTruth
 from grasp_fce_robot_sim.node import ros_messages as rm
 from grasp_fce_robot_sim.node.frame_publisher import FramePublisher
-from grasp_fce_robot_sim.node.frame_stamps import FrameStamps
+from grasp_fce_robot_sim.node.frame_stamps import FrameStamps, world_key
 from grasp_fce_robot_sim.node.parameters import NODE_SPECS, camera_specs, robot_specs
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
 from grasp_fce_robot_sim.robot.robot_config import ConfigError, config_from_flat
@@ -259,7 +259,7 @@ class RobotSimNode(Node):
     # --- targets ------------------------------------------------------------------------------------
     def _on_targets(self, msg: GraspTargetArray) -> None:
         world = self.line.world     # the pile as it is now: an array must answer a frame of it
-        current = None if world is None else (int(self.line.conveyor.batch_id), tuple(getattr(world, "removed", ())))
+        current = None if world is None else world_key(self.line.conveyor.batch_id, world)
         why = self._stamps.stale_reason(int(msg.batch_id), rm.stamp_ns(msg.header), current)
         if why:
             for t in msg.targets:

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
+from grasp_fce_robot_sim.node.frame_stamps import world_key
 from grasp_fce_robot_sim.robot.sorting_line import EvaluationRequest
 
 
@@ -55,7 +56,7 @@ class FramePublisher:
         req = self._queue.pop(0)
         snapshot = copy.deepcopy(req.world)
         self._job_req = req
-        self._job_key = (int(req.batch_id), tuple(getattr(snapshot, "removed", ())))
+        self._job_key = world_key(req.batch_id, snapshot)
         self._job = self._pool.submit(self._render, req, snapshot, tool_position, tool_yaw)
 
     def poll(self, log_error: Callable[[str], None]) -> None:

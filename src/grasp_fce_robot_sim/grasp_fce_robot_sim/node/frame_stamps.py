@@ -19,6 +19,12 @@ ended the batch with 6 of its 8 clusters never offered.
 from __future__ import annotations
 
 from collections.abc import Hashable
+from typing import Any
+
+
+def world_key(batch_id: int, world: Any) -> tuple[int, Hashable]:
+    """The key of a world as it is: its batch and the clusters picked from it so far."""
+    return int(batch_id), tuple(getattr(world, "removed", ()))
 
 
 class FrameStamps:
