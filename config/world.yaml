@@ -12,7 +12,8 @@
       berry_colour_jitter: 0.06      # per-cluster colour spread (relative)
       drape_slope: 0.55              # how steeply a cluster drapes over one below it (m/m)
       contact_radius_scale: 0.92     # soft berries: contact spheres a little smaller
-      max_stack_level: 3             # at most three layers
+      max_stack_level: 3             # at most three layers (level = 1 + the highest level a cluster rests on)
+      camera_height: 0.80            # m, cameras above the belt (config/camera.yaml): settled clusters stay in view
       families:
         mixed:
           n_clusters: [2, 12]

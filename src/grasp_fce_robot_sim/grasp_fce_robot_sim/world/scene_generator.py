@@ -24,7 +24,7 @@ import numpy as np
 
 from grasp_fce_common.parameter_file import parameter_block
 from grasp_fce_robot_sim.world.shading import BELT_COLOURS
-from grasp_fce_robot_sim.world.world import Cluster, SettleConfig, Stalk, World
+from grasp_fce_robot_sim.world.world import Cluster, SettleConfig, Stalk, World, settle_onto
 
 __all__ = ["FAMILIES", "FamilySpec", "WorldConfig", "check_family", "generate_batch", "load_world_config",
            "make_cluster"]
@@ -97,7 +97,8 @@ class WorldConfig:
     berry_colour_jitter: float = 0.06  # relative per-cluster spread of the berry colour
     drape_slope: float = 0.55
     contact_radius_scale: float = 0.92
-    max_stack_level: int = 3
+    max_stack_level: int = 3  # layers: a cluster's level is 1 + the highest level of those it rests on
+    camera_height: float = 0.80  # m above the belt (config/camera.yaml); settled points must stay in view
     families: dict[str, FamilySpec] = field(default_factory=lambda: dict(FAMILIES))
 
     def settle_config(self) -> SettleConfig:
@@ -134,6 +135,11 @@ def load_world_config(source: str | Path | Mapping[str, Any] | None = None) -> W
             setattr(cfg, key, tuple(value) if isinstance(value, list) else value)
         else:
             raise ValueError(f"world config: unknown key {key!r} (known: {sorted(names)})")
+    if not (isinstance(cfg.camera_height, (int, float)) and cfg.camera_height > 0.1):
+        raise ValueError(f"world config: camera_height must be a height above the belt in m (> 0.1), "
+                         f"got {cfg.camera_height!r}")
+    if not (isinstance(cfg.max_stack_level, int) and cfg.max_stack_level >= 1):
+        raise ValueError(f"world config: max_stack_level must be an integer >= 1, got {cfg.max_stack_level!r}")
     if cfg.belt_colour not in BELT_COLOURS:
         raise ValueError(f"world config: belt_colour {cfg.belt_colour!r} is not one of {sorted(BELT_COLOURS)}")
     return cfg
@@ -435,6 +441,17 @@ def _inside(cl: Cluster, cfg: WorldConfig) -> bool:
     )
 
 
+def _in_view(cl: Cluster, cfg: WorldConfig) -> bool:
+    """Every settled berry and stalk point, seen from the cameras `camera_height` above the area's
+    centre, falls inside the belt area both cameras see (a high point shows farther out)."""
+    p = np.vstack([cl.berry_centres, cl.stalk.points])
+    scale = cfg.camera_height / np.maximum(cfg.camera_height - p[:, 2], 1e-3)
+    cx, cy = sum(cfg.area_x) / 2.0, sum(cfg.area_y) / 2.0
+    x = cx + (p[:, 0] - cx) * scale
+    y = cy + (p[:, 1] - cy) * scale
+    return bool(np.all((x > cfg.area_x[0]) & (x < cfg.area_x[1]) & (y > cfg.area_y[0]) & (y < cfg.area_y[1])))
+
+
 def _min_gap(cl: Cluster, others: list[Cluster]) -> float:
     if not others:
         return math.inf
@@ -477,6 +494,7 @@ def generate_batch(
     ay = np.array(cfg.area_y) * spec.spread
     placed: list[Cluster] = []
     levels: dict[int, int] = {}
+    settle_cfg = cfg.settle_config()
     for k in range(count):
         cid = len(placed) + 1
         best = None
@@ -502,6 +520,11 @@ def generate_batch(
             cl = make_cluster(cid, spec, cfg, np.random.default_rng(cluster_rng_seed), tuple(pos), yaw, n_b)
             if not _inside(cl, cfg):
                 continue
+            # Settled where it would lie: no more than max_stack_level layers, still in the cameras' view.
+            rests = settle_onto(cl, placed, settle_cfg)
+            level = 1 + max((levels[o] for o in rests), default=0)
+            if level > cfg.max_stack_level or not _in_view(cl, cfg):
+                continue
             gap = _min_gap(cl, placed)
             if stack:
                 score = 1.0 if gap < 0 else -gap  # stacked: must overlap something
@@ -509,7 +532,7 @@ def generate_batch(
                 score = min(gap, 0.2) if spec.min_gap_mm <= 0 else (gap - spec.min_gap_mm / 1000.0)
             if score > best_score:
                 best, best_score = cl, score
-                best_level = levels[base.id] + 1 if stack else 1
+                best_level = level
             if (stack and gap < 0) or (not stack and gap >= spec.min_gap_mm / 1000.0 and gap > 0.0):
                 break
         if best is None:

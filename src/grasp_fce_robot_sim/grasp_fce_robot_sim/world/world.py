@@ -206,41 +206,52 @@ def settle(clusters: list[Cluster], config: SettleConfig | None = None) -> dict[
     placed: list[Cluster] = []
     rests: dict[int, set[int]] = {}
     for cl in sorted(clusters, key=lambda c: c.order):
-        lift, needs = _support_lift(cl, placed, cfg.contact_radius_scale)
-        xy = cl.rest_centres[:, :2]
-        draped = _drape(lift, xy, cfg.drape_slope)
-        cl.berry_centres = cl.rest_centres + np.column_stack([np.zeros((len(xy), 2)), draped])
-        rests[cl.id] = {
-            oid for oid, need in needs.items() if np.any((need > 0) & (draped - need < CONTACT_TOL))
-        }
-        # Rachis and pedicel roots move with the berries.
-        cl.pedicel_roots = cl.rest_pedicel_roots.copy()
-        cl.pedicel_roots[:, 2] += _interp_lift(cl.rest_pedicel_roots, xy, draped, cfg.drape_slope)
-        cl.rachis_points = []
-        for poly in cl.rest_rachis_points:
-            p = poly.copy()
-            p[:, 2] += _interp_lift(poly, xy, draped, cfg.drape_slope)
-            cl.rachis_points.append(p)
-        # Stalk: a stiff rod carried by the lift at B, kept above belt and lower clusters.
-        st = cl.rest_stalk_points
-        lift_b = _interp_lift(st[-1:], xy, draped, cfg.drape_slope)[0]
-        pts = st.copy()
-        pts[:, 2] += lift_b
-        r = np.full(len(pts), cl.stalk.radius)
-        pts[:, 2] = np.maximum(pts[:, 2], _ground_height(pts[:, :2], placed, r))
-        cl.stalk.points = pts
-        branches = []
-        for br in cl.rest_branches or []:
-            b = br.copy()
-            b[:, 2] += _interp_lift(br, xy, draped, cfg.drape_slope)
-            b[0] = pts[-1]
-            branches.append(b)
-        cl.stalk.branches = branches
-        if cl.rest_e_point is not None:
-            e = cl.rest_e_point.copy()
-            e[2] += _interp_lift(e[None, :], xy, draped, cfg.drape_slope)[0]
-            cl.stalk.e_point = e
+        rests[cl.id] = settle_onto(cl, placed, cfg)
         placed.append(cl)
+    return rests
+
+
+def settle_onto(cl: Cluster, placed: list[Cluster], config: SettleConfig | None = None) -> set[int]:
+    """Drop one cluster onto the belt and the already settled `placed` ones; returns the ids it rests on.
+
+    Why apart from settle(): the scene generator settles each candidate pose to know how many
+    layers it would make and whether it stays in the cameras' view before accepting it.
+    """
+    cfg = config or SettleConfig()
+    lift, needs = _support_lift(cl, placed, cfg.contact_radius_scale)
+    xy = cl.rest_centres[:, :2]
+    draped = _drape(lift, xy, cfg.drape_slope)
+    cl.berry_centres = cl.rest_centres + np.column_stack([np.zeros((len(xy), 2)), draped])
+    rests = {
+        oid for oid, need in needs.items() if np.any((need > 0) & (draped - need < CONTACT_TOL))
+    }
+    # Rachis and pedicel roots move with the berries.
+    cl.pedicel_roots = cl.rest_pedicel_roots.copy()
+    cl.pedicel_roots[:, 2] += _interp_lift(cl.rest_pedicel_roots, xy, draped, cfg.drape_slope)
+    cl.rachis_points = []
+    for poly in cl.rest_rachis_points:
+        p = poly.copy()
+        p[:, 2] += _interp_lift(poly, xy, draped, cfg.drape_slope)
+        cl.rachis_points.append(p)
+    # Stalk: a stiff rod carried by the lift at B, kept above belt and lower clusters.
+    st = cl.rest_stalk_points
+    lift_b = _interp_lift(st[-1:], xy, draped, cfg.drape_slope)[0]
+    pts = st.copy()
+    pts[:, 2] += lift_b
+    r = np.full(len(pts), cl.stalk.radius)
+    pts[:, 2] = np.maximum(pts[:, 2], _ground_height(pts[:, :2], placed, r))
+    cl.stalk.points = pts
+    branches = []
+    for br in cl.rest_branches or []:
+        b = br.copy()
+        b[:, 2] += _interp_lift(br, xy, draped, cfg.drape_slope)
+        b[0] = pts[-1]
+        branches.append(b)
+    cl.stalk.branches = branches
+    if cl.rest_e_point is not None:
+        e = cl.rest_e_point.copy()
+        e[2] += _interp_lift(e[None, :], xy, draped, cfg.drape_slope)[0]
+        cl.stalk.e_point = e
     return rests
 
 
