@@ -38,6 +38,10 @@
       require: true
       min_darkening: 20.0    # Lab L: stalk candidates darker than the berries by this (drops berry slivers); 0 = off
       tip_touch_mm: 3.0      # a candidate whose far end touches another region is a cut stalk / sliver; 0 = off
+      overlying: true        # stalks lying over other clusters' berries, given to the stalk-less region at their foot
+      overlying_min_length_mm: 36.0   # ... a straight run at least this long
+      overlying_min_rise_mm: 4.5      # ... this far above the berries beside it by stereo (a rachis lies below them)
+      overlying_split: true           # ... whose foot enters a region with a stalk: cut it between the two feet
       split_regions: false   # k visible stalks -> k clusters (both methods measured worse, docs/perception.md)
       split_method: seeded   # seeded (stalk seeds grow geodesically around height jumps) | nearest_foot
       seed_depth_mm: 30.0    # seeded: the seed runs this far past the stalk foot into the cluster

@@ -78,6 +78,17 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stalk.tip_touch_mm", _CFG.stalk_tip_touch_mm, "A stalk candidate whose far end lies this close "
               "to another region is a stalk cut by that region or a sliver between the two, not a free end A: "
               "not taken (mm, 0 = off)", 0.0, 50.0),
+    ParamSpec("stalk.overlying", _CFG.overlying_stalks, "Look for stalks lying over other clusters' berries "
+              "(colour, a straight run, stereo height above the berries beside it) and give each to the "
+              "stalk-less region at its foot (a cluster lying on top of others)"),
+    ParamSpec("stalk.overlying_min_length_mm", _CFG.overlying_min_length_mm, "Least straight run of such a "
+              "stalk (mm)", 5.0, 300.0),
+    ParamSpec("stalk.overlying_min_rise_mm", _CFG.overlying_min_rise_mm, "Least stereo height of such a stalk "
+              "above the median of the berries beside it (mm; a rachis seen between berries lies below them)",
+              0.5, 100.0),
+    ParamSpec("stalk.overlying_split", _CFG.overlying_split, "When such a stalk's foot enters a region that "
+              "already has a stalk (the top cluster merged with the one it lies on), cut that region between the "
+              "two feet, one stalk per piece"),
     ParamSpec("stalk.split_regions", _CFG.split_by_stalks, "Cut a region with k visible stalks into k "
               "clusters (method: stalk.split_method); off by default, see docs/perception.md"),
     ParamSpec("stalk.split_method", _CFG.stalk_split_method, "With split_regions: seeded (each stalk plus "
@@ -171,6 +182,10 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         stalk_branch_offset_mm=float(v["stalk.branch_offset_mm"]), require_stalk=bool(v["stalk.require"]),
         stalk_min_darkening=float(v["stalk.min_darkening"]),
         stalk_tip_touch_mm=float(v["stalk.tip_touch_mm"]),
+        overlying_stalks=bool(v["stalk.overlying"]),
+        overlying_min_length_mm=float(v["stalk.overlying_min_length_mm"]),
+        overlying_min_rise_mm=float(v["stalk.overlying_min_rise_mm"]),
+        overlying_split=bool(v["stalk.overlying_split"]),
         split_by_stalks=bool(v["stalk.split_regions"]), stalk_split_method=v["stalk.split_method"],
         stalk_seed_depth_mm=float(v["stalk.seed_depth_mm"]),
         berry_min_diameter_mm=float(v["berries.min_diameter_mm"]),

@@ -29,6 +29,7 @@ from grasp_fce_perception.depth_split import DepthSplitConfig, height_map, split
 from grasp_fce_perception.grasp_planner import GraspPlannerConfig
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_grey_from_rgb_values, saturation_channel
 from grasp_fce_perception.label_fill import nearest_label_fill
+from grasp_fce_perception.overlying_stalks import OverlyingConfig, find_overlying_stalks, foot_region, stalk_for_region
 from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line
 from grasp_fce_perception.stalk_detection import (
     StalkConfig,
@@ -59,6 +60,10 @@ class PerceptionConfig:
     stalk_min_darkening: float = 20.0         # stalk candidates darker than the berries by this (Lab L); 0 = off
     stalk_tip_touch_mm: float = 3.0           # a candidate whose far end lies this close to another region is a
     #                                           cut stalk or a sliver, not a stalk's free end A; 0 = off
+    overlying_stalks: bool = True             # stalks lying over other clusters' berries (overlying_stalks.py)
+    overlying_min_length_mm: float = 36.0     # ... a straight run at least this long
+    overlying_min_rise_mm: float = 4.5        # ... whose stereo height is this far above the berries beside it
+    overlying_split: bool = True              # ... and whose foot enters a region with a stalk: cut that region in two
     berry_min_diameter_mm: float = 12.0
     berry_max_diameter_mm: float = 32.0
     berry_mean_weight_g: float = 7.5          # k_a of Eq 26
@@ -94,6 +99,10 @@ class PerceptionConfig:
                 raise ValueError(f"{name} must be a positive number, got {v}")
         if self.berry_min_diameter_mm >= self.berry_max_diameter_mm:
             raise ValueError("berry_min_diameter_mm must be smaller than berry_max_diameter_mm")
+        for name in ("overlying_min_length_mm", "overlying_min_rise_mm"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f"{name} must be > 0, got {v}")
         if not np.isfinite(self.stalk_tip_touch_mm) or self.stalk_tip_touch_mm < 0:
             raise ValueError(f"stalk_tip_touch_mm must be >= 0, got {self.stalk_tip_touch_mm}")
         if not np.isfinite(self.stalk_min_darkening) or self.stalk_min_darkening < 0:
@@ -323,6 +332,97 @@ def _near_other_regions(labels: np.ndarray, region: ClusterRegion, touch_px: int
     return other[region.y - y0:region.y - y0 + region.h, region.x - x0:region.x - x0 + region.w].astype(bool)
 
 
+def _own_stalk_mask(st: StalkObservation, shape: tuple[int, int]) -> np.ndarray:
+    m = np.zeros(shape, np.uint8)
+    m[st.pixels[:, 1], st.pixels[:, 0]] = 1
+    return cv2.dilate(m, np.ones((3, 3), np.uint8)).astype(bool)
+
+
+def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: object,
+                             stalks: dict[int, StalkObservation | None], light: np.ndarray, heights: np.ndarray,
+                             stereo: StereoCameraModel, cfg: PerceptionConfig, scale: _Scale,
+                             stalk_cfg: StalkConfig) -> set[int]:
+    """Give stalk-less regions the stalks that lie over other clusters' berries from their foot
+    (overlying_stalks.py); `stalks` is updated in place, one run per region and region per run.
+    Returns the labels of the regions that got one."""
+    z_belt = float(stereo.depth(stereo.ray_plane_world(np.array([[stereo.left.cx, stereo.left.cy]]), 0.0))[0])
+    d_lo = float(stereo.disparity_from_depth(z_belt)) - 4.0
+    d_hi = float(stereo.disparity_from_depth(max(z_belt - cfg.max_height_mm / 1000.0, 0.05))) + 4.0
+    found = np.zeros(seg.labels.shape, bool)
+    for st in stalks.values():
+        if st is not None:
+            found[st.pixels[:, 1], st.pixels[:, 0]] = True
+    ocfg = OverlyingConfig(darkening=cfg.stalk_min_darkening,
+                           min_length_px=scale.px(cfg.overlying_min_length_mm),
+                           min_rise_mm=cfg.overlying_min_rise_mm)
+    runs = find_overlying_stalks(left_rgb, right_rgb, seg.labels, light, heights,
+                                 lambda d: (z_belt - float(stereo.depth_from_disparity(d))) * 1000.0,
+                                 (d_lo, d_hi), ocfg, exclude=found)
+    regions = {r.label: r for r in seg.regions}
+    free = {lab for lab, st in stalks.items() if st is None}
+    got: set[int] = set()
+    for run in runs:
+        hit = foot_region(run, seg.labels, free, heights, ocfg.foot_reach_px)
+        if hit is not None:
+            r = regions[hit[0]]
+            st = stalk_for_region(r.mask, (r.x, r.y, r.w, r.h), run, hit[1], seg.labels.shape, stalk_cfg, light)
+            if st is not None:
+                stalks[r.label] = st
+                free.discard(r.label)
+                got.add(r.label)
+            continue
+        if not cfg.overlying_split:
+            continue
+        # the foot enters a region that already has a stalk: two clusters in one region (the top one
+        # merged with the one it lies on); cut it between the two feet, one stalk per piece
+        taken = {lab for lab, st in stalks.items() if st is not None} - got
+        hit = foot_region(run, seg.labels, taken, heights, ocfg.foot_reach_px)
+        if hit is not None:
+            new = _split_for_overlying(seg, regions[hit[0]], stalks, run, hit[1], stalk_cfg, light, scale, cfg)
+            if new is not None:
+                regions = {r.label: r for r in seg.regions}
+                got.add(new)
+    return got
+
+
+def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, StalkObservation | None],
+                         run: object, foot_end: int, stalk_cfg: StalkConfig, light: np.ndarray, scale: _Scale,
+                         cfg: PerceptionConfig) -> int | None:
+    """Cut `region` between its stalk's foot and the overlying run's foot (nearest foot); the new
+    piece gets the run as its stalk, the old one is measured again. Returns the new label, or None
+    (nothing changed) when a piece would be too small or the run does not make a stalk of its piece."""
+    st_old = stalks[region.label]
+    foot = run.p0 if foot_end == 0 else run.p1
+    vs, us = np.nonzero(region.mask)
+    markers = np.zeros(region.mask.shape, np.int32)
+    for k, p in ((1, st_old.p_b), (2, foot)):
+        i = int(np.argmin((us + region.x - p[0]) ** 2 + (vs + region.y - p[1]) ** 2))
+        markers[vs[i], us[i]] = k
+    parts = nearest_label_fill(markers, region.mask)
+    min_px = scale.px(cfg.min_cluster_area_mm2 ** 0.5) ** 2 / 2.0
+    if (parts == 1).sum() < min_px or (parts == 2).sum() < min_px:
+        return None
+    crop = (slice(region.y, region.y + region.h), slice(region.x, region.x + region.w))
+    new = int(seg.labels.max()) + 1
+    before = seg.labels[crop].copy()
+    seg.labels[crop][parts == 2] = new
+    regions = {r.label: r for r in regions_from_labels(seg.labels)}
+    r1, r2 = regions.get(region.label), regions.get(new)
+    st2 = None if r2 is None else stalk_for_region(r2.mask, (r2.x, r2.y, r2.w, r2.h), run, foot_end,
+                                                   seg.labels.shape, stalk_cfg, light)
+    touch_px = max(round(scale.px(cfg.stalk_tip_touch_mm)), 1) if cfg.stalk_tip_touch_mm > 0 else 0
+    st1 = None if r1 is None else detect_stalk(
+        r1.mask, (r1.x, r1.y), stalk_cfg, light[r1.y:r1.y + r1.h, r1.x:r1.x + r1.w],
+        _near_other_regions(seg.labels, r1, touch_px) if touch_px else None)
+    if st1 is None or st2 is None:
+        seg.labels[crop] = before
+        return None
+    seg.regions = list(regions.values())
+    stalks[region.label] = st1
+    stalks[new] = st2
+    return new
+
+
 def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel,
                  gripper: fx.GripperGeometry, tool_pose: fx.ToolPose,
                  cfg: PerceptionConfig | None = None, belt: BeltModel | None = None) -> PipelineResult:
@@ -433,6 +533,15 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         for r in seg.regions}
     timings["stalks"] = time.perf_counter() - t
 
+    overlying: set[int] = set()
+    if cfg.overlying_stalks and light is not None and any(st is None for st in stalks.values()):
+        t = time.perf_counter()
+        if heights is None:
+            heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
+        overlying = _attach_overlying_stalks(left_rgb, right_rgb, seg, stalks, light, heights, stereo, cfg, scale,
+                                             stalk_cfg)
+        timings["overlying_stalks"] = time.perf_counter() - t
+
     # stereo input: a mask of all stalk pixels (match_disparity takes its colour patches in float)
     stalk_mask = np.zeros(grey.shape, bool)
     for st in stalks.values():
@@ -484,7 +593,9 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         t_berry += time.perf_counter() - ta
 
         ta = time.perf_counter()
-        d_a, d_b, _ = stalk_disparities(left_rgb, right_rgb, st.p_a, st.p_b, stalk_mask, (d_lo, d_hi), cfg.stereo)
+        # a stalk over berries: its own pixels only (the grown mask would take in the berries under it)
+        match_mask = _own_stalk_mask(st, grey.shape) if region.label in overlying else stalk_mask
+        d_a, d_b, _ = stalk_disparities(left_rgb, right_rgb, st.p_a, st.p_b, match_mask, (d_lo, d_hi), cfg.stereo)
         depth_source = "stalk"
         if not (np.isfinite(d_a) and np.isfinite(d_b)) or \
                 not _plausible_stalk(stereo, st, d_a, d_b, cfg.max_height_mm, scale.px_per_mm):

@@ -103,18 +103,19 @@ def test_stalk_darkness_test_gives_a_cluster_back_its_own_stalk(cam):
 
 @pytest.mark.slow
 def test_the_top_of_a_tall_pile_is_inside_the_stereo_range(cam):
-    """position_constraints #1 (seed 11): cluster 8 lies on top of a pile, its stalk 308-318 mm above
-    the belt. The default search range (450 mm) matches its own stalk by stereo (B height within
-    15 mm). (At the former 300 mm it was missed when this test was written; since the issue-10
-    changes it is found there too, within the 4 px search margin, so that half was dropped.)"""
+    """position_constraints #2 (seed 7): cluster 3 lies on top of a three-layer pile, its stalk foot
+    149 mm above the belt (the tallest foot of that seed's five batches; the world stacks at most three
+    layers). The default search range (450 mm) matches its own stalk by stereo (B height within 15 mm).
+    (Written for a 308-318 mm stalk of seed 11 #1 when the world still stacked up to ten layers.)"""
 
-    world = generate_batch("position_constraints", 11, 1)
+    world = generate_batch("position_constraints", 7, 2)
+    assert world.clusters[3].stalk_b[2] > 0.14
     frame = render.StereoRenderer(cam).render(world)
     gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
     res = run_pipeline(frame.left, frame.right, cam, gripper, tool)
-    assert 8 in _own_stalk(res, frame, world)
-    top = [o for o in res.observations if np.linalg.norm(o.stalk_a - world.clusters[8].stalk_a) < 0.015]
-    assert abs(top[0].stalk_b[2] - world.clusters[8].stalk_b[2]) < 0.015
+    assert 3 in _own_stalk(res, frame, world)
+    top = [o for o in res.observations if np.linalg.norm(o.stalk_a - world.clusters[3].stalk_a) < 0.015]
+    assert abs(top[0].stalk_b[2] - world.clusters[3].stalk_b[2]) < 0.015
     assert top[0].depth_source == "stalk"
 
 
@@ -134,3 +135,32 @@ def test_stalk_pieces_ending_at_a_neighbour_are_not_published(cam):
     assert cut and all(r.reason.startswith("no stalk visible") for r in cut)
     assert len(with_rule.observations) == len(without.observations) - len(cut)
     assert _own_stalk(without, frame, world) <= _own_stalk(with_rule, frame, world)
+
+
+@pytest.mark.slow
+def test_stalks_lying_over_a_neighbours_berries_are_found(cam):
+    """position_constraints #2 (seed 3): clusters 4 and 6 lie on others and carry their stalks over
+    those clusters' berries, so no region has them as a thin appendage. The overlying-stalk search
+    (colour, straight run, stereo height above the berries beside it) gives them to the stalk-less
+    regions at their feet: both are published with their own A (15 mm) and a stalk-matched depth;
+    without it neither is, and nothing published with it carries a stalk that is no true stalk."""
+    from grasp_fce_perception.pipeline import PerceptionConfig
+
+    world = generate_batch("position_constraints", 3, 2)
+    assert world.resting_on(4) and world.resting_on(6) and not world.supported_by_me(6)
+    frame = render.StereoRenderer(cam).render(world)
+    gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
+    with_search = run_pipeline(frame.left, frame.right, cam, gripper, tool)
+    without = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig(overlying_stalks=False))
+
+    def own_a(res):
+        return {cid for cid, cl in world.clusters.items()
+                if any(np.linalg.norm(o.stalk_a - cl.stalk_a) < 0.015 for o in res.observations)}
+
+    assert {4, 6} <= own_a(with_search)
+    assert not {4, 6} & own_a(without)
+    assert own_a(without) <= own_a(with_search)
+    assert "overlying_stalks" in with_search.timings
+    for o in with_search.observations:
+        nearest = min(np.linalg.norm(o.stalk_a - cl.stalk_a) for cl in world.clusters.values())
+        assert nearest < 0.03, f"region {o.region_label}: A {nearest * 1000:.0f} mm from every true A"

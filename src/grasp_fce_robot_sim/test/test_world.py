@@ -165,3 +165,36 @@ def test_world_yaml_loads_and_overrides():
 def test_world_yaml_family_values_are_checked_by_name(override, message):
     with pytest.raises(ValueError, match=message):
         load_world_config({"families": {"mixed": override}})
+
+
+def _layers(world):
+    rests, level = world.rests_on_map(), {}
+    for cid in world.stacking_order():
+        level[cid] = 1 + max((level[o] for o in rests[cid]), default=0)
+    return level
+
+
+def test_piles_have_at_most_max_stack_level_layers_and_stay_in_the_cameras_view():
+    """A cluster's layer is 1 + the highest layer of those it rests on after settling (a cluster
+    stacked on a low one but draping over a high one is higher than its base). Before this rule the
+    generator counted the chosen base only, and position_constraints piles grew to ten layers and
+    0.35 m, partly out of the images. Settled berries and stalk points must also lie inside the belt
+    area as seen from the cameras (a high point shows farther out)."""
+    from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+
+    cam = StereoCameraModel.load(find_config("camera.yaml", "grasp_fce_perception"))
+    tallest = 0
+    for seed in (1, 11):
+        for batch in range(1, 6):
+            world = generate_batch("position_constraints", seed, batch)
+            layers = _layers(world)
+            tallest = max(tallest, max(layers.values()))
+            for cl in world.clusters.values():
+                p = np.vstack([cl.berry_centres, cl.stalk.points])
+                for uv in (cam.project_left(p), cam.project_right(p)):
+                    assert np.all((uv >= 0) & (uv < [cam.width, cam.height])), (seed, batch, cl.id)
+    assert tallest == 3
+    two = generate_batch("position_constraints", 11, 1, config={"max_stack_level": 2})
+    assert max(_layers(two).values()) <= 2
+    with pytest.raises(ValueError, match="camera_height"):
+        load_world_config({"camera_height": 0.0})
