@@ -58,6 +58,8 @@ class PerceptionConfig:
     stalk_min_length_mm: float = 8.0
     stalk_branch_offset_mm: float = 8.0
     stalk_min_darkening: float = 20.0         # stalk candidates darker than the berries by this (Lab L); 0 = off
+    stalk_min_chroma: float = 0.02            # ... or whose (r, g) chromaticity differs from theirs by this (a
+    #                                           shadowed cluster's berries are dark too); 0 = darkness only
     stalk_tip_touch_mm: float = 3.0           # a candidate whose far end lies this close to another region is a
     #                                           cut stalk or a sliver, not a stalk's free end A; 0 = off
     overlying_stalks: bool = True             # stalks lying over other clusters' berries (overlying_stalks.py)
@@ -105,6 +107,8 @@ class PerceptionConfig:
                 raise ValueError(f"{name} must be > 0, got {v}")
         if not np.isfinite(self.stalk_tip_touch_mm) or self.stalk_tip_touch_mm < 0:
             raise ValueError(f"stalk_tip_touch_mm must be >= 0, got {self.stalk_tip_touch_mm}")
+        if not np.isfinite(self.stalk_min_chroma) or not 0 <= self.stalk_min_chroma < 1:
+            raise ValueError(f"stalk_min_chroma must be in [0, 1), got {self.stalk_min_chroma}")
         if not np.isfinite(self.stalk_min_darkening) or self.stalk_min_darkening < 0:
             raise ValueError(f"stalk_min_darkening must be >= 0, got {self.stalk_min_darkening}")
         if self.stalk_split_method not in ("seeded", "nearest_foot"):
@@ -237,7 +241,7 @@ def _pixel_configs(cfg: PerceptionConfig, scale: _Scale) -> tuple[SegmentationCo
     stalk = StalkConfig(max_width_px=max(scale.px(cfg.stalk_max_width_mm), 3.0),
                         min_length_px=max(scale.px(cfg.stalk_min_length_mm), 2.0),
                         branch_min_offset_px=scale.px(cfg.stalk_branch_offset_mm),
-                        min_darkening=cfg.stalk_min_darkening)
+                        min_darkening=cfg.stalk_min_darkening, min_chroma=cfg.stalk_min_chroma)
     berry = BerryConfig(min_diameter_px=scale.px(cfg.berry_min_diameter_mm),
                         max_diameter_px=scale.px(cfg.berry_max_diameter_mm))
     return seg, stalk, berry
@@ -252,6 +256,15 @@ def _lab_in_box(rgb: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
     out = np.zeros(rgb.shape, np.uint8)
     lab = cv2.cvtColor(cv2.GaussianBlur(rgb[y0:y1, x0:x1], (0, 0), 1.0), cv2.COLOR_RGB2Lab)
     out[y:y + h, x:x + w] = lab[y - y0:y - y0 + h, x - x0:x - x0 + w]
+    return out
+
+
+def _chromaticity_in_box(rgb: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+    """(r, g) chromaticity (float32, HxWx2) inside `box` (x, y, w, h), zero elsewhere."""
+    x, y, w, h = box
+    out = np.zeros((*rgb.shape[:2], 2), np.float32)
+    px = rgb[y:y + h, x:x + w].astype(np.float32) + 1.0
+    out[y:y + h, x:x + w] = px[:, :, :2] / px.sum(axis=2, keepdims=True)
     return out
 
 
@@ -341,7 +354,7 @@ def _own_stalk_mask(st: StalkObservation, shape: tuple[int, int]) -> np.ndarray:
 def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: object,
                              stalks: dict[int, StalkObservation | None], light: np.ndarray, heights: np.ndarray,
                              stereo: StereoCameraModel, cfg: PerceptionConfig, scale: _Scale,
-                             stalk_cfg: StalkConfig) -> set[int]:
+                             stalk_cfg: StalkConfig, stalk_light: np.ndarray | None = None) -> set[int]:
     """Give stalk-less regions the stalks that lie over other clusters' berries from their foot
     (overlying_stalks.py); `stalks` is updated in place, one run per region and region per run.
     Returns the labels of the regions that got one."""
@@ -378,7 +391,8 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
         taken = {lab for lab, st in stalks.items() if st is not None} - got
         hit = foot_region(run, seg.labels, taken, heights, ocfg.foot_reach_px)
         if hit is not None:
-            new = _split_for_overlying(seg, regions[hit[0]], stalks, run, hit[1], stalk_cfg, light, scale, cfg)
+            new = _split_for_overlying(seg, regions[hit[0]], stalks, run, hit[1], stalk_cfg, light, scale, cfg,
+                                       light if stalk_light is None else stalk_light)
             if new is not None:
                 regions = {r.label: r for r in seg.regions}
                 got.add(new)
@@ -387,7 +401,7 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
 
 def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, StalkObservation | None],
                          run: object, foot_end: int, stalk_cfg: StalkConfig, light: np.ndarray, scale: _Scale,
-                         cfg: PerceptionConfig) -> int | None:
+                         cfg: PerceptionConfig, stalk_light: np.ndarray) -> int | None:
     """Cut `region` between its stalk's foot and the overlying run's foot (nearest foot); the new
     piece gets the run as its stalk, the old one is measured again. Returns the new label, or None
     (nothing changed) when a piece would be too small or the run does not make a stalk of its piece."""
@@ -412,7 +426,7 @@ def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, S
                                                    seg.labels.shape, stalk_cfg, light)
     touch_px = max(round(scale.px(cfg.stalk_tip_touch_mm)), 1) if cfg.stalk_tip_touch_mm > 0 else 0
     st1 = None if r1 is None else detect_stalk(
-        r1.mask, (r1.x, r1.y), stalk_cfg, light[r1.y:r1.y + r1.h, r1.x:r1.x + r1.w],
+        r1.mask, (r1.x, r1.y), stalk_cfg, stalk_light[r1.y:r1.y + r1.h, r1.x:r1.x + r1.w],
         _near_other_regions(seg.labels, r1, touch_px) if touch_px else None)
     if st1 is None or st2 is None:
         seg.labels[crop] = before
@@ -455,6 +469,10 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     lab = (_lab_in_box(left_rgb, fg_box)
            if seg.regions and (cfg.stalk_min_darkening > 0 or cfg.depth_split.enabled) else None)
     light = lab[:, :, 0] if lab is not None and cfg.stalk_min_darkening > 0 else None
+    # the stalk test's input: L, plus the (r, g) chromaticity when the colour alternative is on
+    stalk_light = light
+    if light is not None and cfg.stalk_min_chroma > 0:
+        stalk_light = np.dstack([light.astype(np.float32), _chromaticity_in_box(left_rgb, fg_box)])
     timings["segmentation"] = time.perf_counter() - t
     heights = None
     if cfg.depth_split.enabled and seg.regions:
@@ -528,7 +546,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     touch_px = max(round(scale.px(cfg.stalk_tip_touch_mm)), 1) if cfg.stalk_tip_touch_mm > 0 else 0
     stalks: dict[int, StalkObservation | None] = {
         r.label: detect_stalk(r.mask, (r.x, r.y), stalk_cfg,
-                              _crop(light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))),
+                              _crop(stalk_light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))),
                               _near_other_regions(seg.labels, r, touch_px) if touch_px else None)
         for r in seg.regions}
     timings["stalks"] = time.perf_counter() - t
@@ -539,7 +557,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         if heights is None:
             heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
         overlying = _attach_overlying_stalks(left_rgb, right_rgb, seg, stalks, light, heights, stereo, cfg, scale,
-                                             stalk_cfg)
+                                             stalk_cfg, stalk_light)
         timings["overlying_stalks"] = time.perf_counter() - t
 
     # stereo input: a mask of all stalk pixels (match_disparity takes its colour patches in float)
@@ -578,7 +596,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         st = stalks[region.label]
         if st is None and cfg.require_stalk:
             # without the free-end rule a candidate would have been taken: the only ones end at a neighbour
-            cut = touch_px and bool(stalk_candidates(region.mask, stalk_cfg, _crop(light, (
+            cut = touch_px and bool(stalk_candidates(region.mask, stalk_cfg, _crop(stalk_light, (
                 slice(region.y, region.y + region.h), slice(region.x, region.x + region.w)))))
             rejected.append(RejectedRegion(region, "no stalk visible" + (
                 ": its only stalk candidate ends at a neighbour's region (a stalk cut there, or a sliver)"

@@ -28,6 +28,7 @@ class StalkConfig:
     branch_min_offset_px: float = 6.0  # a side arm must leave the stalk line by this to be a node
     branch_min_pixels: int = 25
     min_darkening: float = 0.0        # a stalk is darker than the berries by this (Lab L, 0-255); 0 = off
+    min_chroma: float = 0.0           # ... or its (r, g) chromaticity differs from theirs by this; 0 = off
 
     def validate(self) -> None:
         if self.max_width_px < 3:
@@ -36,6 +37,8 @@ class StalkConfig:
             raise ValueError(f"stalk min_length_px must be >= 2, got {self.min_length_px}")
         if not np.isfinite(self.min_darkening) or self.min_darkening < 0:
             raise ValueError(f"stalk min_darkening must be >= 0, got {self.min_darkening}")
+        if not np.isfinite(self.min_chroma) or self.min_chroma < 0:
+            raise ValueError(f"stalk min_chroma must be >= 0, got {self.min_chroma}")
         if self.min_elongation < 1:
             raise ValueError(f"stalk min_elongation must be >= 1, got {self.min_elongation}")
 
@@ -151,14 +154,32 @@ def _appendages(m: np.ndarray, cfg: StalkConfig,
         comp[y:y + h, x:x + w] = own
         cands.append((reach, comp, np.column_stack([us, vs]).astype(np.float64), db))
     if light is not None and cfg.min_darkening > 0 and cands:
+        chroma = None
+        if light.ndim == 3:            # L plus (r, g) chromaticity: a stalk is darker OR of another colour
+            light, chroma = light[:, :, 0], light[:, :, 1:3]
         body_l = float(np.median(light[body]))
-        cands = [c for c in cands if float(np.median(light[c[2][:, 1].astype(int), c[2][:, 0].astype(int)]))
-                 <= body_l - cfg.min_darkening]
+        c0 = None
+        if chroma is not None and cfg.min_chroma > 0:
+            bright = body & (light > body_l)
+            c0 = np.median(chroma[bright], axis=0) if bright.sum() >= 20 else None
+
+        def stalk_like(c: tuple) -> bool:
+            v, u = c[2][:, 1].astype(int), c[2][:, 0].astype(int)
+            if float(np.median(light[v, u])) <= body_l - cfg.min_darkening:
+                return True
+            # in a shadowed cluster the berries are dark too; a peduncle still differs in colour
+            return c0 is not None and float(np.median(np.linalg.norm(chroma[v, u] - c0, axis=1))) > cfg.min_chroma
+
+        cands = [c for c in cands if stalk_like(c)]
     return body, dist_body, cands
 
 
 def _pad_light(light: np.ndarray | None, pad: int) -> np.ndarray | None:
-    return None if light is None else np.pad(np.asarray(light, np.float32), pad, mode="edge")
+    if light is None:
+        return None
+    light = np.asarray(light, np.float32)
+    width = ((pad, pad), (pad, pad)) + (((0, 0),) if light.ndim == 3 else ())
+    return np.pad(light, width, mode="edge")
 
 
 def stalk_feet(mask: np.ndarray, cfg: StalkConfig | None = None,
