@@ -37,6 +37,7 @@
       branch_offset_mm: 8.0
       require: true
       min_darkening: 20.0    # Lab L: stalk candidates darker than the berries by this (drops berry slivers); 0 = off
+      min_chroma: 0.02       # ... or of another (r, g) chromaticity than the berries (shadowed clusters); 0 = off
       tip_touch_mm: 3.0      # a candidate whose far end touches another region is a cut stalk / sliver; 0 = off
       overlying: true        # stalks lying over other clusters' berries, given to the stalk-less region at their foot
       overlying_min_length_mm: 36.0   # ... a straight run at least this long

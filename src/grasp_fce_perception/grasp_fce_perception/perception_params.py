@@ -75,6 +75,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stalk.min_darkening", _CFG.stalk_min_darkening, "A stalk candidate must be darker than its "
               "region's berries by this (Lab L, 0-255; peduncles are green to brown, a thin sliver of berries is "
               "not darker); 0 = off", 0.0, 255.0),
+    ParamSpec("stalk.min_chroma", _CFG.stalk_min_chroma, "... or a stalk candidate whose (r, g) chromaticity "
+              "differs from its region's bright berries' by this passes too (the berries of a shadowed cluster are "
+              "dark as well); 0 = darkness only", 0.0, 0.5),
     ParamSpec("stalk.tip_touch_mm", _CFG.stalk_tip_touch_mm, "A stalk candidate whose far end lies this close "
               "to another region is a stalk cut by that region or a sliver between the two, not a free end A: "
               "not taken (mm, 0 = off)", 0.0, 50.0),
@@ -181,6 +184,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         stalk_max_width_mm=float(v["stalk.max_width_mm"]), stalk_min_length_mm=float(v["stalk.min_length_mm"]),
         stalk_branch_offset_mm=float(v["stalk.branch_offset_mm"]), require_stalk=bool(v["stalk.require"]),
         stalk_min_darkening=float(v["stalk.min_darkening"]),
+        stalk_min_chroma=float(v["stalk.min_chroma"]),
         stalk_tip_touch_mm=float(v["stalk.tip_touch_mm"]),
         overlying_stalks=bool(v["stalk.overlying"]),
         overlying_min_length_mm=float(v["stalk.overlying_min_length_mm"]),

@@ -210,3 +210,27 @@ def test_berry_count_on_packed_cluster_is_close():
     fits = detect_berries(crop, st.body_mask, (region.x, region.y), BerryConfig(12, 30))
     n = len(cs[0].berries)
     assert abs(len(fits) - n) <= 0.25 * n
+
+
+def test_a_stalk_no_darker_than_shadowed_berries_passes_by_its_colour():
+    """The darkness test drops berry slivers (berry coloured, not darker); in a shadowed cluster the
+    berries are dark too and a peduncle may be less than `min_darkening` darker. With the (r, g)
+    chromaticity beside L, a candidate of another colour passes (`min_chroma`); a sliver of the
+    berries' own colour still does not."""
+    from grasp_fce_perception.stalk_detection import StalkConfig
+
+    mask = np.zeros((200, 260), bool)
+    cv2.circle(mask.view(np.uint8), (90, 100), 55, 1, -1)
+    mask[97:104, 145:230] = True                       # a thin appendage to the right
+    light = (60.0 + 0.5 * np.arange(260)[None, :]) * np.ones((200, 1))  # shadowed berries, median ~105
+    light[97:104, 145:230] = 95.0                      # only ~10 below the body's median
+    chroma = np.empty((200, 260, 2), np.float32)
+    chroma[...] = (0.38, 0.385)                        # berries
+    stalk_cfg = StalkConfig(max_width_px=14.0, min_length_px=12.0, min_darkening=20.0, min_chroma=0.02)
+    assert detect_stalk(mask, (0, 0), stalk_cfg, light) is None            # L alone: not darker enough
+    assert detect_stalk(mask, (0, 0), stalk_cfg, np.dstack([light, chroma])) is None   # berry coloured
+    chroma[97:104, 145:230] = (0.37, 0.43)             # peduncle green
+    st = detect_stalk(mask, (0, 0), stalk_cfg, np.dstack([light, chroma]))
+    assert st is not None and st.p_a[0] > 220
+    off = StalkConfig(max_width_px=14.0, min_length_px=12.0, min_darkening=20.0, min_chroma=0.0)
+    assert detect_stalk(mask, (0, 0), off, np.dstack([light, chroma])) is None
