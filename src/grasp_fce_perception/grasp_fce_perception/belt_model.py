@@ -138,6 +138,10 @@ def belt_score_table(belt_chromaticity: np.ndarray, noise_allowance: float = NOI
 
 
 _TABLES: dict[tuple, np.ndarray] = {}
+_QUANT = (np.arange(256) >> (8 - _LUT_BITS)).astype(np.int16)
+_ROW_OF_R = _QUANT << _LUT_BITS          # table row of a colour: its quantised (R, G)
+_ROW_OF_G = _QUANT.copy()
+_COL_OF_B = _QUANT.copy()                # table column: its quantised B
 
 
 def foreground_saturation(rgb: np.ndarray, belt: BeltModel | None, s: np.ndarray | None = None) -> np.ndarray:
@@ -158,7 +162,10 @@ def foreground_saturation(rgb: np.ndarray, belt: BeltModel | None, s: np.ndarray
         if len(_TABLES) > 8:
             _TABLES.clear()
         table = _TABLES[key] = belt_score_table(chrom)
-    # one shift of the whole image and np.take (a third of the time of per-channel shifts and table[idx])
-    q = (rgb >> (8 - _LUT_BITS)).astype(np.uint32)
-    idx = (q[:, :, 0] << (2 * _LUT_BITS)) | (q[:, :, 1] << _LUT_BITS) | q[:, :, 2]
-    return np.take(table, idx)
+    # the lookup as a remap of the table seen as a (R, G) x B image, with int16 coordinates from
+    # per-channel LUTs: same values as table[idx] in a quarter of the time (a 32-bit index image
+    # and numpy's gather from it cost 12-25 ms per frame)
+    r, g, b = cv2.split(rgb)
+    rows = cv2.add(cv2.LUT(r, _ROW_OF_R), cv2.LUT(g, _ROW_OF_G))
+    return cv2.remap(table.reshape(1 << (2 * _LUT_BITS), 1 << _LUT_BITS), cv2.merge((cv2.LUT(b, _COL_OF_B), rows)),
+                     None, cv2.INTER_NEAREST)

@@ -372,15 +372,17 @@ def guarded_saturation(rgb: np.ndarray, cfg: SegmentationConfig, belt: BeltModel
     With a belt model, S is the belt-aware foreground score (belt_model.foreground_saturation):
     the belt's own chromaticity counts as background as well as neutral colours."""
     src = cv2.GaussianBlur(rgb, (0, 0), cfg.pre_blur_sigma) if cfg.pre_blur_sigma > 0 else rgb
-    hsv = cv2.cvtColor(check_rgb(src), cv2.COLOR_RGB2HSV)
-    s = foreground_saturation(src, belt, hsv[:, :, 1].copy())
+    _, s_hsv, v = cv2.split(cv2.cvtColor(check_rgb(src), cv2.COLOR_RGB2HSV))
+    s = foreground_saturation(src, belt, s_hsv)
     v_min = float(cfg.min_value)
     if belt is not None and not belt.is_neutral:
         # a coloured belt's shadows keep little of its chroma: darker than this share of the
         # belt's own V is shadow (0.45 of the grey belt's V ~ 89 is the default min_value 40)
         v_min = max(v_min, cfg.shadow_ratio * float(belt.rgb.max()))
     if v_min > 0:
-        s[hsv[:, :, 2] < v_min] = 0
+        # V < v_min <=> V < ceil(v_min) for integer V; one AND with a mask instead of a boolean index
+        v_ok = int(np.ceil(v_min))
+        s = cv2.bitwise_and(s, cv2.compare(v, v_ok, cv2.CMP_GE)) if v_ok <= 255 else np.zeros_like(s)
     return s
 
 

@@ -124,3 +124,17 @@ def test_a_frame_that_is_mostly_cluster_falls_back_to_a_neutral_belt():
 def test_belt_colour_is_validated(bad):
     with pytest.raises(ValueError, match="belt colour"):
         BeltModel(rgb=bad, source="parameter")
+
+
+def test_score_lookup_is_the_table_of_the_quantised_colour():
+    """The remap lookup gives every pixel its quantised colour's table entry (64 levels per channel)."""
+    from grasp_fce_perception import belt_model
+
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
+    img[0, :4] = [[0, 0, 0], [255, 255, 255], [255, 0, 0], [0, 3, 252]]
+    belt_model._TABLES.clear()
+    score = foreground_saturation(img, BeltModel(rgb=BELTS["green"], source="parameter"))
+    (table,) = belt_model._TABLES.values()
+    q = (img >> 2).astype(np.int64)
+    assert np.array_equal(score, table[(q[:, :, 0] << 12) | (q[:, :, 1] << 6) | q[:, :, 2]])
