@@ -19,10 +19,11 @@ def nearest_label_fill(labels: np.ndarray, mask: np.ndarray) -> np.ndarray:
     todo = mask & (lab == 0)
     if not todo.any() or not (lab > 0).any():
         return np.where(mask, lab, 0)
-    src = (lab == 0).astype(np.uint8)          # zeros of src = labelled pixels
+    unlabelled = lab == 0
+    src = unlabelled.astype(np.uint8)          # zeros of src = labelled pixels
     _, idx = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
-    seeds = np.zeros(int(idx.max()) + 1, np.int32)
-    zero_v, zero_u = np.nonzero(src == 0)
-    seeds[idx[zero_v, zero_u]] = lab[zero_v, zero_u]
+    # DIST_LABEL_PIXEL numbers the zero pixels 1, 2, ... in raster order, the order of a boolean
+    # index: no nonzero() and scatter over every labelled pixel (half of this function's time)
+    seeds = np.concatenate((np.zeros(1, np.int32), lab[~unlabelled]))
     lab[todo] = seeds[idx[todo]]
     return np.where(mask, lab, 0)
