@@ -149,7 +149,14 @@ def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray 
     grown = [cv2.dilate((pieces == i).astype(np.uint8), band).astype(bool) for i in range(1, k + 1)]
     ab = [None] * k
     if colour_ab is not None:
-        ab = [colour_ab[pieces == i].astype(np.float32).mean(axis=0) for i in range(1, k + 1)]
+        # every piece's mean colour from one bincount per channel (was a mask and a mean per piece);
+        # the float32 quotient of the exact sums, as numpy's float32 mean of uint8 values gives
+        flat = pieces.ravel()
+        n = np.bincount(flat, minlength=k + 1)[1:].astype(np.float32)
+        sums = np.stack([np.bincount(flat, weights=colour_ab[:, :, c].ravel(), minlength=k + 1)[1:]
+                         for c in range(colour_ab.shape[2])], axis=1).astype(np.float32)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ab = list(sums / n[:, None])
     # a pair's border sides lie where one piece's box meets the other's grown by the band
     boxes = ndimage.find_objects(pieces, max_label=k)
     bb = cfg.border_band_px
@@ -180,7 +187,8 @@ def split_by_height(mask: np.ndarray, height: np.ndarray, colour_ab: np.ndarray 
     parent = list(range(k))
     owned: dict[int, set[int]] = {i: set() for i in range(k)}
     if callable(anchors):
-        anchors = anchors()
+        # the anchors only forbid merges: with no pair to merge the stalk search is not needed
+        anchors = anchors() if pairs else []
     for n_anchor, (u, v) in enumerate(anchors or []):
         iu = int(np.clip(round(float(u)), 0, mask.shape[1] - 1))
         iv = int(np.clip(round(float(v)), 0, mask.shape[0] - 1))

@@ -40,16 +40,19 @@ def covered_ring_share(labels: np.ndarray, label: int, heights_mm: np.ndarray, r
     x, y, w, h = box
     x0, y0, x1, y1 = max(x - r - 1, 0), max(y - r - 1, 0), min(x + w + r + 1, W), min(y + h + r + 1, H)
     lab = labels[y0:y1, x0:x1]
-    hz = np.nan_to_num(np.asarray(heights_mm[y0:y1, x0:x1], np.float32), nan=-1e6)
     own = (lab == label).astype(np.uint8)
     if not own.any():
         return float("nan")
     ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     ring = (cv2.dilate(own, ker) > 0) & (own == 0)
+    n_ring = int(ring.sum())
+    others = ring & (lab > 0) & (lab != label)
+    if not others.any():
+        return 0.0          # no neighbour in the ring: nothing covers it (the height dilation not needed)
+    hz = np.nan_to_num(np.asarray(heights_mm[y0:y1, x0:x1], np.float32), nan=-1e6)
     inner = (own > 0) & (cv2.erode(own, ker) == 0)
     own_top = cv2.dilate(np.where(inner, hz, -1e6).astype(np.float32), ker)   # own highest height nearby
-    covered = ring & (lab > 0) & (lab != label) & (hz > own_top + float(min_step_mm)) & (own_top > -1e5)
-    n_ring = int(ring.sum())
+    covered = others & (hz > own_top + float(min_step_mm)) & (own_top > -1e5)
     return float(covered.sum()) / n_ring if n_ring else 0.0
 
 
