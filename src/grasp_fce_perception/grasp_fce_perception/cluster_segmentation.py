@@ -339,7 +339,7 @@ def _immerse_uint8(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, leve
     """The immersion of flood_from_markers for up to 255 labels, in uint8 OpenCV calls: each pixel's
     first level (the first `levels` entry its distance reaches) is computed once, and each growth
     step is dilate / and / or on uint8 images. Same labels as the float32 loop (same steps, same
-    max-label choice where fronts meet), 25-30 % faster on berry cells and necks."""
+    max-label choice where fronts meet), 25-30 % faster on berry cells and necks than that loop."""
     asc = levels[::-1]
     d = dist.astype(np.float64)
     first = len(levels) - np.searchsorted(asc, d.ravel(), side="right").reshape(d.shape)
@@ -347,14 +347,20 @@ def _immerse_uint8(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, leve
     first = first.astype(np.uint8)
     lab = markers.astype(np.uint8)
     kernel = np.ones((3, 3), np.uint8)
+    grown, free, allowed = np.empty_like(lab), np.empty_like(lab), np.empty_like(lab)
     for k in range(len(levels)):
-        allowed = cv2.bitwise_and(cv2.compare(first, k, cv2.CMP_LE), cv2.compare(lab, 0, cv2.CMP_EQ))
-        while cv2.countNonZero(allowed):
-            new = cv2.bitwise_and(cv2.dilate(lab, kernel), allowed)
-            if not cv2.countNonZero(new):
+        cv2.compare(first, k, cv2.CMP_LE, dst=allowed)
+        cv2.bitwise_and(allowed, cv2.compare(lab, 0, cv2.CMP_EQ, dst=free), dst=allowed)
+        n_allowed = cv2.countNonZero(allowed)
+        while n_allowed:
+            # allowed pixels take their neighbours' largest label (0 where none is labelled yet),
+            # then leave the allowed set: four calls per step, in buffers reused across steps
+            cv2.copyTo(cv2.dilate(lab, kernel, dst=grown), allowed, lab)
+            cv2.bitwise_and(allowed, cv2.compare(lab, 0, cv2.CMP_EQ, dst=free), dst=allowed)
+            n_left = cv2.countNonZero(allowed)
+            if n_left == n_allowed:
                 break
-            cv2.bitwise_or(lab, new, dst=lab)
-            cv2.bitwise_and(allowed, cv2.compare(new, 0, cv2.CMP_EQ), dst=allowed)
+            n_allowed = n_left
     return lab
 
 
