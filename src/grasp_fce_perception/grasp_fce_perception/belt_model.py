@@ -144,13 +144,15 @@ _ROW_OF_G = _QUANT.copy()
 _COL_OF_B = _QUANT.copy()                # table column: its quantised B
 
 
-def foreground_saturation(rgb: np.ndarray, belt: BeltModel | None, s: np.ndarray | None = None) -> np.ndarray:
+def foreground_saturation(rgb: np.ndarray, belt: BeltModel | None, s: np.ndarray | None = None,
+                          planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Per-pixel foreground score, uint8 0-255 on the scale of HSV S.
 
     With no belt model or a neutral belt this is the HSV S channel (the article's; `s`: that
     channel if the caller has it already). On a coloured belt it is the chromaticity distance
     from the neutral-to-belt segment (belt_score_table): the belt, its shadows and its mixtures
-    with the steel guards are background, berries and stalks keep a score close to their S."""
+    with the steel guards are background, berries and stalks keep a score close to their S
+    (`planes`: cv2.split(rgb) if the caller has it already)."""
     if belt is None or belt.is_neutral:
         return s if s is not None else cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[:, :, 1]
     # the table depends only on the belt's chromaticity: frames of one belt share it (building
@@ -165,7 +167,7 @@ def foreground_saturation(rgb: np.ndarray, belt: BeltModel | None, s: np.ndarray
     # the lookup as a remap of the table seen as a (R, G) x B image, with int16 coordinates from
     # per-channel LUTs: same values as table[idx] in a quarter of the time (a 32-bit index image
     # and numpy's gather from it cost 12-25 ms per frame)
-    r, g, b = cv2.split(rgb)
+    r, g, b = planes if planes is not None else cv2.split(rgb)
     rows = cv2.add(cv2.LUT(r, _ROW_OF_R), cv2.LUT(g, _ROW_OF_G))
     return cv2.remap(table.reshape(1 << (2 * _LUT_BITS), 1 << _LUT_BITS), cv2.merge((cv2.LUT(b, _COL_OF_B), rows)),
                      None, cv2.INTER_NEAREST)

@@ -377,9 +377,14 @@ def guarded_saturation(rgb: np.ndarray, cfg: SegmentationConfig, belt: BeltModel
 
     With a belt model, S is the belt-aware foreground score (belt_model.foreground_saturation):
     the belt's own chromaticity counts as background as well as neutral colours."""
-    src = cv2.GaussianBlur(rgb, (0, 0), cfg.pre_blur_sigma) if cfg.pre_blur_sigma > 0 else rgb
-    _, s_hsv, v = cv2.split(cv2.cvtColor(check_rgb(src), cv2.COLOR_RGB2HSV))
-    s = foreground_saturation(src, belt, s_hsv)
+    src = check_rgb(cv2.GaussianBlur(rgb, (0, 0), cfg.pre_blur_sigma) if cfg.pre_blur_sigma > 0 else rgb)
+    if belt is None or belt.is_neutral:
+        _, s, v = cv2.split(cv2.cvtColor(src, cv2.COLOR_RGB2HSV))
+    else:
+        # the belt score needs R, G, B and the shadow cut HSV V = max(R, G, B): no HSV conversion
+        planes = cv2.split(src)
+        s = foreground_saturation(src, belt, planes=planes)
+        v = cv2.max(cv2.max(planes[0], planes[1]), planes[2])
     v_min = float(cfg.min_value)
     if belt is not None and not belt.is_neutral:
         # a coloured belt's shadows keep little of its chroma: darker than this share of the
