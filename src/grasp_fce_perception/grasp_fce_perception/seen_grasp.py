@@ -43,6 +43,18 @@ def _rays_to_heights(stereo: Any, uv: np.ndarray, z_world: np.ndarray) -> np.nda
     return origin + rays * t[:, None]
 
 
+def _row_nanmedian(rows: np.ndarray) -> np.ndarray:
+    """np.nanmedian(rows, axis=1) of rows with at least one finite value, by one sort (NaNs sort
+    last): the same values (the mean of the two middle ones in the array's dtype), without
+    nanmedian's per-call masked-array path (it was a tenth of the planner's time)."""
+    s = np.sort(rows, axis=1)
+    n = np.isfinite(s).sum(axis=1)
+    i = np.arange(len(s))
+    hi = s[i, n // 2]
+    lo = s[i, np.maximum(n - 1, 0) // 2]
+    return np.where(n % 2 == 1, hi, (lo + hi) / np.asarray(2, s.dtype))
+
+
 def berry_spheres(berries: Sequence[Any] | None, stereo: Any, heights_mm: np.ndarray | None,
                   window_px: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """World bounding spheres (centres (n, 3) m, radii (n,) m) of berry ellipse fits (centre px, axes px)."""
@@ -64,7 +76,7 @@ def berry_spheres(berries: Sequence[Any] | None, stereo: Any, heights_mm: np.nda
         patch = heights_mm[iv, iu].reshape(len(uv), -1)
         known = np.isfinite(patch).any(axis=1)
         if known.any():
-            med = np.nanmedian(patch[known], axis=1)
+            med = _row_nanmedian(patch[known])
             top[known] = np.maximum(med, 0.0) / 1000.0
     unknown = ~known
     c_top = _rays_to_heights(stereo, uv, top)
