@@ -10,6 +10,7 @@ from synthetic_scene import BROWN_STALK, SynthCluster, render
 from grasp_fce_perception.berry_detection import BerryConfig, detect_berries
 from grasp_fce_perception.cluster_segmentation import (
     SegmentationConfig,
+    disc_max_filter,
     fill_holes,
     segment_clusters,
     split_region,
@@ -210,3 +211,17 @@ def test_berry_count_on_packed_cluster_is_close():
     fits = detect_berries(crop, st.body_mask, (region.x, region.y), BerryConfig(12, 30))
     n = len(cs[0].berries)
     assert abs(len(fits) - n) <= 0.25 * n
+
+
+def test_disc_max_filter_is_the_max_of_its_five_rectangle_dilations():
+    """The chained row / column dilations give exactly the max of the five rectangle dilations."""
+    rng = np.random.default_rng(4)
+    for radius in (3, 4, 5, 9, 17, 28, 41):
+        img = rng.random((int(rng.integers(20, 120)), int(rng.integers(20, 120)))).astype(np.float32)
+        ref = None
+        for deg in (12.0, 28.0, 45.0, 62.0, 78.0):
+            hw = max(round(radius * np.cos(np.radians(deg))), 1)
+            hh = max(round(radius * np.sin(np.radians(deg))), 1)
+            d = cv2.dilate(img, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * hw + 1, 2 * hh + 1)))
+            ref = d if ref is None else np.maximum(ref, d)
+        assert np.array_equal(disc_max_filter(img, radius), ref), radius
