@@ -199,16 +199,32 @@ def disc_max_filter(img: np.ndarray, radius: int) -> np.ndarray:
     """Grey dilation by a disc of `radius`, as the max of dilations by five rectangles inscribed
     in it (corners at 12, 28, 45, 62, 78 deg): rectangles dilate in O(1) per pixel, an elliptic
     kernel of 50 px costs tens of times more; the union covers 92 % of the disc (radius 28 px)
-    and nothing outside it, so a peak is a maximum over slightly less than the disc."""
+    and nothing outside it, so a peak is a maximum over slightly less than the disc.
+
+    The five rectangles share their work (same values as dilating by each, a third less time):
+    sorted by half-width w_1 < ... < w_k (half-heights then fall, h_1 > ... > h_k), the row
+    dilations are chained (R_i = R_(i-1) widened by w_i - w_(i-1)) and, as a column dilation
+    distributes over max and two of them add, max_i C_(h_i)(R_i) = C_(h_k)(max(R_k,
+    C_(h_(k-1) - h_k)(max(R_(k-1), ...)))): kernels of total length 2 (w_k + h_1) + 2k, not
+    2 (w_1 + ... + h_k) + 2k."""
     if radius < 3:
         k = 2 * radius + 1
         return cv2.dilate(img, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    rects = {(max(round(radius * np.cos(np.radians(deg))), 1), max(round(radius * np.sin(np.radians(deg))), 1))
+             for deg in (12.0, 28.0, 45.0, 62.0, 78.0)}
+    # a rectangle inside another adds nothing; the rest, by half-width, fall in half-height
+    rects = sorted(a for a in rects if not any(b != a and b[0] >= a[0] and b[1] >= a[1] for b in rects))
+    rows, w_prev, r = [], 0, img
+    for w, _ in rects:
+        if w > w_prev:
+            r = cv2.dilate(r, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * (w - w_prev) + 1, 1)))
+        rows.append(r)
+        w_prev = w
     out = None
-    for deg in (12.0, 28.0, 45.0, 62.0, 78.0):
-        hw = max(round(radius * np.cos(np.radians(deg))), 1)
-        hh = max(round(radius * np.sin(np.radians(deg))), 1)
-        d = cv2.dilate(img, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * hw + 1, 2 * hh + 1)))
-        out = d if out is None else cv2.max(out, d)
+    for i, (_, h) in enumerate(rects):
+        out = rows[i] if out is None else cv2.max(rows[i], out)
+        step = h - (rects[i + 1][1] if i + 1 < len(rects) else 0)
+        out = cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_RECT, (1, 2 * step + 1)))
     return out
 
 
@@ -339,7 +355,7 @@ def _immerse_uint8(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, leve
     """The immersion of flood_from_markers for up to 255 labels, in uint8 OpenCV calls: each pixel's
     first level (the first `levels` entry its distance reaches) is computed once, and each growth
     step is dilate / and / or on uint8 images. Same labels as the float32 loop (same steps, same
-    max-label choice where fronts meet), 25-30 % faster on berry cells and necks."""
+    max-label choice where fronts meet), 25-30 % faster on berry cells and necks than that loop."""
     asc = levels[::-1]
     d = dist.astype(np.float64)
     first = len(levels) - np.searchsorted(asc, d.ravel(), side="right").reshape(d.shape)
@@ -347,14 +363,20 @@ def _immerse_uint8(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, leve
     first = first.astype(np.uint8)
     lab = markers.astype(np.uint8)
     kernel = np.ones((3, 3), np.uint8)
+    grown, free, allowed = np.empty_like(lab), np.empty_like(lab), np.empty_like(lab)
     for k in range(len(levels)):
-        allowed = cv2.bitwise_and(cv2.compare(first, k, cv2.CMP_LE), cv2.compare(lab, 0, cv2.CMP_EQ))
-        while cv2.countNonZero(allowed):
-            new = cv2.bitwise_and(cv2.dilate(lab, kernel), allowed)
-            if not cv2.countNonZero(new):
+        cv2.compare(first, k, cv2.CMP_LE, dst=allowed)
+        cv2.bitwise_and(allowed, cv2.compare(lab, 0, cv2.CMP_EQ, dst=free), dst=allowed)
+        n_allowed = cv2.countNonZero(allowed)
+        while n_allowed:
+            # allowed pixels take their neighbours' largest label (0 where none is labelled yet),
+            # then leave the allowed set: four calls per step, in buffers reused across steps
+            cv2.copyTo(cv2.dilate(lab, kernel, dst=grown), allowed, lab)
+            cv2.bitwise_and(allowed, cv2.compare(lab, 0, cv2.CMP_EQ, dst=free), dst=allowed)
+            n_left = cv2.countNonZero(allowed)
+            if n_left == n_allowed:
                 break
-            cv2.bitwise_or(lab, new, dst=lab)
-            cv2.bitwise_and(allowed, cv2.compare(new, 0, cv2.CMP_EQ), dst=allowed)
+            n_allowed = n_left
     return lab
 
 
@@ -371,16 +393,23 @@ def guarded_saturation(rgb: np.ndarray, cfg: SegmentationConfig, belt: BeltModel
 
     With a belt model, S is the belt-aware foreground score (belt_model.foreground_saturation):
     the belt's own chromaticity counts as background as well as neutral colours."""
-    src = cv2.GaussianBlur(rgb, (0, 0), cfg.pre_blur_sigma) if cfg.pre_blur_sigma > 0 else rgb
-    hsv = cv2.cvtColor(check_rgb(src), cv2.COLOR_RGB2HSV)
-    s = foreground_saturation(src, belt, hsv[:, :, 1].copy())
+    src = check_rgb(cv2.GaussianBlur(rgb, (0, 0), cfg.pre_blur_sigma) if cfg.pre_blur_sigma > 0 else rgb)
+    if belt is None or belt.is_neutral:
+        _, s, v = cv2.split(cv2.cvtColor(src, cv2.COLOR_RGB2HSV))
+    else:
+        # the belt score needs R, G, B and the shadow cut HSV V = max(R, G, B): no HSV conversion
+        planes = cv2.split(src)
+        s = foreground_saturation(src, belt, planes=planes)
+        v = cv2.max(cv2.max(planes[0], planes[1]), planes[2])
     v_min = float(cfg.min_value)
     if belt is not None and not belt.is_neutral:
         # a coloured belt's shadows keep little of its chroma: darker than this share of the
         # belt's own V is shadow (0.45 of the grey belt's V ~ 89 is the default min_value 40)
         v_min = max(v_min, cfg.shadow_ratio * float(belt.rgb.max()))
     if v_min > 0:
-        s[hsv[:, :, 2] < v_min] = 0
+        # V < v_min <=> V < ceil(v_min) for integer V; one AND with a mask instead of a boolean index
+        v_ok = int(np.ceil(v_min))
+        s = cv2.bitwise_and(s, cv2.compare(v, v_ok, cv2.CMP_GE)) if v_ok <= 255 else np.zeros_like(s)
     return s
 
 
