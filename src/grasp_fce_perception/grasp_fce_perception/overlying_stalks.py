@@ -57,7 +57,7 @@ class OverlyingStalk:
 
 
 def stalk_colour_mask(rgb: np.ndarray, labels: np.ndarray, light: np.ndarray,
-                      cfg: OverlyingConfig) -> np.ndarray:
+                      cfg: OverlyingConfig, chroma: np.ndarray | None = None) -> np.ndarray:
     """Pixels of each region whose chromaticity is away from its bright berries' and that are darker.
 
     Each region is measured against its own berries, so per-cluster colour differences and a
@@ -67,8 +67,10 @@ def stalk_colour_mask(rgb: np.ndarray, labels: np.ndarray, light: np.ndarray,
     out = np.zeros(labels.shape, bool)
     if not labels.any():
         return out
-    px = rgb.astype(np.float32) + 1.0
-    chrom = px[:, :, :2] / px.sum(axis=2, keepdims=True)
+    if chroma is None:
+        px = rgb.astype(np.float32) + 1.0
+        chroma = px[:, :, :2] / px.sum(axis=2, keepdims=True)
+    chrom = chroma
     li = light.astype(np.float32)
     for k, sl in enumerate(ndimage.find_objects(labels), start=1):
         if sl is None:
@@ -133,12 +135,14 @@ def _line_pixels(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
 def find_overlying_stalks(left: np.ndarray, right: np.ndarray, labels: np.ndarray, light: np.ndarray,
                           heights: np.ndarray, height_of_disparity: Callable[[float], float],
                           d_range: tuple[float, float], cfg: OverlyingConfig | None = None,
-                          exclude: np.ndarray | None = None) -> list[OverlyingStalk]:
+                          exclude: np.ndarray | None = None,
+                          chroma: np.ndarray | None = None) -> list[OverlyingStalk]:
     """Runs of stalk lying over berries in a rectified pair.
 
     `labels`: the region labels; `light`: Lab L of the left image; `heights`: SGBM height above
     the belt (mm, NaN unmatched); `height_of_disparity`: disparity -> height above the belt (mm);
-    `exclude`: bool image of stalks already found (their runs are not reported again)."""
+    `exclude`: bool image of stalks already found (their runs are not reported again); `chroma`:
+    the left image's (r, g) chromaticity if already computed."""
     cfg = cfg or OverlyingConfig()
     if not labels.any():
         return []
@@ -149,18 +153,19 @@ def find_overlying_stalks(left: np.ndarray, right: np.ndarray, labels: np.ndarra
     x1, y1 = min(bx + bw + m, labels.shape[1]), min(by + bh + m, labels.shape[0])
     box = (slice(y0, y1), slice(x0, x1))
     runs = _find_in_box(left, right, labels[box], light[box], heights[box], height_of_disparity, d_range, cfg,
-                        None if exclude is None else exclude[box], (x0, y0))
+                        None if exclude is None else exclude[box], (x0, y0),
+                        None if chroma is None else chroma[box])
     return runs
 
 
 def _find_in_box(left: np.ndarray, right: np.ndarray, labels: np.ndarray, light: np.ndarray,
                  heights: np.ndarray, height_of_disparity: Callable[[float], float],
                  d_range: tuple[float, float], cfg: OverlyingConfig, exclude: np.ndarray | None,
-                 origin: tuple[int, int]) -> list[OverlyingStalk]:
+                 origin: tuple[int, int], chroma: np.ndarray | None = None) -> list[OverlyingStalk]:
     """find_overlying_stalks on a crop whose top-left pixel is `origin` in the full images."""
     ox, oy = origin
     fg = labels > 0
-    mask = stalk_colour_mask(left[oy:oy + labels.shape[0], ox:ox + labels.shape[1]], labels, light, cfg)
+    mask = stalk_colour_mask(left[oy:oy + labels.shape[0], ox:ox + labels.shape[1]], labels, light, cfg, chroma)
     if exclude is not None:
         mask &= ~cv2.dilate(exclude.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
     if mask.sum() < cfg.min_length_px:

@@ -263,9 +263,22 @@ def _chromaticity_in_box(rgb: np.ndarray, box: tuple[int, int, int, int]) -> np.
     """(r, g) chromaticity (float32, HxWx2) inside `box` (x, y, w, h), zero elsewhere."""
     x, y, w, h = box
     out = np.zeros((*rgb.shape[:2], 2), np.float32)
-    px = rgb[y:y + h, x:x + w].astype(np.float32) + 1.0
-    out[y:y + h, x:x + w] = px[:, :, :2] / px.sum(axis=2, keepdims=True)
+    r, g, b = cv2.split(rgb[y:y + h, x:x + w].astype(np.float32))
+    total = cv2.add(cv2.add(r, g), b) + 3.0
+    out[y:y + h, x:x + w, 0] = cv2.divide(r + 1.0, total)
+    out[y:y + h, x:x + w, 1] = cv2.divide(g + 1.0, total)
     return out
+
+
+class _StalkInput:
+    """The stalk test's input per region crop: Lab L, and (r, g) chromaticity beside it; indexed
+    like an image (`img[crop]`), the channels are stacked for that crop only."""
+
+    def __init__(self, light: np.ndarray, chroma: np.ndarray) -> None:
+        self.light, self.chroma = light, chroma
+
+    def __getitem__(self, crop: tuple[slice, slice]) -> np.ndarray:
+        return np.dstack([self.light[crop].astype(np.float32), self.chroma[crop]])
 
 
 def _crop(img: np.ndarray | None, crop: tuple[slice, slice]) -> np.ndarray | None:
@@ -354,7 +367,8 @@ def _own_stalk_mask(st: StalkObservation, shape: tuple[int, int]) -> np.ndarray:
 def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: object,
                              stalks: dict[int, StalkObservation | None], light: np.ndarray, heights: np.ndarray,
                              stereo: StereoCameraModel, cfg: PerceptionConfig, scale: _Scale,
-                             stalk_cfg: StalkConfig, stalk_light: np.ndarray | None = None) -> set[int]:
+                             stalk_cfg: StalkConfig, stalk_light: object = None,
+                             chroma: np.ndarray | None = None) -> set[int]:
     """Give stalk-less regions the stalks that lie over other clusters' berries from their foot
     (overlying_stalks.py); `stalks` is updated in place, one run per region and region per run.
     Returns the labels of the regions that got one."""
@@ -370,7 +384,7 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
                            min_rise_mm=cfg.overlying_min_rise_mm)
     runs = find_overlying_stalks(left_rgb, right_rgb, seg.labels, light, heights,
                                  lambda d: (z_belt - float(stereo.depth_from_disparity(d))) * 1000.0,
-                                 (d_lo, d_hi), ocfg, exclude=found)
+                                 (d_lo, d_hi), ocfg, exclude=found, chroma=chroma)
     regions = {r.label: r for r in seg.regions}
     free = {lab for lab, st in stalks.items() if st is None}
     got: set[int] = set()
@@ -401,7 +415,7 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
 
 def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, StalkObservation | None],
                          run: object, foot_end: int, stalk_cfg: StalkConfig, light: np.ndarray, scale: _Scale,
-                         cfg: PerceptionConfig, stalk_light: np.ndarray) -> int | None:
+                         cfg: PerceptionConfig, stalk_light: object) -> int | None:
     """Cut `region` between its stalk's foot and the overlying run's foot (nearest foot); the new
     piece gets the run as its stalk, the old one is measured again. Returns the new label, or None
     (nothing changed) when a piece would be too small or the run does not make a stalk of its piece."""
@@ -470,9 +484,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
            if seg.regions and (cfg.stalk_min_darkening > 0 or cfg.depth_split.enabled) else None)
     light = lab[:, :, 0] if lab is not None and cfg.stalk_min_darkening > 0 else None
     # the stalk test's input: L, plus the (r, g) chromaticity when the colour alternative is on
-    stalk_light = light
-    if light is not None and cfg.stalk_min_chroma > 0:
-        stalk_light = np.dstack([light.astype(np.float32), _chromaticity_in_box(left_rgb, fg_box)])
+    chroma = _chromaticity_in_box(left_rgb, fg_box) if light is not None else None
+    stalk_light = _StalkInput(light, chroma) if light is not None and cfg.stalk_min_chroma > 0 else light
     timings["segmentation"] = time.perf_counter() - t
     heights = None
     if cfg.depth_split.enabled and seg.regions:
@@ -557,7 +570,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         if heights is None:
             heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
         overlying = _attach_overlying_stalks(left_rgb, right_rgb, seg, stalks, light, heights, stereo, cfg, scale,
-                                             stalk_cfg, stalk_light)
+                                             stalk_cfg, stalk_light, chroma)
         timings["overlying_stalks"] = time.perf_counter() - t
 
     # stereo input: a mask of all stalk pixels (match_disparity takes its colour patches in float)
