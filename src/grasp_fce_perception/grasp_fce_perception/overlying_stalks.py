@@ -36,7 +36,7 @@ class OverlyingConfig:
     min_length_px: float = 50.0   # straight run of the stalk over the berries
     max_gap_px: int = 4           # gaps bridged along a run (highlights on the stalk)
     min_rise_mm: float = 4.5      # the run's stereo height above the median of the berries beside it
-    inner_share: float = 0.8      # share of the run inside the foreground (not over the belt)
+    inner_share: float = 0.5      # share of the run inside the foreground (not over the belt)
     band_px: int = 9              # band round the run that holds its pixels
     foot_reach_px: float = 10.0   # the foot end lies this close to its region
     ring_px: int = 7              # berries beside the run: a ring this far out from the band
