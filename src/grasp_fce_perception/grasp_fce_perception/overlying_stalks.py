@@ -178,6 +178,7 @@ def _find_in_box(left: np.ndarray, right: np.ndarray, labels: np.ndarray, light:
     inner = cv2.erode(fg.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
     mask_grown = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     used = np.zeros(labels.shape, np.uint8)
+    match_mask = np.zeros(left.shape[:2], bool)     # full-image mask for match_disparity, one window at a time
     out: list[OverlyingStalk] = []
     for s in segs:
         p0, p1 = s[:2], s[2:]
@@ -198,14 +199,15 @@ def _find_in_box(left: np.ndarray, right: np.ndarray, labels: np.ndarray, light:
         cv2.line(band, q0, q1, 1, cfg.band_px)
         core = np.zeros_like(band)
         cv2.line(core, q0, q1, 1, 5)
-        match_mask = np.zeros(left.shape[:2], bool)
-        match_mask[oy + wy0:oy + wy1, ox + wx0:ox + wx1] = core.astype(bool) & mask_grown[win]
+        full_win = (slice(oy + wy0, oy + wy1), slice(ox + wx0, ox + wx1))
+        match_mask[full_win] = core.astype(bool) & mask_grown[win]
         samples = [line[int(q * (len(line) - 1))] for q in np.linspace(0.1, 0.9, 7)]
         hs = []
         for p in samples:
             d, _ = match_disparity(left, right, p.astype(float) + np.array([ox, oy], float), d_range[0], d_range[1],
                                    cfg.patch_radius_px, match_mask)
             hs.append(height_of_disparity(d) if np.isfinite(d) else np.nan)
+        match_mask[full_win] = False
         hs = np.asarray(hs, float)
         if np.isfinite(hs).sum() < 4:
             continue

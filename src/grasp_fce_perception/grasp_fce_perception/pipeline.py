@@ -367,14 +367,12 @@ def _own_stalk_mask(st: StalkObservation, shape: tuple[int, int]) -> np.ndarray:
 def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: object,
                              stalks: dict[int, StalkObservation | None], light: np.ndarray, heights: np.ndarray,
                              stereo: StereoCameraModel, cfg: PerceptionConfig, scale: _Scale,
-                             stalk_cfg: StalkConfig, stalk_light: object = None,
-                             chroma: np.ndarray | None = None) -> set[int]:
+                             stalk_cfg: StalkConfig, stalk_light: object, chroma: np.ndarray | None,
+                             z_belt: float, d_range: tuple[float, float], touch_px: int) -> set[int]:
     """Give stalk-less regions the stalks that lie over other clusters' berries from their foot
     (overlying_stalks.py); `stalks` is updated in place, one run per region and region per run.
+    `z_belt` (m) and `d_range` are the pipeline's stereo search range, `touch_px` its free-end rule.
     Returns the labels of the regions that got one."""
-    z_belt = float(stereo.depth(stereo.ray_plane_world(np.array([[stereo.left.cx, stereo.left.cy]]), 0.0))[0])
-    d_lo = float(stereo.disparity_from_depth(z_belt)) - 4.0
-    d_hi = float(stereo.disparity_from_depth(max(z_belt - cfg.max_height_mm / 1000.0, 0.05))) + 4.0
     found = np.zeros(seg.labels.shape, bool)
     for st in stalks.values():
         if st is not None:
@@ -384,7 +382,7 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
                            min_rise_mm=cfg.overlying_min_rise_mm)
     runs = find_overlying_stalks(left_rgb, right_rgb, seg.labels, light, heights,
                                  lambda d: (z_belt - float(stereo.depth_from_disparity(d))) * 1000.0,
-                                 (d_lo, d_hi), ocfg, exclude=found, chroma=chroma)
+                                 d_range, ocfg, exclude=found, chroma=chroma)
     regions = {r.label: r for r in seg.regions}
     free = {lab for lab, st in stalks.items() if st is None}
     got: set[int] = set()
@@ -406,7 +404,7 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
         hit = foot_region(run, seg.labels, taken, heights, ocfg.foot_reach_px)
         if hit is not None:
             new = _split_for_overlying(seg, regions[hit[0]], stalks, run, hit[1], stalk_cfg, light, scale, cfg,
-                                       light if stalk_light is None else stalk_light)
+                                       stalk_light, touch_px)
             if new is not None:
                 regions = {r.label: r for r in seg.regions}
                 got.add(new)
@@ -415,7 +413,7 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
 
 def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, StalkObservation | None],
                          run: object, foot_end: int, stalk_cfg: StalkConfig, light: np.ndarray, scale: _Scale,
-                         cfg: PerceptionConfig, stalk_light: object) -> int | None:
+                         cfg: PerceptionConfig, stalk_light: object, touch_px: int) -> int | None:
     """Cut `region` between its stalk's foot and the overlying run's foot (nearest foot); the new
     piece gets the run as its stalk, the old one is measured again. Returns the new label, or None
     (nothing changed) when a piece would be too small or the run does not make a stalk of its piece."""
@@ -438,7 +436,6 @@ def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, S
     r1, r2 = regions.get(region.label), regions.get(new)
     st2 = None if r2 is None else stalk_for_region(r2.mask, (r2.x, r2.y, r2.w, r2.h), run, foot_end,
                                                    seg.labels.shape, stalk_cfg, light)
-    touch_px = max(round(scale.px(cfg.stalk_tip_touch_mm)), 1) if cfg.stalk_tip_touch_mm > 0 else 0
     st1 = None if r1 is None else detect_stalk(
         r1.mask, (r1.x, r1.y), stalk_cfg, stalk_light[r1.y:r1.y + r1.h, r1.x:r1.x + r1.w],
         _near_other_regions(seg.labels, r1, touch_px) if touch_px else None)
@@ -564,13 +561,20 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         for r in seg.regions}
     timings["stalks"] = time.perf_counter() - t
 
+    # stereo search range: from the belt up to max_height_mm above it
+    belt_world = stereo.ray_plane_world(np.array([[stereo.left.cx, stereo.left.cy]]), 0.0)
+    z_belt = float(stereo.depth(belt_world)[0])
+    z_top = max(z_belt - cfg.max_height_mm / 1000.0, 0.05)
+    d_lo = float(stereo.disparity_from_depth(z_belt)) - 4.0
+    d_hi = float(stereo.disparity_from_depth(z_top)) + 4.0
+
     overlying: set[int] = set()
     if cfg.overlying_stalks and light is not None and any(st is None for st in stalks.values()):
         t = time.perf_counter()
         if heights is None:
             heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
         overlying = _attach_overlying_stalks(left_rgb, right_rgb, seg, stalks, light, heights, stereo, cfg, scale,
-                                             stalk_cfg, stalk_light, chroma)
+                                             stalk_cfg, stalk_light, chroma, z_belt, (d_lo, d_hi), touch_px)
         timings["overlying_stalks"] = time.perf_counter() - t
 
     # stereo input: a mask of all stalk pixels (match_disparity takes its colour patches in float)
@@ -580,11 +584,6 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             stalk_mask[st.pixels[:, 1], st.pixels[:, 0]] = True
     # the stalk core grown past its outline by ~2 px: its edges fix the match along a uniform stalk
     stalk_mask = cv2.dilate(stalk_mask.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
-    belt_world = stereo.ray_plane_world(np.array([[stereo.left.cx, stereo.left.cy]]), 0.0)
-    z_belt = float(stereo.depth(belt_world)[0])
-    z_top = max(z_belt - cfg.max_height_mm / 1000.0, 0.05)
-    d_lo = float(stereo.disparity_from_depth(z_belt)) - 4.0
-    d_hi = float(stereo.disparity_from_depth(z_top)) + 4.0
     border = _border_points(stereo.width, stereo.height)
     heights_med = None
     if heights is not None:
