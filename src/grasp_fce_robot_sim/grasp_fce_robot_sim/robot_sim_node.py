@@ -82,6 +82,7 @@ class RobotSimNode(Node):
         self._frames = FramePublisher(self._render, self._readers_matched, self._frame_messages,
                                       self._frame_published, lambda: float(self._param("render.wait_for_subscribers")))
         self.line = SortingLine(self._config, self._make_world)
+        self.line.stale_reason = lambda b: self._stale_reason(b.batch_id, b.stamp_ns)
 
         latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -257,10 +258,14 @@ class RobotSimNode(Node):
                                + (" (images + ground truth)" if with_images else " (ground truth only)"))
 
     # --- targets ------------------------------------------------------------------------------------
-    def _on_targets(self, msg: GraspTargetArray) -> None:
+    def _stale_reason(self, batch_id: int, stamp_ns: int) -> str | None:
+        """Why an array of `batch_id` stamped `stamp_ns` does not answer the pile as it is now, or None."""
         world = self.line.world     # the pile as it is now: an array must answer a frame of it
         current = None if world is None else world_key(self.line.conveyor.batch_id, world)
-        why = self._stamps.stale_reason(int(msg.batch_id), rm.stamp_ns(msg.header), current)
+        return self._stamps.stale_reason(int(batch_id), int(stamp_ns), current)
+
+    def _on_targets(self, msg: GraspTargetArray) -> None:
+        why = self._stale_reason(int(msg.batch_id), rm.stamp_ns(msg.header))
         if why:
             for t in msg.targets:
                 self._publish_outcome(PickReport(int(msg.batch_id), int(t.cluster_id), int(t.priority),
@@ -272,7 +277,8 @@ class RobotSimNode(Node):
             self._publish_outcome(PickReport(int(msg.batch_id), r.target.cluster_id, r.target.priority,
                                              r.result, r.detail))
             self.get_logger().warning(f"target cluster {r.target.cluster_id}: {r.detail}")
-        batch = TargetBatch(int(msg.batch_id), tuple(targets), float(msg.evaluation_time), time.monotonic())
+        batch = TargetBatch(int(msg.batch_id), tuple(targets), float(msg.evaluation_time), time.monotonic(),
+                            rm.stamp_ns(msg.header))
         self.line.submit_targets(batch, time.monotonic())
         self._drain()
 

@@ -141,6 +141,23 @@ def test_arrays_while_moving_are_queued_newest_wins():
     assert q.take_pending() is None
 
 
+def test_an_array_queued_during_a_pick_is_checked_for_staleness_when_applied():
+    """An array that arrived while the robot moved may answer a frame from before that pick's change
+    (seen under load: the robot then refused its target of the sorted cluster as a duplicate). When the
+    pick ends it is checked again by the caller's stale rule: refused as REFUSED_STALE, nothing
+    applied; an array the rule lets through is applied as before."""
+    q = queue()
+    q.submit(TargetBatch(3, (t(1, 1),)), robot_moving=False)
+    assert q.next_target().cluster_id == 1
+    q.submit(TargetBatch(3, (t(1, 1), t(2, 2)), stamp_ns=100), robot_moving=True)
+    d = q.take_pending(lambda b: "answers an older frame" if b.stamp_ns < 200 else None)
+    assert [r.result for r in d.refused] == [PickResult.REFUSED_STALE] * 2 and not d.accepted
+    assert "older frame" in d.message and q.next_target() is None
+    q.submit(TargetBatch(3, (t(2, 1),), stamp_ns=300), robot_moving=True)
+    d = q.take_pending(lambda b: "answers an older frame" if b.stamp_ns < 200 else None)
+    assert [x.cluster_id for x in d.accepted] == [2] and not d.refused
+
+
 def test_new_batch_forgets():
     q = queue(3)
     q.submit(TargetBatch(3, (t(1, 1),)), robot_moving=False)

@@ -173,6 +173,9 @@ class SortingLine:
         self.completed: list[BatchTiming] = []
         self.last_eq37: Eq37Check | None = None
         self.finished = False
+        # why an array (queued during a pick) no longer answers the pile as it is, or None; set by the
+        # node, which knows the frames' stamps (node/frame_stamps.py)
+        self.stale_reason: Callable[[TargetBatch], str | None] | None = None
         first = Transition(0.0, BeltState.MOVING, 0, "belt moving, first batch on its way")
         self.events.append(ConveyorEvent(first, 0))
 
@@ -517,7 +520,7 @@ class SortingLine:
         self._phase = Phase.IDLE
         self._joint_vel = np.zeros(4)
         self.mode = "await_targets"
-        pending = self.queue.take_pending()
+        pending = self.queue.take_pending(self.stale_reason)
         if pending is not None:
             self._note_decision(pending)
             self._report_refusals(pending, self.conveyor.batch_id)

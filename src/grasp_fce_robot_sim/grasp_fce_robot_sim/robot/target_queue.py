@@ -69,6 +69,7 @@ class TargetBatch:
     targets: tuple[Target, ...]
     evaluation_time: float = 0.0
     received_at: float = 0.0
+    stamp_ns: int = 0              # the stamp of the frame it answers (0: unknown)
 
 
 @dataclass(frozen=True)
@@ -190,11 +191,19 @@ class TargetQueue:
                 "current pick ends" + (" (replacing an older pending array)" if replaced else "")))
         return self._apply(batch)
 
-    def take_pending(self) -> Decision | None:
-        """After a pick: apply the array that arrived while the robot moved, if any."""
+    def take_pending(self, stale: Callable[[TargetBatch], str | None] | None = None) -> Decision | None:
+        """After a pick: apply the array that arrived while the robot moved, if any.
+
+        `stale(batch)`: why the array no longer answers the pile as it is, or None. An array queued
+        during a pick may answer a frame from before that pick's change; it is checked again now,
+        by the same rule as on arrival, and refused as REFUSED_STALE if so."""
         if self.pending is None:
             return None
         batch, self.pending = self.pending, None
+        why = stale(batch) if stale is not None else None
+        if why:
+            return Decision(refused=[Refusal(t, PickResult.REFUSED_STALE, why) for t in batch.targets],
+                            message=f"refused {len(batch.targets)} stale target(s): {why}")
         return self._apply(batch)
 
     def _refusal(self, decision: Decision, key: Hashable, rule: str, target: Target, result: PickResult,
