@@ -43,7 +43,7 @@
       overlying_min_length_mm: 36.0   # ... a straight run at least this long
       overlying_min_rise_mm: 4.5      # ... this far above the berries beside it by stereo (a rachis lies below them)
       overlying_split: true           # ... whose foot enters a region with a stalk: cut it between the two feet
-      split_regions: false   # k visible stalks -> k clusters (both methods measured worse, docs/perception.md)
+      split_regions: true    # k visible stalks -> k clusters (the line sorts more with it, docs/perception.md)
       split_method: seeded   # seeded (stalk seeds grow geodesically around height jumps) | nearest_foot
       seed_depth_mm: 30.0    # seeded: the seed runs this far past the stalk foot into the cluster
     berries:

@@ -93,7 +93,8 @@ PARAMS: tuple[ParamSpec, ...] = (
               "already has a stalk (the top cluster merged with the one it lies on), cut that region between the "
               "two feet, one stalk per piece"),
     ParamSpec("stalk.split_regions", _CFG.split_by_stalks, "Cut a region with k visible stalks into k "
-              "clusters (method: stalk.split_method); off by default, see docs/perception.md"),
+              "clusters (method: stalk.split_method); on by default: the closed-loop line sorts more with it, see "
+              "docs/perception.md"),
     ParamSpec("stalk.split_method", _CFG.stalk_split_method, "With split_regions: seeded (each stalk plus "
               "a seed running stalk.seed_depth_mm into the body grows geodesically, walking around height "
               "jumps) or nearest_foot (straight-line nearest stalk foot)", choices=("seeded", "nearest_foot")),

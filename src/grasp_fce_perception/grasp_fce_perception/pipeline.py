@@ -72,7 +72,7 @@ class PerceptionConfig:
     max_height_mm: float = 450.0              # highest point searched by stereo (piles reach 320 mm)
     stereo: StereoMatchConfig = field(default_factory=StereoMatchConfig)
     depth_split: DepthSplitConfig = field(default_factory=DepthSplitConfig)
-    split_by_stalks: bool = False             # a region with k visible stalks is k clusters (measured worse)
+    split_by_stalks: bool = True              # a region with k visible stalks is k clusters (on the line: more sorted)
     stalk_split_method: str = "seeded"        # "seeded" (geodesic growth around height jumps) | "nearest_foot"
     stalk_seed_depth_mm: float = 30.0         # seeded: the seed runs this far past the stalk foot into the body
     require_stalk: bool = True                # clusters without a visible stalk cannot be grasped

@@ -85,15 +85,18 @@ def _own_stalk(res, frame, world) -> set[int]:
 @pytest.mark.slow
 def test_stalk_darkness_test_gives_a_cluster_back_its_own_stalk(cam):
     """stalk_features #4 (seed 11): cluster 5 has a thin part no darker than its berries that reaches
-    further than its stalk; without the darkness test that part is taken as the stalk (docs/perception.md)."""
+    further than its stalk; with one stalk per region (stalk.split_regions false) and without the darkness
+    test that part is taken as the stalk (docs/perception.md). With the split (the default) the region is cut
+    per candidate, so both are published and the test shows nothing; it is pinned off here."""
     from grasp_fce_perception.pipeline import PerceptionConfig
 
     world = generate_batch("stalk_features", 11, 4)
     frame = render.StereoRenderer(cam).render(world)
     gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
-    with_test = _own_stalk(run_pipeline(frame.left, frame.right, cam, gripper, tool), frame, world)
+    with_test = _own_stalk(run_pipeline(frame.left, frame.right, cam, gripper, tool,
+                                        PerceptionConfig(split_by_stalks=False)), frame, world)
     without = _own_stalk(run_pipeline(frame.left, frame.right, cam, gripper, tool,
-                                      PerceptionConfig(stalk_min_darkening=0.0)), frame, world)
+                                      PerceptionConfig(stalk_min_darkening=0.0, split_by_stalks=False)), frame, world)
     stalk_visible = {cid for cid in world.clusters
                      if ((frame.label_left == cid) & (frame.part_left == 3)).sum() > 150
                      and (frame.label_left == cid).sum() >= 2000}
