@@ -1,0 +1,189 @@
+"""The closed-loop sorting line in one process, for fast A/B of perception and evaluator parameters.
+
+    . scripts/setup_env.sh && python benchmarks/bench_line.py [--family position_constraints] [--seed 3]
+        [--batches 5] [--methods improved_fce,ceiling] [--set stalk.split_regions=false] [--latency 1.0]
+        [--frames] [--json]
+
+What runs: the robot's SortingLine (grasp_fce_robot_sim.robot), the renderer the robot node uses
+(noise and shadows on), the perception pipeline with config/perception.yaml, and the FCE
+evaluator with config/evaluator.yaml, joined by the nodes' own message conversions
+(PerceptionNode._factor_msg, the evaluator's frame_from_message / targets_message, the robot's
+targets_from_msg), driven by closed_loop_ceiling.run_line in simulated time. There is no DDS and
+no process start, so one 5-batch run takes ~40 s instead of main.sh's ~2 min, and --set changes
+a perception parameter for this run only (perception.yaml names, JSON values).
+
+How it differs from `bash scripts/main.sh`: the evaluation latency is a fixed --latency (main.sh
+measures it, so Eq 37 here only checks that fixed latency) and the tool pose the perception sees
+is the robot's sample at the frame (main.sh: the last /robot/state). With the same worlds and
+time_scale 0 the sorted counts equal main.sh's: position_constraints seeds 3 and 11 gave 27 and
+30 (of 48 and 40) in both before this benchmark's round, batch by batch, and 33 and 34 after it.
+Quote main.sh for the line figures; use this to choose what to run main.sh on.
+
+--frames prints, per frame, the clusters present and the world clusters the targets name (the
+ground truth is used for this print and for the counts only, never by the pipeline). With --json
+the last stdout line is {"methods": {method: {on_belt, sorted, damaged, attempts, successes,
+refused, left_on_belt, eq37_held, pick_cycle_s, sorted_per_min}}, "family", "seed", "batches",
+"latency_s", "set", "frame_ms_median"} (the keys of main.sh plus the run's options).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from progress import Progress
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from run_pipeline import CEILING, FCE_METHODS, MethodRun, json_line, print_comparison, print_method  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
+
+from grasp_fce_evaluator.evaluator import FceEvaluator  # noqa: E402
+from grasp_fce_evaluator.model_config import load_parameter_file  # noqa: E402
+from grasp_fce_evaluator.ros_messages import frame_from_message, targets_message  # noqa: E402
+from grasp_fce_evaluator.settings import settings_from_mapping  # noqa: E402
+from grasp_fce_perception.factors import ToolPose  # noqa: E402
+from grasp_fce_perception.perception_node import PerceptionNode  # noqa: E402
+from grasp_fce_perception.perception_params import (  # noqa: E402
+    SPECS,
+    check_params,
+    gripper_geometry,
+    load_param_file,
+    perception_config,
+)
+from grasp_fce_perception.pipeline import run_pipeline  # noqa: E402
+from grasp_fce_perception.stereo_camera_model import StereoCameraModel  # noqa: E402
+from grasp_fce_robot_sim.line_description import cycle_overrides  # noqa: E402
+from grasp_fce_robot_sim.node import ros_messages as rm  # noqa: E402
+from grasp_fce_robot_sim.robot.closed_loop_ceiling import run_ceiling, run_line  # noqa: E402
+from grasp_fce_robot_sim.robot.grasp_outcome import match_cluster  # noqa: E402
+from grasp_fce_robot_sim.robot.robot_config import load_robot_config  # noqa: E402
+from grasp_fce_robot_sim.robot.target_queue import TargetBatch  # noqa: E402
+from grasp_fce_robot_sim.world.renderer import RenderOptions, StereoRenderer  # noqa: E402
+from grasp_fce_robot_sim.world.scene_generator import generate_batch, load_world_config  # noqa: E402
+
+
+class _Glue:
+    """What PerceptionNode._factor_msg reads from its node: the batch id and the grasp frame."""
+
+    def __init__(self) -> None:
+        self._batch_id = 0
+        self._values = {"output.grasp_frame_id": "world"}
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--family", default="mixed")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--batches", type=int, default=3)
+    p.add_argument("--methods", default="improved_fce,ceiling", help="improved_fce, existing_fce, ceiling")
+    p.add_argument("--latency", type=float, default=1.0, help="evaluation latency, s (main.sh measures it)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=JSON",
+                   help="a perception parameter for this run (config/perception.yaml name), e.g. "
+                        "stalk.split_regions=false; repeatable")
+    p.add_argument("--evaluator-config", default=str(CONFIG / "evaluator.yaml"))
+    p.add_argument("--frames", action="store_true", help="print every frame's present and targeted clusters")
+    p.add_argument("--json", action="store_true")
+    a = p.parse_args(argv)
+    a.method_list = [m.strip() for m in a.methods.split(",") if m.strip()]
+    bad = [m for m in a.method_list if m not in (*FCE_METHODS, CEILING)]
+    if bad:
+        p.error(f"--methods: unknown {', '.join(bad)}")
+    if a.batches < 1:
+        p.error("--batches must be >= 1")
+    a.overrides = {}
+    for item in a.set:
+        name, sep, value = item.partition("=")
+        if not sep or name not in SPECS:
+            p.error(f"--set {item!r}: expected NAME=JSON with a perception parameter name")
+        try:
+            a.overrides[name] = json.loads(value)
+        except json.JSONDecodeError:
+            a.overrides[name] = value           # a bare string, e.g. nearest_foot
+    return a
+
+
+def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, frame_ms: list[float]) -> MethodRun:
+    values = load_param_file(CONFIG / "perception.yaml") | a.overrides
+    errors = check_params(values)
+    if errors:
+        raise SystemExit(f"bench_line: --set: {'; '.join(errors)}")
+    pcfg = perception_config(values)
+    gripper = gripper_geometry(values)
+    cam = StereoCameraModel.load(CONFIG / "camera.yaml")
+    renderer = StereoRenderer(cam, RenderOptions(noise=True, shadows=True))
+    flat = dict(load_parameter_file(a.evaluator_config)) | {"method": method}
+    evaluator = FceEvaluator.from_parameters(flat, settings_from_mapping(flat))
+    glue = _Glue()
+    progress = Progress(a.batches, quiet=a.json)
+    done = {"batch": 0}
+
+    def answer(req, line) -> TargetBatch:
+        if req.batch_id != done["batch"]:
+            if done["batch"]:
+                progress.step(f"{method} batch {done['batch']}")
+            done["batch"] = req.batch_id
+        frame = renderer.render(req.world, req.frame_index)
+        p = line.sample()
+        tool = ToolPose(float(p.position[0]), float(p.position[1]), float(p.position[2]), float(p.yaw))
+        t0 = time.perf_counter()
+        res = run_pipeline(frame.left, frame.right, cam, gripper, tool, pcfg)
+        frame_ms.append((time.perf_counter() - t0) * 1000.0)
+        glue._batch_id = req.batch_id
+        header = Header()
+        header.frame_id = "world"
+        factors = PerceptionNode._factor_msg(glue, header, res.observations)
+        table = frame_from_message(factors, evaluator.leaves)
+        result = evaluator.evaluate(table.values) if len(table.clusters) else None
+        targets, _ = rm.targets_from_msg(targets_message(factors, table, result, 0.0, method),
+                                         config.geometry.base_height)
+        if a.frames:
+            named = [match_cluster(req.world, t.cluster_id, t.grasp_point, config.cycle.grasp_match_tolerance,
+                                   config.cycle.match_mode)[0] for t in targets]
+            print(f"  batch {req.batch_id} frame {req.frame_index}: present {sorted(req.world.clusters)}, "
+                  f"targets name {named} (0: no cluster), {frame_ms[-1]:.0f} ms", flush=True)
+        return TargetBatch(req.batch_id, tuple(targets))
+
+    line = run_line(config, world_factory, answer, latency=a.latency)
+    progress.step(f"{method} batch {done['batch']}")
+    return MethodRun(method, reports=list(line.reports))
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
+    config = load_robot_config(CONFIG / "gripper.yaml", CONFIG / "robot.yaml")
+    config = replace(config, cycle=replace(config.cycle, **cycle_overrides(a.batches, a.family, a.seed, 0, 0.0,
+                                                                           True)))
+    world_config = load_world_config(CONFIG / "world.yaml")
+
+    def world_factory(batch_id: int):
+        return generate_batch(a.family, a.seed, batch_id, None, config=world_config)
+
+    print(f"bench_line: {a.batches} batch(es), family {a.family}, seed {a.seed}, closed loop, latency "
+          f"{a.latency:.2f} s, methods {', '.join(a.method_list)}"
+          + (f", perception overrides {a.overrides}" if a.overrides else ""))
+    frame_ms: list[float] = []
+    runs = [MethodRun(CEILING, reports=run_ceiling(config, world_factory)) if m == CEILING
+            else run_fce_line(m, a, config, world_factory, frame_ms) for m in a.method_list]
+    totals = {run.method: print_method(run) for run in runs}
+    print_comparison(totals)
+    median = statistics.median(frame_ms) if frame_ms else None
+    if median is not None:
+        print(f"perception {median:.0f} ms per frame (median over {len(frame_ms)} frames, all OpenCV threads)")
+    if a.json:
+        out = json.loads(json_line(totals))
+        out.update(family=a.family, seed=a.seed, batches=a.batches, latency_s=a.latency, set=a.overrides,
+                   frame_ms_median=median)
+        print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

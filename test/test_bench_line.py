@@ -1,0 +1,67 @@
+"""benchmarks/bench_line.py: the in-process line gives the counts of its JSON keys, its ceiling is the
+pure ceiling's, a perception override reaches the pipeline, and bad overrides are refused."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks" / "bench_line.py"
+KEYS = {"on_belt", "sorted", "damaged", "attempts", "successes", "refused", "left_on_belt", "eq37_held",
+        "pick_cycle_s", "sorted_per_min"}
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(BENCH), *args], capture_output=True, text=True, timeout=600)
+
+
+def _ceiling(family: str, seed: int, batches: int) -> tuple[int, int]:
+    from dataclasses import replace
+
+    from grasp_fce_robot_sim.line_description import cycle_overrides
+    from grasp_fce_robot_sim.robot.closed_loop_ceiling import run_ceiling
+    from grasp_fce_robot_sim.robot.robot_config import load_robot_config
+    from grasp_fce_robot_sim.world.scene_generator import generate_batch, load_world_config
+
+    config = load_robot_config(ROOT / "config" / "gripper.yaml", ROOT / "config" / "robot.yaml")
+    config = replace(config, cycle=replace(config.cycle, **cycle_overrides(batches, family, seed, 0, 0.0, True)))
+    world_config = load_world_config(ROOT / "config" / "world.yaml")
+    reports = run_ceiling(config, lambda b: generate_batch(family, seed, b, None, config=world_config))
+    return sum(r.on_belt for r in reports), sum(r.sorted for r in reports)
+
+
+@pytest.mark.slow
+def test_json_counts_and_the_ceiling_match_the_pure_ceiling():
+    out = _run("--family", "robot_pose", "--seed", "3", "--batches", "1", "--frames", "--json")
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout.strip().splitlines()[-1])
+    line, ceiling = report["methods"]["improved_fce"], report["methods"]["ceiling"]
+    assert set(line) >= KEYS and set(ceiling) >= KEYS
+    assert (ceiling["on_belt"], ceiling["sorted"]) == _ceiling("robot_pose", 3, 1)
+    assert line["on_belt"] == ceiling["on_belt"]
+    assert 0 < line["sorted"] == line["successes"] <= line["attempts"]
+    assert line["sorted"] + sum(line["left_on_belt"].values()) == line["on_belt"]
+    assert report["frame_ms_median"] > 0 and "frame 1: present" in out.stdout
+
+
+@pytest.mark.slow
+def test_a_perception_override_reaches_the_pipeline():
+    """A stalk search that needs a 150 mm stalk (longer than any peduncle of the world) finds none, so
+    nothing is targeted and nothing is sorted: the override reached the pipeline."""
+    out = _run("--family", "robot_pose", "--seed", "3", "--batches", "1", "--methods", "improved_fce",
+               "--set", "stalk.min_length_mm=150", "--json")
+    assert out.returncode == 0, out.stderr
+    line = json.loads(out.stdout.strip().splitlines()[-1])["methods"]["improved_fce"]
+    assert line["sorted"] == 0 and line["attempts"] == 0 and line["left_on_belt"]["never_seen"] == line["on_belt"]
+
+
+def test_bad_overrides_are_refused_with_the_name():
+    out = _run("--set", "stalk.no_such_thing=1")
+    assert out.returncode != 0 and "stalk.no_such_thing" in out.stderr
+    out = _run("--set", "stalk.min_length_mm=-5")
+    assert out.returncode != 0 and "stalk.min_length_mm" in out.stderr
