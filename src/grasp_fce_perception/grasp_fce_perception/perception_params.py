@@ -81,6 +81,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stalk.tip_touch_mm", _CFG.stalk_tip_touch_mm, "A stalk candidate whose far end lies this close "
               "to another region is a stalk cut by that region or a sliver between the two, not a free end A: "
               "not taken (mm, 0 = off)", 0.0, 50.0),
+    ParamSpec("stalk.tip_touch_fallback", _CFG.stalk_tip_touch_fallback, "... but a region that is left without a "
+              "stalk after the search for stalks lying over berries takes its longest such candidate (a stalk "
+              "whose free end rests on a neighbour, or a cut one: the closed-loop line sorts more with it)"),
     ParamSpec("stalk.overlying", _CFG.overlying_stalks, "Look for stalks lying over other clusters' berries "
               "(colour, a straight run, stereo height above the berries beside it) and give each to the "
               "stalk-less region at its foot (a cluster lying on top of others)"),
@@ -187,6 +190,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         stalk_min_darkening=float(v["stalk.min_darkening"]),
         stalk_min_chroma=float(v["stalk.min_chroma"]),
         stalk_tip_touch_mm=float(v["stalk.tip_touch_mm"]),
+        stalk_tip_touch_fallback=bool(v["stalk.tip_touch_fallback"]),
         overlying_stalks=bool(v["stalk.overlying"]),
         overlying_min_length_mm=float(v["stalk.overlying_min_length_mm"]),
         overlying_min_rise_mm=float(v["stalk.overlying_min_rise_mm"]),

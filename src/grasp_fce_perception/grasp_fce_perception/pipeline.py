@@ -62,6 +62,8 @@ class PerceptionConfig:
     #                                           shadowed cluster's berries are dark too); 0 = darkness only
     stalk_tip_touch_mm: float = 3.0           # a candidate whose far end lies this close to another region is a
     #                                           cut stalk or a sliver, not a stalk's free end A; 0 = off
+    stalk_tip_touch_fallback: bool = True     # ... but a region left without a stalk after the overlying-stalk
+    #                                           search takes its longest such candidate (the line sorts more)
     overlying_stalks: bool = True             # stalks lying over other clusters' berries (overlying_stalks.py)
     overlying_min_length_mm: float = 36.0     # ... a straight run at least this long
     overlying_min_rise_mm: float = 4.5        # ... whose stereo height is this far above the berries beside it
@@ -105,6 +107,8 @@ class PerceptionConfig:
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f"{name} must be > 0, got {v}")
+        if not isinstance(self.stalk_tip_touch_fallback, bool):
+            raise ValueError(f"stalk_tip_touch_fallback must be true or false, got {self.stalk_tip_touch_fallback!r}")
         if not np.isfinite(self.stalk_tip_touch_mm) or self.stalk_tip_touch_mm < 0:
             raise ValueError(f"stalk_tip_touch_mm must be >= 0, got {self.stalk_tip_touch_mm}")
         if not np.isfinite(self.stalk_min_chroma) or not 0 <= self.stalk_min_chroma < 1:
@@ -559,6 +563,15 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
                               _crop(stalk_light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))),
                               _near_other_regions(seg.labels, r, touch_px) if touch_px else None)
         for r in seg.regions}
+    # the free-end rule's fallback: the stalk each stalk-less region would have without the rule
+    cut_stalks: dict[int, StalkObservation] = {}
+    if touch_px and cfg.stalk_tip_touch_fallback:
+        for r in seg.regions:
+            if stalks[r.label] is None:
+                st = detect_stalk(r.mask, (r.x, r.y), stalk_cfg,
+                                  _crop(stalk_light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))), None)
+                if st is not None:
+                    cut_stalks[r.label] = st
     timings["stalks"] = time.perf_counter() - t
 
     # stereo search range: from the belt up to max_height_mm above it
@@ -576,6 +589,11 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         overlying = _attach_overlying_stalks(left_rgb, right_rgb, seg, stalks, light, heights, stereo, cfg, scale,
                                              stalk_cfg, stalk_light, chroma, z_belt, (d_lo, d_hi), touch_px)
         timings["overlying_stalks"] = time.perf_counter() - t
+    # regions that no stalk over berries reached take the candidate ending at a neighbour (measured on
+    # the closed-loop line: docs/perception.md, "Sixth round")
+    for lab, st in cut_stalks.items():
+        if stalks.get(lab) is None:
+            stalks[lab] = st
 
     # stereo input: a mask of all stalk pixels (match_disparity takes its colour patches in float)
     stalk_mask = np.zeros(grey.shape, bool)
