@@ -38,8 +38,8 @@
       require: true
       min_darkening: 20.0    # Lab L: stalk candidates darker than the berries by this (drops berry slivers); 0 = off
       min_chroma: 0.02       # ... or of another (r, g) chromaticity than the berries (shadowed clusters); 0 = off
-      tip_touch_mm: 3.0      # a candidate whose far end touches another region is a cut stalk / sliver; 0 = off
-      tip_touch_fallback: true   # ... still taken when no stalk over berries reaches that region (the line sorts more)
+      tip_touch_mm: 0.0      # > 0 (e.g. 3.0): a candidate whose far end touches another region is a cut stalk / sliver; 0 = off (the line sorts more)
+      tip_touch_fallback: true   # with the rule: still taken when no stalk over berries reaches that region
       overlying: true        # stalks lying over other clusters' berries, given to the stalk-less region at their foot
       overlying_min_length_mm: 36.0   # ... a straight run at least this long
       overlying_min_rise_mm: 4.5      # ... this far above the berries beside it by stereo (a rachis lies below them)

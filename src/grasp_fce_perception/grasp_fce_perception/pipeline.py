@@ -60,10 +60,11 @@ class PerceptionConfig:
     stalk_min_darkening: float = 20.0         # stalk candidates darker than the berries by this (Lab L); 0 = off
     stalk_min_chroma: float = 0.02            # ... or whose (r, g) chromaticity differs from theirs by this (a
     #                                           shadowed cluster's berries are dark too); 0 = darkness only
-    stalk_tip_touch_mm: float = 3.0           # a candidate whose far end lies this close to another region is a
-    #                                           cut stalk or a sliver, not a stalk's free end A; 0 = off
-    stalk_tip_touch_fallback: bool = True     # ... but a region left without a stalk after the overlying-stalk
-    #                                           search takes its longest such candidate (the line sorts more)
+    stalk_tip_touch_mm: float = 0.0           # > 0: a candidate whose far end lies this close to another region
+    #                                           is a cut stalk or a sliver, not a stalk's free end A; 0 = off (the
+    #                                           default: the closed-loop line sorts more without the rule)
+    stalk_tip_touch_fallback: bool = True     # with the rule: a region left without a stalk after the overlying-
+    #                                           stalk search takes its longest such candidate (the line sorts more)
     overlying_stalks: bool = True             # stalks lying over other clusters' berries (overlying_stalks.py)
     overlying_min_length_mm: float = 36.0     # ... a straight run at least this long
     overlying_min_rise_mm: float = 4.5        # ... whose stereo height is this far above the berries beside it

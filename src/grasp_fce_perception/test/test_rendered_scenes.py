@@ -125,7 +125,7 @@ def test_the_top_of_a_tall_pile_is_inside_the_stereo_range(cam):
 @pytest.mark.slow
 def test_stalk_pieces_ending_at_a_neighbour_are_not_published(cam):
     """position_constraints #1 (seed 3): without the free-end rule, regions publish stalk candidates whose
-    far end touches another region. With it (`stalk_tip_touch_mm`, default 3 mm, and no fallback) those
+    far end touches another region. With it (`stalk_tip_touch_mm` 3 mm, off by default, and no fallback) those
     regions are reported as seen but not graspable, saying why, and no detection carrying its own stalk is
     lost."""
     from grasp_fce_perception.pipeline import PerceptionConfig
@@ -134,7 +134,7 @@ def test_stalk_pieces_ending_at_a_neighbour_are_not_published(cam):
     frame = render.StereoRenderer(cam).render(world)
     gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
     with_rule = run_pipeline(frame.left, frame.right, cam, gripper, tool,
-                             PerceptionConfig(stalk_tip_touch_fallback=False))
+                             PerceptionConfig(stalk_tip_touch_mm=3.0, stalk_tip_touch_fallback=False))
     without = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig(stalk_tip_touch_mm=0.0))
     cut = [r for r in with_rule.rejected if "ends at a neighbour's region" in r.reason]
     assert cut and all(r.reason.startswith("no stalk visible") for r in cut)
@@ -155,12 +155,13 @@ def test_stalks_lying_over_a_neighbours_berries_are_found(cam):
     assert world.resting_on(4) and world.resting_on(6) and not world.supported_by_me(6)
     frame = render.StereoRenderer(cam).render(world)
     gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
-    # the free-end rule's fallback (cut candidates of regions left without a stalk) is off here: it
-    # publishes cut stalks by design (test_a_region_left_without_a_stalk_takes_its_cut_candidate)
+    # with the free-end rule (3 mm) and without its fallback: without the rule (the default) or with the
+    # fallback, cut stalks are published by design (test_a_region_left_without_a_stalk_takes_its_cut_candidate)
     with_search = run_pipeline(frame.left, frame.right, cam, gripper, tool,
-                               PerceptionConfig(stalk_tip_touch_fallback=False))
+                               PerceptionConfig(stalk_tip_touch_mm=3.0, stalk_tip_touch_fallback=False))
     without = run_pipeline(frame.left, frame.right, cam, gripper, tool,
-                           PerceptionConfig(overlying_stalks=False, stalk_tip_touch_fallback=False))
+                           PerceptionConfig(stalk_tip_touch_mm=3.0, overlying_stalks=False,
+                                            stalk_tip_touch_fallback=False))
 
     def own_a(res):
         return {cid for cid, cl in world.clusters.items()
@@ -177,8 +178,8 @@ def test_stalks_lying_over_a_neighbours_berries_are_found(cam):
 
 @pytest.mark.slow
 def test_a_region_left_without_a_stalk_takes_its_cut_candidate(cam):
-    """position_constraints #2 (seed 3), `stalk.tip_touch_fallback` (default on): every region that the
-    free-end rule alone leaves stalk-less ("ends at a neighbour's region") is published with that
+    """position_constraints #2 (seed 3), `stalk.tip_touch_fallback` with the free-end rule at 3 mm: every
+    region that the rule alone leaves stalk-less ("ends at a neighbour's region") is published with that
     candidate after the overlying-stalk search, and the regions the search reached keep its stalks
     (clusters 4 and 6 with their own A)."""
     from grasp_fce_perception.pipeline import PerceptionConfig
@@ -186,8 +187,9 @@ def test_a_region_left_without_a_stalk_takes_its_cut_candidate(cam):
     world = generate_batch("position_constraints", 3, 2)
     frame = render.StereoRenderer(cam).render(world)
     gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
-    with_fallback = run_pipeline(frame.left, frame.right, cam, gripper, tool)
-    strict = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig(stalk_tip_touch_fallback=False))
+    with_fallback = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig(stalk_tip_touch_mm=3.0))
+    strict = run_pipeline(frame.left, frame.right, cam, gripper, tool,
+                          PerceptionConfig(stalk_tip_touch_mm=3.0, stalk_tip_touch_fallback=False))
     cut = {r.region.label for r in strict.rejected if "ends at a neighbour's region" in r.reason}
     assert cut, "the scene must have regions whose only candidate ends at a neighbour"
     published = {o.region_label for o in with_fallback.observations}
