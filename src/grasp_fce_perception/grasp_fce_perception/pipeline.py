@@ -35,7 +35,6 @@ from grasp_fce_perception.stalk_detection import (
     StalkConfig,
     StalkObservation,
     detect_stalk,
-    stalk_candidates,
     stalk_feet,
 )
 from grasp_fce_perception.stalk_split import StalkSplitConfig, split_by_stalk_seeds
@@ -564,9 +563,10 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
                               _crop(stalk_light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))),
                               _near_other_regions(seg.labels, r, touch_px) if touch_px else None)
         for r in seg.regions}
-    # the free-end rule's fallback: the stalk each stalk-less region would have without the rule
+    # the stalk each region the free-end rule left stalk-less would have without it: the rule's
+    # fallback (stalk.tip_touch_fallback) and the rejection reason of the regions that keep none
     cut_stalks: dict[int, StalkObservation] = {}
-    if touch_px and cfg.stalk_tip_touch_fallback:
+    if touch_px:
         for r in seg.regions:
             if stalks[r.label] is None:
                 st = detect_stalk(r.mask, (r.x, r.y), stalk_cfg,
@@ -592,9 +592,10 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         timings["overlying_stalks"] = time.perf_counter() - t
     # regions that no stalk over berries reached take the candidate ending at a neighbour (measured on
     # the closed-loop line: docs/perception.md, "Sixth round")
-    for lab, st in cut_stalks.items():
-        if stalks.get(lab) is None:
-            stalks[lab] = st
+    if cfg.stalk_tip_touch_fallback:
+        for lab, st in cut_stalks.items():
+            if stalks.get(lab) is None:
+                stalks[lab] = st
 
     # stereo input: a mask of all stalk pixels (match_disparity takes its colour patches in float)
     stalk_mask = np.zeros(grey.shape, bool)
@@ -627,8 +628,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         st = stalks[region.label]
         if st is None and cfg.require_stalk:
             # without the free-end rule a candidate would have been taken: the only ones end at a neighbour
-            cut = touch_px and bool(stalk_candidates(region.mask, stalk_cfg, _crop(stalk_light, (
-                slice(region.y, region.y + region.h), slice(region.x, region.x + region.w)))))
+            cut = region.label in cut_stalks
             rejected.append(RejectedRegion(region, "no stalk visible" + (
                 ": its only stalk candidate ends at a neighbour's region (a stalk cut there, or a sliver)"
                 if cut else "")))
