@@ -33,7 +33,7 @@ import json
 import statistics
 import sys
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 from progress import Progress
@@ -64,7 +64,7 @@ from grasp_fce_robot_sim.line_description import cycle_overrides  # noqa: E402
 from grasp_fce_robot_sim.node import ros_messages as rm  # noqa: E402
 from grasp_fce_robot_sim.robot.closed_loop_ceiling import run_ceiling, run_line  # noqa: E402
 from grasp_fce_robot_sim.robot.grasp_outcome import match_cluster  # noqa: E402
-from grasp_fce_robot_sim.robot.robot_config import load_robot_config  # noqa: E402
+from grasp_fce_robot_sim.robot.robot_config import ConfigError, CycleConfig, load_robot_config, validate  # noqa: E402
 from grasp_fce_robot_sim.robot.target_queue import TargetBatch  # noqa: E402
 from grasp_fce_robot_sim.world.renderer import RenderOptions, StereoRenderer  # noqa: E402
 from grasp_fce_robot_sim.world.scene_generator import generate_batch, load_world_config  # noqa: E402
@@ -88,6 +88,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--set", action="append", default=[], metavar="NAME=JSON",
                    help="a perception parameter for this run (config/perception.yaml name), e.g. "
                         "stalk.split_regions=false; repeatable")
+    p.add_argument("--cycle", action="append", default=[], metavar="NAME=JSON",
+                   help="a robot cycle parameter for this run (config/robot.yaml cycle.NAME), e.g. "
+                        "second_looks=0; repeatable")
     p.add_argument("--evaluator-config", default=str(CONFIG / "evaluator.yaml"))
     p.add_argument("--frames", action="store_true", help="print every frame's present and targeted clusters")
     p.add_argument("--json", action="store_true")
@@ -107,6 +110,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             a.overrides[name] = json.loads(value)
         except json.JSONDecodeError:
             a.overrides[name] = value           # a bare string, e.g. nearest_foot
+    a.cycle_overrides = {}
+    known = {f.name for f in fields(CycleConfig)}
+    for item in a.cycle:
+        name, sep, value = item.partition("=")
+        if not sep or name not in known:
+            p.error(f"--cycle {item!r}: expected NAME=JSON with a cycle parameter name ({', '.join(sorted(known))})")
+        try:
+            a.cycle_overrides[name] = json.loads(value)
+        except json.JSONDecodeError:
+            a.cycle_overrides[name] = value
     return a
 
 
@@ -160,7 +173,11 @@ def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     config = load_robot_config(CONFIG / "gripper.yaml", CONFIG / "robot.yaml")
     config = replace(config, cycle=replace(config.cycle, **cycle_overrides(a.batches, a.family, a.seed, 0, 0.0,
-                                                                           True)))
+                                                                           True), **a.cycle_overrides))
+    try:
+        validate(config)
+    except ConfigError as exc:
+        raise SystemExit(f"bench_line: --cycle: {exc}") from exc
     world_config = load_world_config(CONFIG / "world.yaml")
 
     def world_factory(batch_id: int):
@@ -168,7 +185,8 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"bench_line: {a.batches} batch(es), family {a.family}, seed {a.seed}, closed loop, latency "
           f"{a.latency:.2f} s, methods {', '.join(a.method_list)}"
-          + (f", perception overrides {a.overrides}" if a.overrides else ""))
+          + (f", perception overrides {a.overrides}" if a.overrides else "")
+          + (f", cycle overrides {a.cycle_overrides}" if a.cycle_overrides else ""))
     frame_ms: list[float] = []
     runs = [MethodRun(CEILING, reports=run_ceiling(config, world_factory)) if m == CEILING
             else run_fce_line(m, a, config, world_factory, frame_ms) for m in a.method_list]
@@ -180,6 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         out = json.loads(json_line(totals))
         out.update(family=a.family, seed=a.seed, batches=a.batches, latency_s=a.latency, set=a.overrides,
+                   cycle=a.cycle_overrides,
                    frame_ms_median=median)
         print(json.dumps(out))
     return 0

@@ -96,3 +96,8 @@
       alternative_min_shift_mm: 6.0 # each differs from the chosen pose and the earlier ones by more than this...
       alternative_min_yaw_deg: 11.0 # ... or by more than this in yaw (above the robot's 5 mm / 10 deg retry rule)
       alternative_scope: any        # any (score order, acceptable poses first) | acceptable (margins kept only)
+      obstacle_model: height_map    # fingers clear: regions (berry fits, outlines) | height_map (+ stereo under the jaw)
+      surface_spacing_mm: 3.0       # grid of the height-map points
+      surface_stalk_band_mm: 4.0    # height-map points this close to the planned stalk are the stalk itself
+      surface_min_height_mm: 5.0    # lower ones are the belt
+      surface_own_region: true      # the own region's height-map points join its fitted berries

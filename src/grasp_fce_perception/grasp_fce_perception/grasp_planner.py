@@ -50,6 +50,7 @@ __all__ = [
     "FALLBACKS",
     "MARGIN_NAMES",
     "METHODS",
+    "OBSTACLE_MODELS",
     "PLANNER_PARAMETERS",
     "GraspAlternative",
     "GraspPlan",
@@ -69,6 +70,11 @@ FALLBACKS = ("best", "midpoint")
 #: Which candidates may be published as retry alternatives: every candidate in score order (acceptable ones
 #: rank first anyway), or only acceptable ones.
 ALTERNATIVE_SCOPES = ("any", "acceptable")
+#: What the finger-sweep test is run against besides the cluster's own berries: the other regions (berry fits
+#: of those with a visible stalk, the outline of those without), or those plus the stereo height map under the
+#: jaw's reach (every matched pixel outside the own region: berries of a stalk-less cluster under the stalk,
+#: and foreground the segmentation dropped).
+OBSTACLE_MODELS = ("regions", "height_map")
 
 
 @dataclass(frozen=True)
@@ -98,6 +104,11 @@ class GraspPlannerConfig:
     alternative_min_shift_mm: float = 6.0     # an alternative moves the grasp point more than this ...
     alternative_min_yaw_deg: float = 11.0     # ... or turns the jaw more than this, from every pose before it
     alternative_scope: str = "any"            # any (score order) | acceptable (only poses keeping every margin)
+    obstacle_model: str = "height_map"        # regions | height_map (seen_grasp: what the fingers must clear)
+    surface_spacing_mm: float = 3.0           # grid spacing of the height-map points
+    surface_stalk_band_mm: float = 4.0        # height-map points this close to the planned stalk are the stalk
+    surface_min_height_mm: float = 5.0        # height-map points lower than this are the belt (stereo noise)
+    surface_own_region: bool = True           # height_map: the own region's points join its berry fits
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "yaw_offsets_deg", tuple(float(v) for v in self.yaw_offsets_deg))
@@ -209,6 +220,18 @@ PLANNER_PARAMETERS: tuple[PlannerParam, ...] = (
        "robot's cycle.retry_min_yaw_deg)", 0.0, 90.0),
     _p("alternative_scope", "Candidates published as alternatives: any (the planner's score order; acceptable "
        "poses rank first) or acceptable (only poses that keep every margin)", choices=ALTERNATIVE_SCOPES),
+    _p("obstacle_model", "What the fingers must clear besides the own berries: regions (neighbours' berry fits, "
+       "the outline of neighbours without a visible stalk) or height_map (those plus every stereo-matched pixel "
+       "under the jaw's reach outside the own region: berries under a stalk-less cluster's outline and foreground "
+       "the segmentation dropped)", choices=OBSTACLE_MODELS),
+    _p("surface_spacing_mm", "Grid spacing of the height-map obstacle points (mm)", 0.5, 50.0),
+    _p("surface_stalk_band_mm", "Height-map points within this of the planned stalk's pixels are the stalk itself "
+       "and left out (mm)", 0.0, 50.0),
+    _p("surface_min_height_mm", "Height-map points lower than this above the belt are left out (stereo noise on "
+       "the belt, mm)", 0.0, 200.0),
+    _p("surface_own_region", "With obstacle_model height_map, the own region's height-map points (outside the "
+       "stalk band) join the fitted own berries (a berry the fit missed or misplaced; another cluster's berries "
+       "in the same region)"),
 )
 
 

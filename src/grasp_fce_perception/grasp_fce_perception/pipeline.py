@@ -623,7 +623,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     # each region's berries once: its own factors and its neighbours' grasp planning share them
     seen_berries = RegionBerries(lambda r: None if stalks.get(r.label) is None else detect_berries(
         grey[r.y:r.y + r.h, r.x:r.x + r.w], stalks[r.label].body_mask, (r.x, r.y), berry_cfg),
-        stereo, heights, heights_med)
+        stereo, heights, heights_med, foreground=seg.foreground)
     for region in seg.regions:
         st = stalks[region.label]
         if st is None and cfg.require_stalk:
@@ -732,7 +732,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         ta = time.perf_counter()
         grasp_pt, grasp_yaw, grasp_plan = plan_seen_grasp(
             cfg.grasp_planner, gripper, seen_stalk_line(A, B, E, st.has_node), np.vstack([st.p_a, st.p_b]),
-            region, seg.regions, seen_berries, scale.px_per_mm, grasp, yaw)
+            region, seg.regions, seen_berries, scale.px_per_mm, grasp, yaw, stalk_pixels=st.pixels)
         k211 = fx.FACTOR_NAMES.index("x211")
         values[k211:k211 + 4] = fx.e211_pose_change(tool_pose, grasp_pt, grasp_yaw)
         t_grasp += time.perf_counter() - ta

@@ -17,11 +17,18 @@ frame and shared between its own plan and its neighbours'. A neighbour without a
 visible stalk gets no berry detection (it is never published, and detecting its
 berries would cost a berry stage of its own): its outline stands for it, each
 contour point a zero-radius sphere at the highest stereo height next to it (the
-top of its edge berries), which is what the finger sweep meets first.
+top of its edge berries), which is what the finger sweep meets first. With
+grasp_planner.obstacle_model = height_map (the default) the stereo height map under
+the jaw's reach is added as points on a grid (each at its stereo height),
+outside the own region: the berries of a stalk-less cluster under the stalk, which
+its outline leaves out, and berries the segmentation dropped as specks
+(docs/perception.md, "Seventh round"). Points within surface_stalk_band_mm of the
+planned stalk's own pixels are the stalk itself and are left out.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import replace
@@ -96,12 +103,14 @@ class RegionBerries:
     detected (no visible stalk): its outline (contour points at heights_edge_mm) is used instead."""
 
     def __init__(self, detect: Callable[[Any], list | None], stereo: Any, heights_mm: np.ndarray | None,
-                 heights_edge_mm: np.ndarray | None = None, outline_points: int = 160) -> None:
+                 heights_edge_mm: np.ndarray | None = None, outline_points: int = 160,
+                 foreground: np.ndarray | None = None) -> None:
         self._detect = detect
         self._stereo = stereo
         self._heights = heights_mm
         self._edge = heights_edge_mm
         self._outline_points = outline_points
+        self._foreground = foreground
         self._fits: dict[int, list | None] = {}
         self._spheres: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
@@ -116,6 +125,43 @@ class RegionBerries:
             self._spheres[region.label] = (berry_spheres(fits, self._stereo, self._heights) if fits is not None
                                            else self._outline(region))
         return self._spheres[region.label]
+
+    def surface(self, box: tuple[int, int, int, int], spacing_px: int, min_height_mm: float,
+                exclude: Any = None, only: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """(world points (n, 3) m, their left pixels (n, 2)) on a grid of `spacing_px` over the box (x0, y0, x1,
+        y1), each at its stereo height (not the edge map's: that spreads a stalk's height 5 px to its sides),
+        where that height is at least min_height_mm and the pixel is foreground (when a foreground mask was
+        given: SGBM's blocks carry an object's height a few px onto the belt beside it); the pixels of region
+        `exclude` are left out, or only those of region `only` are kept."""
+        empty = (np.zeros((0, 3)), np.zeros((0, 2)))
+        if self._heights is None:
+            return empty
+        h, w = self._heights.shape
+        x0, y0 = max(int(box[0]), 0), max(int(box[1]), 0)
+        x1, y1 = min(int(box[2]), w), min(int(box[3]), h)
+        if x1 <= x0 or y1 <= y0:
+            return empty
+        ys = np.arange(y0, y1, spacing_px)
+        xs = np.arange(x0, x1, spacing_px)
+        hz = self._heights[np.ix_(ys, xs)]
+        keep = np.isfinite(hz) & (hz >= min_height_mm)
+        if self._foreground is not None:
+            keep &= self._foreground[np.ix_(ys, xs)]
+        for reg, inside in ((exclude, False), (only, True)):
+            if reg is None:
+                continue
+            m = np.asarray(reg.mask, dtype=bool)
+            ly, lx = ys - reg.y, xs - reg.x
+            in_y = (ly >= 0) & (ly < m.shape[0])
+            in_x = (lx >= 0) & (lx < m.shape[1])
+            own = np.zeros_like(keep)
+            own[np.ix_(in_y, in_x)] = m[np.ix_(ly[in_y], lx[in_x])]
+            keep &= own if inside else ~own
+        iv, iu = np.nonzero(keep)
+        if len(iv) == 0:
+            return empty
+        px = np.column_stack([xs[iu], ys[iv]]).astype(float)
+        return _rays_to_heights(self._stereo, px, hz[iv, iu] / 1000.0), px
 
     def _outline(self, region: Any) -> tuple[np.ndarray, np.ndarray]:
         """Contour points as zero-radius spheres at the stereo height beside them (belt level if unknown)."""
@@ -139,6 +185,17 @@ def seen_stalk_line(a: np.ndarray, b: np.ndarray, e: np.ndarray | None, has_node
     return np.vstack(pts)
 
 
+def _densified(px: np.ndarray, step_px: float = 1.0) -> np.ndarray:
+    """Points every step_px along the polyline through `px` (the stalk band's pixels when only A, B are known)."""
+    if len(px) < 2:
+        return px
+    out = [px[:1]]
+    for p0, p1 in itertools.pairwise(px):
+        n = max(1, int(np.ceil(np.linalg.norm(p1 - p0) / step_px)))
+        out.append(p0 + np.linspace(0.0, 1.0, n + 1)[1:, None] * (p1 - p0))
+    return np.vstack(out)
+
+
 def _near(region: Any, regions: Sequence[Any], stalk_px: np.ndarray, reach_px: float) -> list:
     """Regions other than `region` whose bounding box comes within reach_px of the stalk's."""
     lo = stalk_px.min(axis=0) - reach_px
@@ -149,10 +206,13 @@ def _near(region: Any, regions: Sequence[Any], stalk_px: np.ndarray, reach_px: f
 
 def plan_seen_grasp(cfg: GraspPlannerConfig, gripper: Any, line: np.ndarray, stalk_px: np.ndarray, region: Any,
                     regions: Sequence[Any], berries: RegionBerries, px_per_mm: float,
-                    midpoint: np.ndarray, midpoint_yaw: float) -> tuple[np.ndarray, float, GraspPlan | None]:
+                    midpoint: np.ndarray, midpoint_yaw: float,
+                    stalk_pixels: np.ndarray | None = None) -> tuple[np.ndarray, float, GraspPlan | None]:
     """(grasp point, yaw, plan) for one seen cluster; the article's midpoint when cfg.method is midpoint, or
     when no pose is acceptable and cfg.fallback is midpoint (plan None only for method midpoint).
-    plan.alternatives are the retry poses, distinct from the pose returned (also when it is the midpoint)."""
+    plan.alternatives are the retry poses, distinct from the pose returned (also when it is the midpoint).
+    stalk_pixels: the stalk's own left pixels (n, 2), kept out of the height-map obstacle points
+    (default: stalk_px)."""
     if cfg.method == "midpoint":
         return midpoint, midpoint_yaw, None
     reach_mm = math.hypot(float(gripper.finger_length_mm) / 2.0,
@@ -160,6 +220,30 @@ def plan_seen_grasp(cfg: GraspPlannerConfig, gripper: Any, line: np.ndarray, sta
     own_c, own_r = berries.spheres(region)
     near = _near(region, regions, np.asarray(stalk_px, dtype=float).reshape(-1, 2), reach_mm * px_per_mm)
     spheres = [berries.spheres(r) for r in near]
+    if cfg.obstacle_model == "height_map":
+        spacing_px = max(1, round(cfg.surface_spacing_mm * px_per_mm))
+        band_px = cfg.surface_stalk_band_mm * px_per_mm
+        box_px = np.asarray(stalk_px, dtype=float).reshape(-1, 2)
+        own_px = _densified(box_px) if stalk_pixels is None else np.asarray(stalk_pixels, dtype=float).reshape(-1, 2)
+        own_px = own_px[::max(1, len(own_px) // 200)]
+        reach_px = 1.25 * reach_mm * px_per_mm      # px_per_mm is the belt's: nearer the camera a mm is more px
+        lo = box_px.min(axis=0) - reach_px
+        hi = box_px.max(axis=0) + reach_px
+        box = (lo[0], lo[1], hi[0] + 1, hi[1] + 1)
+
+        def off_the_stalk(pts: np.ndarray, px: np.ndarray) -> np.ndarray:
+            if len(pts) and len(own_px):
+                d2 = ((px[:, None, :] - own_px[None, :, :]) ** 2).sum(axis=2).min(axis=1)
+                pts = pts[d2 > band_px ** 2]
+            return pts
+
+        pts = off_the_stalk(*berries.surface(box, spacing_px, cfg.surface_min_height_mm, exclude=region))
+        if len(pts):
+            spheres.append((pts, np.zeros(len(pts))))
+        if cfg.surface_own_region:
+            pts = off_the_stalk(*berries.surface(box, spacing_px, cfg.surface_min_height_mm, only=region))
+            if len(pts):
+                own_c, own_r = np.vstack([own_c, pts]), np.concatenate([own_r, np.zeros(len(pts))])
     nb_c = np.vstack([c for c, _ in spheres]) if spheres else np.zeros((0, 3))
     nb_r = np.concatenate([r for _, r in spheres]) if spheres else np.zeros(0)
     plan = plan_grasp(line, gripper, own_centres=own_c, own_radii=own_r, neighbour_centres=nb_c,

@@ -89,6 +89,55 @@ def test_a_neighbour_without_berries_is_its_outline_at_its_height_and_blocks_the
     assert none is None and np.array_equal(p, mid) and y == 0.3
 
 
+def _fill_world_rect(img: np.ndarray, x: tuple[float, float], y: tuple[float, float], z: float, value: float) -> None:
+    corners = np.array([[x[0], y[0], z], [x[1], y[0], z], [x[1], y[1], z], [x[0], y[1], z]])
+    uv = CAM.project_left(corners)
+    u0, v0 = np.floor(uv.min(axis=0)).astype(int)
+    u1, v1 = np.ceil(uv.max(axis=0)).astype(int)
+    img[v0:v1 + 1, u0:u1 + 1] = value
+
+
+def test_the_height_map_under_the_jaw_keeps_the_fingers_off_a_stalkless_cluster_the_stalk_lies_on():
+    # own stalk A (0) .. B (45 mm) along x at 40 mm height, lying on a large stalk-less cluster whose outline is
+    # far from the jaw; one of its berries rises to 45 mm beside the stalk near A (x 0..10, y 14..24 mm).
+    # The regions model sees only the outline and plans at the stalk's middle, over that berry; the height
+    # map model sees the berry and moves the jaw towards B.
+    line = seen_stalk_line(np.array([0.0, 0.0, 0.040]), np.array([0.045, 0.0, 0.040]), None, False)
+    own = _region(1, np.array([[0.06, -0.012], [0.09, -0.012], [0.09, 0.012], [0.06, 0.012]]), z=0.03)
+    own.mask = np.ones((own.h, own.w), bool)
+    disc = np.array([0.02, 0.0]) + 0.09 * np.array([[np.cos(a), np.sin(a)] for a in np.linspace(0, 2 * np.pi, 60)])
+    nb = _region(2, disc, z=0.020)
+    own_fit = _fit(np.array([0.075, 0.0, 0.030]), 0.010)
+    heights = _height_map(20.0)                          # the lower cluster's surface, below the fingertips
+    _fill_world_rect(heights, (0.0, 0.010), (0.014, 0.024), 0.045, 45.0)       # its berry beside the stalk
+    _fill_world_rect(heights, (0.075 - 0.01, 0.075 + 0.01), (-0.01, 0.01), 0.04, 40.0)   # own berry
+    stalk_px = CAM.project_left(line)
+    dense = np.rint(stalk_px[0] + np.linspace(0.0, 1.0, 200)[:, None] * (stalk_px[1] - stalk_px[0])).astype(int)
+    for u, v in dense:                                   # the stalk itself: taken out by the stalk band
+        heights[v - 2:v + 3, u - 2:u + 3] = 42.0
+    berries = RegionBerries(lambda r: [own_fit] if r.label == 1 else None, CAM, heights, _height_map(20.0))
+    px_per_mm = float(np.linalg.norm(CAM.project_left(np.array([[0.001, 0.0, 0.0]]))
+                                     - CAM.project_left(np.array([[0.0, 0.0, 0.0]]))))
+    mid = 0.5 * (line[0] + line[1])
+    g = GripperGeometry()
+    cfg = GraspPlannerConfig(obstacle_model="height_map")
+    point, _, plan = plan_seen_grasp(cfg, g, line, stalk_px[:2], own, [own, nb], berries, px_per_mm, mid, 0.0,
+                                     stalk_pixels=dense)
+    assert plan.acceptable, plan.reason
+    assert plan.margins.neighbour_clearance_mm >= 2.0
+    # the jaw (half-length 20 mm) ends beyond the berry's x = 10 mm by the berry safety
+    assert point[0] - 0.020 * abs(np.cos(plan.yaw)) >= 0.010, (point, plan.yaw)
+    regions = GraspPlannerConfig(obstacle_model="regions")
+    p_reg, _, plan_reg = plan_seen_grasp(regions, g, line, stalk_px[:2], own, [own, nb], berries, px_per_mm, mid, 0.0,
+                                         stalk_pixels=dense)
+    assert p_reg[0] - 0.020 < 0.010 and plan_reg.margins.neighbour_clearance_mm > 10.0   # it did not see the berry
+    # without the stalk band the stalk's own heights block every pose
+    no_band = GraspPlannerConfig(obstacle_model="height_map", surface_stalk_band_mm=0.0)
+    _, _, blocked = plan_seen_grasp(no_band, g, line, stalk_px[:2], own, [own, nb], berries, px_per_mm, mid, 0.0,
+                                    stalk_pixels=dense)
+    assert not blocked.acceptable and blocked.margins.neighbour_clearance_mm <= 0.0
+
+
 def test_stalk_line_keeps_e_only_for_a_node():
     a, b, e = np.zeros(3), np.array([0.03, 0.0, 0.0]), np.array([0.05, 0.01, 0.0])
     assert len(seen_stalk_line(a, b, e, True)) == 3

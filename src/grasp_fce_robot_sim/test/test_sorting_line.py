@@ -141,3 +141,47 @@ def test_no_targets_publishes_again_then_gives_up():
     assert states[-2:] == [BeltState.RESUMING, BeltState.MOVING]
     done = next(e for e in events if isinstance(e, BatchDone))
     assert done.left_on_belt == 3 and done.picked == 0
+
+
+def _closed_loop(**cycle) -> RobotConfig:
+    return replace(RobotConfig(), cycle=replace(RobotConfig().cycle, batches=1, reevaluate_after_each_pick=True,
+                                                **cycle))
+
+
+def test_a_second_look_finds_what_the_last_frame_missed():
+    # perception misses cluster 3 on every frame but the second looks: with looks it is sorted, without it rides on
+    def seen_on_looks(ev):
+        present = sorted(ev.world.clusters)
+        return targets_for(ev.world, [c for c in present if c != 3 or ev.reason.startswith("second look")])
+
+    for looks, sorted_ids in ((0, [1, 2]), (1, [1, 2, 3])):
+        line = SortingLine(_closed_loop(second_looks=looks), three_clusters)
+        reasons = []
+        events = run(line, lambda ev, log=reasons: (log.append(ev.reason), seen_on_looks(ev))[1])
+        picks = [p.cluster_id for p in events if isinstance(p, PickReport) and p.result == PickResult.SUCCESS]
+        assert picks == sorted_ids
+        assert reasons.count("second look: no acceptable target left") == looks
+        done = next(e for e in events if isinstance(e, BatchDone))
+        assert done.left_on_belt == 3 - len(sorted_ids)
+        # Eq 37 is checked for the first frame and each pick's re-evaluation, not for the idle robot's look
+        assert len(done.timing.eq37) == len(reasons) - looks
+
+
+def test_second_looks_are_limited_and_renewed_by_a_successful_pick():
+    # cluster 3 is never seen: after each state of the pile with no acceptable target the robot looks twice more
+    line = SortingLine(_closed_loop(second_looks=2), three_clusters)
+    reasons = []
+
+    def never_three(ev):
+        reasons.append(ev.reason)
+        return targets_for(ev.world, [c for c in sorted(ev.world.clusters) if c != 3])
+    events = run(line, never_three)
+    assert reasons.count("second look: no acceptable target left") == 2   # only once the plan ran out
+    done = next(e for e in events if isinstance(e, BatchDone))
+    assert done.picked == 2 and done.left_on_belt == 1
+    assert line.reports[-1].left.get("never_seen") == 1
+    # the open loop never looks again
+    line = SortingLine(open_loop(batches=1, second_looks=2), three_clusters)
+    reasons.clear()
+    run(line, never_three)
+    assert reasons == ["batch arrived"]

@@ -63,6 +63,9 @@ DESCRIPTIONS = {
     "cycle.match_mode": "id: target cluster id = world id (+ stalk check); id_then_nearest: else by the "
                         "grasp point; nearest_stalk: by the grasp point only",
     "cycle.max_attempts": "grasps per cluster and batch (a retry needs another pose or a changed pile)",
+    "cycle.second_looks": "when no target of the newest frame is acceptable while clusters remain, take up to this "
+                          "many fresh frames of the unchanged pile before the belt resumes (reset by every "
+                          "successful pick; 0 = resume at once)",
     "cycle.max_picks_per_batch": "per-batch budget of grasps, 0 = no limit",
     "cycle.max_batch_time": "per-batch budget: simulated s from the belt stop after which no pick starts, 0 = none",
     "cycle.retry_min_shift": "a retry's grasp point must lie this far from a failed one (m) ...",

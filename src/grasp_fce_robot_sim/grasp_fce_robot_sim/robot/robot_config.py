@@ -107,6 +107,7 @@ class CycleConfig:
     grasp_match_tolerance: float = 0.03 # m, grasp point to the true stalk segment
     match_mode: str = "id"              # id | id_then_nearest | nearest_stalk (docs/robot.md, outcome rule 1)
     max_attempts: int = 3               # grasps per cluster and batch (docs/robot.md, "Retries")
+    second_looks: int = 2               # fresh frames of an unchanged pile before the belt resumes (docs/robot.md)
     max_picks_per_batch: int = 0        # per-batch budget of grasps, 0 = no limit
     max_batch_time: float = 0.0         # s (simulated) from the belt stop; no pick starts after it, 0 = no limit
     retry_min_shift: float = 0.005      # m: a retry's grasp point must differ this much from a failed one ...
@@ -275,7 +276,7 @@ def validate(config: RobotConfig) -> None:
             raise ConfigError(f"motion.{name}: must be >= 0, got {getattr(m, name)}")
     if c.time_scale < 0.0:
         raise ConfigError(f"cycle.time_scale: must be >= 0 (0 = as fast as possible), got {c.time_scale}")
-    for name in ("batches", "seed", "n_clusters", "evaluation_retries", "max_picks_per_batch"):
+    for name in ("batches", "seed", "n_clusters", "evaluation_retries", "max_picks_per_batch", "second_looks"):
         if getattr(c, name) < 0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     for name in ("conveyor_transport_time", "resume_time", "max_batch_time", "retry_min_shift",

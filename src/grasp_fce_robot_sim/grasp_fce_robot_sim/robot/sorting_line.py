@@ -17,8 +17,10 @@ transfers, places and returns (the window T_total + T_d of Eq 37); the next pick
 best accepted target of that newest frame; the robot waits at C if it is late. A failed
 grasp leaves the pile unchanged: the fingers open, the robot lifts back to B (RETURN)
 empty and takes the next accepted target of the same frame. The belt resumes when the
-newest frame yields no target the robot accepts, or the per-batch budget (picks,
-seconds) is spent. Open loop (False): one evaluation per batch, its targets in order.
+newest frame yields no target the robot accepts (closed loop: after up to cycle.second_looks
+fresh frames of the unchanged pile, a new image giving perception another chance at what
+it missed), or the per-batch budget (picks, seconds) is spent. Open loop (False): one
+evaluation per batch, its targets in order.
 
 Time: while the robot stands idle waiting for targets, simulated time holds; when they
 arrive it advances by the part of the measured wall latency that the robot's own motion
@@ -167,6 +169,9 @@ class SortingLine:
         self._eval_published_wall: float | None = None
         self._awaiting_eval = False
         self._retries_left = config.cycle.evaluation_retries
+        self._looks_left = config.cycle.second_looks
+        self._second_look = False           # the outstanding frame is a second look (no pick window: no Eq 37)
+        self._wall_now = 0.0
         self._last_window: float | None = None
         self.timing: BatchTiming | None = None
         self._stats = _BatchStats()
@@ -243,6 +248,7 @@ class SortingLine:
 
     def submit_targets(self, batch: TargetBatch, wall_now: float) -> Decision:
         """A GraspTargetArray arrived (already converted to the world frame)."""
+        self._wall_now = wall_now
         if self.mode in ("transport", "resuming") or self.finished:
             why = f"no batch at the evaluation position (belt {self.conveyor.state.name})"
             decision = Decision(refused=[Refusal(t, PickResult.REFUSED_STALE, why) for t in batch.targets],
@@ -257,15 +263,22 @@ class SortingLine:
                 self._wait_ref = None
         if fresh and self._awaiting_eval and self._eval_published_wall is not None:
             t_eval = max(0.0, wall_now - self._eval_published_wall)
-            window = self._last_window if self._last_window is not None else self.nominal_window()
-            check = Eq37Check(t_eval=t_eval, window=window)
-            self.last_eq37 = check
-            if self.timing is not None:
-                self.timing.evaluations.append(t_eval)
-                self.timing.eq37.append(check)
-            self._log("info" if check.ok else "warn",
-                      f"batch {self.conveyor.batch_id}: {check.message()} "
-                      f"(evaluator reported {batch.evaluation_time:.3f} s)")
+            if self._second_look:                    # the robot stood idle: no carry window to check
+                if self.timing is not None:
+                    self.timing.evaluations.append(t_eval)
+                self._log("info", f"batch {self.conveyor.batch_id}: second look evaluated in {t_eval:.3f} s "
+                          "(the robot waited; not a pick window, no Eq 37 check)")
+                self._second_look = False
+            else:
+                window = self._last_window if self._last_window is not None else self.nominal_window()
+                check = Eq37Check(t_eval=t_eval, window=window)
+                self.last_eq37 = check
+                if self.timing is not None:
+                    self.timing.evaluations.append(t_eval)
+                    self.timing.eq37.append(check)
+                self._log("info" if check.ok else "warn",
+                          f"batch {self.conveyor.batch_id}: {check.message()} "
+                          f"(evaluator reported {batch.evaluation_time:.3f} s)")
             self._awaiting_eval = False
         if fresh and not batch.targets:
             self._log("warn", f"batch {self.conveyor.batch_id}: the evaluation gave no targets while "
@@ -315,6 +328,7 @@ class SortingLine:
     # --- time -----------------------------------------------------------------------------------------
     def tick(self, dt: float, wall_now: float) -> None:
         """Advance simulated time by dt (s)."""
+        self._wall_now = wall_now
         if self.finished:
             return
         if self.mode != "await_targets":     # an idle wait is charged when the targets come (_charge_wait)
@@ -370,6 +384,8 @@ class SortingLine:
             return
         self.mode = "await_targets"
         self._retries_left = self.config.cycle.evaluation_retries
+        self._looks_left = self.config.cycle.second_looks
+        self._second_look = False
         self._request_evaluation("batch arrived", wall_now)
 
     def _request_evaluation(self, reason: str, wall_now: float) -> None:
@@ -400,6 +416,17 @@ class SortingLine:
                 if self.conveyor.state == BeltState.STOPPED_AT_EVALUATION:
                     self._conveyor(self.conveyor.start_sorting(self.sim_time))
                 return
+        if (self._remaining() and self._looks_left > 0 and self.world is not None
+                and self.config.cycle.reevaluate_after_each_pick):
+            self._looks_left -= 1
+            self._second_look = True
+            self.mode = "await_targets"
+            self._retries_left = self.config.cycle.evaluation_retries
+            self._log("info", f"batch {self.conveyor.batch_id}: no acceptable target left with {self._remaining()} "
+                      f"cluster(s) on the belt: a second look at the unchanged pile ({self._looks_left} more "
+                      "before the belt resumes)")
+            self._request_evaluation("second look: no acceptable target left", self._wall_now)
+            return
         self._resume("batch sorted" if not self._remaining() else "no acceptable target left")
 
     def _budget_spent(self) -> str:
@@ -503,6 +530,7 @@ class SortingLine:
         cycle = act.retreat_offset + act.traj.duration
         if oc is not None and oc.success:
             self._stats.picked += 1
+            self._looks_left = self.config.cycle.second_looks     # the pile changed: new looks when stuck again
             self._last_window = _window(act.traj) if self._last_window is None or not act.reevaluated \
                 else self._last_window
         else:
