@@ -138,7 +138,9 @@ def test_full_batch_through_topics(ros_context, spin):
 
 
 def test_stale_and_unknown_frame_targets_refused(ros_context, spin):
-    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{"render.enabled": False}))
+    # no second looks: this sender answers no frame, and the belt is to resume once the plan is empty
+    sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{"render.enabled": False,
+                                                                             "cycle.second_looks": 0}))
     node = rclpy.create_node("stale_sender", context=ros_context)
     outcomes, states = [], []
     node.create_subscription(PickOutcome, "/robot/pick_outcome", outcomes.append, RELIABLE)
