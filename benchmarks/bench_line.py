@@ -101,26 +101,26 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error(f"--methods: unknown {', '.join(bad)}")
     if a.batches < 1:
         p.error("--batches must be >= 1")
-    a.overrides = {}
-    for item in a.set:
-        name, sep, value = item.partition("=")
-        if not sep or name not in SPECS:
-            p.error(f"--set {item!r}: expected NAME=JSON with a perception parameter name")
-        try:
-            a.overrides[name] = json.loads(value)
-        except json.JSONDecodeError:
-            a.overrides[name] = value           # a bare string, e.g. nearest_foot
-    a.cycle_overrides = {}
     known = {f.name for f in fields(CycleConfig)}
-    for item in a.cycle:
-        name, sep, value = item.partition("=")
-        if not sep or name not in known:
-            p.error(f"--cycle {item!r}: expected NAME=JSON with a cycle parameter name ({', '.join(sorted(known))})")
-        try:
-            a.cycle_overrides[name] = json.loads(value)
-        except json.JSONDecodeError:
-            a.cycle_overrides[name] = value
+    a.overrides = _name_values(p, "--set", a.set, SPECS, "a perception parameter name")
+    a.cycle_overrides = _name_values(p, "--cycle", a.cycle, known,
+                                     f"a cycle parameter name ({', '.join(sorted(known))})")
     return a
+
+
+def _name_values(p: argparse.ArgumentParser, option: str, items: list[str], names, what: str) -> dict:
+    """NAME=JSON items as a dict (a bare string where the value is no JSON, e.g. nearest_foot); an unknown
+    name stops with the option and what it expects."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in names:
+            p.error(f"{option} {item!r}: expected NAME=JSON with {what}")
+        try:
+            out[name] = json.loads(value)
+        except json.JSONDecodeError:
+            out[name] = value
+    return out
 
 
 def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, frame_ms: list[float]) -> MethodRun:

@@ -34,6 +34,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
 
+import cv2
 import numpy as np
 
 from grasp_fce_perception.grasp_planner import GraspPlan, GraspPlannerConfig, distinct_alternatives, plan_grasp
@@ -185,6 +186,19 @@ def seen_stalk_line(a: np.ndarray, b: np.ndarray, e: np.ndarray | None, has_node
     return np.vstack(pts)
 
 
+def _stalk_band(stalk_px: np.ndarray, lo: np.ndarray, hi: np.ndarray, band_px: float) -> np.ndarray:
+    """Boolean mask over the box [lo, hi) (px): within band_px of any of the stalk's pixels (one dilation
+    instead of a distance from every surface point to every stalk pixel)."""
+    mask = np.zeros((int(hi[1] - lo[1]), int(hi[0] - lo[0])), np.uint8)
+    sp = np.rint(stalk_px).astype(int) - lo
+    inside = (sp[:, 0] >= 0) & (sp[:, 0] < mask.shape[1]) & (sp[:, 1] >= 0) & (sp[:, 1] < mask.shape[0])
+    mask[sp[inside, 1], sp[inside, 0]] = 1
+    r = math.floor(band_px)
+    if r > 0:
+        mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    return mask.astype(bool)
+
+
 def _densified(px: np.ndarray, step_px: float = 1.0) -> np.ndarray:
     """Points every step_px along the polyline through `px` (the stalk band's pixels when only A, B are known)."""
     if len(px) < 2:
@@ -225,16 +239,16 @@ def plan_seen_grasp(cfg: GraspPlannerConfig, gripper: Any, line: np.ndarray, sta
         band_px = cfg.surface_stalk_band_mm * px_per_mm
         box_px = np.asarray(stalk_px, dtype=float).reshape(-1, 2)
         own_px = _densified(box_px) if stalk_pixels is None else np.asarray(stalk_pixels, dtype=float).reshape(-1, 2)
-        own_px = own_px[::max(1, len(own_px) // 200)]
         reach_px = 1.25 * reach_mm * px_per_mm      # px_per_mm is the belt's: nearer the camera a mm is more px
-        lo = box_px.min(axis=0) - reach_px
-        hi = box_px.max(axis=0) + reach_px
-        box = (lo[0], lo[1], hi[0] + 1, hi[1] + 1)
+        lo = np.floor(box_px.min(axis=0) - reach_px).astype(int)
+        hi = np.ceil(box_px.max(axis=0) + reach_px).astype(int) + 1
+        box = (lo[0], lo[1], hi[0], hi[1])
+        band = _stalk_band(own_px, lo, hi, band_px)
 
         def off_the_stalk(pts: np.ndarray, px: np.ndarray) -> np.ndarray:
-            if len(pts) and len(own_px):
-                d2 = ((px[:, None, :] - own_px[None, :, :]) ** 2).sum(axis=2).min(axis=1)
-                pts = pts[d2 > band_px ** 2]
+            if len(pts):
+                iu, iv = px[:, 0].astype(int) - lo[0], px[:, 1].astype(int) - lo[1]
+                pts = pts[~band[iv, iu]]
             return pts
 
         pts = off_the_stalk(*berries.surface(box, spacing_px, cfg.surface_min_height_mm, exclude=region))

@@ -167,6 +167,8 @@ class RobotSimNode(Node):
         self._config = new
         self.line.config = new           # used from the next pick / batch on
         self.line.queue.max_attempts = new.cycle.max_attempts
+        self.line.queue.predicted_failure_attempts = new.cycle.predicted_failure_attempts
+        self.line.queue.predicted_failure_below = new.cycle.predicted_failure_margin_mm
         return SetParametersResult(successful=True)
 
     # --- world and camera ---------------------------------------------------------------------------

@@ -306,3 +306,33 @@ def test_a_pose_that_failed_for_the_clusters_own_stalk_is_not_repeated_after_a_p
     offered = Target(1, 1, np.array([0.1, 0.0, 0.05]), 0.0, alternatives=alt.alternatives)
     d = q2.submit(TargetBatch(3, (offered,)), robot_moving=False)
     assert len(d.accepted) == 1 and abs(d.accepted[0].grasp_point[1] - 0.02) < 1e-9
+
+
+def test_one_grasp_at_a_pose_the_planner_predicts_to_fail_then_only_acceptable_alternatives():
+    """predicted_failure_attempts 1: a cluster gets one grasp at a pose whose planner score is negative; after
+    it fails, its alternatives that are also predicted failures are skipped, one that keeps the margins is
+    tried, and a later frame offering a predicted failure again is refused with the reason (not attempted)."""
+    q = TargetQueue(reach, 3, identify=lambda tg: 1, predicted_failure_attempts=1, predicted_failure_below=0.0)
+    q.new_batch(3)
+    alts = ((np.array([0.12, 0.0, 0.05]), 0.3, -2.0),      # predicted to fail: skipped
+            (np.array([0.14, 0.0, 0.05]), 0.6, 1.5))       # keeps every margin: the retry
+    doomed = Target(1, 1, np.array([0.1, 0.0, 0.05]), 0.0, plan_score=-2.0, alternatives=alts)
+    d = q.submit(TargetBatch(3, (doomed,)), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [1]
+    first = q.next_target()
+    assert first.plan_score == -2.0
+    retry = q.failed(first)
+    assert retry is not None and retry.plan_score == 1.5 and retry.grasp_point[0] == 0.14
+    assert q.next_target() is retry
+    q.failed(retry)
+    # the next frame offers the cluster at another predicted-failure pose: refused, once, with the reason
+    again = Target(1, 1, np.array([0.2, 0.0, 0.05]), 0.5, plan_score=-3.0)
+    d = q.submit(TargetBatch(3, (again,)), robot_moving=False)
+    assert d.accepted == [] and len(d.refused) == 1 and "predicts the pose to fail" in d.refused[0].detail
+    assert q.next_target() is None
+    # without the limit (None) the same pose is taken
+    free = TargetQueue(reach, 3, identify=lambda tg: 1)
+    free.new_batch(3)
+    free.submit(TargetBatch(3, (doomed,)), robot_moving=False)
+    free.failed(free.next_target())
+    assert free.next_target().plan_score == -2.0          # its first alternative, predicted to fail too

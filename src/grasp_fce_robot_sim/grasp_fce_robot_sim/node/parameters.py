@@ -78,6 +78,11 @@ DESCRIPTIONS = {
     "cycle.defer_predicted_failures": "targets whose published grasp-planner score says the pose misses a margin "
                                       "(by more than defer_margin_miss_mm) are tried after the frame's others",
     "cycle.defer_margin_miss_mm": "planner score (mm) below minus this counts as a predicted failure",
+    "cycle.predicted_failure_attempts": "grasps per cluster and batch at poses whose published grasp-planner score "
+                                        "is below -predicted_failure_margin_mm (the planner predicts a missed "
+                                        "margin); further such poses are refused (max_attempts still applies)",
+    "cycle.predicted_failure_margin_mm": "planner score (mm) below minus this makes a pose a predicted failure for "
+                                         "predicted_failure_attempts",
     "cycle.retry_order": "order of a frame's accepted targets: priority (the evaluator's) or fresh_first (clusters "
                          "that have not failed in this batch first, each group in the evaluator's order)",
     "gripper.finger_width_mm": "g: finger width (mm)",

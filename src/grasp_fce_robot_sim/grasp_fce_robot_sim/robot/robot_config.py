@@ -117,6 +117,8 @@ class CycleConfig:
     retry_order: str = "fresh_first"    # priority (evaluator's order) | fresh_first (never-failed clusters first)
     defer_predicted_failures: bool = False   # targets whose planner score says a margin is missed go last
     defer_margin_miss_mm: float = 5.0   # ... when the score is below minus this (mm)
+    predicted_failure_attempts: int = 3 # grasps per cluster at poses the planner predicts to fail (3: no limit)
+    predicted_failure_margin_mm: float = 0.0   # ... i.e. whose planner score is below minus this (mm)
 
 
 MATCH_TOLERANCE = CycleConfig.grasp_match_tolerance  # the one default of the grasp match tolerance (m)
@@ -276,11 +278,12 @@ def validate(config: RobotConfig) -> None:
             raise ConfigError(f"motion.{name}: must be >= 0, got {getattr(m, name)}")
     if c.time_scale < 0.0:
         raise ConfigError(f"cycle.time_scale: must be >= 0 (0 = as fast as possible), got {c.time_scale}")
-    for name in ("batches", "seed", "n_clusters", "evaluation_retries", "max_picks_per_batch", "second_looks"):
+    for name in ("batches", "seed", "n_clusters", "evaluation_retries", "max_picks_per_batch", "second_looks",
+                 "predicted_failure_attempts"):
         if getattr(c, name) < 0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     for name in ("conveyor_transport_time", "resume_time", "max_batch_time", "retry_min_shift",
-                 "retry_min_yaw_deg", "defer_margin_miss_mm"):
+                 "retry_min_yaw_deg", "defer_margin_miss_mm", "predicted_failure_margin_mm"):
         if getattr(c, name) < 0.0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     _positive("cycle.target_timeout", c.target_timeout)

@@ -147,7 +147,9 @@ class SortingLine:
                                  match_tolerance=c.grasp_match_tolerance, retry_min_shift=c.retry_min_shift,
                                  retry_min_yaw_deg=c.retry_min_yaw_deg, use_alternatives=c.retry_alternatives,
                                  same_pose_after_change=c.retry_same_pose_after_change, order=c.retry_order,
-                                 defer_below_score=-c.defer_margin_miss_mm if c.defer_predicted_failures else None)
+                                 defer_below_score=-c.defer_margin_miss_mm if c.defer_predicted_failures else None,
+                                 predicted_failure_attempts=c.predicted_failure_attempts,
+                                 predicted_failure_below=c.predicted_failure_margin_mm)
         self.ledger: BatchLedger | None = None
         self.reports: list[BatchReport] = []
         self._line_mark = 0.0             # simulated time the belt started bringing the current batch

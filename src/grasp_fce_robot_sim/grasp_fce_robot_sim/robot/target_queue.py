@@ -117,7 +117,8 @@ class TargetQueue:
                  identify: Callable[[Target], int | None] | None = None, match_tolerance: float = MATCH_TOLERANCE,
                  retry_min_shift: float = 0.005, retry_min_yaw_deg: float = 10.0, use_alternatives: bool = True,
                  same_pose_after_change: bool = True, order: str = "priority",
-                 defer_below_score: float | None = None) -> None:
+                 defer_below_score: float | None = None, predicted_failure_attempts: int | None = None,
+                 predicted_failure_below: float = 0.0) -> None:
         if order not in RETRY_ORDERS:
             raise ValueError(f"order must be one of {RETRY_ORDERS}, got {order!r}")
         self._reachability = reachability
@@ -126,6 +127,8 @@ class TargetQueue:
         self.same_pose_after_change = same_pose_after_change
         self.order = order
         self.defer_below_score = defer_below_score
+        self.predicted_failure_attempts = predicted_failure_attempts
+        self.predicted_failure_below = predicted_failure_below
         self.max_attempts = max_attempts
         self.match_tolerance = match_tolerance
         self.retry_min_shift = retry_min_shift
@@ -134,6 +137,7 @@ class TargetQueue:
         self.plan: list[Target] = []
         self.pending: TargetBatch | None = None
         self.attempts: dict[Hashable, int] = {}
+        self.predicted_attempts: dict[Hashable, int] = {}
         self._failures: dict[Hashable, list[_Failure]] = {}
         self._reported: set[tuple[Hashable, str]] = set()
         self.pile_version = 0
@@ -145,6 +149,7 @@ class TargetQueue:
         self.plan = []
         self.pending = None
         self.attempts = {}
+        self.predicted_attempts = {}
         self._failures = {}
         self._reported = set()
         self.pile_version = 0
@@ -319,6 +324,12 @@ class TargetQueue:
                                  if self.use_alternatives else ""))
                 continue
             t = retry
+            if self._predicted_used(key, t):
+                self._refusal(decision, key, "predicted", t, PickResult.REFUSED_DUPLICATE,
+                              f"cluster {t.cluster_id}: the planner predicts the pose to fail (score "
+                              f"{t.plan_score:.1f} mm) and its {self.predicted_failure_attempts} grasp(s) at "
+                              "predicted failures are used")
+                continue
             reason = self._reachability(t)
             if reason:
                 self._refusal(decision, key, "unreachable", t, PickResult.REFUSED_UNREACHABLE, reason)
@@ -331,6 +342,15 @@ class TargetQueue:
                             f"refused {len(decision.refused)}"
                             + (f" (+{decision.repeats} refused again, not repeated)" if decision.repeats else ""))
         return decision
+
+    def predicted_to_fail(self, target: Target) -> bool:
+        """The planner's score of this pose is below -predicted_failure_below (mm): it misses a margin."""
+        return math.isfinite(target.plan_score) and target.plan_score < -self.predicted_failure_below
+
+    def _predicted_used(self, key: Hashable, target: Target) -> bool:
+        """`target` is a predicted failure and its cluster has had its grasps at predicted failures."""
+        return (self.predicted_failure_attempts is not None and self.predicted_to_fail(target)
+                and self.predicted_attempts.get(key, 0) >= self.predicted_failure_attempts)
 
     def deferred(self, target: Target) -> bool:
         """The planner predicts this pose misses a margin by more than the allowance: tried after the others."""
@@ -346,9 +366,12 @@ class TargetQueue:
         while self.plan:
             t = self.plan.pop(0)
             key = self.key(t)
-            if self.attempts.get(key, 0) >= self.max_attempts or self._repeated_failure(key, t) is not None:
+            if (self.attempts.get(key, 0) >= self.max_attempts or self._repeated_failure(key, t) is not None
+                    or self._predicted_used(key, t)):
                 continue
             self.attempts[key] = self.attempts.get(key, 0) + 1
+            if self.predicted_to_fail(t):
+                self.predicted_attempts[key] = self.predicted_attempts.get(key, 0) + 1
             return t
         return None
 
@@ -367,7 +390,7 @@ class TargetQueue:
         if any_pose or self.attempts.get(key, 0) >= self.max_attempts:
             return None
         retry = self._alternative(key, target)
-        while retry is not None and self._reachability(retry):
+        while retry is not None and (self._reachability(retry) or self._predicted_used(key, retry)):
             retry = self._alternative(key, retry)          # the next one after an unreachable alternative
         if retry is not None:
             self.plan.append(retry)
