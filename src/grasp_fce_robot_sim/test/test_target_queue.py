@@ -336,3 +336,46 @@ def test_one_grasp_at_a_pose_the_planner_predicts_to_fail_then_only_acceptable_a
     free.submit(TargetBatch(3, (doomed,)), robot_moving=False)
     free.failed(free.next_target())
     assert free.next_target().plan_score == -2.0          # its first alternative, predicted to fail too
+
+
+def test_an_attempt_counts_for_the_cluster_the_grasp_closed_on():
+    """An alternative pose can land on another cluster than its target names (the judge matches the grasp
+    point used): the attempt is moved to that cluster, so neither gets more than max_attempts grasps
+    (the ledger counted 4 of 3 on the default run before)."""
+    q = TargetQueue(reach, 2, identify=lambda tg: round(tg.grasp_point[0] * 10) or None)
+    q.new_batch(3)
+    q.submit(TargetBatch(3, (t(2, 1), t(1, 2))), robot_moving=False)
+    first = q.next_target()                       # names cluster 2 ...
+    q.judged(first, 1)                            # ... but the fingers closed on cluster 1
+    assert q.attempts.get(("world", 2), 0) == 0 and q.attempts[("world", 1)] == 1
+    second = q.next_target()                      # cluster 1's own target: its second and last attempt
+    assert second.cluster_id == 1 and q.attempts[("world", 1)] == 2
+    q.judged(second, 1)                           # the same cluster: nothing moves
+    assert q.attempts[("world", 1)] == 2
+    d = q.submit(TargetBatch(3, (t(1, 1), t(2, 2))), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [2]        # cluster 1 is used up, cluster 2 is not
+    q.judged(t(2, 1), 0)                          # a grasp on no cluster moves nothing
+    assert q.attempts.get(("world", 2), 0) == 0
+
+
+def test_an_alternative_that_lands_on_a_used_up_cluster_is_skipped():
+    """A retry pose of cluster 2 whose point lies on cluster 1's stalk is not taken once cluster 1 has had its
+    grasps; the next alternative, on cluster 2 itself, is."""
+    q = TargetQueue(reach, 2, identify=lambda tg: round(tg.grasp_point[0] * 10) or None)
+    q.new_batch(3)
+    alts = ((np.array([0.1, 0.05, 0.05]), 0.4, 1.0),      # names cluster 1
+            (np.array([0.2, 0.05, 0.05]), 0.4, 1.0))      # cluster 2 again
+    two = Target(2, 1, np.array([0.2, 0.0, 0.05]), 0.0, alternatives=alts)
+    q.submit(TargetBatch(3, (t(1, 1),)), robot_moving=False)
+    for _ in range(2):
+        one = q.next_target()
+        q.judged(one, 1)
+        q.failed(one)
+        q.pile_changed(drop_plan=False)
+        q.submit(TargetBatch(3, (t(1, 1),)), robot_moving=False)
+    assert q.attempts[("world", 1)] == 2 and q.next_target() is None
+    q.submit(TargetBatch(3, (two,)), robot_moving=False)
+    first = q.next_target()
+    q.judged(first, 2)
+    retry = q.failed(first)
+    assert retry is not None and retry.grasp_point[0] == 0.2 and retry.grasp_point[1] == 0.05

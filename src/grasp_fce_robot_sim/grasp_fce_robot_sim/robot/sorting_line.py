@@ -493,6 +493,7 @@ class SortingLine:
                            match_mode=self.config.cycle.match_mode)
         act.judged = True
         act.outcome = oc
+        self.queue.judged(t, oc.cluster_id)
         if self.ledger is not None:
             self.ledger.attempted(oc.cluster_id, oc.success, f"{oc.result.name}: {oc.detail}", oc.damaged)
         if oc.success:

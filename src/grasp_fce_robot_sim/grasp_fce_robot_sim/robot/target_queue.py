@@ -367,13 +367,35 @@ class TargetQueue:
             t = self.plan.pop(0)
             key = self.key(t)
             if (self.attempts.get(key, 0) >= self.max_attempts or self._repeated_failure(key, t) is not None
-                    or self._predicted_used(key, t)):
+                    or self._predicted_used(key, t) or self._lands_on_used_up(key, t)):
                 continue
             self.attempts[key] = self.attempts.get(key, 0) + 1
             if self.predicted_to_fail(t):
                 self.predicted_attempts[key] = self.predicted_attempts.get(key, 0) + 1
             return t
         return None
+
+    def _lands_on_used_up(self, key: Hashable, target: Target) -> bool:
+        """`target`'s own grasp point names another cluster than its key, one whose attempts are used up
+        (an alternative pose that drifted onto a neighbour's stalk)."""
+        if target.origin_point is None:
+            return False
+        here = self._identify(target)
+        return bool(here) and ("world", int(here)) != key and \
+            self.attempts.get(("world", int(here)), 0) >= self.max_attempts
+
+    def judged(self, target: Target, world_id: int) -> None:
+        """The grasp of `target` closed on world cluster `world_id` (the outcome model's match of the grasp
+        point used; 0: none). An alternative pose can land on another cluster than the one its target
+        names: the attempt then counts for the cluster grasped, as the batch ledger counts it, so that no
+        cluster gets more than max_attempts grasps."""
+        key = self.key(target)
+        grasped = ("world", int(world_id))
+        if not world_id or key == grasped:
+            return
+        if self.attempts.get(key, 0) > 0:
+            self.attempts[key] -= 1
+        self.attempts[grasped] = self.attempts.get(grasped, 0) + 1
 
     def failed(self, target: Target, any_pose: bool = False, own_geometry: bool = False) -> Target | None:
         """The grasp of `target` failed: the same pose is not retried until the pile changes. With
@@ -390,7 +412,8 @@ class TargetQueue:
         if any_pose or self.attempts.get(key, 0) >= self.max_attempts:
             return None
         retry = self._alternative(key, target)
-        while retry is not None and (self._reachability(retry) or self._predicted_used(key, retry)):
+        while retry is not None and (self._reachability(retry) or self._predicted_used(key, retry)
+                                     or self._lands_on_used_up(key, retry)):
             retry = self._alternative(key, retry)          # the next one after an unreachable alternative
         if retry is not None:
             self.plan.append(retry)
