@@ -225,8 +225,8 @@ def plan_seen_grasp(cfg: GraspPlannerConfig, gripper: Any, line: np.ndarray, sta
     """(grasp point, yaw, plan) for one seen cluster; the article's midpoint when cfg.method is midpoint, or
     when no pose is acceptable and cfg.fallback is midpoint (plan None only for method midpoint).
     plan.alternatives are the retry poses, distinct from the pose returned (also when it is the midpoint).
-    stalk_pixels: the stalk's own left pixels (n, 2), kept out of the height-map obstacle points
-    (default: stalk_px)."""
+    stalk_pixels: the stalk's own left pixels (n, 2), whose surface_stalk_band_mm band is kept out of the
+    height-map obstacle points (default: the polyline through stalk_px, one point per pixel)."""
     if cfg.method == "midpoint":
         return midpoint, midpoint_yaw, None
     reach_mm = math.hypot(float(gripper.finger_length_mm) / 2.0,
