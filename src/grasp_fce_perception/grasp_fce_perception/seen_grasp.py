@@ -128,13 +128,13 @@ class RegionBerries:
         return self._spheres[region.label]
 
     def surface(self, box: tuple[int, int, int, int], spacing_px: int, min_height_mm: float,
-                exclude: Any = None, only: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """(world points (n, 3) m, their left pixels (n, 2)) on a grid of `spacing_px` over the box (x0, y0, x1,
-        y1), each at its stereo height (not the edge map's: that spreads a stalk's height 5 px to its sides),
-        where that height is at least min_height_mm and the pixel is foreground (when a foreground mask was
-        given: SGBM's blocks carry an object's height a few px onto the belt beside it); the pixels of region
-        `exclude` are left out, or only those of region `only` are kept."""
-        empty = (np.zeros((0, 3)), np.zeros((0, 2)))
+                region: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(world points (n, 3) m, their left pixels (n, 2), whether each lies in `region` (n,)) on a grid of
+        `spacing_px` over the box (x0, y0, x1, y1), each at its stereo height (not the edge map's: that spreads
+        a stalk's height 5 px to its sides), where that height is at least min_height_mm and the pixel is
+        foreground (when a foreground mask was given: SGBM's blocks carry an object's height a few px onto
+        the belt beside it)."""
+        empty = (np.zeros((0, 3)), np.zeros((0, 2)), np.zeros(0, dtype=bool))
         if self._heights is None:
             return empty
         h, w = self._heights.shape
@@ -148,21 +148,17 @@ class RegionBerries:
         keep = np.isfinite(hz) & (hz >= min_height_mm)
         if self._foreground is not None:
             keep &= self._foreground[np.ix_(ys, xs)]
-        for reg, inside in ((exclude, False), (only, True)):
-            if reg is None:
-                continue
-            m = np.asarray(reg.mask, dtype=bool)
-            ly, lx = ys - reg.y, xs - reg.x
-            in_y = (ly >= 0) & (ly < m.shape[0])
-            in_x = (lx >= 0) & (lx < m.shape[1])
-            own = np.zeros_like(keep)
-            own[np.ix_(in_y, in_x)] = m[np.ix_(ly[in_y], lx[in_x])]
-            keep &= own if inside else ~own
+        m = np.asarray(region.mask, dtype=bool)
+        ly, lx = ys - region.y, xs - region.x
+        in_y = (ly >= 0) & (ly < m.shape[0])
+        in_x = (lx >= 0) & (lx < m.shape[1])
+        inside = np.zeros_like(keep)
+        inside[np.ix_(in_y, in_x)] = m[np.ix_(ly[in_y], lx[in_x])]
         iv, iu = np.nonzero(keep)
         if len(iv) == 0:
             return empty
         px = np.column_stack([xs[iu], ys[iv]]).astype(float)
-        return _rays_to_heights(self._stereo, px, hz[iv, iu] / 1000.0), px
+        return _rays_to_heights(self._stereo, px, hz[iv, iu] / 1000.0), px, inside[iv, iu]
 
     def _outline(self, region: Any) -> tuple[np.ndarray, np.ndarray]:
         """Contour points as zero-radius spheres at the stereo height beside them (belt level if unknown)."""
@@ -244,20 +240,15 @@ def plan_seen_grasp(cfg: GraspPlannerConfig, gripper: Any, line: np.ndarray, sta
         hi = np.ceil(box_px.max(axis=0) + reach_px).astype(int) + 1
         box = (lo[0], lo[1], hi[0], hi[1])
         band = _stalk_band(own_px, lo, hi, band_px)
-
-        def off_the_stalk(pts: np.ndarray, px: np.ndarray) -> np.ndarray:
-            if len(pts):
-                iu, iv = px[:, 0].astype(int) - lo[0], px[:, 1].astype(int) - lo[1]
-                pts = pts[~band[iv, iu]]
-            return pts
-
-        pts = off_the_stalk(*berries.surface(box, spacing_px, cfg.surface_min_height_mm, exclude=region))
+        pts, px, in_own = berries.surface(box, spacing_px, cfg.surface_min_height_mm, region)
         if len(pts):
-            spheres.append((pts, np.zeros(len(pts))))
-        if cfg.surface_own_region:
-            pts = off_the_stalk(*berries.surface(box, spacing_px, cfg.surface_min_height_mm, only=region))
-            if len(pts):
-                own_c, own_r = np.vstack([own_c, pts]), np.concatenate([own_r, np.zeros(len(pts))])
+            off = ~band[px[:, 1].astype(int) - lo[1], px[:, 0].astype(int) - lo[0]]
+            others = pts[off & ~in_own]
+            if len(others):
+                spheres.append((others, np.zeros(len(others))))
+            mine = pts[off & in_own] if cfg.surface_own_region else pts[:0]
+            if len(mine):
+                own_c, own_r = np.vstack([own_c, mine]), np.concatenate([own_r, np.zeros(len(mine))])
     nb_c = np.vstack([c for c, _ in spheres]) if spheres else np.zeros((0, 3))
     nb_r = np.concatenate([r for _, r in spheres]) if spheres else np.zeros(0)
     plan = plan_grasp(line, gripper, own_centres=own_c, own_radii=own_r, neighbour_centres=nb_c,

@@ -173,7 +173,6 @@ class SortingLine:
         self._retries_left = config.cycle.evaluation_retries
         self._looks_left = config.cycle.second_looks
         self._second_look = False           # the outstanding frame is a second look (no pick window: no Eq 37)
-        self._wall_now = 0.0
         self._last_window: float | None = None
         self.timing: BatchTiming | None = None
         self._stats = _BatchStats()
@@ -250,7 +249,6 @@ class SortingLine:
 
     def submit_targets(self, batch: TargetBatch, wall_now: float) -> Decision:
         """A GraspTargetArray arrived (already converted to the world frame)."""
-        self._wall_now = wall_now
         if self.mode in ("transport", "resuming") or self.finished:
             why = f"no batch at the evaluation position (belt {self.conveyor.state.name})"
             decision = Decision(refused=[Refusal(t, PickResult.REFUSED_STALE, why) for t in batch.targets],
@@ -265,9 +263,9 @@ class SortingLine:
                 self._wait_ref = None
         if fresh and self._awaiting_eval and self._eval_published_wall is not None:
             t_eval = max(0.0, wall_now - self._eval_published_wall)
+            if self.timing is not None:
+                self.timing.evaluations.append(t_eval)
             if self._second_look:                    # the robot stood idle: no carry window to check
-                if self.timing is not None:
-                    self.timing.evaluations.append(t_eval)
                 self._log("info", f"batch {self.conveyor.batch_id}: second look evaluated in {t_eval:.3f} s "
                           "(the robot waited; not a pick window, no Eq 37 check)")
                 self._second_look = False
@@ -276,7 +274,6 @@ class SortingLine:
                 check = Eq37Check(t_eval=t_eval, window=window)
                 self.last_eq37 = check
                 if self.timing is not None:
-                    self.timing.evaluations.append(t_eval)
                     self.timing.eq37.append(check)
                 self._log("info" if check.ok else "warn",
                           f"batch {self.conveyor.batch_id}: {check.message()} "
@@ -291,7 +288,7 @@ class SortingLine:
         self._report_refusals(decision, batch.batch_id or self.conveyor.batch_id)
         self._log("info", decision.message)
         if not decision.queued and self.mode == "await_targets" and fresh:
-            self._after_plan_change()
+            self._after_plan_change(wall_now)
         return decision
 
     def _charge_wait(self, wall_now: float) -> None:
@@ -330,7 +327,6 @@ class SortingLine:
     # --- time -----------------------------------------------------------------------------------------
     def tick(self, dt: float, wall_now: float) -> None:
         """Advance simulated time by dt (s)."""
-        self._wall_now = wall_now
         if self.finished:
             return
         if self.mode != "await_targets":     # an idle wait is charged when the targets come (_charge_wait)
@@ -399,7 +395,7 @@ class SortingLine:
             self._wait_ref = (None, self.sim_time)
         self.events.append(EvaluationRequest(self.conveyor.batch_id, self.world, self._frame_index, reason))
 
-    def _after_plan_change(self) -> None:
+    def _after_plan_change(self, wall_now: float) -> None:
         """Robot idle at the evaluation position: start the next pick, wait, or resume."""
         if self._awaiting_eval and self.config.cycle.reevaluate_after_each_pick and self._remaining():
             self.mode = "await_targets"              # wait for the re-evaluation (the robot waits, Eq 37)
@@ -427,7 +423,7 @@ class SortingLine:
             self._log("info", f"batch {self.conveyor.batch_id}: no acceptable target left with {self._remaining()} "
                       f"cluster(s) on the belt: a second look at the unchanged pile ({self._looks_left} more "
                       "before the belt resumes)")
-            self._request_evaluation("second look: no acceptable target left", self._wall_now)
+            self._request_evaluation("second look: no acceptable target left", wall_now)
             return
         self._resume("batch sorted" if not self._remaining() else "no acceptable target left")
 
@@ -483,7 +479,7 @@ class SortingLine:
                 self._request_evaluation("re-evaluation after a pick", wall_now)
         self._set_state_from(act, min(act.t - act.retreat_offset, act.traj.duration))
         if act.t - act.retreat_offset >= act.traj.duration:
-            self._finish_pick(act)
+            self._finish_pick(act, wall_now)
 
     def _judge(self, act: _ActivePick) -> None:
         t = act.target
@@ -528,7 +524,7 @@ class SortingLine:
         self._joint_vel = jt.velocities[k].copy()
         self._phase = st.phase
 
-    def _finish_pick(self, act: _ActivePick) -> None:
+    def _finish_pick(self, act: _ActivePick, wall_now: float) -> None:
         oc = act.outcome
         cycle = act.retreat_offset + act.traj.duration
         if oc is not None and oc.success:
@@ -556,7 +552,7 @@ class SortingLine:
             self._note_decision(pending)
             self._report_refusals(pending, self.conveyor.batch_id)
             self._log("info", "applied targets that arrived during the pick: " + pending.message)
-        self._after_plan_change()
+        self._after_plan_change(wall_now)
 
     def _resume(self, why: str) -> None:
         self._active = None

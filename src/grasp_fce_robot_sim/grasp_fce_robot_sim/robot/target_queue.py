@@ -343,9 +343,14 @@ class TargetQueue:
                             + (f" (+{decision.repeats} refused again, not repeated)" if decision.repeats else ""))
         return decision
 
+    @staticmethod
+    def _scored_below(target: Target, limit: float) -> bool:
+        """The planner's score of the pose is known and below `limit` (mm)."""
+        return math.isfinite(target.plan_score) and target.plan_score < limit
+
     def predicted_to_fail(self, target: Target) -> bool:
         """The planner's score of this pose is below -predicted_failure_below (mm): it misses a margin."""
-        return math.isfinite(target.plan_score) and target.plan_score < -self.predicted_failure_below
+        return self._scored_below(target, -self.predicted_failure_below)
 
     def _predicted_used(self, key: Hashable, target: Target) -> bool:
         """`target` is a predicted failure and its cluster has had its grasps at predicted failures."""
@@ -354,8 +359,7 @@ class TargetQueue:
 
     def deferred(self, target: Target) -> bool:
         """The planner predicts this pose misses a margin by more than the allowance: tried after the others."""
-        return (self.defer_below_score is not None and math.isfinite(target.plan_score)
-                and target.plan_score < self.defer_below_score)
+        return self.defer_below_score is not None and self._scored_below(target, self.defer_below_score)
 
     def _group(self, target: Target) -> tuple[bool, bool]:
         """Order of the groups of a frame's accepted targets (False first): predicted to fail, failed before."""
