@@ -44,6 +44,7 @@
       overlying_min_length_mm: 36.0   # ... a straight run at least this long
       overlying_min_rise_mm: 4.5      # ... this far above the berries beside it by stereo (a rachis lies below them)
       overlying_split: true           # ... whose foot enters a region with a stalk: cut it between the two feet
+      overlying_own_region_min_rise_mm: 20.0   # ... or lying over the region its foot enters, this high (0 = never)
       split_regions: true    # k visible stalks -> k clusters (the line sorts more with it, docs/perception.md)
       split_method: seeded   # seeded (stalk seeds grow geodesically around height jumps) | nearest_foot
       seed_depth_mm: 30.0    # seeded: the seed runs this far past the stalk foot into the cluster
@@ -53,6 +54,7 @@
       mean_weight_g: 7.5     # k_a of Eq 26
     stereo:
       max_height_mm: 450.0   # stereo search range; stacked piles reach 320 mm (docs/perception.md)
+      stalk_max_above_surface_mm: 25.0   # a stalk end this far above the surface round it is a mismatch (0 = off)
       patch_radius_px: 7
       samples: 9
     factors:

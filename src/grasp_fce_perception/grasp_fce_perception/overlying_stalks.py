@@ -239,12 +239,19 @@ def _find_in_box(left: np.ndarray, right: np.ndarray, labels: np.ndarray, light:
 
 
 def foot_region(stalk: OverlyingStalk, labels: np.ndarray, candidates: set[int], heights: np.ndarray,
-                reach_px: float) -> tuple[int, int] | None:
+                reach_px: float, own_region_min_rise_mm: float = 0.0) -> tuple[int, int] | None:
     """(region label, end index 0/1) of the stalk-less region its foot enters, or None.
 
     The foot end lies within `reach_px` of a candidate region that the rest of the run does not
     belong to; when both ends qualify, the end where the run's height is closest to the region's
-    height next to it (the stalk is held at its foot, and floats over what lies under its tip)."""
+    height next to it (the stalk is held at its foot, and floats over what lies under its tip).
+
+    A run that lies over the candidate region itself is the top cluster's stalk when the two were
+    merged into one region (docs/perception.md, "Eighth round"); it is taken only when it rises at
+    least `own_region_min_rise_mm` (> 0) above the berries beside it: far more than a stalk or
+    rachis lying on its own cluster. Its foot is then the end whose continuation, just past it
+    along the run, lies at the run's height (the top cluster's body): past the tip the height
+    drops to the berries under it."""
     h_img, w_img = labels.shape
     r = int(np.ceil(reach_px))
     poly = stalk.polyline if stalk.polyline is not None else np.vstack([stalk.p0, stalk.p1])
@@ -257,8 +264,10 @@ def foot_region(stalk: OverlyingStalk, labels: np.ndarray, candidates: set[int],
         y0, y1, x0, x1 = max(v - r, 0), min(v + r + 1, h_img), max(u - r, 0), min(u + r + 1, w_img)
         win = labels[y0:y1, x0:x1]
         for lab in set(np.unique(win).tolist()) & candidates:
-            if float((on_line == lab).mean()) > 0.5:
-                continue                                    # the run lies over this region itself
+            if float((on_line == lab).mean()) > 0.5:       # the run lies over this region itself
+                if own_region_min_rise_mm > 0.0 and stalk.rise_mm >= own_region_min_rise_mm:
+                    options.append((_continuation_gap(stalk, poly, end, labels == lab, heights, r), lab, end))
+                continue
             hv = heights[y0:y1, x0:x1][win == lab]
             hv = hv[np.isfinite(hv)]
             gap = abs(float(np.median(hv)) - stalk.ends_height_mm[end]) if len(hv) else 1e3
@@ -267,6 +276,49 @@ def foot_region(stalk: OverlyingStalk, labels: np.ndarray, candidates: set[int],
         return None
     _, lab, end = min(options)
     return lab, end
+
+
+def _continuation_gap(stalk: OverlyingStalk, poly: np.ndarray, end: int, region: np.ndarray,
+                      heights: np.ndarray, r: int) -> float:
+    """|height of the region just past run end `end` (a window of radius r, 2 r beyond it along
+    the run) - the run's height at that end| (mm; 1e3 when nothing there is matched)."""
+    h_img, w_img = region.shape
+    step = poly[0] - poly[1] if end == 0 else poly[-1] - poly[-2]
+    step = step / max(float(np.linalg.norm(step)), 1e-9)
+    c = np.asarray(poly[0] if end == 0 else poly[-1], float) + 2.0 * r * step
+    u, v = round(float(c[0])), round(float(c[1]))
+    y0, y1, x0, x1 = max(v - r, 0), min(v + r + 1, h_img), max(u - r, 0), min(u + r + 1, w_img)
+    if y0 >= y1 or x0 >= x1:
+        return 1e3
+    hv = heights[y0:y1, x0:x1][region[y0:y1, x0:x1]]
+    hv = hv[np.isfinite(hv)]
+    return abs(float(np.median(hv)) - stalk.ends_height_mm[end]) if len(hv) else 1e3
+
+
+def stalk_from_run(region_mask: np.ndarray, box: tuple[int, int, int, int], stalk: OverlyingStalk,
+                   foot_end: int, max_width_px: float) -> StalkObservation:
+    """The region's stalk observation made from a run that lies over the region itself.
+
+    Such a run is no appendage of its region (the region holds the top cluster merged with what it
+    lies on), so the outline detector cannot measure it: B is the run's foot end, A its far end,
+    the stalk pixels the run's own, and the width their count over the run's length (at most
+    `max_width_px`)."""
+    x, y, w, h = box
+    poly = stalk.polyline if stalk.polyline is not None else np.vstack([stalk.p0, stalk.p1])
+    if foot_end == 1:
+        poly = poly[::-1]
+    p_b, p_a = np.asarray(poly[0], float), np.asarray(poly[-1], float)
+    length = float(np.sum(np.linalg.norm(np.diff(poly, axis=0), axis=1)))
+    t = (p_a - p_b) / max(float(np.linalg.norm(p_a - p_b)), 1e-9)
+    nrm = np.array([-t[1], t[0]])
+    width = float(np.clip(len(stalk.pixels) / max(length, 1.0), 1.5, max(max_width_px, 1.5)))
+    body = region_mask.astype(bool).copy()
+    px = np.asarray(stalk.pixels, np.int32)
+    inside = (px[:, 0] >= x) & (px[:, 0] < x + w) & (px[:, 1] >= y) & (px[:, 1] < y + h)
+    body[px[inside, 1] - y, px[inside, 0] - x] = False
+    return StalkObservation(p_a=p_a, p_b=p_b, p_b1=p_b - 0.5 * width * nrm, p_b2=p_b + 0.5 * width * nrm,
+                            direction=t, width_px=width, has_node=False, branch_ends=[], pixels=px,
+                            body_mask=body)
 
 
 def stalk_for_region(region_mask: np.ndarray, box: tuple[int, int, int, int], stalk: OverlyingStalk,

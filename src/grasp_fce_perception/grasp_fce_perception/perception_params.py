@@ -95,6 +95,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stalk.overlying_split", _CFG.overlying_split, "When such a stalk's foot enters a region that "
               "already has a stalk (the top cluster merged with the one it lies on), cut that region between the "
               "two feet, one stalk per piece"),
+    ParamSpec("stalk.overlying_own_region_min_rise_mm", _CFG.overlying_own_region_min_rise_mm, "Accept such a "
+              "stalk also when it lies over the very region its foot enters (the top cluster merged with the one it "
+              "lies on) if it rises this far above the berries beside it (mm; 0 = never)", 0.0, 200.0),
     ParamSpec("stalk.split_regions", _CFG.split_by_stalks, "Cut a region with k visible stalks into k "
               "clusters (method: stalk.split_method); on by default: the closed-loop line sorts more with it, see "
               "docs/perception.md"),
@@ -113,6 +116,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               0.01, 100.0),
     ParamSpec("stereo.max_height_mm", _CFG.max_height_mm, "Highest stalk point above the belt searched by "
               "stereo (mm)", 1.0, 2000.0),
+    ParamSpec("stereo.stalk_max_above_surface_mm", _CFG.stalk_max_above_surface_mm, "A stalk end matched this "
+              "far above the highest SGBM height within 15 mm of the stalk is implausible and the body's depth "
+              "is used (mm; 0 = no such bound)", 0.0, 500.0),
     ParamSpec("stereo.patch_radius_px", _ST.patch_radius_px, "Half size of the matching patch (px)", 2, 30),
     ParamSpec("stereo.samples", _ST.samples, "Stalk samples matched between A and B", 2, 50),
     ParamSpec("factors.centroid_weights", _CFG.centroid_weights, "f(x, y) of Eq 25: grey, saturation or "
@@ -195,11 +201,13 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         overlying_min_length_mm=float(v["stalk.overlying_min_length_mm"]),
         overlying_min_rise_mm=float(v["stalk.overlying_min_rise_mm"]),
         overlying_split=bool(v["stalk.overlying_split"]),
+        overlying_own_region_min_rise_mm=float(v["stalk.overlying_own_region_min_rise_mm"]),
         split_by_stalks=bool(v["stalk.split_regions"]), stalk_split_method=v["stalk.split_method"],
         stalk_seed_depth_mm=float(v["stalk.seed_depth_mm"]),
         berry_min_diameter_mm=float(v["berries.min_diameter_mm"]),
         berry_max_diameter_mm=float(v["berries.max_diameter_mm"]),
         berry_mean_weight_g=float(v["berries.mean_weight_g"]), max_height_mm=float(v["stereo.max_height_mm"]),
+        stalk_max_above_surface_mm=float(v["stereo.stalk_max_above_surface_mm"]),
         centroid_weights=v["factors.centroid_weights"], occlusion_line=v["factors.occlusion_line"],
         occlusion_estimate=v["factors.occlusion_estimate"],
         occlusion_ring_mm=float(v["factors.occlusion_ring_mm"]),

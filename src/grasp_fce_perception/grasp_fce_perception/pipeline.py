@@ -29,7 +29,13 @@ from grasp_fce_perception.depth_split import DepthSplitConfig, height_map, split
 from grasp_fce_perception.grasp_planner import GraspPlannerConfig
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_grey_from_rgb_values, saturation_channel
 from grasp_fce_perception.label_fill import nearest_label_fill
-from grasp_fce_perception.overlying_stalks import OverlyingConfig, find_overlying_stalks, foot_region, stalk_for_region
+from grasp_fce_perception.overlying_stalks import (
+    OverlyingConfig,
+    find_overlying_stalks,
+    foot_region,
+    stalk_for_region,
+    stalk_from_run,
+)
 from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line
 from grasp_fce_perception.stalk_detection import (
     StalkConfig,
@@ -68,10 +74,14 @@ class PerceptionConfig:
     overlying_min_length_mm: float = 36.0     # ... a straight run at least this long
     overlying_min_rise_mm: float = 4.5        # ... whose stereo height is this far above the berries beside it
     overlying_split: bool = True              # ... and whose foot enters a region with a stalk: cut that region in two
+    overlying_own_region_min_rise_mm: float = 20.0   # ... a run over the very region its foot enters (the top
+    #                                                  cluster merged with the one under it) this high; 0 = off
     berry_min_diameter_mm: float = 12.0
     berry_max_diameter_mm: float = 32.0
     berry_mean_weight_g: float = 7.5          # k_a of Eq 26
     max_height_mm: float = 450.0              # highest point searched by stereo (piles reach 320 mm)
+    stalk_max_above_surface_mm: float = 25.0  # a stalk end this far above the highest SGBM height round the
+    #                                           stalk is implausible (the body's depth is used); 0 = off
     stereo: StereoMatchConfig = field(default_factory=StereoMatchConfig)
     depth_split: DepthSplitConfig = field(default_factory=DepthSplitConfig)
     split_by_stalks: bool = True              # a region with k visible stalks is k clusters (on the line: more sorted)
@@ -107,6 +117,10 @@ class PerceptionConfig:
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f"{name} must be > 0, got {v}")
+        for name in ("overlying_own_region_min_rise_mm", "stalk_max_above_surface_mm"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be >= 0 (0 = off), got {v}")
         if not isinstance(self.stalk_tip_touch_fallback, bool):
             raise ValueError(f"stalk_tip_touch_fallback must be true or false, got {self.stalk_tip_touch_fallback!r}")
         if not np.isfinite(self.stalk_tip_touch_mm) or self.stalk_tip_touch_mm < 0:
@@ -322,16 +336,33 @@ def _body_disparity(left: np.ndarray, right: np.ndarray, region: ClusterRegion, 
     return float(np.median(ds)) if ds.size else float("nan")
 
 
+SURFACE_WINDOW_MM = 15.0      # the stalk's surroundings searched for the highest SGBM height
+
+
+def surface_top_mm(heights: np.ndarray | None, st: StalkObservation, margin_px: int) -> float:
+    """The highest SGBM height (mm above the belt) within `margin_px` of a stalk's pixels' box;
+    inf when there is no height map or no match there (no bound)."""
+    if heights is None or not len(st.pixels):
+        return float("inf")
+    h_img, w_img = heights.shape
+    x0, y0 = max(int(st.pixels[:, 0].min()) - margin_px, 0), max(int(st.pixels[:, 1].min()) - margin_px, 0)
+    x1 = min(int(st.pixels[:, 0].max()) + margin_px + 1, w_img)
+    y1 = min(int(st.pixels[:, 1].max()) + margin_px + 1, h_img)
+    win = heights[y0:y1, x0:x1]
+    return float(np.nanmax(win)) if win.size and np.isfinite(win).any() else float("inf")
+
+
 def _plausible_stalk(stereo: StereoCameraModel, st: StalkObservation, d_a: float, d_b: float,
-                     max_height_mm: float, px_per_mm: float) -> bool:
+                     max_height_mm: float, px_per_mm: float, top_mm: float = float("inf")) -> bool:
     """A stalk lies on the belt or on clusters: both ends between 15 mm below the belt and the
-    stereo range, and rising no more steeply than it runs (|z_A - z_B| <= its image length + 20 mm).
-    A stalk matched to the wrong place along its epipolar line fails this (measured: A 400 mm
-    below the belt), and the body's depth next to its foot is used instead."""
+    stereo range, no higher than `top_mm` (the highest surface round it plus an allowance), and
+    rising no more steeply than it runs (|z_A - z_B| <= its image length + 20 mm). A stalk matched
+    to the wrong place along its epipolar line fails this (measured: A 400 mm below the belt, and
+    286 mm above it over a pile 190 mm high), and the body's depth next to its foot is used instead."""
     if not (np.isfinite(d_a) and np.isfinite(d_b)):
         return False
     A, B = stereo.pixel_disparity_to_world(np.vstack([st.p_a, st.p_b]), np.array([d_a, d_b])) * 1000.0
-    lo, hi = -15.0, max_height_mm + 15.0
+    lo, hi = -15.0, min(max_height_mm + 15.0, top_mm)
     run_mm = float(np.linalg.norm(st.p_a - st.p_b)) / px_per_mm
     return bool(lo <= A[2] <= hi and lo <= B[2] <= hi and abs(A[2] - B[2]) <= run_mm + 20.0)
 
@@ -390,11 +421,14 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
     regions = {r.label: r for r in seg.regions}
     free = {lab for lab, st in stalks.items() if st is None}
     got: set[int] = set()
+    own_rise = cfg.overlying_own_region_min_rise_mm
     for run in runs:
-        hit = foot_region(run, seg.labels, free, heights, ocfg.foot_reach_px)
+        hit = foot_region(run, seg.labels, free, heights, ocfg.foot_reach_px, own_rise)
         if hit is not None:
             r = regions[hit[0]]
             st = stalk_for_region(r.mask, (r.x, r.y, r.w, r.h), run, hit[1], seg.labels.shape, stalk_cfg, light)
+            if st is None and _over_own_region(run, own_rise):
+                st = stalk_from_run(r.mask, (r.x, r.y, r.w, r.h), run, hit[1], stalk_cfg.max_width_px)
             if st is not None:
                 stalks[r.label] = st
                 free.discard(r.label)
@@ -405,7 +439,7 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
         # the foot enters a region that already has a stalk: two clusters in one region (the top one
         # merged with the one it lies on); cut it between the two feet, one stalk per piece
         taken = {lab for lab, st in stalks.items() if st is not None} - got
-        hit = foot_region(run, seg.labels, taken, heights, ocfg.foot_reach_px)
+        hit = foot_region(run, seg.labels, taken, heights, ocfg.foot_reach_px, own_rise)
         if hit is not None:
             new = _split_for_overlying(seg, regions[hit[0]], stalks, run, hit[1], stalk_cfg, light, scale, cfg,
                                        stalk_light, touch_px)
@@ -413,6 +447,11 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
                 regions = {r.label: r for r in seg.regions}
                 got.add(new)
     return got
+
+
+def _over_own_region(run: object, min_rise_mm: float) -> bool:
+    """The run may be a stalk over its own (merged) region: the rule is on and the run rises enough."""
+    return min_rise_mm > 0.0 and float(run.rise_mm) >= min_rise_mm
 
 
 def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, StalkObservation | None],
@@ -440,6 +479,8 @@ def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, S
     r1, r2 = regions.get(region.label), regions.get(new)
     st2 = None if r2 is None else stalk_for_region(r2.mask, (r2.x, r2.y, r2.w, r2.h), run, foot_end,
                                                    seg.labels.shape, stalk_cfg, light)
+    if st2 is None and r2 is not None and _over_own_region(run, cfg.overlying_own_region_min_rise_mm):
+        st2 = stalk_from_run(r2.mask, (r2.x, r2.y, r2.w, r2.h), run, foot_end, stalk_cfg.max_width_px)
     st1 = None if r1 is None else detect_stalk(
         r1.mask, (r1.x, r1.y), stalk_cfg, stalk_light[r1.y:r1.y + r1.h, r1.x:r1.x + r1.w],
         _near_other_regions(seg.labels, r1, touch_px) if touch_px else None)
@@ -646,8 +687,10 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         match_mask = _own_stalk_mask(st, grey.shape) if region.label in overlying else stalk_mask
         d_a, d_b, _ = stalk_disparities(left_rgb, right_rgb, st.p_a, st.p_b, match_mask, (d_lo, d_hi), cfg.stereo)
         depth_source = "stalk"
+        top_mm = (surface_top_mm(heights, st, max(round(scale.px(SURFACE_WINDOW_MM)), 1))
+                  + cfg.stalk_max_above_surface_mm) if cfg.stalk_max_above_surface_mm > 0 else float("inf")
         if not (np.isfinite(d_a) and np.isfinite(d_b)) or \
-                not _plausible_stalk(stereo, st, d_a, d_b, cfg.max_height_mm, scale.px_per_mm):
+                not _plausible_stalk(stereo, st, d_a, d_b, cfg.max_height_mm, scale.px_per_mm, top_mm):
             d_b = _body_disparity(left_rgb, right_rgb, region, st.body_mask, st.p_b, (d_lo, d_hi),
                                   cfg.stereo.patch_radius_px)
             d_a = d_b
@@ -656,9 +699,9 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         if not np.isfinite(d_b):
             rejected.append(RejectedRegion(region, "no stereo match for the stalk or the body"))
             continue
-        if not _plausible_stalk(stereo, st, d_a, d_b, cfg.max_height_mm, scale.px_per_mm):
-            rejected.append(RejectedRegion(region, "stalk depth implausible (below the belt or above the "
-                                                   "stereo range)"))
+        if not _plausible_stalk(stereo, st, d_a, d_b, cfg.max_height_mm, scale.px_per_mm, top_mm):
+            rejected.append(RejectedRegion(region, "stalk depth implausible (below the belt, above the "
+                                                   "stereo range or far above the surface round it)"))
             continue
 
         ta = time.perf_counter()

@@ -121,3 +121,27 @@ def test_a_cluster_with_a_stalk_but_no_accepted_berry_is_published():
     assert e25_of_region(np.empty((0, 2)), np.array([2.0, 2.0]), body, (0, 0)) == pytest.approx(2.0)
     assert e25_of_region(np.array([[0.0, 2.0], [4.0, 2.0]]), np.array([2.0, 2.0]), body, (0, 0)) == \
         pytest.approx((2.0 + 2.0) / 4)
+
+
+def test_a_stalk_matched_far_above_the_surface_round_it_is_implausible():
+    """stereo.stalk_max_above_surface_mm: a stalk end above the highest SGBM height within 15 mm of the
+    stalk plus the allowance is a mismatch along the epipolar line (the body's depth is used then)."""
+    from grasp_fce_perception.pipeline import _plausible_stalk, surface_top_mm
+    from grasp_fce_perception.stalk_detection import StalkObservation
+
+    rig = _rig()
+    px = np.array([[300, 200], [310, 200], [320, 200]], np.int32)
+    st = StalkObservation(p_a=np.array([320.0, 200.0]), p_b=np.array([300.0, 200.0]), p_b1=np.array([300.0, 198.0]),
+                          p_b2=np.array([300.0, 202.0]), direction=np.array([1.0, 0.0]), width_px=4.0,
+                          has_node=False, branch_ends=[], pixels=px, body_mask=np.zeros((4, 4), bool))
+    heights = np.full((H, W), np.nan, np.float32)
+    heights[190:210, 290:330] = 30.0
+    heights[205, 325] = 40.0                       # the highest point inside the window
+    heights[100, 100] = 300.0                      # far away: not in the window
+    assert surface_top_mm(heights, st, 10) == 40.0
+    assert surface_top_mm(None, st, 10) == math.inf
+    assert surface_top_mm(np.full((H, W), np.nan, np.float32), st, 10) == math.inf
+    d = FX * BASE / (CAM_H - HEIGHT)               # both ends matched at 50 mm
+    assert _plausible_stalk(rig, st, d, d, 450.0, 1.25)
+    assert _plausible_stalk(rig, st, d, d, 450.0, 1.25, top_mm=40.0 + 25.0)
+    assert not _plausible_stalk(rig, st, d, d, 450.0, 1.25, top_mm=20.0 + 25.0)
