@@ -67,6 +67,7 @@
       defer_margin_miss_mm: 5.0
       predicted_failure_attempts: 3       # grasps per cluster at poses the planner predicts to fail (score < -margin); 1 = faster line, fewer sorted (docs/robot.md)
       predicted_failure_margin_mm: 0.0
+      empty_grasp_radius: 0.015  # m: no grasp this close to one that closed on no stalk until a pick changes the pile (0 = off)
     outcome:                     # grasp outcome rules (docs/robot.md); gripper sizes: config/gripper.yaml
       collision_radius_scale: 1.0         # berry bounding sphere scale in the finger sweep test
       finger_tip_margin_mm: 1.0           # fingertips close this far below the stalk's underside

@@ -379,3 +379,32 @@ def test_an_alternative_that_lands_on_a_used_up_cluster_is_skipped():
     q.judged(first, 2)
     retry = q.failed(first)
     assert retry is not None and retry.grasp_point[0] == 0.2 and retry.grasp_point[1] == 0.05
+
+
+def test_a_grasp_that_closed_on_no_stalk_is_not_repeated_there_on_the_same_pile():
+    """cycle.empty_grasp_radius: a phantom stalk (no world cluster, renumbered in every frame) is not grasped
+    again within the radius of an empty grasp until a pick changes the pile; elsewhere grasps go on."""
+    q = TargetQueue(reach, 3, identify=lambda tg: None, empty_grasp_radius=0.015)
+    q.new_batch(3)
+    q.submit(TargetBatch(3, (t(1, 1, x=0.20), t(2, 2, x=0.50))), robot_moving=False)
+    first = q.next_target()
+    assert first.cluster_id == 1
+    assert q.failed(first, empty=True) is None                 # no alternative queued for an empty grasp
+    # the next frame numbers the phantom 4 and puts it 10 mm away: refused once, with the reason
+    d = q.submit(TargetBatch(3, (t(4, 1, x=0.21), t(5, 2, x=0.50))), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [5]
+    assert d.refused[0].result == PickResult.REFUSED_DUPLICATE and "closed on no stalk" in d.refused[0].detail
+    # 20 mm away is another place
+    d = q.submit(TargetBatch(3, (t(6, 1, x=0.22),)), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [6]
+    # after a pick changed the pile the spot may be tried again
+    q.pile_changed(drop_plan=True)
+    d = q.submit(TargetBatch(3, (t(7, 1, x=0.20),)), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [7]
+    # radius 0 (off): the same spot is taken again at once
+    q0 = TargetQueue(reach, 3, identify=lambda tg: None)
+    q0.new_batch(3)
+    q0.submit(TargetBatch(3, (t(1, 1, x=0.20),)), robot_moving=False)
+    q0.failed(q0.next_target(), empty=True)
+    d = q0.submit(TargetBatch(3, (t(4, 1, x=0.20),)), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [4]

@@ -83,6 +83,9 @@ DESCRIPTIONS = {
                                         "margin); further such poses are refused (max_attempts still applies)",
     "cycle.predicted_failure_margin_mm": "planner score (mm) below minus this makes a pose a predicted failure for "
                                          "predicted_failure_attempts",
+    "cycle.empty_grasp_radius": "no grasp within this distance (m) of one that closed on no stalk "
+                                "(FAILED_NOT_FOUND: a stalk perception saw that is not there) until a pick changes "
+                                "the pile; 0 = off",
     "cycle.retry_order": "order of a frame's accepted targets: priority (the evaluator's) or fresh_first (clusters "
                          "that have not failed in this batch first, each group in the evaluator's order)",
     "gripper.finger_width_mm": "g: finger width (mm)",

@@ -119,6 +119,7 @@ class CycleConfig:
     defer_margin_miss_mm: float = 5.0   # ... when the score is below minus this (mm)
     predicted_failure_attempts: int = 3 # grasps per cluster at poses the planner predicts to fail (3: no limit)
     predicted_failure_margin_mm: float = 0.0   # ... i.e. whose planner score is below minus this (mm)
+    empty_grasp_radius: float = 0.015   # m: no grasp this close to one that closed on no stalk, same pile (0 = off)
 
 
 MATCH_TOLERANCE = CycleConfig.grasp_match_tolerance  # the one default of the grasp match tolerance (m)
@@ -283,7 +284,7 @@ def validate(config: RobotConfig) -> None:
         if getattr(c, name) < 0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     for name in ("conveyor_transport_time", "resume_time", "max_batch_time", "retry_min_shift",
-                 "retry_min_yaw_deg", "defer_margin_miss_mm", "predicted_failure_margin_mm"):
+                 "retry_min_yaw_deg", "defer_margin_miss_mm", "predicted_failure_margin_mm", "empty_grasp_radius"):
         if getattr(c, name) < 0.0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     _positive("cycle.target_timeout", c.target_timeout)

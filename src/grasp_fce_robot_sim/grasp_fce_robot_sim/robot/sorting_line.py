@@ -149,7 +149,8 @@ class SortingLine:
                                  same_pose_after_change=c.retry_same_pose_after_change, order=c.retry_order,
                                  defer_below_score=-c.defer_margin_miss_mm if c.defer_predicted_failures else None,
                                  predicted_failure_attempts=c.predicted_failure_attempts,
-                                 predicted_failure_below=c.predicted_failure_margin_mm)
+                                 predicted_failure_below=c.predicted_failure_margin_mm,
+                                 empty_grasp_radius=c.empty_grasp_radius)
         self.ledger: BatchLedger | None = None
         self.reports: list[BatchReport] = []
         self._line_mark = 0.0             # simulated time the belt started bringing the current batch
@@ -498,7 +499,8 @@ class SortingLine:
             return
         retry = self.queue.failed(t, any_pose=oc.result == PickResult.FAILED_PINNED,
                                   own_geometry=oc.result in (PickResult.FAILED_STALK_TOO_SHORT,
-                                                             PickResult.FAILED_STALK_TOO_LOW))
+                                                             PickResult.FAILED_STALK_TOO_LOW),
+                                  empty=oc.result == PickResult.FAILED_NOT_FOUND)
         if retry is not None:
             shift = float(np.linalg.norm(np.asarray(retry.grasp_point) - np.asarray(t.grasp_point))) * 1000.0
             self._log("info", f"batch {self.conveyor.batch_id}: cluster {t.cluster_id} will be retried at an "

@@ -118,7 +118,7 @@ class TargetQueue:
                  retry_min_shift: float = 0.005, retry_min_yaw_deg: float = 10.0, use_alternatives: bool = True,
                  same_pose_after_change: bool = True, order: str = "priority",
                  defer_below_score: float | None = None, predicted_failure_attempts: int | None = None,
-                 predicted_failure_below: float = 0.0) -> None:
+                 predicted_failure_below: float = 0.0, empty_grasp_radius: float = 0.0) -> None:
         if order not in RETRY_ORDERS:
             raise ValueError(f"order must be one of {RETRY_ORDERS}, got {order!r}")
         self._reachability = reachability
@@ -130,6 +130,7 @@ class TargetQueue:
         self.predicted_failure_attempts = predicted_failure_attempts
         self.predicted_failure_below = predicted_failure_below
         self.max_attempts = max_attempts
+        self.empty_grasp_radius = empty_grasp_radius
         self.match_tolerance = match_tolerance
         self.retry_min_shift = retry_min_shift
         self.retry_min_yaw = math.radians(retry_min_yaw_deg)
@@ -142,6 +143,7 @@ class TargetQueue:
         self._reported: set[tuple[Hashable, str]] = set()
         self.pile_version = 0
         self._sorted_points: list[np.ndarray] = []
+        self._empty_spots: list[tuple[np.ndarray, int]] = []
 
     def new_batch(self, batch_id: int) -> None:
         """The batch at the evaluation position changed: forget the old plan, attempts and refusals."""
@@ -154,6 +156,7 @@ class TargetQueue:
         self._reported = set()
         self.pile_version = 0
         self._sorted_points = []
+        self._empty_spots = []
 
     def succeeded(self, target: Target) -> None:
         """`target`'s grasp sorted its cluster: a later target that names no present cluster at this
@@ -324,6 +327,11 @@ class TargetQueue:
                                  if self.use_alternatives else ""))
                 continue
             t = retry
+            if self._empty_here(t):
+                self._refusal(decision, key, "empty", t, PickResult.REFUSED_DUPLICATE,
+                              f"target {t.cluster_id}: a grasp within {self.empty_grasp_radius * 1000:.0f} mm of its "
+                              "grasp point closed on no stalk, and the pile has not changed since")
+                continue
             if self._predicted_used(key, t):
                 self._refusal(decision, key, "predicted", t, PickResult.REFUSED_DUPLICATE,
                               f"cluster {t.cluster_id}: the planner predicts the pose to fail (score "
@@ -371,13 +379,21 @@ class TargetQueue:
             t = self.plan.pop(0)
             key = self.key(t)
             if (self.attempts.get(key, 0) >= self.max_attempts or self._repeated_failure(key, t) is not None
-                    or self._predicted_used(key, t) or self._lands_on_used_up(key, t)):
+                    or self._predicted_used(key, t) or self._lands_on_used_up(key, t) or self._empty_here(t)):
                 continue
             self.attempts[key] = self.attempts.get(key, 0) + 1
             if self.predicted_to_fail(t):
                 self.predicted_attempts[key] = self.predicted_attempts.get(key, 0) + 1
             return t
         return None
+
+    def _empty_here(self, target: Target) -> bool:
+        """A grasp within empty_grasp_radius of `target`'s grasp point closed on no stalk on this pile."""
+        if self.empty_grasp_radius <= 0.0:
+            return False
+        p = np.asarray(target.grasp_point, dtype=float)
+        return any(v == self.pile_version and float(np.linalg.norm(p - q)) <= self.empty_grasp_radius
+                   for q, v in self._empty_spots)
 
     def _lands_on_used_up(self, key: Hashable, target: Target) -> bool:
         """`target`'s own grasp point names another cluster than its key, one whose attempts are used up
@@ -401,7 +417,8 @@ class TargetQueue:
             self.attempts[key] -= 1
         self.attempts[grasped] = self.attempts.get(grasped, 0) + 1
 
-    def failed(self, target: Target, any_pose: bool = False, own_geometry: bool = False) -> Target | None:
+    def failed(self, target: Target, any_pose: bool = False, own_geometry: bool = False,
+               empty: bool = False) -> Target | None:
         """The grasp of `target` failed: the same pose is not retried until the pile changes. With
         alternatives, the cluster's next distinct alternative joins the end of the plan (returned), if its
         attempts allow and the robot can reach it. any_pose: the failure does not depend on the pose
@@ -413,6 +430,8 @@ class TargetQueue:
         self._failures.setdefault(key, []).append(
             _Failure(np.asarray(target.grasp_point, dtype=float).copy(), float(target.grasp_yaw), self.pile_version,
                      any_pose, own_geometry))
+        if empty and self.empty_grasp_radius > 0.0:
+            self._empty_spots.append((np.asarray(target.grasp_point, dtype=float).copy(), self.pile_version))
         if any_pose or self.attempts.get(key, 0) >= self.max_attempts:
             return None
         retry = self._alternative(key, target)
