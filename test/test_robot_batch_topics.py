@@ -191,6 +191,12 @@ def test_parameters_validated(ros_context):
         assert not ro.successful
         ok = sim.set_parameters([Parameter("motion.profile", value="ruckig_blended")])[0]
         assert ok.successful and sim.line.config.motion.profile == "ruckig_blended"
+        # queue rules take a changed value at once (the queue keeps its own copy)
+        assert sim.line.queue.empty_grasp_radius == 0.015
+        assert sim.set_parameters([Parameter("cycle.empty_grasp_radius", value=0.0)])[0].successful
+        assert sim.line.queue.empty_grasp_radius == 0.0
+        bad = sim.set_parameters([Parameter("cycle.empty_grasp_radius", value=-0.01)])[0]
+        assert not bad.successful and "empty_grasp_radius" in bad.reason
     finally:
         sim.destroy_node()
 

@@ -169,6 +169,7 @@ class RobotSimNode(Node):
         self.line.queue.max_attempts = new.cycle.max_attempts
         self.line.queue.predicted_failure_attempts = new.cycle.predicted_failure_attempts
         self.line.queue.predicted_failure_below = new.cycle.predicted_failure_margin_mm
+        self.line.queue.empty_grasp_radius = new.cycle.empty_grasp_radius
         return SetParametersResult(successful=True)
 
     # --- world and camera ---------------------------------------------------------------------------
