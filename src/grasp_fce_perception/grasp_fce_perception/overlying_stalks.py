@@ -265,34 +265,38 @@ def foot_region(stalk: OverlyingStalk, labels: np.ndarray, candidates: set[int],
         win = labels[y0:y1, x0:x1]
         for lab in set(np.unique(win).tolist()) & candidates:
             if float((on_line == lab).mean()) > 0.5:       # the run lies over this region itself
-                if own_region_min_rise_mm > 0.0 and stalk.rise_mm >= own_region_min_rise_mm:
-                    options.append((_continuation_gap(stalk, poly, end, labels == lab, heights, r), lab, end))
+                if rises_over_own_region(stalk, own_region_min_rise_mm):
+                    step = poly[0] - poly[1] if end == 0 else poly[-1] - poly[-2]
+                    step = step / max(float(np.linalg.norm(step)), 1e-9)
+                    past = np.asarray(p, float) + 2.0 * r * step     # just past the end, along the run
+                    options.append((_height_gap(labels, lab, heights, past, r, stalk.ends_height_mm[end]),
+                                    lab, end))
                 continue
-            hv = heights[y0:y1, x0:x1][win == lab]
-            hv = hv[np.isfinite(hv)]
-            gap = abs(float(np.median(hv)) - stalk.ends_height_mm[end]) if len(hv) else 1e3
-            options.append((gap, lab, end))
+            options.append((_height_gap(labels, lab, heights, p, r, stalk.ends_height_mm[end]), lab, end))
     if not options:
         return None
     _, lab, end = min(options)
     return lab, end
 
 
-def _continuation_gap(stalk: OverlyingStalk, poly: np.ndarray, end: int, region: np.ndarray,
-                      heights: np.ndarray, r: int) -> float:
-    """|height of the region just past run end `end` (a window of radius r, 2 r beyond it along
-    the run) - the run's height at that end| (mm; 1e3 when nothing there is matched)."""
-    h_img, w_img = region.shape
-    step = poly[0] - poly[1] if end == 0 else poly[-1] - poly[-2]
-    step = step / max(float(np.linalg.norm(step)), 1e-9)
-    c = np.asarray(poly[0] if end == 0 else poly[-1], float) + 2.0 * r * step
-    u, v = round(float(c[0])), round(float(c[1]))
+def rises_over_own_region(stalk: OverlyingStalk, min_rise_mm: float) -> bool:
+    """The run may be the top cluster's stalk over its own (merged) region: the rule is on
+    (min_rise_mm > 0) and the run rises at least that far above the berries beside it."""
+    return min_rise_mm > 0.0 and float(stalk.rise_mm) >= min_rise_mm
+
+
+def _height_gap(labels: np.ndarray, lab: int, heights: np.ndarray, centre: np.ndarray, r: int,
+                end_height_mm: float) -> float:
+    """|median height of region `lab`'s pixels in the (2 r + 1)^2 window round `centre` - end_height_mm|
+    (mm; 1e3 when none of them is matched, or the window lies outside the image)."""
+    h_img, w_img = labels.shape
+    u, v = round(float(centre[0])), round(float(centre[1]))
     y0, y1, x0, x1 = max(v - r, 0), min(v + r + 1, h_img), max(u - r, 0), min(u + r + 1, w_img)
     if y0 >= y1 or x0 >= x1:
         return 1e3
-    hv = heights[y0:y1, x0:x1][region[y0:y1, x0:x1]]
+    hv = heights[y0:y1, x0:x1][labels[y0:y1, x0:x1] == lab]
     hv = hv[np.isfinite(hv)]
-    return abs(float(np.median(hv)) - stalk.ends_height_mm[end]) if len(hv) else 1e3
+    return abs(float(np.median(hv)) - end_height_mm) if len(hv) else 1e3
 
 
 def stalk_from_run(region_mask: np.ndarray, box: tuple[int, int, int, int], stalk: OverlyingStalk,
@@ -323,13 +327,25 @@ def stalk_from_run(region_mask: np.ndarray, box: tuple[int, int, int, int], stal
 
 def stalk_for_region(region_mask: np.ndarray, box: tuple[int, int, int, int], stalk: OverlyingStalk,
                      foot_end: int, image_shape: tuple[int, int], stalk_cfg: StalkConfig,
-                     light: np.ndarray | None, width_px: int = 5) -> StalkObservation | None:
+                     light: np.ndarray | None, width_px: int = 5,
+                     own_region_min_rise_mm: float = 0.0) -> StalkObservation | None:
     """The region's stalk observation with the run over the berries as its stalk, or None.
 
     The run (its pixels and a `width_px` line along it, so that highlights do not cut it) is
     added to the region's mask as an appendage from the foot end, and the ordinary detector
     measures it (A, B, node, width, pixels), so everything after it sees a normal stalk. None
-    when the detector's free end is not the run's far end."""
+    when the detector's free end is not the run's far end, unless the run may lie over the region
+    itself (`rises_over_own_region`): it is no appendage then, and stalk_from_run measures it."""
+    st = _detected_stalk_for_region(region_mask, box, stalk, foot_end, image_shape, stalk_cfg, light, width_px)
+    if st is None and rises_over_own_region(stalk, own_region_min_rise_mm):
+        st = stalk_from_run(region_mask, box, stalk, foot_end, stalk_cfg.max_width_px)
+    return st
+
+
+def _detected_stalk_for_region(region_mask: np.ndarray, box: tuple[int, int, int, int], stalk: OverlyingStalk,
+                               foot_end: int, image_shape: tuple[int, int], stalk_cfg: StalkConfig,
+                               light: np.ndarray | None, width_px: int) -> StalkObservation | None:
+    """stalk_for_region by the outline detector alone."""
     x, y, w, h = box
     foot = stalk.p0 if foot_end == 0 else stalk.p1
     tip = stalk.p1 if foot_end == 0 else stalk.p0

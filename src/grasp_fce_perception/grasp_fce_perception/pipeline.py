@@ -29,13 +29,7 @@ from grasp_fce_perception.depth_split import DepthSplitConfig, height_map, split
 from grasp_fce_perception.grasp_planner import GraspPlannerConfig
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_grey_from_rgb_values, saturation_channel
 from grasp_fce_perception.label_fill import nearest_label_fill
-from grasp_fce_perception.overlying_stalks import (
-    OverlyingConfig,
-    find_overlying_stalks,
-    foot_region,
-    stalk_for_region,
-    stalk_from_run,
-)
+from grasp_fce_perception.overlying_stalks import OverlyingConfig, find_overlying_stalks, foot_region, stalk_for_region
 from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line
 from grasp_fce_perception.stalk_detection import (
     StalkConfig,
@@ -426,9 +420,8 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
         hit = foot_region(run, seg.labels, free, heights, ocfg.foot_reach_px, own_rise)
         if hit is not None:
             r = regions[hit[0]]
-            st = stalk_for_region(r.mask, (r.x, r.y, r.w, r.h), run, hit[1], seg.labels.shape, stalk_cfg, light)
-            if st is None and _over_own_region(run, own_rise):
-                st = stalk_from_run(r.mask, (r.x, r.y, r.w, r.h), run, hit[1], stalk_cfg.max_width_px)
+            st = stalk_for_region(r.mask, (r.x, r.y, r.w, r.h), run, hit[1], seg.labels.shape, stalk_cfg, light,
+                                  own_region_min_rise_mm=own_rise)
             if st is not None:
                 stalks[r.label] = st
                 free.discard(r.label)
@@ -447,11 +440,6 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
                 regions = {r.label: r for r in seg.regions}
                 got.add(new)
     return got
-
-
-def _over_own_region(run: object, min_rise_mm: float) -> bool:
-    """The run may be a stalk over its own (merged) region: the rule is on and the run rises enough."""
-    return min_rise_mm > 0.0 and float(run.rise_mm) >= min_rise_mm
 
 
 def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, StalkObservation | None],
@@ -478,9 +466,8 @@ def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, S
     regions = {r.label: r for r in regions_from_labels(seg.labels)}
     r1, r2 = regions.get(region.label), regions.get(new)
     st2 = None if r2 is None else stalk_for_region(r2.mask, (r2.x, r2.y, r2.w, r2.h), run, foot_end,
-                                                   seg.labels.shape, stalk_cfg, light)
-    if st2 is None and r2 is not None and _over_own_region(run, cfg.overlying_own_region_min_rise_mm):
-        st2 = stalk_from_run(r2.mask, (r2.x, r2.y, r2.w, r2.h), run, foot_end, stalk_cfg.max_width_px)
+                                                   seg.labels.shape, stalk_cfg, light,
+                                                   own_region_min_rise_mm=cfg.overlying_own_region_min_rise_mm)
     st1 = None if r1 is None else detect_stalk(
         r1.mask, (r1.x, r1.y), stalk_cfg, stalk_light[r1.y:r1.y + r1.h, r1.x:r1.x + r1.w],
         _near_other_regions(seg.labels, r1, touch_px) if touch_px else None)
