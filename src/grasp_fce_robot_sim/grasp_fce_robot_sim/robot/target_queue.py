@@ -143,7 +143,7 @@ class TargetQueue:
         self._reported: set[tuple[Hashable, str]] = set()
         self.pile_version = 0
         self._sorted_points: list[np.ndarray] = []
-        self._empty_spots: list[tuple[np.ndarray, int]] = []
+        self._empty_spots: list[np.ndarray] = []   # grasps that closed on no stalk, on the pile as it is now
 
     def new_batch(self, batch_id: int) -> None:
         """The batch at the evaluation position changed: forget the old plan, attempts and refusals."""
@@ -173,6 +173,7 @@ class TargetQueue:
         """A pick removed a cluster: a grasp that failed before may succeed now (rule 3). With
         drop_plan (closed loop) the rest of the plan, made on the pile before the pick, is dropped."""
         self.pile_version += 1
+        self._empty_spots = []          # a cluster may have settled there
         if drop_plan:
             self.plan = []
 
@@ -392,8 +393,7 @@ class TargetQueue:
         if self.empty_grasp_radius <= 0.0:
             return False
         p = np.asarray(target.grasp_point, dtype=float)
-        return any(v == self.pile_version and float(np.linalg.norm(p - q)) <= self.empty_grasp_radius
-                   for q, v in self._empty_spots)
+        return any(float(np.linalg.norm(p - q)) <= self.empty_grasp_radius for q in self._empty_spots)
 
     def _lands_on_used_up(self, key: Hashable, target: Target) -> bool:
         """`target`'s own grasp point names another cluster than its key, one whose attempts are used up
@@ -431,7 +431,7 @@ class TargetQueue:
             _Failure(np.asarray(target.grasp_point, dtype=float).copy(), float(target.grasp_yaw), self.pile_version,
                      any_pose, own_geometry))
         if empty and self.empty_grasp_radius > 0.0:
-            self._empty_spots.append((np.asarray(target.grasp_point, dtype=float).copy(), self.pile_version))
+            self._empty_spots.append(np.asarray(target.grasp_point, dtype=float).copy())
         if any_pose or self.attempts.get(key, 0) >= self.max_attempts:
             return None
         retry = self._alternative(key, target)
