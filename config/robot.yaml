@@ -65,8 +65,8 @@
       retry_order: fresh_first   # fresh_first: clusters that have not failed in this batch first | priority
       defer_predicted_failures: false     # true: targets whose planner score is below -defer_margin_miss_mm go last
       defer_margin_miss_mm: 5.0
-      predicted_failure_attempts: 3       # grasps per cluster at poses the planner predicts to fail (score < -margin); 1 = faster line, fewer sorted (docs/robot.md)
-      predicted_failure_margin_mm: 0.0
+      predicted_failure_attempts: 0       # grasps per cluster at poses the planner predicts to fail (score < -margin): 0 = none (docs/robot.md, measured 0 / 1 / 3)
+      predicted_failure_margin_mm: 5.0    # mm: a pose missing a margin by more than this is a predicted failure (SGBM is ~4.4 mm low at berry tops)
       empty_grasp_radius: 0.015  # m: no grasp this close to one that closed on no stalk until a pick changes the pile (0 = off)
     outcome:                     # grasp outcome rules (docs/robot.md); gripper sizes: config/gripper.yaml
       collision_radius_scale: 1.0         # berry bounding sphere scale in the finger sweep test

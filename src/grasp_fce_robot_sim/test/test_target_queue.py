@@ -4,6 +4,7 @@ unreachable, queued while moving, priority order, each refusal reported once per
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -336,6 +337,26 @@ def test_one_grasp_at_a_pose_the_planner_predicts_to_fail_then_only_acceptable_a
     free.submit(TargetBatch(3, (doomed,)), robot_moving=False)
     free.failed(free.next_target())
     assert free.next_target().plan_score == -2.0          # its first alternative, predicted to fail too
+
+
+def test_no_grasp_at_a_pose_predicted_to_fail_by_more_than_the_margin():
+    """predicted_failure_attempts 0 with a 5 mm margin (the default): a pose scored below -5 mm is refused once,
+    with its score, and never grasped; one scored -4 mm (within the margin) and one that keeps every margin
+    are taken, and so is the refused cluster once a later frame offers it at a pose above the limit."""
+    q = TargetQueue(reach, 3, identify=lambda tg: round(tg.grasp_point[0] * 10), predicted_failure_attempts=0,
+                    predicted_failure_below=5.0)
+    q.new_batch(4)
+    doomed = Target(1, 1, np.array([0.1, 0.0, 0.05]), 0.0, plan_score=-6.1)
+    close = Target(2, 2, np.array([0.2, 0.0, 0.05]), 0.0, plan_score=-4.0)
+    fine = Target(3, 3, np.array([0.3, 0.0, 0.05]), 0.0, plan_score=2.0)
+    d = q.submit(TargetBatch(4, (doomed, close, fine)), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [2, 3]
+    assert len(d.refused) == 1 and d.refused[0].target.cluster_id == 1
+    assert "-6.1 mm, below -5.0 mm" in d.refused[0].detail and "not grasped" in d.refused[0].detail
+    d = q.submit(TargetBatch(4, (doomed,)), robot_moving=False)
+    assert d.accepted == [] and d.refused == [] and d.repeats == 1      # refused again, not logged again
+    d = q.submit(TargetBatch(4, (replace(doomed, plan_score=0.5),)), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [1]
 
 
 def test_an_attempt_counts_for_the_cluster_the_grasp_closed_on():

@@ -80,9 +80,11 @@ DESCRIPTIONS = {
     "cycle.defer_margin_miss_mm": "planner score (mm) below minus this counts as a predicted failure",
     "cycle.predicted_failure_attempts": "grasps per cluster and batch at poses whose published grasp-planner score "
                                         "is below -predicted_failure_margin_mm (the planner predicts a missed "
-                                        "margin); further such poses are refused (max_attempts still applies)",
+                                        "margin); further such poses are refused (max_attempts still applies); "
+                                        "0 = such poses are never grasped",
     "cycle.predicted_failure_margin_mm": "planner score (mm) below minus this makes a pose a predicted failure for "
-                                         "predicted_failure_attempts",
+                                         "predicted_failure_attempts (5 mm: above SGBM's ~4.4 mm low bias at "
+                                         "berry tops)",
     "cycle.empty_grasp_radius": "no grasp within this distance (m) of one that closed on no stalk "
                                 "(FAILED_NOT_FOUND: a stalk perception saw that is not there) until a pick changes "
                                 "the pile; 0 = off",

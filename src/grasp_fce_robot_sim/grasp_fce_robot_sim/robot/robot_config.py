@@ -117,8 +117,8 @@ class CycleConfig:
     retry_order: str = "fresh_first"    # priority (evaluator's order) | fresh_first (never-failed clusters first)
     defer_predicted_failures: bool = False   # targets whose planner score says a margin is missed go last
     defer_margin_miss_mm: float = 5.0   # ... when the score is below minus this (mm)
-    predicted_failure_attempts: int = 3 # grasps per cluster at poses the planner predicts to fail (3: no limit)
-    predicted_failure_margin_mm: float = 0.0   # ... i.e. whose planner score is below minus this (mm)
+    predicted_failure_attempts: int = 0 # grasps per cluster at poses the planner predicts to fail (0: none)
+    predicted_failure_margin_mm: float = 5.0   # ... i.e. whose planner score is below minus this (mm)
     empty_grasp_radius: float = 0.015   # m: no grasp this close to one that closed on no stalk, same pile (0 = off)
 
 

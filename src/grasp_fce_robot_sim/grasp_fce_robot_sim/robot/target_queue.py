@@ -334,10 +334,12 @@ class TargetQueue:
                               "grasp point closed on no stalk, and the pile has not changed since")
                 continue
             if self._predicted_used(key, t):
+                limit = ("poses predicted to fail are not grasped (predicted_failure_attempts 0)"
+                         if self.predicted_failure_attempts == 0 else
+                         f"its {self.predicted_failure_attempts} grasp(s) at predicted failures are used")
                 self._refusal(decision, key, "predicted", t, PickResult.REFUSED_DUPLICATE,
                               f"cluster {t.cluster_id}: the planner predicts the pose to fail (score "
-                              f"{t.plan_score:.1f} mm) and its {self.predicted_failure_attempts} grasp(s) at "
-                              "predicted failures are used")
+                              f"{t.plan_score:.1f} mm, below -{self.predicted_failure_below:.1f} mm) and {limit}")
                 continue
             reason = self._reachability(t)
             if reason:
