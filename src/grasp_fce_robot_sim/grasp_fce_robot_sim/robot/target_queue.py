@@ -18,7 +18,11 @@ than allowed, nor repeat a grasp that has just failed on an unchanged pile. The 
    retry whose grasp pose repeats a failed one (point within `retry_min_shift` and yaw
    within `retry_min_yaw`) while the pile has not changed since that failure; a target that names no
    present cluster and whose grasp point lies within `match_tolerance` of a grasp that sorted a
-   cluster in this batch (a late answer to an older frame: the cluster it means is gone).
+   cluster in this batch (a late answer to an older frame: the cluster it means is gone); a
+   target within `empty_grasp_radius` of a grasp that closed on no stalk, while the pile has not
+   changed since; a pose whose planner score is below -`predicted_failure_below` mm once its
+   cluster has had `predicted_failure_attempts` grasps at such poses in this batch (the robot's
+   default 0: such poses are never grasped).
 4. unreachable: a grasp point that is not finite, or whose path A-B-C-D leaves the
    workspace or the joint limits -> REFUSED_UNREACHABLE with the kinematic reason.
 Accepted targets are executed in priority order (1 first; ties keep array order).
