@@ -60,6 +60,7 @@
       max_batch_time: 0.0        # per-batch budget: s from the belt stop after which no pick starts, 0 = no limit
       retry_min_shift: 0.005     # m: a retry must move the grasp point this much from a failed one ...
       retry_min_yaw_deg: 10.0    # ... or turn the yaw this much, unless a pick has changed the pile since
+      collision_retry_min_shift: 0.010   # m: after a finger collision, on the same pile, this much whatever the yaw
       retry_alternatives: true   # a retry of a failed pose takes the target's first published alternative pose
       retry_same_pose_after_change: true  # once a pick changed the pile, a failed pose may be tried again as it is
       retry_order: fresh_first   # fresh_first: clusters that have not failed in this batch first | priority

@@ -3,6 +3,8 @@ conveyor stop/sort/resume in sequence, outcomes reported, states and images publ
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
@@ -197,6 +199,14 @@ def test_parameters_validated(ros_context):
         assert sim.line.queue.empty_grasp_radius == 0.0
         bad = sim.set_parameters([Parameter("cycle.empty_grasp_radius", value=-0.01)])[0]
         assert not bad.successful and "empty_grasp_radius" in bad.reason
+        # every retry rule is live, not only the four the node used to copy (queue_settings maps them all)
+        assert sim.line.queue.collision_retry_min_shift == 0.010
+        assert sim.set_parameters([Parameter("cycle.collision_retry_min_shift", value=0.02),
+                                   Parameter("cycle.retry_min_yaw_deg", value=20.0)])[0].successful
+        assert sim.line.queue.collision_retry_min_shift == 0.02
+        assert abs(sim.line.queue.retry_min_yaw - math.radians(20.0)) < 1e-12
+        bad = sim.set_parameters([Parameter("cycle.collision_retry_min_shift", value=-0.01)])[0]
+        assert not bad.successful and "collision_retry_min_shift" in bad.reason
     finally:
         sim.destroy_node()
 

@@ -48,6 +48,7 @@ from grasp_fce_robot_sim.robot.sorting_line import (
     LogEvent,
     PickReport,
     SortingLine,
+    queue_settings,
 )
 from grasp_fce_robot_sim.robot.target_queue import TargetBatch
 from grasp_fce_robot_sim.world.truth_conversion import camera_info_msg, image_msg
@@ -166,10 +167,7 @@ class RobotSimNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         self._config = new
         self.line.config = new           # used from the next pick / batch on
-        self.line.queue.max_attempts = new.cycle.max_attempts
-        self.line.queue.predicted_failure_attempts = new.cycle.predicted_failure_attempts
-        self.line.queue.predicted_failure_below = new.cycle.predicted_failure_margin_mm
-        self.line.queue.empty_grasp_radius = new.cycle.empty_grasp_radius
+        self.line.queue.configure(**queue_settings(new.cycle))
         return SetParametersResult(successful=True)
 
     # --- world and camera ---------------------------------------------------------------------------

@@ -216,6 +216,30 @@ def test_a_later_frame_repeating_the_failed_pose_is_taken_at_an_alternative():
     assert off.failed(off.next_target()) is None and not off.remaining()
 
 
+def test_after_a_finger_collision_a_retry_on_the_same_pile_moves_the_point_whatever_its_yaw():
+    """FAILED_FINGER_COLLISION: turning the jaw about the same point sweeps the berry it hit again, so on the
+    unchanged pile alternatives within collision_retry_min_shift are skipped at any yaw (here a 34 deg turn
+    and an 8 mm shift) and the first one 12 mm away is taken; a later frame offering the collided point at
+    another yaw is refused, naming the rule; once a pick changed the pile that point may be tried again."""
+    q = TargetQueue(reach, 4, identify=lambda tg: round(tg.grasp_point[0] * 10) or None,
+                    collision_retry_min_shift=0.010)
+    q.new_batch(3)
+    first = alt(t(2, 1), (0.2, 0.0, 0.6), (0.208, 0.0, 0.0), (0.212, 0.0, 0.3))
+    q.submit(TargetBatch(3, (first,)), robot_moving=False)
+    retry = q.failed(q.next_target(), collision=True)
+    assert retry is not None and np.allclose(retry.grasp_point[:2], [0.212, 0.0]) and math.isclose(retry.grasp_yaw, 0.3)
+    q.plan.clear()
+    d = q.submit(TargetBatch(3, (alt(t(2, 1, yaw=0.7), (0.2, 0.004, 0.2)),)), robot_moving=False)
+    assert not d.accepted and "hit a neighbour's berry, at any yaw" in d.refused[0].detail
+    plain = queue(max_attempts=4)                                   # any other failure: the yaw turn is a retry
+    plain.submit(TargetBatch(3, (first,)), robot_moving=False)
+    other = plain.failed(plain.next_target())
+    assert other is not None and math.isclose(other.grasp_yaw, 0.6) and np.allclose(other.grasp_point[:2], [0.2, 0])
+    q.pile_changed(drop_plan=True)
+    d = q.submit(TargetBatch(3, (t(2, 1, yaw=0.7),)), robot_moving=False)
+    assert len(d.accepted) == 1 and np.allclose(d.accepted[0].grasp_point[:2], [0.2, 0.0])
+
+
 def test_same_pose_after_a_pile_change_or_its_alternative():
     """After a pick changed the pile the failed pose itself is accepted again (default); with
     same_pose_after_change False its alternative is taken instead."""

@@ -70,6 +70,8 @@ DESCRIPTIONS = {
     "cycle.max_batch_time": "per-batch budget: simulated s from the belt stop after which no pick starts, 0 = none",
     "cycle.retry_min_shift": "a retry's grasp point must lie this far from a failed one (m) ...",
     "cycle.retry_min_yaw_deg": "... or its yaw differ this much (deg), unless a pick changed the pile since",
+    "cycle.collision_retry_min_shift": "after a finger collision, a retry on the same pile must move the grasp point "
+                                       "this far (m) whatever its yaw (0 = the rule above only)",
     "cycle.retry_alternatives": "a retry of a failed pose takes the target's first published alternative pose that "
                                 "differs from every failed one; after a failure that alternative is tried once the "
                                 "frame's other targets are used up",

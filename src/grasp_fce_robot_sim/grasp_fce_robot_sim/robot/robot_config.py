@@ -112,6 +112,7 @@ class CycleConfig:
     max_batch_time: float = 0.0         # s (simulated) from the belt stop; no pick starts after it, 0 = no limit
     retry_min_shift: float = 0.005      # m: a retry's grasp point must differ this much from a failed one ...
     retry_min_yaw_deg: float = 10.0     # ... or its yaw this much, unless the pile changed since the failure
+    collision_retry_min_shift: float = 0.010   # m: after a finger collision, on the same pile, this much at any yaw
     retry_alternatives: bool = True     # a retry of a failed pose takes the target's first distinct alternative
     retry_same_pose_after_change: bool = True   # after a pick changed the pile a failed pose may be tried as is
     retry_order: str = "fresh_first"    # priority (evaluator's order) | fresh_first (never-failed clusters first)
@@ -284,7 +285,8 @@ def validate(config: RobotConfig) -> None:
         if getattr(c, name) < 0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     for name in ("conveyor_transport_time", "resume_time", "max_batch_time", "retry_min_shift",
-                 "retry_min_yaw_deg", "defer_margin_miss_mm", "predicted_failure_margin_mm", "empty_grasp_radius"):
+                 "retry_min_yaw_deg", "defer_margin_miss_mm", "predicted_failure_margin_mm", "empty_grasp_radius",
+                 "collision_retry_min_shift"):
         if getattr(c, name) < 0.0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     _positive("cycle.target_timeout", c.target_timeout)

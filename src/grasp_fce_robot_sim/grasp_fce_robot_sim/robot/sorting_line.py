@@ -41,7 +41,7 @@ from grasp_fce_robot_sim.robot.batch_report import BatchLedger, BatchReport
 from grasp_fce_robot_sim.robot.conveyor_cycle import BatchTiming, BeltState, ConveyorCycle, Eq37Check, Transition
 from grasp_fce_robot_sim.robot.grasp_outcome import GraspOutcome, PickResult, execute_grasp, match_cluster
 from grasp_fce_robot_sim.robot.kinematics import ParallelRobotKinematics, ToolPose, UnreachableError, wrap_grasp_yaw
-from grasp_fce_robot_sim.robot.robot_config import RobotConfig
+from grasp_fce_robot_sim.robot.robot_config import CycleConfig, RobotConfig
 from grasp_fce_robot_sim.robot.target_queue import Decision, Refusal, Target, TargetBatch, TargetQueue
 from grasp_fce_robot_sim.robot.trajectory import (
     JointTrajectory,
@@ -133,6 +133,19 @@ class _BatchStats:
     refused: int = 0
 
 
+def queue_settings(c: CycleConfig) -> dict[str, Any]:
+    """TargetQueue's thresholds from the cycle parameters (TargetQueue.configure's keywords): the one place
+    that maps them, for the line's constructor and for a running node's parameter change."""
+    return dict(max_attempts=c.max_attempts, match_tolerance=c.grasp_match_tolerance,
+                retry_min_shift=c.retry_min_shift, retry_min_yaw_deg=c.retry_min_yaw_deg,
+                use_alternatives=c.retry_alternatives, same_pose_after_change=c.retry_same_pose_after_change,
+                order=c.retry_order,
+                defer_below_score=-c.defer_margin_miss_mm if c.defer_predicted_failures else None,
+                predicted_failure_attempts=c.predicted_failure_attempts,
+                predicted_failure_below=c.predicted_failure_margin_mm, empty_grasp_radius=c.empty_grasp_radius,
+                collision_retry_min_shift=c.collision_retry_min_shift)
+
+
 class SortingLine:
     """The whole line in simulated time; call `tick(dt, wall_now)` and drain `events`."""
 
@@ -143,14 +156,7 @@ class SortingLine:
         self.kin = kinematics or ParallelRobotKinematics(config.geometry, config.limits)
         self.conveyor = ConveyorCycle()
         c = config.cycle
-        self.queue = TargetQueue(self._reachability, c.max_attempts, identify=self._identify,
-                                 match_tolerance=c.grasp_match_tolerance, retry_min_shift=c.retry_min_shift,
-                                 retry_min_yaw_deg=c.retry_min_yaw_deg, use_alternatives=c.retry_alternatives,
-                                 same_pose_after_change=c.retry_same_pose_after_change, order=c.retry_order,
-                                 defer_below_score=-c.defer_margin_miss_mm if c.defer_predicted_failures else None,
-                                 predicted_failure_attempts=c.predicted_failure_attempts,
-                                 predicted_failure_below=c.predicted_failure_margin_mm,
-                                 empty_grasp_radius=c.empty_grasp_radius)
+        self.queue = TargetQueue(self._reachability, identify=self._identify, **queue_settings(c))
         self.ledger: BatchLedger | None = None
         self.reports: list[BatchReport] = []
         self._line_mark = 0.0             # simulated time the belt started bringing the current batch
@@ -500,7 +506,8 @@ class SortingLine:
         retry = self.queue.failed(t, any_pose=oc.result == PickResult.FAILED_PINNED,
                                   own_geometry=oc.result in (PickResult.FAILED_STALK_TOO_SHORT,
                                                              PickResult.FAILED_STALK_TOO_LOW),
-                                  empty=oc.result == PickResult.FAILED_NOT_FOUND)
+                                  empty=oc.result == PickResult.FAILED_NOT_FOUND,
+                                  collision=oc.result == PickResult.FAILED_FINGER_COLLISION)
         if retry is not None:
             shift = float(np.linalg.norm(np.asarray(retry.grasp_point) - np.asarray(t.grasp_point))) * 1000.0
             self._log("info", f"batch {self.conveyor.batch_id}: cluster {t.cluster_id} will be retried at an "

@@ -16,7 +16,8 @@ than allowed, nor repeat a grasp that has just failed on an unchanged pile. The 
    (the distance rule is waived when `identify` names two different clusters: stalks of a
    pile can pass within 30 mm of each other); a target whose cluster has had its `max_attempts` grasps in this batch; a
    retry whose grasp pose repeats a failed one (point within `retry_min_shift` and yaw
-   within `retry_min_yaw`) while the pile has not changed since that failure; a target that names no
+   within `retry_min_yaw`; after a finger collision, a point within `collision_retry_min_shift` at any
+   yaw) while the pile has not changed since that failure; a target that names no
    present cluster and whose grasp point lies within `match_tolerance` of a grasp that sorted a
    cluster in this batch (a late answer to an older frame: the cluster it means is gone); a
    target within `empty_grasp_radius` of a grasp that closed on no stalk, while the pile has not
@@ -44,6 +45,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -103,6 +105,8 @@ class _Failure:
     any_pose: bool = False        # the failure does not depend on the pose (pinned): no pose helps on this pile
     own_geometry: bool = False    # the failure depends on the cluster alone (stalk too short or too low): a
     #                               change of the pile does not mend this pose
+    collision: bool = False       # the fingers hit a berry on the way down: on the same pile, any yaw at a point
+    #                               within collision_retry_min_shift sweeps the same berries
 
 
 
@@ -118,26 +122,11 @@ class TargetQueue:
     fresh_first (clusters that never failed in this batch first, each group in the evaluator's order)."""
 
     def __init__(self, reachability: Callable[[Target], str | None], max_attempts: int = 1,
-                 identify: Callable[[Target], int | None] | None = None, match_tolerance: float = MATCH_TOLERANCE,
-                 retry_min_shift: float = 0.005, retry_min_yaw_deg: float = 10.0, use_alternatives: bool = True,
-                 same_pose_after_change: bool = True, order: str = "priority",
-                 defer_below_score: float | None = None, predicted_failure_attempts: int | None = None,
-                 predicted_failure_below: float = 0.0, empty_grasp_radius: float = 0.0) -> None:
-        if order not in RETRY_ORDERS:
-            raise ValueError(f"order must be one of {RETRY_ORDERS}, got {order!r}")
+                 identify: Callable[[Target], int | None] | None = None, **settings: Any) -> None:
+        """`settings`: the thresholds of `configure` (keywords)."""
         self._reachability = reachability
         self._identify = identify or (lambda t: None)
-        self.use_alternatives = use_alternatives
-        self.same_pose_after_change = same_pose_after_change
-        self.order = order
-        self.defer_below_score = defer_below_score
-        self.predicted_failure_attempts = predicted_failure_attempts
-        self.predicted_failure_below = predicted_failure_below
-        self.max_attempts = max_attempts
-        self.empty_grasp_radius = empty_grasp_radius
-        self.match_tolerance = match_tolerance
-        self.retry_min_shift = retry_min_shift
-        self.retry_min_yaw = math.radians(retry_min_yaw_deg)
+        self.configure(max_attempts, **settings)
         self.batch_id = 0
         self.plan: list[Target] = []
         self.pending: TargetBatch | None = None
@@ -148,6 +137,29 @@ class TargetQueue:
         self.pile_version = 0
         self._sorted_points: list[np.ndarray] = []
         self._empty_spots: list[np.ndarray] = []   # grasps that closed on no stalk, on the pile as it is now
+
+    def configure(self, max_attempts: int = 1, match_tolerance: float = MATCH_TOLERANCE,
+                  retry_min_shift: float = 0.005, retry_min_yaw_deg: float = 10.0, use_alternatives: bool = True,
+                  same_pose_after_change: bool = True, order: str = "priority",
+                  defer_below_score: float | None = None, predicted_failure_attempts: int | None = None,
+                  predicted_failure_below: float = 0.0, empty_grasp_radius: float = 0.0,
+                  collision_retry_min_shift: float = 0.0) -> None:
+        """Set the rules' thresholds (the constructor's, and a running node's parameter change: they apply
+        from the next array on; the batch's attempts and failures are kept)."""
+        if order not in RETRY_ORDERS:
+            raise ValueError(f"order must be one of {RETRY_ORDERS}, got {order!r}")
+        self.use_alternatives = use_alternatives
+        self.same_pose_after_change = same_pose_after_change
+        self.order = order
+        self.defer_below_score = defer_below_score
+        self.predicted_failure_attempts = predicted_failure_attempts
+        self.predicted_failure_below = predicted_failure_below
+        self.max_attempts = max_attempts
+        self.empty_grasp_radius = empty_grasp_radius
+        self.match_tolerance = match_tolerance
+        self.retry_min_shift = retry_min_shift
+        self.collision_retry_min_shift = collision_retry_min_shift
+        self.retry_min_yaw = math.radians(retry_min_yaw_deg)
 
     def new_batch(self, batch_id: int) -> None:
         """The batch at the evaluation position changed: forget the old plan, attempts and refusals."""
@@ -229,8 +241,13 @@ class TargetQueue:
         decision.refused.append(Refusal(target, result, detail, wid))
 
     def _same_pose(self, point: np.ndarray, yaw: float, f: _Failure) -> bool:
-        return (float(np.linalg.norm(np.asarray(point, dtype=float) - f.point)) <= self.retry_min_shift
-                and jaw_yaw_gap(yaw, f.yaw) <= self.retry_min_yaw)
+        """`point`, `yaw` repeat failure `f`: within retry_min_shift and retry_min_yaw; after a finger
+        collision on the pile as it still is, any yaw within collision_retry_min_shift (turning the jaw
+        about the same point sweeps the berry it hit again: docs/robot.md, "Retries after a finger collision")."""
+        shift = float(np.linalg.norm(np.asarray(point, dtype=float) - f.point))
+        if f.collision and f.pile_version == self.pile_version and shift <= self.collision_retry_min_shift:
+            return True
+        return shift <= self.retry_min_shift and jaw_yaw_gap(yaw, f.yaw) <= self.retry_min_yaw
 
     def _repeated_failure(self, key: Hashable, target: Target, any_pile: bool = False) -> _Failure | None:
         """A failure of this cluster at the target's pose on the pile as it is now (any_pile: on any pile)."""
@@ -323,9 +340,11 @@ class TargetQueue:
                 continue
             if retry is None:
                 same = self._repeated_failure(key, t)
+                near = (f"within {self.collision_retry_min_shift * 1000:.0f} mm of one whose fingers hit a "
+                        "neighbour's berry, at any yaw" if same is not None and same.collision else
+                        f"within {self.retry_min_shift * 1000:.0f} mm and {math.degrees(self.retry_min_yaw):.0f} deg")
                 self._refusal(decision, key, "repeat", t, PickResult.REFUSED_DUPLICATE,
-                              f"cluster {t.cluster_id}: the grasp pose repeats a failed one (within "
-                              f"{self.retry_min_shift * 1000:.0f} mm and {math.degrees(self.retry_min_yaw):.0f} deg), "
+                              f"cluster {t.cluster_id}: the grasp pose repeats a failed one ({near}), "
                               + ("which failed for the cluster's own stalk (a pile change cannot mend it)"
                                  if same is not None and same.own_geometry else "the pile has not changed since")
                               + (" and no published alternative differs from every failed pose"
@@ -424,18 +443,19 @@ class TargetQueue:
         self.attempts[grasped] = self.attempts.get(grasped, 0) + 1
 
     def failed(self, target: Target, any_pose: bool = False, own_geometry: bool = False,
-               empty: bool = False) -> Target | None:
+               empty: bool = False, collision: bool = False) -> Target | None:
         """The grasp of `target` failed: the same pose is not retried until the pile changes. With
         alternatives, the cluster's next distinct alternative joins the end of the plan (returned), if its
         attempts allow and the robot can reach it. any_pose: the failure does not depend on the pose
         (FAILED_PINNED: the cluster was held but could not be lifted), so no pose is tried again until a
         pick has changed the pile. own_geometry: the failure depends on the cluster alone (its stalk too
         short or too low for the jaw at that pose), so that pose is not tried again even after a pick has
-        changed the pile (a cluster that re-settles is seen at another pose)."""
+        changed the pile (a cluster that re-settles is seen at another pose). collision: the fingers hit a
+        neighbour's berry, so until the pile changes no pose within collision_retry_min_shift is tried."""
         key = self.key(target)
         self._failures.setdefault(key, []).append(
             _Failure(np.asarray(target.grasp_point, dtype=float).copy(), float(target.grasp_yaw), self.pile_version,
-                     any_pose, own_geometry))
+                     any_pose, own_geometry, collision))
         if empty and self.empty_grasp_radius > 0.0:
             self._empty_spots.append(np.asarray(target.grasp_point, dtype=float).copy())
         if any_pose or self.attempts.get(key, 0) >= self.max_attempts:
