@@ -42,9 +42,7 @@ def differences(world: object, cam: StereoCameraModel, cfg: object) -> dict[str,
     frame = StereoRenderer(cam, RenderOptions(noise=True, shadows=True)).render(world)
     h_img, w_img = frame.label_left.shape
     sgbm = height_map(frame.left, frame.right, cam, cfg.max_height_mm, cfg.depth_split, (0, 0, w_img, h_img))
-    belt = cam.ray_plane_world(np.array([[cam.left.cx, cam.left.cy]]), 0.0)
-    z_belt = float(cam.depth(belt)[0])
-    true = (z_belt - frame.depth_left.astype(np.float64)) * 1000.0
+    true = (cam.belt_depth() - frame.depth_left.astype(np.float64)) * 1000.0
     ok = np.isfinite(sgbm)
     fg = ok & (frame.label_left > 0) & (true > 5.0)
     peak = cv2.dilate(true.astype(np.float32), np.ones((9, 9), np.uint8))

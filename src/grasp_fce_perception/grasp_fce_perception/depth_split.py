@@ -62,10 +62,7 @@ def height_map(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCamera
     Disparity and height are computed at `cfg.scale` and brought to full size at the end."""
     s = cfg.scale
     H, W = left_rgb.shape[:2]
-    belt = stereo.ray_plane_world(np.array([[stereo.left.cx, stereo.left.cy]]), 0.0)
-    z_belt = float(stereo.depth(belt)[0])
-    d_lo_full = float(stereo.disparity_from_depth(z_belt))
-    d_hi_full = float(stereo.disparity_from_depth(max(z_belt - max_height_mm / 1000.0, 0.05)))
+    d_lo_full, d_hi_full = stereo.search_disparities(max_height_mm)
     x0, y0, x1, y1 = 0, 0, W, H
     if roi is not None:
         pad = 48          # SGBM's path costs need context beyond the clusters

@@ -604,11 +604,9 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     timings["stalks"] = time.perf_counter() - t
 
     # stereo search range: from the belt up to max_height_mm above it
-    belt_world = stereo.ray_plane_world(np.array([[stereo.left.cx, stereo.left.cy]]), 0.0)
-    z_belt = float(stereo.depth(belt_world)[0])
-    z_top = max(z_belt - cfg.max_height_mm / 1000.0, 0.05)
-    d_lo = float(stereo.disparity_from_depth(z_belt)) - 4.0
-    d_hi = float(stereo.disparity_from_depth(z_top)) + 4.0
+    z_belt = stereo.belt_depth()
+    d_belt, d_top = stereo.search_disparities(cfg.max_height_mm)
+    d_lo, d_hi = d_belt - 4.0, d_top + 4.0
 
     overlying: set[int] = set()
     if cfg.overlying_stalks and light is not None and any(st is None for st in stalks.values()):

@@ -324,6 +324,18 @@ class StereoCameraModel:
         """Z in the left optical frame (m)."""
         return self.world_to_left_optical(points_world)[:, 2]
 
+    def belt_depth(self) -> float:
+        """Z (left optical frame, m) of the belt plane where the left optical axis meets it: the far end of
+        every stereo search (SGBM, the stalk matches) and the zero of the heights derived from depth."""
+        return float(self.depth(self.ray_plane_world(np.array([[self.left.cx, self.left.cy]]), 0.0))[0])
+
+    def search_disparities(self, max_height_mm: float) -> tuple[float, float]:
+        """Disparities (px) of the belt and of `max_height_mm` above it (no nearer than 5 cm to the camera):
+        the stereo search range, before any margin."""
+        z_belt = self.belt_depth()
+        return (float(self.disparity_from_depth(z_belt)),
+                float(self.disparity_from_depth(max(z_belt - max_height_mm / 1000.0, 0.05))))
+
     def disparity_from_depth(self, z: Any) -> np.ndarray:
         z = np.asarray(z, dtype=float)
         return self.left.fx * self.baseline / z + (self.left.cx - self.right.cx)

@@ -143,3 +143,15 @@ def test_bad_inputs_name_the_problem(rig, tmp_path):
     bad.write_text("foo: 1\n")
     with pytest.raises(CameraModelError, match="camera"):
         StereoCameraModel.load(bad)
+
+
+def test_belt_depth_and_the_stereo_search_range(rig):
+    """belt_depth: the belt where the left optical axis meets it (0.80 m, as above); search_disparities:
+    the disparities of the belt and of max_height_mm above it, which back-project to those depths; a
+    height beyond the camera is clamped 5 cm in front of it."""
+    assert rig.belt_depth() == pytest.approx(0.80, abs=1e-9)
+    d_belt, d_top = rig.search_disparities(450.0)
+    assert d_top > d_belt > 0.0
+    assert float(rig.depth_from_disparity(d_belt)) == pytest.approx(0.80, abs=1e-9)
+    assert float(rig.depth_from_disparity(d_top)) == pytest.approx(0.35, abs=1e-9)
+    assert float(rig.depth_from_disparity(rig.search_disparities(5000.0)[1])) == pytest.approx(0.05, abs=1e-9)
