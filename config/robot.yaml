@@ -54,7 +54,7 @@
       evaluation_retries: 12     # frames published again (evaluator outage) before the batch is given up: ~2 min
       grasp_match_tolerance: 0.03         # m, target grasp point to the cluster's true stalk
       match_mode: nearest_stalk  # perception ids are its own: match by grasp point | id (sim-only: id = world id) | id_then_nearest
-      max_attempts: 4            # grasps per cluster and batch (docs/robot.md, "Why max_attempts 4": measured 2 / 3 / 4)
+      max_attempts: 5            # grasps per cluster and batch (docs/robot.md, "Why max_attempts 5": measured 2 to 5)
       second_looks: 2            # no acceptable target left: fresh frames of the unchanged pile before resuming (docs/robot.md)
       max_picks_per_batch: 0     # per-batch budget: grasps, 0 = no limit
       max_batch_time: 0.0        # per-batch budget: s from the belt stop after which no pick starts, 0 = no limit

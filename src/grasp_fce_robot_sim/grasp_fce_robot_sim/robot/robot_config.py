@@ -106,7 +106,7 @@ class CycleConfig:
     evaluation_retries: int = 12        # frames published again (evaluator outage) before the batch is given up
     grasp_match_tolerance: float = 0.03 # m, grasp point to the true stalk segment
     match_mode: str = "id"              # id | id_then_nearest | nearest_stalk (docs/robot.md, outcome rule 1)
-    max_attempts: int = 4               # grasps per cluster and batch (docs/robot.md, "Retries")
+    max_attempts: int = 5               # grasps per cluster and batch (docs/robot.md, "Retries")
     second_looks: int = 2               # fresh frames of an unchanged pile before the belt resumes (docs/robot.md)
     max_picks_per_batch: int = 0        # per-batch budget of grasps, 0 = no limit
     max_batch_time: float = 0.0         # s (simulated) from the belt stop; no pick starts after it, 0 = no limit
