@@ -9,7 +9,7 @@ What runs: the robot's SortingLine (grasp_fce_robot_sim.robot), the renderer the
 evaluator with config/evaluator.yaml, joined by the nodes' own message conversions
 (PerceptionNode._factor_msg, the evaluator's frame_from_message / targets_message, the robot's
 targets_from_msg), driven by closed_loop_ceiling.run_line in simulated time. There is no DDS and
-no process start, so one 5-batch run takes ~40 s instead of main.sh's ~2 min, and --set changes
+no process start, so one 5-batch run takes 15-40 s (2026-12-22) instead of main.sh's ~2 min, and --set changes
 a perception parameter for this run only (perception.yaml names, JSON values).
 
 How it differs from `bash scripts/main.sh`: the evaluation latency is a fixed --latency (main.sh
