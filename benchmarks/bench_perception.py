@@ -2,7 +2,7 @@
 
 Usage:
     python benchmarks/bench_perception.py [--scenes N] [--families a,b] [--seed S] [--belt COLOUR]
-                                          [--threads N] [--factors] [--pick-test] [--explain]
+                                          [--threads N] [--repeat R] [--factors] [--pick-test] [--explain]
                                           [--set FIELD=VALUE] [--perception-src DIR] [--json] [-v]
 
 Renders `--scenes` batches per family with the world's renderer (cached in
@@ -22,7 +22,9 @@ threads = --threads, 1), and compares every published cluster with the world:
   lies within --on-stalk-mm (3-D) of their own stalk's centre line;
 - seen but not graspable: regions reported with a hidden stalk, and how many
   true clusters with a hidden stalk were published anyway (a wrong stalk);
-- per-stage times (median over the frames) and the frame time.
+- per-stage times (median over the frames) and the frame time; with --repeat R each frame runs R
+  times and its time (and each stage's) is the fastest of them, the steadier figure on a machine
+  whose speed varies (the counts are those of every run: the pipeline is deterministic).
 
 Ground truth is used here only, never by the pipeline. With --json the last
 stdout line is one JSON object:
@@ -255,11 +257,20 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
     for k in range(a.scenes):
         fr = render_scene(fam, a.seed, k + 1, cam, cache, a.belt)
         world, label, part = fr["world"], fr["label"], fr["part"]
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = run_pipeline(fr["left"], fr["right"], cam, gripper, tool, cfg)
-        times.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-        for name, sec in res.timings.items():
+        # --repeat: the frame's time is its fastest of the repeats (the same output each time), so
+        # a busy or noisy machine stretches fewer of them; each stage likewise
+        best: dict[str, float] = {}
+        for _ in range(a.repeat):
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = run_pipeline(fr["left"], fr["right"], cam, gripper, tool, cfg)
+            wall, used = time.perf_counter() - t0, time.process_time() - c0
+            best["_wall"] = min(best.get("_wall", wall), wall)
+            best["_cpu"] = min(best.get("_cpu", used), used)
+            for name, sec in res.timings.items():
+                best[name] = min(best.get(name, sec), sec)
+        times.append(best.pop("_wall"))
+        cpu.append(best.pop("_cpu"))
+        for name, sec in best.items():
             stages.setdefault(name, []).append(sec * 1000.0)
         truth_tab = true_factor_table(world, cam, gripper, tool, fr) if a.factors else {}
         visible = {cid: int((label == cid).sum()) for cid in world.clusters}
@@ -400,6 +411,9 @@ def main() -> None:
     ap.add_argument("--belt", default="grey", help="belt colour of the rendered world (grasp_fce_robot_sim "
                     "world.shading.BELT_COLOURS)")
     ap.add_argument("--threads", type=int, default=1, help="OpenCV threads (1 = the one-core figure)")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="run each frame this many times and take its fastest (and each stage's fastest): "
+                         "a steadier time figure on a shared or noisy machine; the counts do not change")
     ap.add_argument("--on-stalk-mm", type=float, default=10.0,
                     help="a grasp point within this 3-D distance of the true stalk line is on the stalk")
     ap.add_argument("--factors", action="store_true", help="also compare the 16 factors with true_factors")
@@ -423,9 +437,10 @@ def main() -> None:
     a = ap.parse_args()
     families = [f for f in a.families.split(",") if f]
     bad = [f for f in families if f not in FAMILIES and f != "mixed"]
-    if bad or a.scenes < 1 or a.threads < 0 or a.belt not in _belt_colours():
+    if bad or a.scenes < 1 or a.threads < 0 or a.repeat < 1 or a.belt not in _belt_colours():
         what = (f"unknown family {bad[0]!r}" if bad else f"--scenes must be >= 1, got {a.scenes}" if a.scenes < 1
                 else f"--threads must be >= 0, got {a.threads}" if a.threads < 0
+                else f"--repeat must be >= 1, got {a.repeat}" if a.repeat < 1
                 else f"unknown belt {a.belt!r} (one of {', '.join(_belt_colours())})")
         print(f"bench_perception: {what}", file=sys.stderr)
         sys.exit(2)
@@ -443,7 +458,9 @@ def main() -> None:
         sys.exit(2)
     cache = Path(a.cache) if a.cache else None
     print(f"perception benchmark: {a.scenes} scene(s) per family, seed {a.seed}, belt {a.belt}, "
-          f"{cam.width}x{cam.height}, OpenCV threads {cv2.getNumThreads()}, perception from {PERCEPTION_SRC}")
+          f"{cam.width}x{cam.height}, OpenCV threads {cv2.getNumThreads()}, "
+          f"{'each frame the fastest of ' + str(a.repeat) + ' runs, ' if a.repeat > 1 else ''}"
+          f"perception from {PERCEPTION_SRC}")
     results = {}
     progress = Progress(len(families) * a.scenes, a.quiet)
     for fam in families:
@@ -467,7 +484,7 @@ def main() -> None:
     result = {"families": results, "time_median_ms": float(np.median(all_times)) * 1000.0,
               "cpu_median_ms": float(np.median(all_cpu)) * 1000.0,
               "stage_median_ms": stage_med, "belt": a.belt, "seed": a.seed, "scenes": a.scenes,
-              "threads": a.threads}
+              "threads": a.threads, "repeat": a.repeat}
     if a.plot is not None:
         import plots
 

@@ -21,13 +21,14 @@ def _run(*args: str, cache: Path) -> subprocess.CompletedProcess:
 
 @pytest.mark.slow
 def test_json_is_the_last_line_with_every_key(tmp_path):
-    out = _run("--scenes", "1", "--families", "stalk_features", "--belt", "green", "--json", cache=tmp_path)
+    out = _run("--scenes", "1", "--families", "stalk_features", "--belt", "green", "--repeat", "2", "--json",
+               cache=tmp_path)
     assert out.returncode == 0, out.stderr
     lines = out.stdout.strip().splitlines()
     report = json.loads(lines[-1])
     fam = report["families"]["stalk_features"]
     assert set(fam) >= KEYS
-    assert report["belt"] == "green" and report["scenes"] == 1
+    assert report["belt"] == "green" and report["scenes"] == 1 and report["repeat"] == 2
     assert report["time_median_ms"] > 0 and set(report["stage_median_ms"]) >= {"segmentation", "stalks", "total"}
     # separated clusters on a green belt: found with their own stalk, the grasp point on it
     assert fam["own_stalk_recall"] >= 0.75
@@ -54,6 +55,7 @@ def test_explain_accounts_for_every_miss_and_every_false_detection(tmp_path):
 @pytest.mark.parametrize(("args", "what"), [(("--belt", "purple"), "unknown belt 'purple'"),
                                             (("--families", "nope"), "unknown family 'nope'"),
                                             (("--scenes", "0"), "--scenes must be >= 1"),
+                                            (("--repeat", "0"), "--repeat must be >= 1"),
                                             (("--set", "no_such_field=1"), "no config field")])
 def test_bad_arguments_exit_2_with_one_line(tmp_path, args, what):
     out = _run(*args, cache=tmp_path)
