@@ -57,6 +57,9 @@
       stalk_max_above_surface_mm: 25.0   # a stalk end this far above the surface round it is a mismatch (0 = off)
       patch_radius_px: 7
       samples: 9
+    pile_order:
+      min_step_mm: 5.0       # higher by this along a shared border = lies on it (ClusterFactors.lying_on_it; 0 = off)
+      band_mm: 3.0           # the border: each region's pixels this close to the other
     factors:
       centroid_weights: grey # f(x, y) of Eq 25: grey | saturation | uniform
       freshness_statistic: mean     # Eq 27: mean (article) | lit (see docs/perception.md)

@@ -36,3 +36,6 @@ float64 grasp_score
 geometry_msgs/Point[] alternative_grasp_points
 float64[] alternative_grasp_yaws   # rad
 float64[] alternative_grasp_scores # mm, as grasp_score
+# Pile order (docs/perception.md, "Pile order"): ids of the clusters of this array that stereo sees
+# lying on this one (higher along their shared border); grasping this one first would pin or drop them.
+uint32[] lying_on_it

@@ -17,3 +17,6 @@ float64 grasp_score
 geometry_msgs/Point[] alternative_grasp_points
 float64[] alternative_grasp_yaws
 float64[] alternative_grasp_scores
+# Forwarded from the cluster's ClusterFactors: cluster_id of the clusters of the same frame seen lying on
+# this one (the robot's cycle.pile_order takes those first).
+uint32[] lying_on_it

@@ -119,6 +119,11 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stereo.stalk_max_above_surface_mm", _CFG.stalk_max_above_surface_mm, "A stalk end matched this "
               "far above the highest SGBM height within 15 mm of the stalk is implausible and the body's depth "
               "is used (mm; 0 = no such bound)", 0.0, 500.0),
+    ParamSpec("pile_order.min_step_mm", _CFG.pile_order_step_mm, "A published cluster whose stereo height "
+              "along the border it shares with another is this much higher lies on it: ClusterFactors.lying_on_it "
+              "(mm; 0 = none published; the robot's cycle.pile_order uses it)", 0.0, 500.0),
+    ParamSpec("pile_order.band_mm", _CFG.pile_order_band_mm, "The shared border of pile_order: each region's "
+              "pixels this close to the other (mm on the belt)", 0.1, 100.0),
     ParamSpec("stereo.patch_radius_px", _ST.patch_radius_px, "Half size of the matching patch (px)", 2, 30),
     ParamSpec("stereo.samples", _ST.samples, "Stalk samples matched between A and B", 2, 50),
     ParamSpec("factors.centroid_weights", _CFG.centroid_weights, "f(x, y) of Eq 25: grey, saturation or "
@@ -208,6 +213,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         berry_max_diameter_mm=float(v["berries.max_diameter_mm"]),
         berry_mean_weight_g=float(v["berries.mean_weight_g"]), max_height_mm=float(v["stereo.max_height_mm"]),
         stalk_max_above_surface_mm=float(v["stereo.stalk_max_above_surface_mm"]),
+        pile_order_step_mm=float(v["pile_order.min_step_mm"]), pile_order_band_mm=float(v["pile_order.band_mm"]),
         centroid_weights=v["factors.centroid_weights"], occlusion_line=v["factors.occlusion_line"],
         occlusion_estimate=v["factors.occlusion_estimate"],
         occlusion_ring_mm=float(v["factors.occlusion_ring_mm"]),

@@ -11,7 +11,7 @@ serves every resolution.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -30,6 +30,7 @@ from grasp_fce_perception.grasp_planner import GraspPlannerConfig
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_grey_from_rgb_values, saturation_channel
 from grasp_fce_perception.label_fill import nearest_label_fill
 from grasp_fce_perception.overlying_stalks import OverlyingConfig, find_overlying_stalks, foot_region, stalk_for_region
+from grasp_fce_perception.pile_order import lying_on
 from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line
 from grasp_fce_perception.stalk_detection import (
     StalkConfig,
@@ -94,6 +95,9 @@ class PerceptionConfig:
     #                                           "neutral": the article's plain S (a grey belt)
     belt_colour_srgb: tuple[float, float, float] | None = None   # a known belt colour (wins over the estimate)
     belt_min_share: float = 0.3               # "auto": the frame's dominant colour is the belt when this common
+    pile_order_step_mm: float = 5.0           # a published region this much higher along a shared border lies on
+    #                                           the other (pile_order.py; 0 = no "lying on it" is published)
+    pile_order_band_mm: float = 3.0           # ... the border: each region's pixels this close to the other
 
     def validate(self) -> None:
         self.segmentation.validate()
@@ -107,11 +111,11 @@ class PerceptionConfig:
                 raise ValueError(f"{name} must be a positive number, got {v}")
         if self.berry_min_diameter_mm >= self.berry_max_diameter_mm:
             raise ValueError("berry_min_diameter_mm must be smaller than berry_max_diameter_mm")
-        for name in ("overlying_min_length_mm", "overlying_min_rise_mm"):
+        for name in ("overlying_min_length_mm", "overlying_min_rise_mm", "pile_order_band_mm"):
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f"{name} must be > 0, got {v}")
-        for name in ("overlying_own_region_min_rise_mm", "stalk_max_above_surface_mm"):
+        for name in ("overlying_own_region_min_rise_mm", "stalk_max_above_surface_mm", "pile_order_step_mm"):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be >= 0 (0 = off), got {v}")
@@ -171,6 +175,7 @@ class ClusterObservation:
     region_label: int = 0              # label of the region in PipelineResult.labels
     alternatives: tuple = ()           # grasp_planner.GraspAlternative retry poses, best first (seen_grasp)
     grasp_score: float = float("nan")  # planner score of the grasp pose, mm (< 0: misses a margin; nan: midpoint)
+    lying_on_it: tuple[int, ...] = ()  # ids of the observations seen lying on this one (pile_order.py)
 
     def factor(self, name: str) -> float:
         return float(self.values[fx.FACTOR_NAMES.index(name)])
@@ -775,9 +780,23 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             grasp_score=(grasp_plan.score if grasp_plan is not None and np.array_equal(grasp_pt, grasp_plan.point)
                          else float("nan")),
         ))
+    if cfg.pile_order_step_mm > 0 and heights is not None and len(observations) > 1:
+        t = time.perf_counter()
+        observations = _with_pile_order(observations, seg.labels, heights, cfg, scale)
+        timings["pile_order"] = time.perf_counter() - t
     timings.update(berries=t_berry, depth=t_depth, factors=t_fac, grasp=t_grasp, total=time.perf_counter() - t0)
     return PipelineResult(observations=observations, rejected=rejected, labels=seg.labels, timings=timings,
                           belt=belt)
+
+
+def _with_pile_order(observations: list[ClusterObservation], labels: np.ndarray, heights: np.ndarray,
+                     cfg: PerceptionConfig, scale: _Scale) -> list[ClusterObservation]:
+    """The observations with `lying_on_it`: the published clusters stereo sees lying on each (pile_order.py)."""
+    by_label = {o.region_label: o.id for o in observations}
+    on = lying_on(labels, heights, list(by_label), max(round(scale.px(cfg.pile_order_band_mm)), 1),
+                  cfg.pile_order_step_mm)
+    return [replace(o, lying_on_it=tuple(sorted(by_label[lab] for lab in on.get(o.region_label, ()))))
+            for o in observations]
 
 
 def extract_factors(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo_model: StereoCameraModel,

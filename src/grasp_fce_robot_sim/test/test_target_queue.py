@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
-from grasp_fce_robot_sim.robot.target_queue import Target, TargetBatch, TargetQueue
+from grasp_fce_robot_sim.robot.target_queue import Target, TargetBatch, TargetQueue, pile_precedence
 
 
 def t(cid: int, prio: int, x: float | None = None, y: float = 0.0, yaw: float = 0.0) -> Target:
@@ -453,3 +453,19 @@ def test_a_grasp_that_closed_on_no_stalk_is_not_repeated_there_on_the_same_pile(
     q0.failed(q0.next_target(), empty=True)
     d = q0.submit(TargetBatch(3, (t(4, 1, x=0.20),)), robot_moving=False)
     assert [x.cluster_id for x in d.accepted] == [4]
+
+
+def test_pile_order_takes_the_clusters_lying_on_a_target_first():
+    """cycle.pile_order: 1 is ranked first but 3 lies on it, and 4 lies on 3: 4, 3, then 1; 2 keeps its
+    place among the free ones. Off: the evaluator's order. A target lying on one that is not in the
+    plan (refused, or another frame's) holds nothing up, and a loop falls back to the plan's order."""
+    on = {1: (3,), 3: (4,), 2: (9,)}
+    batch = TargetBatch(3, tuple(replace(t(c, p), lying_on=on.get(c, ())) for c, p in ((1, 1), (2, 2), (3, 3), (4, 4))))
+    q = TargetQueue(reach, 1, identify=lambda tg: round(tg.grasp_point[0] * 10) or None, pile_order=True)
+    q.new_batch(3)
+    assert [x.cluster_id for x in q.submit(batch, robot_moving=False).accepted] == [2, 4, 3, 1]
+    assert [q.next_target().cluster_id for _ in range(4)] == [2, 4, 3, 1]
+    off = queue()
+    assert [x.cluster_id for x in off.submit(batch, robot_moving=False).accepted] == [1, 2, 3, 4]
+    loop = (replace(t(1, 1), lying_on=(2,)), replace(t(2, 2), lying_on=(1,)))
+    assert [x.cluster_id for x in pile_precedence(loop)] == [1, 2]

@@ -72,6 +72,9 @@ DESCRIPTIONS = {
     "cycle.retry_min_yaw_deg": "... or its yaw differ this much (deg), unless a pick changed the pile since",
     "cycle.collision_retry_min_shift": "after a finger collision, a retry on the same pile must move the grasp point "
                                        "this far (m) whatever its yaw (0 = the rule above only)",
+    "cycle.pile_order": "each frame's accepted targets: one goes after every accepted target that perception sees "
+                        "lying on it (GraspTarget.lying_on_it, higher along their shared border), the evaluator's "
+                        "order otherwise (false: the evaluator's order only)",
     "cycle.retry_alternatives": "a retry of a failed pose takes the target's first published alternative pose that "
                                 "differs from every failed one; after a failure that alternative is tried once the "
                                 "frame's other targets are used up",

@@ -26,7 +26,9 @@ than allowed, nor repeat a grasp that has just failed on an unchanged pile. The 
    default 0: such poses are never grasped).
 4. unreachable: a grasp point that is not finite, or whose path A-B-C-D leaves the
    workspace or the joint limits -> REFUSED_UNREACHABLE with the kinematic reason.
-Accepted targets are executed in priority order (1 first; ties keep array order).
+Accepted targets are executed in priority order (1 first; ties keep array order); with `pile_order`
+an accepted target goes after every accepted target of the frame that perception sees lying on it
+(`Target.lying_on`, stable otherwise: docs/robot.md, "Pile order").
 A new array for the current batch replaces the remaining plan (the newest frame wins).
 
 A refusal is reported once per batch: the same cluster refused for the same rule in a
@@ -67,6 +69,7 @@ class Target:
     #                                                                  score mm or nan), best first
     origin_point: np.ndarray | None = None   # a retry at an alternative: the offered point (identifies the cluster)
     plan_score: float = math.nan  # the grasp planner's score of the pose, mm (< 0: a margin missed; nan: unknown)
+    lying_on: tuple[int, ...] = ()   # cluster_id of the targets of the same frame seen lying on this one
 
 
 @dataclass(frozen=True)
@@ -143,7 +146,7 @@ class TargetQueue:
                   same_pose_after_change: bool = True, order: str = "priority",
                   defer_below_score: float | None = None, predicted_failure_attempts: int | None = None,
                   predicted_failure_below: float = 0.0, empty_grasp_radius: float = 0.0,
-                  collision_retry_min_shift: float = 0.0) -> None:
+                  collision_retry_min_shift: float = 0.0, pile_order: bool = False) -> None:
         """Set the rules' thresholds (the constructor's, and a running node's parameter change: they apply
         from the next array on; the batch's attempts and failures are kept)."""
         if order not in RETRY_ORDERS:
@@ -160,6 +163,7 @@ class TargetQueue:
         self.retry_min_shift = retry_min_shift
         self.collision_retry_min_shift = collision_retry_min_shift
         self.retry_min_yaw = math.radians(retry_min_yaw_deg)
+        self.pile_order = pile_order
 
     def new_batch(self, batch_id: int) -> None:
         """The batch at the evaluation position changed: forget the old plan, attempts and refusals."""
@@ -371,6 +375,8 @@ class TargetQueue:
             decision.accepted.append(t)
             taken.append((t, key))
         decision.accepted.sort(key=self._group)     # stable: each group keeps the evaluator's order
+        if self.pile_order:
+            decision.accepted = pile_precedence(decision.accepted)
         self.plan = list(decision.accepted)
         decision.message = (f"batch {self.batch_id}: accepted {len(decision.accepted)}, "
                             f"refused {len(decision.refused)}"
@@ -470,3 +476,16 @@ class TargetQueue:
 
     def remaining(self) -> Sequence[Target]:
         return tuple(self.plan)
+
+
+def pile_precedence(plan: Sequence[Target]) -> list[Target]:
+    """`plan` reordered so that a target goes after every target of the plan lying on it (`lying_on`),
+    the plan's order kept otherwise: each step takes the first remaining target that no remaining one
+    lies on (the first remaining when the relation loops)."""
+    rest = list(plan)
+    out: list[Target] = []
+    while rest:
+        ids = {t.cluster_id for t in rest}
+        k = next((i for i, t in enumerate(rest) if not (set(t.lying_on) - {t.cluster_id}) & ids), 0)
+        out.append(rest.pop(k))
+    return out

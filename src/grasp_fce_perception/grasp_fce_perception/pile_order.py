@@ -1,0 +1,59 @@
+"""Which published cluster lies on which: the stereo height on either side of their shared border.
+
+Why: taking first a cluster that another one rests on either fails (pinned) or drops the upper
+one (damaged); the closed-loop ceiling avoids that by knowing the world's "rests on", the line
+only by what it sees. Where two regions meet, a cluster lying on the other is seen higher along
+their border: its berries are on top, the lower cluster's go on beneath it. Measured on rendered
+piles with the true regions, the higher side named the upper cluster of 85 of 87 resting pairs it
+flagged, at a 5 mm step; with the pipeline's own regions the signal is as good as the region
+borders are (docs/accuracy.md, "Eleventh round").
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def lying_on(labels: np.ndarray, heights_mm: np.ndarray, region_labels: list[int], band_px: int,
+             min_step_mm: float, min_border_px: int = 20) -> dict[int, set[int]]:
+    """For each label of `region_labels`: the labels of those regions seen lying on it.
+
+    Two regions meet where each has at least `min_border_px` pixels within `band_px` of the other;
+    the one whose median height (`heights_mm`, NaN unmatched) on its side of that border is higher
+    by more than `min_step_mm` lies on the other. Other labels in `labels` are ignored."""
+    out: dict[int, set[int]] = {int(lab): set() for lab in region_labels}
+    if len(region_labels) < 2 or band_px < 1:
+        return out
+    kernel = np.ones((2 * band_px + 1,) * 2, np.uint8)
+    boxes = {}
+    for lab in out:
+        ys, xs = np.nonzero(labels == lab)
+        if len(ys):
+            boxes[lab] = (max(int(ys.min()) - band_px, 0), int(ys.max()) + band_px + 1,
+                          max(int(xs.min()) - band_px, 0), int(xs.max()) + band_px + 1)
+    labs = list(boxes)
+    for a, i in enumerate(labs):
+        for j in labs[a + 1:]:
+            (iy0, iy1, ix0, ix1), (jy0, jy1, jx0, jx1) = boxes[i], boxes[j]
+            y0, y1, x0, x1 = max(iy0, jy0), min(iy1, jy1), max(ix0, jx0), min(ix1, jx1)
+            if y0 >= y1 or x0 >= x1:
+                continue                        # the grown boxes do not overlap: the regions lie apart
+            # every border pixel and the pixels within band_px of it lie in both grown boxes
+            win = labels[y0:y1, x0:x1]
+            in_i, in_j = win == i, win == j
+            side_i = in_i & cv2.dilate(in_j.astype(np.uint8), kernel).astype(bool)
+            side_j = in_j & cv2.dilate(in_i.astype(np.uint8), kernel).astype(bool)
+            if side_i.sum() < min_border_px or side_j.sum() < min_border_px:
+                continue
+            h = heights_mm[y0:y1, x0:x1]
+            hi, hj = h[side_i], h[side_j]
+            hi, hj = hi[np.isfinite(hi)], hj[np.isfinite(hj)]
+            if len(hi) < 10 or len(hj) < 10:
+                continue
+            step = float(np.median(hi)) - float(np.median(hj))
+            if step > min_step_mm:
+                out[j].add(i)
+            elif step < -min_step_mm:
+                out[i].add(j)
+    return out
