@@ -15,7 +15,8 @@ _COLOURS = [(255, 64, 64), (64, 160, 255), (255, 200, 0), (200, 64, 255), (0, 22
 
 
 def annotate(left_rgb: np.ndarray, result: PipelineResult) -> np.ndarray:
-    """Contours (colour per cluster), stalk segment A-B (A dot), berry centres, ids; rejected regions grey."""
+    """Contours (colour per cluster), stalk segment A-B (A dot), berry centres, ids; rejected regions grey;
+    an orange arrow from each cluster seen lying on another to that one (pile_order: the upper goes first)."""
     out = left_rgb.copy()
     thick = max(1, round(out.shape[1] / 640))
     for rej in result.rejected:
@@ -37,6 +38,11 @@ def annotate(left_rgb: np.ndarray, result: PipelineResult) -> np.ndarray:
         label = f"#{o.id} c{o.category}{' node' if o.has_node else ''}"
         cv2.putText(out, label, (u - 20, v), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * thick, (0, 0, 0), thick + 2, cv2.LINE_AA)
         cv2.putText(out, label, (u - 20, v), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * thick, col, thick, cv2.LINE_AA)
+    centre = {o.id: tuple(round(x) for x in o.centroid_px) for o in result.observations}
+    for o in result.observations:
+        for upper in o.lying_on_it:
+            if upper in centre:
+                cv2.arrowedLine(out, centre[upper], centre[o.id], (255, 140, 0), thick + 1, cv2.LINE_AA, tipLength=0.08)
     return out
 
 

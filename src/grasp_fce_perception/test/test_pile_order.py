@@ -39,3 +39,34 @@ def test_level_apart_unmatched_or_unlisted_regions_give_nothing():
     assert lying_on(labels, heights, [1, 2], band_px=4, min_step_mm=5.0) == {1: set(), 2: set()}
     labels, heights = _two_regions(40.0, 70.0)
     assert lying_on(labels, heights, [1], band_px=4, min_step_mm=5.0) == {1: set()}   # 2 not published
+
+
+def _observation(oid: int, centre: tuple[float, float], lying_on_it: tuple[int, ...] = ()):
+    from grasp_fce_perception.pipeline import ClusterObservation
+
+    u, v = centre
+    contour = np.array([[u - 20, v - 20], [u + 20, v - 20], [u + 20, v + 20], [u - 20, v + 20]], np.int32)
+    p = np.zeros(3)
+    return ClusterObservation(id=oid, values=np.zeros(16), grasp_point=p, grasp_yaw=0.0, stalk_a=p, stalk_b=p,
+                              stalk_e=p, has_node=False, category=1, centroid_px=np.array(centre),
+                              bbox=(int(u - 20), int(v - 20), 40, 40), contour=contour, berry_count=0,
+                              berry_centres_px=np.zeros((0, 2)), visible_area_px=1600.0,
+                              stalk_a_px=np.array([u, v - 18.0]), stalk_b_px=np.array([u, v - 10.0]),
+                              depth_source="stalk", lying_on_it=lying_on_it)
+
+
+def test_the_debug_image_draws_an_arrow_from_the_upper_cluster_to_the_one_it_lies_on():
+    from grasp_fce_perception.debug_drawing import annotate
+    from grasp_fce_perception.pipeline import PipelineResult
+
+    base = np.full((200, 320, 3), 90, np.uint8)
+    labels = np.zeros((200, 320), np.int32)
+
+    def drawn(on: tuple[int, ...]) -> np.ndarray:
+        obs = [_observation(1, (60.0, 100.0), on), _observation(2, (260.0, 100.0))]
+        return annotate(base, PipelineResult(observations=obs, rejected=[], labels=labels, timings={}))
+
+    with_arrow, without = drawn((2,)), drawn(())
+    mid = with_arrow[98:103, 150:170].reshape(-1, 3)
+    assert any(tuple(px) == (255, 140, 0) for px in mid)          # the arrow 2 -> 1 crosses the gap
+    assert (without[98:103, 150:170] == 90).all()                  # nothing there without the relation
