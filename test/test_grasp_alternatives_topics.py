@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
-from message_factory import stereo_messages  # noqa: E402
+from topic_chain import perception_evaluator_chain  # noqa: E402
 
 from grasp_fce_common.pose import jaw_yaw_gap  # noqa: E402
 
@@ -34,13 +34,6 @@ def _xyz(p) -> np.ndarray:
 
 
 def test_alternative_grasp_poses_survive_perception_evaluator_and_robot(ros_context, spin):
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
-    from sensor_msgs.msg import CameraInfo, Image
-
-    from grasp_fce_evaluator.evaluator_node import EvaluatorNode
-    from grasp_fce_msgs.msg import ClusterFactorArray, GraspTargetArray
-    from grasp_fce_perception.perception_node import PerceptionNode
     from grasp_fce_perception.stereo_camera_model import StereoCameraModel
     from grasp_fce_robot_sim.node.ros_messages import targets_from_msg
     from grasp_fce_robot_sim.robot.robot_config import load_robot_config
@@ -51,70 +44,39 @@ def test_alternative_grasp_poses_survive_perception_evaluator_and_robot(ros_cont
     world = generate_batch("mixed", 1, 1)
     frame = StereoRenderer(cam).render(world)
     robot = load_robot_config(CONFIG / "gripper.yaml", CONFIG / "robot.yaml")
-    files = ["--ros-args"] + [a for f in ("gripper.yaml", "camera.yaml", "perception.yaml")
-                              for a in ("--params-file", str(CONFIG / f))]
-    perception = PerceptionNode(context=ros_context, cli_args=files)
-    evaluator = EvaluatorNode(context=ros_context, cli_args=["--ros-args", "--params-file",
-                                                             str(CONFIG / "evaluator.yaml")])
-    io = rclpy.create_node("alternatives_probe", context=ros_context)
-    pubs = [io.create_publisher(t, n, qos_profile_sensor_data) for t, n in (
-        (Image, "/stereo/left/image_raw"), (CameraInfo, "/stereo/left/camera_info"),
-        (Image, "/stereo/right/image_raw"), (CameraInfo, "/stereo/right/camera_info"))]
-    reliable = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
-    factors: list = []
-    targets: list = []
-    io.create_subscription(ClusterFactorArray, "/fce/cluster_factors", factors.append, reliable)
-    io.create_subscription(GraspTargetArray, "/fce/grasp_targets", targets.append, reliable)
-    ex = SingleThreadedExecutor(context=ros_context)
-    for n in (perception, evaluator, io):
-        ex.add_node(n)
-    msgs = stereo_messages(frame.left, frame.right, cam, 40)
-
-    def sent() -> bool:
-        if not factors:
-            for pub, m in zip(pubs, msgs, strict=True):
-                pub.publish(m)
-        return bool(targets)
-
-    try:
-        assert spin(ex, sent, timeout=90.0), f"factors {len(factors)}, targets {len(targets)}"
-        got, ranked = factors[-1], targets[-1]
-        assert ranked.header.stamp.sec == got.header.stamp.sec == 40
-        shift_mm = robot.cycle.retry_min_shift * 1000.0
-        turn_deg = robot.cycle.retry_min_yaw_deg
-        with_alternatives = 0
-        for c in got.clusters:
-            n = len(c.alternative_grasp_points)
-            assert len(c.alternative_grasp_yaws) == len(c.alternative_grasp_scores) == n
-            with_alternatives += n > 0
-            poses = [(_xyz(c.grasp_point), c.grasp_yaw)] + [
-                (_xyz(p), y) for p, y in zip(c.alternative_grasp_points, c.alternative_grasp_yaws, strict=True)]
-            for i in range(1, len(poses)):          # each one a retry the robot would not call a repeat
-                for j in range(i):
-                    gap = float(np.linalg.norm(poses[i][0] - poses[j][0])) * 1000.0
-                    assert gap > shift_mm or _yaw_gap_deg(poses[i][1], poses[j][1]) > turn_deg, (c.id, i, j)
-            assert list(c.alternative_grasp_scores) == sorted(c.alternative_grasp_scores, reverse=True)
-            assert math.isfinite(c.grasp_score)
-        assert with_alternatives >= 1, "no cluster got an alternative grasp pose"
-        by_id = {c.id: c for c in got.clusters}
-        assert {t.cluster_id for t in ranked.targets} == set(by_id)
-        for t in ranked.targets:                    # forwarded unchanged by the evaluator
-            c = by_id[t.cluster_id]
-            assert t.grasp_score == c.grasp_score
-            assert [_xyz(p).tolist() for p in t.alternative_grasp_points] == \
-                [_xyz(p).tolist() for p in c.alternative_grasp_points]
-            assert list(t.alternative_grasp_yaws) == list(c.alternative_grasp_yaws)
-            assert list(t.alternative_grasp_scores) == list(c.alternative_grasp_scores)
-        converted, refused = targets_from_msg(ranked, robot.geometry.base_height)
-        assert not refused and len(converted) == len(ranked.targets)
-        for t, msg in zip(converted, ranked.targets, strict=True):
-            assert len(t.alternatives) == len(msg.alternative_grasp_points)
-            assert t.plan_score == msg.grasp_score
-            for (point, yaw, score), p, y, s in zip(t.alternatives, msg.alternative_grasp_points,
-                                                    msg.alternative_grasp_yaws, msg.alternative_grasp_scores,
-                                                    strict=True):
-                assert np.allclose(point, _xyz(p)) and yaw == y and score == s     # grasp frame "world"
-    finally:
-        ex.shutdown()
-        for n in (perception, evaluator, io):
-            n.destroy_node()
+    got, ranked = perception_evaluator_chain(ros_context, spin, frame.left, frame.right, cam, 40, "alternatives_probe")
+    assert ranked.header.stamp.sec == got.header.stamp.sec == 40
+    shift_mm = robot.cycle.retry_min_shift * 1000.0
+    turn_deg = robot.cycle.retry_min_yaw_deg
+    with_alternatives = 0
+    for c in got.clusters:
+        n = len(c.alternative_grasp_points)
+        assert len(c.alternative_grasp_yaws) == len(c.alternative_grasp_scores) == n
+        with_alternatives += n > 0
+        poses = [(_xyz(c.grasp_point), c.grasp_yaw)] + [
+            (_xyz(p), y) for p, y in zip(c.alternative_grasp_points, c.alternative_grasp_yaws, strict=True)]
+        for i in range(1, len(poses)):          # each one a retry the robot would not call a repeat
+            for j in range(i):
+                gap = float(np.linalg.norm(poses[i][0] - poses[j][0])) * 1000.0
+                assert gap > shift_mm or _yaw_gap_deg(poses[i][1], poses[j][1]) > turn_deg, (c.id, i, j)
+        assert list(c.alternative_grasp_scores) == sorted(c.alternative_grasp_scores, reverse=True)
+        assert math.isfinite(c.grasp_score)
+    assert with_alternatives >= 1, "no cluster got an alternative grasp pose"
+    by_id = {c.id: c for c in got.clusters}
+    assert {t.cluster_id for t in ranked.targets} == set(by_id)
+    for t in ranked.targets:                    # forwarded unchanged by the evaluator
+        c = by_id[t.cluster_id]
+        assert t.grasp_score == c.grasp_score
+        assert [_xyz(p).tolist() for p in t.alternative_grasp_points] == \
+            [_xyz(p).tolist() for p in c.alternative_grasp_points]
+        assert list(t.alternative_grasp_yaws) == list(c.alternative_grasp_yaws)
+        assert list(t.alternative_grasp_scores) == list(c.alternative_grasp_scores)
+    converted, refused = targets_from_msg(ranked, robot.geometry.base_height)
+    assert not refused and len(converted) == len(ranked.targets)
+    for t, msg in zip(converted, ranked.targets, strict=True):
+        assert len(t.alternatives) == len(msg.alternative_grasp_points)
+        assert t.plan_score == msg.grasp_score
+        for (point, yaw, score), p, y, s in zip(t.alternatives, msg.alternative_grasp_points,
+                                                msg.alternative_grasp_yaws, msg.alternative_grasp_scores,
+                                                strict=True):
+            assert np.allclose(point, _xyz(p)) and yaw == y and score == s     # grasp frame "world"

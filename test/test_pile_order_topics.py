@@ -11,25 +11,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
-from message_factory import stereo_messages  # noqa: E402
+from topic_chain import perception_evaluator_chain  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIG = ROOT / "config"
+CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
 def test_a_cluster_lying_on_another_is_named_forwarded_and_taken_first(ros_context, spin):
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
-    from sensor_msgs.msg import CameraInfo, Image
-
-    from grasp_fce_evaluator.evaluator_node import EvaluatorNode
-    from grasp_fce_msgs.msg import ClusterFactorArray, GraspTargetArray
-    from grasp_fce_perception.perception_node import PerceptionNode
     from grasp_fce_perception.stereo_camera_model import StereoCameraModel
     from grasp_fce_robot_sim.node.ros_messages import targets_from_msg
     from grasp_fce_robot_sim.robot.grasp_outcome import match_cluster
@@ -44,56 +37,21 @@ def test_a_cluster_lying_on_another_is_named_forwarded_and_taken_first(ros_conte
     frame = StereoRenderer(cam).render(world)
     robot = load_robot_config(CONFIG / "gripper.yaml", CONFIG / "robot.yaml")
     assert robot.cycle.pile_order
-    files = ["--ros-args"] + [a for f in ("gripper.yaml", "camera.yaml", "perception.yaml")
-                              for a in ("--params-file", str(CONFIG / f))]
-    perception = PerceptionNode(context=ros_context, cli_args=files)
-    evaluator = EvaluatorNode(context=ros_context, cli_args=["--ros-args", "--params-file",
-                                                             str(CONFIG / "evaluator.yaml")])
-    io = rclpy.create_node("pile_order_probe", context=ros_context)
-    pubs = [io.create_publisher(t, n, qos_profile_sensor_data) for t, n in (
-        (Image, "/stereo/left/image_raw"), (CameraInfo, "/stereo/left/camera_info"),
-        (Image, "/stereo/right/image_raw"), (CameraInfo, "/stereo/right/camera_info"))]
-    reliable = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
-    factors: list = []
-    targets: list = []
-    io.create_subscription(ClusterFactorArray, "/fce/cluster_factors", factors.append, reliable)
-    io.create_subscription(GraspTargetArray, "/fce/grasp_targets", targets.append, reliable)
-    ex = SingleThreadedExecutor(context=ros_context)
-    for n in (perception, evaluator, io):
-        ex.add_node(n)
-    msgs = stereo_messages(frame.left, frame.right, cam, 41)
+    got, ranked = perception_evaluator_chain(ros_context, spin, frame.left, frame.right, cam, 41, "pile_order_probe")
 
-    def sent() -> bool:
-        if not factors:
-            for pub, m in zip(pubs, msgs, strict=True):
-                pub.publish(m)
-        return bool(targets)
-
-    try:
-        assert spin(ex, sent, timeout=90.0), f"factors {len(factors)}, targets {len(targets)}"
-        got, ranked = factors[-1], targets[-1]
-        tol, mode = robot.cycle.grasp_match_tolerance, robot.cycle.match_mode
-        world_id = {c.id: match_cluster(world, 0, _xyz(c.grasp_point), tol, mode)[0] for c in got.clusters}
-        pairs = {(world_id[u], world_id[c.id]) for c in got.clusters for u in c.lying_on_it}
-        assert (4, 3) in pairs, f"published 'lies on' pairs (upper, lower) in world ids: {pairs}"
-        by_id = {c.id: c for c in got.clusters}
-        for t in ranked.targets:                    # forwarded unchanged by the evaluator
-            assert list(t.lying_on_it) == list(by_id[t.cluster_id].lying_on_it)
-        converted, refused = targets_from_msg(ranked, robot.geometry.base_height)
-        assert not refused
-        assert [tg.lying_on for tg in converted] == [tuple(t.lying_on_it) for t in ranked.targets]
-        queue = TargetQueue(lambda tg: None, robot.cycle.max_attempts, pile_order=True)
-        queue.new_batch(0)
-        order = [world_id[tg.cluster_id] for tg in queue.submit(TargetBatch(0, tuple(converted)),
-                                                                 robot_moving=False).accepted]
-        assert order.index(4) < order.index(3), f"accepted order in world ids: {order}"
-    finally:
-        ex.shutdown()
-        for n in (perception, evaluator, io):
-            n.destroy_node()
-
-
-def _xyz(p):
-    import numpy as np
-
-    return np.array([p.x, p.y, p.z], dtype=float)
+    tol, mode = robot.cycle.grasp_match_tolerance, robot.cycle.match_mode
+    where = {c.id: np.array([c.grasp_point.x, c.grasp_point.y, c.grasp_point.z]) for c in got.clusters}
+    world_id = {cid: match_cluster(world, 0, p, tol, mode)[0] for cid, p in where.items()}
+    pairs = {(world_id[u], world_id[c.id]) for c in got.clusters for u in c.lying_on_it}
+    assert (4, 3) in pairs, f"published 'lies on' pairs (upper, lower) in world ids: {pairs}"
+    by_id = {c.id: c for c in got.clusters}
+    for t in ranked.targets:                    # forwarded unchanged by the evaluator
+        assert list(t.lying_on_it) == list(by_id[t.cluster_id].lying_on_it)
+    converted, refused = targets_from_msg(ranked, robot.geometry.base_height)
+    assert not refused
+    assert [tg.lying_on for tg in converted] == [tuple(t.lying_on_it) for t in ranked.targets]
+    queue = TargetQueue(lambda tg: None, robot.cycle.max_attempts, pile_order=True)
+    queue.new_batch(0)
+    accepted = queue.submit(TargetBatch(0, tuple(converted)), robot_moving=False).accepted
+    order = [world_id[tg.cluster_id] for tg in accepted]
+    assert order.index(4) < order.index(3), f"accepted order in world ids: {order}"
