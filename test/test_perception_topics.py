@@ -404,6 +404,9 @@ def test_every_stereo_set_is_processed_or_counted(ros_context, spin):
         assert spin(h.ex, settled, timeout=30.0), (h.node.frames_processed, h.node.sets_superseded)
         assert h.node.frames_processed + h.node.sets_superseded == n
         assert h.node.sets_superseded >= 1, "sets sent faster than processed were all processed"
+        # the counters move when a set is processed; its factors may still be on their way: wait for all of them
+        assert spin(h.ex, lambda: len(h.factors) >= h.node.frames_processed, timeout=10.0), (
+            len(h.factors), h.node.frames_processed)
         assert h.factors[-1].header.stamp.sec == 65, "the newest set was not the last one processed"
         assert spin(h.ex, lambda: _diag_value(h, "stereo_sets_superseded") == str(h.node.sets_superseded),
                     timeout=5.0)
