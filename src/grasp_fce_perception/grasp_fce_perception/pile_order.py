@@ -25,13 +25,16 @@ def lying_on(labels: np.ndarray, heights_mm: np.ndarray, region_labels: list[int
     out: dict[int, set[int]] = {int(lab): set() for lab in region_labels}
     if len(region_labels) < 2 or band_px < 1:
         return out
+    from scipy import ndimage
+
     kernel = np.ones((2 * band_px + 1,) * 2, np.uint8)
+    found = ndimage.find_objects(labels)            # every label's box in one pass (index = label - 1)
     boxes = {}
     for lab in out:
-        ys, xs = np.nonzero(labels == lab)
-        if len(ys):
-            boxes[lab] = (max(int(ys.min()) - band_px, 0), int(ys.max()) + band_px + 1,
-                          max(int(xs.min()) - band_px, 0), int(xs.max()) + band_px + 1)
+        box = found[lab - 1] if 0 < lab <= len(found) else None
+        if box is not None:
+            boxes[lab] = (max(box[0].start - band_px, 0), box[0].stop + band_px,
+                          max(box[1].start - band_px, 0), box[1].stop + band_px)
     labs = list(boxes)
     for a, i in enumerate(labs):
         for j in labs[a + 1:]:
