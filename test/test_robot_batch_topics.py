@@ -57,6 +57,10 @@ class FakeEvaluator:
         self.truths, self.states, self.outcomes, self.robot, self.joints, self.images = [], [], [], [], [], []
         self.sent_order: list[int] = []
         self.pub = self.node.create_publisher(GraspTargetArray, "/fce/grasp_targets", RELIABLE)
+        # a reply sent before this publisher has matched the robot's subscription would be lost (volatile):
+        # replies wait here until it has
+        self._unsent: list[GraspTargetArray] = []
+        self.node.create_timer(0.02, self._flush)
         self.node.create_subscription(SceneTruth, "/sim/ground_truth", self._on_truth, LATCHED)
         self.node.create_subscription(ConveyorState, "/conveyor/state", self.states.append, LATCHED)
         self.node.create_subscription(PickOutcome, "/robot/pick_outcome", self.outcomes.append, RELIABLE)
@@ -79,7 +83,12 @@ class FakeEvaluator:
                             grasp_yaw=c.grasp_yaw)
             out.targets.append(t)
         self.sent_order = [c.id for c in clusters]
-        self.pub.publish(out)
+        self._unsent.append(out)
+        self._flush()
+
+    def _flush(self) -> None:
+        while self._unsent and self.pub.get_subscription_count() > 0:
+            self.pub.publish(self._unsent.pop(0))
 
 
 @pytest.mark.slow
