@@ -23,7 +23,13 @@ Quote main.sh for the line figures; use this to choose what to run main.sh on.
 ground truth is used for this print and for the counts only, never by the pipeline). With --json
 the last stdout line is {"methods": {method: {on_belt, sorted, damaged, attempts, successes,
 refused, left_on_belt, eq37_held, pick_cycle_s, sorted_per_min}}, "family", "seed", "batches",
-"latency_s", "set", "frame_ms_median"} (the keys of main.sh plus the run's options).
+"latency_s", "set", "frame_ms_median", "gap_to_ceiling"} (the keys of main.sh plus the run's options).
+
+With the ceiling among --methods, "gap to the ceiling" lines (JSON "gap_to_ceiling": {method:
+{category: clusters}}) count the clusters the ceiling sorted and the line left, by why the line
+left them (ceiling_gap.py): never_seen, pinned, finger_collision, stalk_too_short, other_failure,
+predicted_to_fail, refused_other, not_taken, unreachable, budget_spent; and
+line_sorted_ceiling_left the other way round.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ import time
 from dataclasses import fields, replace
 from pathlib import Path
 
+from ceiling_gap import GAP_CATEGORIES, gap_to_ceiling
 from progress import Progress
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -169,6 +176,21 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
     return MethodRun(method, reports=list(line.reports))
 
 
+def print_gaps(runs: list[MethodRun]) -> dict[str, dict[str, int]]:
+    """Per FCE method: the clusters the ceiling sorted and the line left, by why the line left them
+    (ceiling_gap.py); empty without the ceiling among the methods."""
+    ceiling = next((r for r in runs if r.method == CEILING), None)
+    if ceiling is None:
+        return {}
+    gaps = {r.method: gap_to_ceiling(r.reports, ceiling.reports) for r in runs if r.method != CEILING}
+    for method, gap in gaps.items():
+        lost = sum(gap[c] for c in GAP_CATEGORIES)
+        parts = ", ".join(f"{c} {gap[c]}" for c in GAP_CATEGORIES if gap[c]) or "none"
+        print(f"gap to the ceiling, {method}: {lost} cluster(s) the ceiling sorted were left: {parts}; "
+              f"{gap['line_sorted_ceiling_left']} sorted that the ceiling left")
+    return gaps
+
+
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     config = load_robot_config(CONFIG / "gripper.yaml", CONFIG / "robot.yaml")
@@ -192,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
             else run_fce_line(m, a, config, world_factory, frame_ms) for m in a.method_list]
     totals = {run.method: print_method(run) for run in runs}
     print_comparison(totals)
+    gaps = print_gaps(runs)
     median = statistics.median(frame_ms) if frame_ms else None
     if median is not None:
         print(f"perception {median:.0f} ms per frame (median over {len(frame_ms)} frames, all OpenCV threads)")
@@ -199,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         out = json.loads(json_line(totals))
         out.update(family=a.family, seed=a.seed, batches=a.batches, latency_s=a.latency, set=a.overrides,
                    cycle=a.cycle_overrides,
-                   frame_ms_median=median)
+                   frame_ms_median=median, gap_to_ceiling=gaps)
         print(json.dumps(out))
     return 0
 

@@ -10,11 +10,14 @@ seed; one bench_line run is one world. This runs bench_line.py once per family a
 its own process, `--jobs` at a time; --set / --cycle / --latency / --batches are passed on) and
 prints, per run and per family: clusters on the belt, sorted by each method, the line's sorted
 count as a share of the ceiling's ("of ceiling"), damaged, grasps (attempts) and seconds of line
-time per sorted cluster, plus the runs where a method sorts less than 80 % of the ceiling.
+time per sorted cluster, plus the runs where a method sorts less than 80 % of the ceiling, and
+the gap to the ceiling: the clusters the ceiling sorted and the line left, by why the line left
+them (ceiling_gap.py: never seen, pinned, finger collision, predicted to fail, ...).
 
 With --json the last stdout line is one JSON object:
-{"families": {family: {"runs": n, "methods": {method: TOTALS}, "of_ceiling": {method: share}}},
- "all": {"runs": n, "methods": {method: TOTALS}, "of_ceiling": {method: share}},
+{"families": {family: {"runs": n, "methods": {method: TOTALS}, "of_ceiling": {method: share},
+                       "gap_to_ceiling": {method: {category: clusters}}}},
+ "all": {"runs": n, "methods": {method: TOTALS}, "of_ceiling": {method: share}, "gap_to_ceiling": {...}},
  "below_80": {method: [[family, seed, sorted, ceiling_sorted], ...]},
  "runs": [{"family", "seed", "methods": {method: bench_line's keys}}, ...],
  "batches", "seeds", "set", "cycle"}
@@ -35,6 +38,9 @@ import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from ceiling_gap import GAP_CATEGORIES, add
 
 BENCH_LINE = Path(__file__).resolve().parent / "bench_line.py"
 FAMILIES = ("mixed", "position_constraints", "cluster_features", "stalk_features", "robot_pose")
@@ -107,7 +113,11 @@ def totals(runs: list[dict]) -> dict:
         acc["line_time_s"] = round(acc["line_time_s"], 2)
     ceiling = methods.get(CEILING, {}).get("sorted")
     of_ceiling = {m: (t["sorted"] / ceiling if ceiling else None) for m, t in methods.items() if m != CEILING}
-    return {"runs": len(runs), "methods": methods, "of_ceiling": of_ceiling}
+    gaps: dict[str, dict[str, int]] = {}
+    for run in runs:
+        for m, g in run.get("gap_to_ceiling", {}).items():
+            gaps[m] = add(gaps.get(m, {}), g)
+    return {"runs": len(runs), "methods": methods, "of_ceiling": of_ceiling, "gap_to_ceiling": gaps}
 
 
 def below(runs: list[dict], share: float = 0.8) -> dict[str, list]:
@@ -149,6 +159,15 @@ def print_tables(runs: list[dict], families: dict[str, dict], everything: dict, 
                   f"{_pct(f['of_ceiling'].get(m)):>7} {t['damaged']:>7} {t['attempts']:>6} {s:>8}")
     print("of ceil = sorted / the ceiling's sorted; grasps = attempts executed (refusals apart); s/sorted = line "
           "time (belt moves included) per sorted cluster")
+    gap_rows = [(fam, m, g) for fam, f in [*families.items(), ("all", everything)]
+                for m, g in f.get("gap_to_ceiling", {}).items()]
+    if gap_rows:
+        print("\n=== gap to the ceiling: clusters the ceiling sorted and the line left, by why ===")
+        head = f"{'family':<21} {'method':<13} " + " ".join(f"{c[:11]:>11}" for c in GAP_CATEGORIES)
+        print(head)
+        print("-" * len(head))
+        for fam, m, g in gap_rows:
+            print(f"{fam:<21} {m:<13} " + " ".join(f"{g.get(c, 0):>11}" for c in GAP_CATEGORIES))
     for m, rows in low.items():
         listed = ", ".join(f"{fam} {seed} ({s} / {c})" for fam, seed, s, c in rows)
         print(f"{m}: below 80 % of the ceiling in {len(rows)} of {len(runs)} runs: {listed}")

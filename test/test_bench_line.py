@@ -47,6 +47,11 @@ def test_json_counts_and_the_ceiling_match_the_pure_ceiling():
     assert 0 < line["sorted"] == line["successes"] <= line["attempts"]
     assert line["sorted"] + sum(line["left_on_belt"].values()) == line["on_belt"]
     assert report["frame_ms_median"] > 0 and "frame 1: present" in out.stdout
+    # the gap to the ceiling accounts for the difference in sorted clusters, cluster by cluster
+    gap = report["gap_to_ceiling"]["improved_fce"]
+    lost = sum(v for k, v in gap.items() if k != "line_sorted_ceiling_left")
+    assert lost - gap["line_sorted_ceiling_left"] == ceiling["sorted"] - line["sorted"]
+    assert "gap to the ceiling, improved_fce:" in out.stdout
 
 
 @pytest.mark.slow

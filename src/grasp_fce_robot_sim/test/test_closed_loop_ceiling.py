@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from fake_world import FakeWorld, blob, targets_for, three_clusters
 
-from grasp_fce_robot_sim.robot.batch_report import LEFT_REASONS, BatchReport, aggregate
+from grasp_fce_robot_sim.robot.batch_report import LEFT_REASONS, BatchLedger, BatchReport, aggregate
 from grasp_fce_robot_sim.robot.closed_loop_ceiling import oracle_targets, run_ceiling, run_line
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult, evaluate_grasp
 from grasp_fce_robot_sim.robot.robot_config import RobotConfig
@@ -60,12 +60,15 @@ def test_per_batch_budget_ends_the_batch_and_names_the_reason():
 
 def test_batch_report_round_trip_and_totals():
     r = BatchReport(4, 6, 3, 1, 5, 2, {"attempts_used": 1, "never_seen": 2}, ("cluster 2: attempts used up",),
-                    4, 3, 20.0, 60.0, "no acceptable target left")
+                    4, 3, 20.0, 60.0, "no acceptable target left",
+                    {2: "attempts_used", 5: "never_seen", 7: "never_seen"})
     back = BatchReport.from_values(r.to_values())
     assert back.left == {k: r.left.get(k, 0) for k in LEFT_REASONS} and back.sorted == 3 and back.line_time == 60.0
-    assert back.left_detail == r.left_detail
+    assert back.left_detail == r.left_detail and back.left_ids == {2: "attempts_used", 5: "never_seen", 7: "never_seen"}
     with pytest.raises(ValueError, match="sorted"):
         BatchReport.from_values({k: v for k, v in r.to_values().items() if k != "sorted"})
+    with pytest.raises(ValueError, match=r"left_clusters.*'5:lost'"):
+        BatchReport.from_values(r.to_values() | {"left_clusters": "2:attempts_used,5:lost"})
     t = aggregate([r, back])
     assert (t["on_belt"], t["sorted"], t["attempts"], t["refused"]) == (12, 6, 10, 4)
     assert t["eq37_held"] == pytest.approx(6 / 8) and t["pick_cycle_s"] == pytest.approx(40.0 / 10)
@@ -119,3 +122,19 @@ def test_refusals_are_reported_once_per_batch():
     assert line.reports[0].refused == 1 and line.reports[0].sorted == 3
     assert PickResult.REFUSED_UNREACHABLE.name
     assert not any(isinstance(e, PickReport) and e.result == PickResult.REFUSED_DUPLICATE for e in events)
+
+
+def test_a_cluster_targeted_but_not_taken_names_its_last_refusal():
+    ledger = BatchLedger(batch_id=2, on_belt=4)
+    ledger.seen(1)
+    ledger.refusal(3, "first reason")
+    ledger.refusal(3, "the planner predicts the pose to fail (score -10.4 mm, below -5.0 mm)")
+    ledger.refusal(0, "a target that names no cluster")          # counts for nobody
+    ledger.attempted(4, False, "FAILED_PINNED: cluster(s) [3] rest on it")
+    r = ledger.report([1, 2, 3, 4], max_attempts=5, eq37=[], pick_cycle_times=[], line_time=1.0, resume_reason="")
+    assert r.left_ids == {1: "not_taken", 2: "never_seen", 3: "not_taken", 4: "failed"}
+    detail = dict(d.split(": ", 1) for d in r.left_detail)
+    assert detail["cluster 1"] == "targeted but not taken"
+    assert detail["cluster 3"] == ("targeted but not taken (last refusal: the planner predicts the pose to fail "
+                                   "(score -10.4 mm, below -5.0 mm))")
+    assert detail["cluster 4"].startswith("failed, no retry offered (1 of 5, last: FAILED_PINNED")

@@ -41,6 +41,7 @@ class _ClusterRecord:
     attempts: int = 0
     last_failure: str = ""
     unreachable: str = ""
+    last_refusal: str = ""
 
 
 @dataclass
@@ -68,6 +69,14 @@ class BatchLedger:
             rec = self._rec(cid)
             rec.seen = True
             rec.unreachable = why
+
+    def refusal(self, cid: int, why: str) -> None:
+        """A target naming world cluster cid was refused (not as unreachable): named, with the reason
+        a cluster left "targeted but not taken" reports (e.g. its pose predicted to fail)."""
+        if cid:
+            rec = self._rec(cid)
+            rec.seen = True
+            rec.last_refusal = why
 
     def attempted(self, cid: int, success: bool, failure: str = "", damaged: Iterable[int] = ()) -> None:
         """One grasp executed on world cluster cid (0: the fingers closed on no cluster)."""
@@ -112,13 +121,14 @@ class BatchLedger:
             rec = self.records.get(cid, _ClusterRecord())
             extra = (f" ({rec.attempts} of {max_attempts}, last: {rec.last_failure})"
                      if r in ("attempts_used", "failed") and rec.last_failure
-                     else f" ({rec.unreachable})" if r == "unreachable" else "")
+                     else f" ({rec.unreachable})" if r == "unreachable"
+                     else f" (last refusal: {rec.last_refusal})" if r == "not_taken" and rec.last_refusal else "")
             details.append(f"cluster {cid}: {LEFT_TEXT[r]}{extra}")
         checks = list(eq37)
         cycles = list(pick_cycle_times)
         return BatchReport(self.batch_id, self.on_belt, len(self.sorted_ids), len(self.damaged_ids), self.attempts,
                            self.refused, left, tuple(details), len(checks), sum(bool(c) for c in checks),
-                           float(sum(cycles)), float(line_time), resume_reason)
+                           float(sum(cycles)), float(line_time), resume_reason, dict(reasons))
 
 
 @dataclass(frozen=True)
@@ -138,6 +148,7 @@ class BatchReport:
     pick_cycle_total: float = 0.0     # s, over all attempts
     line_time: float = 0.0            # s, transport + stop + resume
     resume_reason: str = ""
+    left_ids: Mapping[int, str] = field(default_factory=dict)   # world cluster id -> its LEFT_REASONS entry
 
     @property
     def left_on_belt(self) -> int:
@@ -155,7 +166,8 @@ class BatchReport:
                "damaged": str(self.damaged), "attempts": str(self.attempts), "refused": str(self.refused),
                "eq37_checked": str(self.eq37_checked), "eq37_held": str(self.eq37_held),
                "pick_cycle_total_s": f"{self.pick_cycle_total:.6f}", "line_time_s": f"{self.line_time:.6f}",
-               "resume_reason": self.resume_reason, "left_detail": "; ".join(self.left_detail)}
+               "resume_reason": self.resume_reason, "left_detail": "; ".join(self.left_detail),
+               "left_clusters": ",".join(f"{cid}:{r}" for cid, r in sorted(self.left_ids.items()))}
         out.update({f"left.{r}": str(int(self.left.get(r, 0))) for r in LEFT_REASONS})
         return out
 
@@ -170,10 +182,17 @@ class BatchReport:
                                  f"{values.get(key)!r}") from None
         left = {r: int(num(f"left.{r}", int)) for r in LEFT_REASONS}
         detail = tuple(d for d in values.get("left_detail", "").split("; ") if d)
+        left_ids = {}
+        for item in (i for i in values.get("left_clusters", "").split(",") if i):
+            cid, _, reason = item.partition(":")
+            if not cid.strip().isdigit() or reason not in LEFT_REASONS:
+                raise ValueError(f"batch report: key 'left_clusters' has {item!r}, expected id:reason with a reason "
+                                 f"of {', '.join(LEFT_REASONS)}")
+            left_ids[int(cid)] = reason
         return cls(int(num("batch_id", int)), int(num("on_belt", int)), int(num("sorted", int)),
                    int(num("damaged", int)), int(num("attempts", int)), int(num("refused", int)), left, detail,
                    int(num("eq37_checked", int)), int(num("eq37_held", int)), float(num("pick_cycle_total_s", float)),
-                   float(num("line_time_s", float)), values.get("resume_reason", ""))
+                   float(num("line_time_s", float)), values.get("resume_reason", ""), left_ids)
 
 
 def aggregate(reports: Iterable[BatchReport]) -> dict:

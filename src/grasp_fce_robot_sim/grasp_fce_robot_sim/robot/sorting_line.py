@@ -319,7 +319,7 @@ class SortingLine:
             if r.result == PickResult.REFUSED_UNREACHABLE:
                 self.ledger.unreachable(r.world_id, r.detail)
             else:
-                self.ledger.seen(r.world_id)
+                self.ledger.refusal(r.world_id, r.detail)
 
     def _report_refusals(self, decision: Decision, batch_id: int) -> None:
         for r in decision.refused:
