@@ -42,6 +42,7 @@ import time
 from dataclasses import fields, replace
 from pathlib import Path
 
+import numpy as np
 from ceiling_gap import GAP_CATEGORIES, gap_to_ceiling
 from progress import Progress
 
@@ -73,8 +74,23 @@ from grasp_fce_robot_sim.robot.closed_loop_ceiling import run_ceiling, run_line 
 from grasp_fce_robot_sim.robot.grasp_outcome import match_cluster  # noqa: E402
 from grasp_fce_robot_sim.robot.robot_config import ConfigError, CycleConfig, load_robot_config, validate  # noqa: E402
 from grasp_fce_robot_sim.robot.target_queue import TargetBatch  # noqa: E402
-from grasp_fce_robot_sim.world.renderer import RenderOptions, StereoRenderer  # noqa: E402
+from grasp_fce_robot_sim.world.renderer import PART_STALK, RenderOptions, StereoRenderer  # noqa: E402
 from grasp_fce_robot_sim.world.scene_generator import generate_batch, load_world_config  # noqa: E402
+
+#: The ceiling restricted to what the camera sees: in each frame it may offer only the clusters whose stalk
+#: shows at least MIN_STALK_PX pixels in the left image (bench_perception's "visible stalk").
+CEILING_SEEN = "ceiling_seen"
+MIN_STALK_PX = 150
+
+
+def visible_stalks(renderer: StereoRenderer, min_px: int = MIN_STALK_PX):
+    """offer(world) for run_ceiling: the ids of the clusters whose stalk the rendered left image shows
+    with at least `min_px` pixels (ground truth of the renderer; the ceiling is perfect information)."""
+    def offer(world) -> set[int]:
+        frame = renderer.render(world)
+        seen = np.bincount(frame.label_left[frame.part_left == PART_STALK].ravel())
+        return {int(c) for c in np.nonzero(seen >= min_px)[0] if c in world.clusters}
+    return offer
 
 
 class _Glue:
@@ -90,7 +106,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--family", default="mixed")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--batches", type=int, default=3)
-    p.add_argument("--methods", default="improved_fce,ceiling", help="improved_fce, existing_fce, ceiling")
+    p.add_argument("--methods", default="improved_fce,ceiling",
+                   help="improved_fce, existing_fce, ceiling, ceiling_seen (the ceiling offering only clusters "
+                        f"whose stalk the frame shows with >= {MIN_STALK_PX} px)")
     p.add_argument("--latency", type=float, default=1.0, help="evaluation latency, s (main.sh measures it)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=JSON",
                    help="a perception parameter for this run (config/perception.yaml name), e.g. "
@@ -103,7 +121,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     a.method_list = [m.strip() for m in a.methods.split(",") if m.strip()]
-    bad = [m for m in a.method_list if m not in (*FCE_METHODS, CEILING)]
+    bad = [m for m in a.method_list if m not in (*FCE_METHODS, CEILING, CEILING_SEEN)]
     if bad:
         p.error(f"--methods: unknown {', '.join(bad)}")
     if a.batches < 1:
@@ -130,7 +148,8 @@ def _name_values(p: argparse.ArgumentParser, option: str, items: list[str], name
     return out
 
 
-def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, frame_ms: list[float]) -> MethodRun:
+def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, frame_ms: list[float],
+                 stalk_px: dict[tuple[int, int], int]) -> MethodRun:
     values = load_param_file(CONFIG / "perception.yaml") | a.overrides
     errors = check_params(values)
     if errors:
@@ -151,6 +170,11 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
                 progress.step(f"{method} batch {done['batch']}")
             done["batch"] = req.batch_id
         frame = renderer.render(req.world, req.frame_index)
+        # ground truth for the gap count only: the most stalk pixels the camera saw of each cluster
+        seen = np.bincount(frame.label_left[frame.part_left == PART_STALK].ravel())
+        for cid in req.world.clusters:
+            px = int(seen[cid]) if cid < len(seen) else 0
+            stalk_px[(req.batch_id, cid)] = max(stalk_px.get((req.batch_id, cid), 0), px)
         p = line.sample()
         tool = ToolPose(float(p.position[0]), float(p.position[1]), float(p.position[2]), float(p.yaw))
         t0 = time.perf_counter()
@@ -176,18 +200,24 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
     return MethodRun(method, reports=list(line.reports))
 
 
-def print_gaps(runs: list[MethodRun]) -> dict[str, dict[str, int]]:
+def print_gaps(runs: list[MethodRun], stalk_px: dict[str, dict]) -> dict[str, dict[str, int]]:
     """Per FCE method: the clusters the ceiling sorted and the line left, by why the line left them
-    (ceiling_gap.py); empty without the ceiling among the methods."""
+    (ceiling_gap.py; `stalk_px`: per method, the stalk pixels its frames showed of each cluster); empty
+    without the ceiling among the methods."""
     ceiling = next((r for r in runs if r.method == CEILING), None)
     if ceiling is None:
         return {}
-    gaps = {r.method: gap_to_ceiling(r.reports, ceiling.reports) for r in runs if r.method != CEILING}
+    gaps = {r.method: gap_to_ceiling(r.reports, ceiling.reports, stalk_px.get(r.method)) for r in runs
+            if r.method not in (CEILING, CEILING_SEEN)}
     for method, gap in gaps.items():
         lost = sum(gap[c] for c in GAP_CATEGORIES)
         parts = ", ".join(f"{c} {gap[c]}" for c in GAP_CATEGORIES if gap[c]) or "none"
+        if gap.get("never_seen.stalk_hidden"):
+            parts += f" (never seen with no stalk in view: {gap['never_seen.stalk_hidden']})"
+        under = ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in gap.items() if k.startswith("pinned_under."))
         print(f"gap to the ceiling, {method}: {lost} cluster(s) the ceiling sorted were left: {parts}; "
-              f"{gap['line_sorted_ceiling_left']} sorted that the ceiling left")
+              f"{gap['line_sorted_ceiling_left']} sorted that the ceiling left"
+              + (f"; the clusters resting on the pinned ones: {under}" if under else ""))
     return gaps
 
 
@@ -210,11 +240,20 @@ def main(argv: list[str] | None = None) -> int:
           + (f", perception overrides {a.overrides}" if a.overrides else "")
           + (f", cycle overrides {a.cycle_overrides}" if a.cycle_overrides else ""))
     frame_ms: list[float] = []
-    runs = [MethodRun(CEILING, reports=run_ceiling(config, world_factory)) if m == CEILING
-            else run_fce_line(m, a, config, world_factory, frame_ms) for m in a.method_list]
+    stalk_px: dict[str, dict[tuple[int, int], int]] = {}
+    def run_method(m: str) -> MethodRun:
+        if m == CEILING:
+            return MethodRun(CEILING, reports=run_ceiling(config, world_factory))
+        if m == CEILING_SEEN:
+            cam = StereoCameraModel.load(CONFIG / "camera.yaml")
+            offer = visible_stalks(StereoRenderer(cam, RenderOptions(noise=False, shadows=True)))
+            return MethodRun(CEILING_SEEN, reports=run_ceiling(config, world_factory, offer=offer))
+        return run_fce_line(m, a, config, world_factory, frame_ms, stalk_px.setdefault(m, {}))
+
+    runs = [run_method(m) for m in a.method_list]
     totals = {run.method: print_method(run) for run in runs}
     print_comparison(totals)
-    gaps = print_gaps(runs)
+    gaps = print_gaps(runs, stalk_px)
     median = statistics.median(frame_ms) if frame_ms else None
     if median is not None:
         print(f"perception {median:.0f} ms per frame (median over {len(frame_ms)} frames, all OpenCV threads)")

@@ -19,7 +19,7 @@ With --json the last stdout line is one JSON object:
                        "gap_to_ceiling": {method: {category: clusters}}}},
  "all": {"runs": n, "methods": {method: TOTALS}, "of_ceiling": {method: share}, "gap_to_ceiling": {...}},
  "below_80": {method: [[family, seed, sorted, ceiling_sorted], ...]},
- "runs": [{"family", "seed", "methods": {method: bench_line's keys}}, ...],
+ "runs": [{"family", "seed", "methods": {method: bench_line's keys}, "gap_to_ceiling"}, ...],
  "batches", "seeds", "set", "cycle"}
 where TOTALS = {on_belt, sorted, damaged, attempts, refused, successes, line_time_s, s_per_sorted}
 (line time = each run's sorted / sorted_per_min, belt moves included). "of ceiling" needs ceiling
@@ -168,6 +168,10 @@ def print_tables(runs: list[dict], families: dict[str, dict], everything: dict, 
         print("-" * len(head))
         for fam, m, g in gap_rows:
             print(f"{fam:<21} {m:<13} " + " ".join(f"{g.get(c, 0):>11}" for c in GAP_CATEGORIES))
+        for fam, m, g in gap_rows:
+            under = ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in g.items() if k.startswith("pinned_under."))
+            if under:
+                print(f"{fam} {m}: the clusters resting on the pinned ones: {under}")
     for m, rows in low.items():
         listed = ", ".join(f"{fam} {seed} ({s} / {c})" for fam, seed, s, c in rows)
         print(f"{m}: below 80 % of the ceiling in {len(rows)} of {len(runs)} runs: {listed}")
@@ -200,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
     print_tables(runs, families, everything, low)
     if a.json:
         print(json.dumps({"families": families, "all": everything, "below_80": low,
-                          "runs": [{"family": r["family"], "seed": r["seed"], "methods": r["methods"]} for r in runs],
+                          "runs": [{"family": r["family"], "seed": r["seed"], "methods": r["methods"],
+                                    "gap_to_ceiling": r.get("gap_to_ceiling", {})} for r in runs],
                           "batches": a.batches, "seeds": a.seed_list, "set": a.set, "cycle": a.cycle}))
     return 0
 

@@ -54,9 +54,26 @@ def _details(report: object) -> dict[int, str]:
     return out
 
 
-def gap_to_ceiling(line: Iterable[object], ceiling: Iterable[object]) -> dict[str, int]:
+def pinned_by(detail: str) -> list[int]:
+    """The clusters a FAILED_PINNED detail names as resting on the cluster ("cluster(s) [3, 7] ...")."""
+    last = detail.split("last: ", 1)[1] if "last: " in detail else ""
+    if not last.startswith("FAILED_PINNED") or "cluster(s) [" not in last:
+        return []
+    inside = last.split("cluster(s) [", 1)[1].split("]", 1)[0]
+    return [int(v) for v in inside.split(",") if v.strip().isdigit()]
+
+
+def gap_to_ceiling(line: Iterable[object], ceiling: Iterable[object],
+                   stalk_px: Mapping[tuple[int, int], int] | None = None, min_stalk_px: int = 150) -> dict[str, int]:
     """Per category, the clusters the ceiling sorted and the line left (batches matched by batch_id);
-    "line_sorted_ceiling_left" counts the other way round."""
+    "line_sorted_ceiling_left" counts the other way round. For the pinned ones, "pinned_under.R"
+    counts what became of the clusters resting on them on the line: R is the category of such a
+    cluster left on the belt (e.g. never_seen: the cluster on top was never offered), or "sorted".
+
+    `stalk_px` ((batch, cluster) -> the most stalk pixels the line's camera saw of it in any frame of
+    the batch): a never-seen cluster whose stalk never showed `min_stalk_px` is also counted under
+    "never_seen.stalk_hidden", and a never-seen cluster on a pinned one as "never_seen_stalk_hidden"
+    (perception had no stalk to find: only perfect information grasps it)."""
     out = dict.fromkeys(GAP_CATEGORIES, 0) | {"line_sorted_ceiling_left": 0}
     ceil: Mapping[int, object] = {r.batch_id: r for r in ceiling}
     for rep in line:
@@ -65,10 +82,25 @@ def gap_to_ceiling(line: Iterable[object], ceiling: Iterable[object]) -> dict[st
             raise ValueError(f"ceiling gap: the ceiling has no batch {rep.batch_id}")
         details = _details(rep)
         for cid, reason in rep.left_ids.items():
-            if cid not in other.left_ids:
-                out[classify(reason, details.get(cid, ""))] += 1
+            if cid in other.left_ids:
+                continue
+            category = classify(reason, details.get(cid, ""))
+            out[category] += 1
+            if category == "never_seen" and _hidden(stalk_px, rep.batch_id, cid, min_stalk_px):
+                out["never_seen.stalk_hidden"] = out.get("never_seen.stalk_hidden", 0) + 1
+            if category == "pinned":
+                for upper in pinned_by(details.get(cid, "")):
+                    fate = (classify(rep.left_ids[upper], details.get(upper, "")) if upper in rep.left_ids
+                            else "sorted")
+                    if fate == "never_seen" and _hidden(stalk_px, rep.batch_id, upper, min_stalk_px):
+                        fate = "never_seen_stalk_hidden"
+                    out[f"pinned_under.{fate}"] = out.get(f"pinned_under.{fate}", 0) + 1
         out["line_sorted_ceiling_left"] += sum(1 for cid in other.left_ids if cid not in rep.left_ids)
     return out
+
+
+def _hidden(stalk_px: Mapping[tuple[int, int], int] | None, batch: int, cid: int, min_px: int) -> bool:
+    return stalk_px is not None and int(stalk_px.get((batch, cid), 0)) < min_px
 
 
 def add(a: Mapping[str, int], b: Mapping[str, int]) -> dict[str, int]:

@@ -98,6 +98,16 @@ def test_ceiling_sorts_the_pinned_pile_completely_and_never_fails():
     assert (r.on_belt, r.sorted, r.attempts) == (2, 2, 2)
 
 
+def test_a_ceiling_that_may_offer_only_some_clusters_loses_the_one_pinned_under_a_hidden_one():
+    """offer(world) hides the upper cluster (its stalk unseen, say): the lower one stays pinned under it,
+    so this ceiling sorts nothing; hiding the lower one sorts the upper one only."""
+    hidden_upper = run_ceiling(cfg(), pile, offer=lambda w: set(w.clusters) - {2})[0]
+    assert (hidden_upper.sorted, hidden_upper.attempts) == (0, 0)
+    assert hidden_upper.left_ids == {1: "never_seen", 2: "never_seen"}
+    hidden_lower = run_ceiling(cfg(), pile, offer=lambda w: set(w.clusters) - {1})[0]
+    assert (hidden_lower.sorted, hidden_lower.left_ids) == (1, {1: "never_seen"})
+
+
 def test_closed_loop_retries_a_pinned_cluster_once_the_pile_changed():
     """Ranked lower-first every frame: the lower fails (pinned), the upper is picked, the lower succeeds
     from the next frame at the same pose (the pile changed); open loop leaves it."""

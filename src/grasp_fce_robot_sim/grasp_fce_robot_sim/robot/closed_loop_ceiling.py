@@ -62,10 +62,15 @@ def oracle_config_for(config: RobotConfig, seed: int = 0) -> OracleConfig:
 
 
 def oracle_targets(world: Any, config: RobotConfig, position: np.ndarray, oracle: OracleConfig | None = None,
-                   batch_id: int = 0, grasp_method: str = CEILING_GRASP_METHOD) -> TargetBatch:
-    """The picks the judge calls successful on `world` now, safest first (key 3 from `position`)."""
+                   batch_id: int = 0, grasp_method: str = CEILING_GRASP_METHOD,
+                   offer: Callable[[Any], set[int]] | None = None) -> TargetBatch:
+    """The picks the judge calls successful on `world` now, safest first (key 3 from `position`);
+    `offer(world)`: the only clusters that may be offered (e.g. those whose stalk the camera sees)."""
     oracle = oracle or oracle_config_for(config)
     grasps = ceiling_grasp_poses(world, config, grasp_method)
+    if offer is not None:
+        allowed = offer(world)
+        grasps = {cid: g for cid, g in grasps.items() if cid in allowed}
     if not grasps:
         return TargetBatch(batch_id, ())
     search = _Search(world, grasps, config.gripper, config.outcome, oracle)
@@ -104,13 +109,18 @@ def run_line(config: RobotConfig, world_factory: Callable[[int], Any], answer: A
 
 
 def run_ceiling(config: RobotConfig, world_factory: Callable[[int], Any], seed: int = 0,
-                grasp_method: str = CEILING_GRASP_METHOD) -> list[BatchReport]:
-    """The ceiling's batch reports on the worlds world_factory(1..config.cycle.batches)."""
+                grasp_method: str = CEILING_GRASP_METHOD,
+                offer: Callable[[Any], set[int]] | None = None) -> list[BatchReport]:
+    """The ceiling's batch reports on the worlds world_factory(1..config.cycle.batches).
+
+    `offer(world)`: the clusters the ceiling may offer in a frame of `world` (None: every one). With
+    the clusters whose stalk a camera shows, it is the ceiling of a line whose perception finds
+    every visible stalk (benchmarks/bench_line.py, method ceiling_seen)."""
     if not config.cycle.batches:
         raise ValueError("run_ceiling: cycle.batches must be > 0 (the ceiling runs a finite line)")
     oracle = oracle_config_for(config, seed)
 
     def answer(req: EvaluationRequest, line: SortingLine) -> TargetBatch:
-        return oracle_targets(req.world, config, line.next_start, oracle, req.batch_id, grasp_method)
+        return oracle_targets(req.world, config, line.next_start, oracle, req.batch_id, grasp_method, offer)
 
     return list(run_line(config, world_factory, answer).reports)
