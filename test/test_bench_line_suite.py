@@ -38,6 +38,14 @@ def test_totals_sum_the_runs_and_divide_by_the_ceiling():
     assert suite.below(runs) == {"improved_fce": [["mixed", 1, 6, 8]]}
 
 
+def test_the_gaps_to_the_ceiling_are_summed_over_the_runs():
+    runs = [{"family": "mixed", "seed": s, "methods": {"improved_fce": _method(10, 6), "ceiling": _method(10, 8)},
+             "gap_to_ceiling": {"improved_fce": {"pinned": p, "never_seen": 2 - p, "pinned_under.never_seen": p}}}
+            for s, p in ((1, 2), (2, 1))]
+    gap = suite.totals(runs)["gap_to_ceiling"]["improved_fce"]
+    assert (gap["pinned"], gap["never_seen"], gap["pinned_under.never_seen"]) == (3, 1, 3)
+
+
 def test_without_the_ceiling_there_is_no_share_and_nothing_below():
     runs = [{"family": "mixed", "seed": 1, "methods": {"improved_fce": _method(10, 0, per_min=None)}}]
     t = suite.totals(runs)
