@@ -159,10 +159,27 @@ FALSE_CAUSES = ("a cut stalk or a sliver (A far from every true A)", "another cl
                 "a second detection of one cluster", "no cluster under the region")
 
 
+#: --explain: a stalk "runs alongside" another cluster's where this many of its pixels lie within
+#: TOUCH_PX of that cluster's stalk pixels (the two merge into one appendage in the foreground mask).
+TOUCH_MIN_PX = 30
+TOUCH_PX = 2
+
+
+def _touching_stalk(label: np.ndarray, part: np.ndarray, cid: int) -> bool:
+    """Cluster cid's visible stalk runs alongside another cluster's stalk (TOUCH_MIN_PX within TOUCH_PX)."""
+    stalk = part == 3
+    own = (stalk & (label == cid)).astype(np.uint8)
+    near = cv2.dilate(own, np.ones((2 * TOUCH_PX + 1,) * 2, np.uint8)).astype(bool)
+    return int((near & stalk & (label != cid) & (label > 0)).sum()) >= TOUCH_MIN_PX
+
+
 def _explain(world: object, label: np.ndarray, part: np.ndarray, res: object, cam: StereoCameraModel,
-             cfg: PerceptionConfig, left: np.ndarray, misses: dict[str, int], falses: dict[str, int]) -> None:
+             cfg: PerceptionConfig, left: np.ndarray, misses: dict[str, int], falses: dict[str, int],
+             touching: dict[str, int] | None = None) -> None:
     """Why each cluster with a visible stalk was not found with it, and what each false detection is
-    (docs/perception.md, "Fourth round"); the stalk candidates are the pipeline's own (stalk_candidates)."""
+    (docs/perception.md, "Fourth round"); the stalk candidates are the pipeline's own (stalk_candidates).
+    `touching`: counts "found" / "missed" of the clusters whose stalk runs alongside another cluster's
+    (a pattern across the causes: docs/accuracy.md, "Twelfth round")."""
     from grasp_fce_perception.cluster_segmentation import regions_from_labels
     from grasp_fce_perception.pipeline import _pixel_configs, _Scale
     from grasp_fce_perception.stalk_detection import stalk_candidates
@@ -195,7 +212,12 @@ def _explain(world: object, label: np.ndarray, part: np.ndarray, res: object, ca
     regions = {r.label: r for r in regions_from_labels(res.labels)}
     for cid in world.clusters:
         own = (label == cid) & (part == 3)
-        if (label == cid).sum() < MIN_VISIBLE_PX or own.sum() <= MIN_STALK_PX or cid in found:
+        if (label == cid).sum() < MIN_VISIBLE_PX or own.sum() <= MIN_STALK_PX:
+            continue
+        if touching is not None and _touching_stalk(label, part, cid):
+            key = "found" if cid in found else "missed"
+            touching[key] = touching.get(key, 0) + 1
+        if cid in found:
             continue
         if any(float(np.linalg.norm(o.stalk_a - true_a[cid])) * 1000.0 < OWN_STALK_MM for o in res.observations):
             k = MISS_CAUSES[0]
@@ -251,6 +273,7 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
     e24_pairs: list[tuple[float, float]] = []      # (seen e24, true visible share %) of the found clusters
     misses: dict[str, int] = {}                     # --explain: why a cluster was not found with its stalk
     falses: dict[str, int] = {}                     # --explain: what each false detection is
+    touching: dict[str, int] = {"found": 0, "missed": 0}   # --explain: stalks alongside another cluster's
     picks: dict[str, int] = {}                      # published grasps judged on the pile as it lies
     true_picks: dict[str, int] = {}                 # the true-geometry planner's grasps of the same clusters
     fac_err: dict[str, list[float]] = {n: [] for n in FACTOR_NAMES}
@@ -315,7 +338,7 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
         if a.pick_test:
             _pick_test(world, res.observations, gripper, picks, true_picks)
         if a.explain:
-            _explain(world, label, part, res, cam, cfg, fr["left"], misses, falses)
+            _explain(world, label, part, res, cam, cfg, fr["left"], misses, falses, touching)
         n_seen_hidden += sum(1 for r in res.rejected if r.reason.startswith("no stalk visible"))
         for cid, cl in world.clusters.items():
             if visible[cid] < MIN_VISIBLE_PX:
@@ -346,7 +369,7 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
         "visible_area_error_median": _stats(area_err, 50),
         "node_flag_correct": float(np.mean(node_ok)) if node_ok else float("nan"),
         "e24_spearman": _spearman(e24_pairs),
-        "miss_causes": misses, "false_causes": falses,
+        "miss_causes": misses, "false_causes": falses, "touching_stalks": touching,
         "pick_results": picks, "pick_ok_rate": _ok_rate(picks),
         "true_planner_pick_results": true_picks, "true_planner_pick_ok_rate": _ok_rate(true_picks),
         "stage_median_ms": {s: float(np.median(v)) for s, v in stages.items()},
@@ -379,6 +402,10 @@ def print_family(fam: str, r: dict) -> None:
         print("  not found with their own stalk: " + (", ".join(f"{v} {k}" for k, v in r["miss_causes"].items())
                                                       or "none"))
         print("  false detections: " + (", ".join(f"{v} {k}" for k, v in r["false_causes"].items()) or "none"))
+        t = r["touching_stalks"]
+        if t["found"] + t["missed"]:
+            print(f"  stalks running alongside another cluster's: {t['found'] + t['missed']}, of them "
+                  f"{t['missed']} not found with their own stalk")
     if r["factor_error_median_p90"]:
         print("  factor |error| median / p90: " + ", ".join(
             f"{n} {m:.2f}/{p:.2f}" for n, (m, p) in r["factor_error_median_p90"].items()))

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_perception.py"
@@ -50,6 +51,25 @@ def test_explain_accounts_for_every_miss_and_every_false_detection(tmp_path):
     assert sum(fam["false_causes"].values()) == fam["false_detections"]
     assert fam["false_causes"].get("a second detection of one cluster", 0) == fam["duplicates"]
     assert "not found with their own stalk:" in out.stdout
+    touching = fam["touching_stalks"]
+    assert touching["missed"] <= misses and touching["found"] <= fam["found_own_stalk"]
+
+
+def test_a_stalk_running_alongside_another_clusters_is_told_from_one_apart():
+    sys.path.insert(0, str(BENCH.parent))
+    import bench_perception as bp
+
+    label = np.zeros((60, 60), np.int32)
+    part = np.zeros((60, 60), np.uint8)
+    label[5:55, 10:14] = 1                      # cluster 1's stalk, 4 px wide, 50 px long
+    label[5:55, 15:19] = 2                      # cluster 2's, 1 px of belt between them, all along
+    label[5:55, 40:44] = 3                      # cluster 3's, far from both
+    part[label > 0] = 3
+    assert bp._touching_stalk(label, part, 1) and bp._touching_stalk(label, part, 2)
+    assert not bp._touching_stalk(label, part, 3)
+    label[5:55, 15:19] = 0                      # without cluster 2, cluster 1's stalk is alone
+    part[label == 0] = 0
+    assert not bp._touching_stalk(label, part, 1)
 
 
 @pytest.mark.parametrize(("args", "what"), [(("--belt", "purple"), "unknown belt 'purple'"),
