@@ -50,6 +50,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 sys.path.insert(0, str(ROOT / "scripts"))
 
+from bench_perception import MIN_STALK_PX  # noqa: E402  (one definition of a visible stalk)
 from run_pipeline import CEILING, FCE_METHODS, MethodRun, json_line, print_comparison, print_method  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
@@ -78,19 +79,20 @@ from grasp_fce_robot_sim.world.renderer import PART_STALK, RenderOptions, Stereo
 from grasp_fce_robot_sim.world.scene_generator import generate_batch, load_world_config  # noqa: E402
 
 #: The ceiling restricted to what the camera sees: in each frame it may offer only the clusters whose stalk
-#: shows at least MIN_STALK_PX pixels in the left image (bench_perception's "visible stalk").
+#: shows more than MIN_STALK_PX pixels in the left image (bench_perception's "visible stalk").
 CEILING_SEEN = "ceiling_seen"
-MIN_STALK_PX = 150
 
 
-def visible_stalks(renderer: StereoRenderer, min_px: int = MIN_STALK_PX):
-    """offer(world) for run_ceiling: the ids of the clusters whose stalk the rendered left image shows
-    with at least `min_px` pixels (ground truth of the renderer; the ceiling is perfect information)."""
-    def offer(world) -> set[int]:
-        frame = renderer.render(world)
-        seen = np.bincount(frame.label_left[frame.part_left == PART_STALK].ravel())
-        return {int(c) for c in np.nonzero(seen >= min_px)[0] if c in world.clusters}
-    return offer
+def visible_stalk_ids(frame, world) -> set[int]:
+    """The clusters of `world` whose stalk the rendered left image of `frame` shows with more than
+    MIN_STALK_PX pixels, as bench_perception counts a visible stalk (ground truth of the renderer)."""
+    px = np.bincount(frame.label_left[frame.part_left == PART_STALK].ravel())
+    return {int(c) for c in np.nonzero(px > MIN_STALK_PX)[0] if c in world.clusters}
+
+
+def visible_stalks(renderer: StereoRenderer):
+    """offer(world) for run_ceiling: visible_stalk_ids of a fresh render (the ceiling is perfect information)."""
+    return lambda world: visible_stalk_ids(renderer.render(world), world)
 
 
 class _Glue:
@@ -108,7 +110,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--batches", type=int, default=3)
     p.add_argument("--methods", default="improved_fce,ceiling",
                    help="improved_fce, existing_fce, ceiling, ceiling_seen (the ceiling offering only clusters "
-                        f"whose stalk the frame shows with >= {MIN_STALK_PX} px)")
+                        f"whose stalk the frame shows with more than {MIN_STALK_PX} px)")
     p.add_argument("--latency", type=float, default=1.0, help="evaluation latency, s (main.sh measures it)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=JSON",
                    help="a perception parameter for this run (config/perception.yaml name), e.g. "
@@ -149,7 +151,7 @@ def _name_values(p: argparse.ArgumentParser, option: str, items: list[str], name
 
 
 def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, frame_ms: list[float],
-                 stalk_px: dict[tuple[int, int], int]) -> MethodRun:
+                 stalk_seen: set[tuple[int, int]]) -> MethodRun:
     values = load_param_file(CONFIG / "perception.yaml") | a.overrides
     errors = check_params(values)
     if errors:
@@ -170,11 +172,8 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
                 progress.step(f"{method} batch {done['batch']}")
             done["batch"] = req.batch_id
         frame = renderer.render(req.world, req.frame_index)
-        # ground truth for the gap count only: the most stalk pixels the camera saw of each cluster
-        seen = np.bincount(frame.label_left[frame.part_left == PART_STALK].ravel())
-        for cid in req.world.clusters:
-            px = int(seen[cid]) if cid < len(seen) else 0
-            stalk_px[(req.batch_id, cid)] = max(stalk_px.get((req.batch_id, cid), 0), px)
+        # ground truth for the gap count only: the clusters whose stalk the camera saw in some frame of the batch
+        stalk_seen.update((req.batch_id, cid) for cid in visible_stalk_ids(frame, req.world))
         p = line.sample()
         tool = ToolPose(float(p.position[0]), float(p.position[1]), float(p.position[2]), float(p.yaw))
         t0 = time.perf_counter()
@@ -200,14 +199,14 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
     return MethodRun(method, reports=list(line.reports))
 
 
-def print_gaps(runs: list[MethodRun], stalk_px: dict[str, dict]) -> dict[str, dict[str, int]]:
+def print_gaps(runs: list[MethodRun], stalk_seen: dict[str, set]) -> dict[str, dict[str, int]]:
     """Per FCE method: the clusters the ceiling sorted and the line left, by why the line left them
-    (ceiling_gap.py; `stalk_px`: per method, the stalk pixels its frames showed of each cluster); empty
+    (ceiling_gap.py; `stalk_seen`: per method, the (batch, cluster) whose stalk its frames showed); empty
     without the ceiling among the methods."""
     ceiling = next((r for r in runs if r.method == CEILING), None)
     if ceiling is None:
         return {}
-    gaps = {r.method: gap_to_ceiling(r.reports, ceiling.reports, stalk_px.get(r.method)) for r in runs
+    gaps = {r.method: gap_to_ceiling(r.reports, ceiling.reports, stalk_seen.get(r.method)) for r in runs
             if r.method not in (CEILING, CEILING_SEEN)}
     for method, gap in gaps.items():
         lost = sum(gap[c] for c in GAP_CATEGORIES)
@@ -240,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
           + (f", perception overrides {a.overrides}" if a.overrides else "")
           + (f", cycle overrides {a.cycle_overrides}" if a.cycle_overrides else ""))
     frame_ms: list[float] = []
-    stalk_px: dict[str, dict[tuple[int, int], int]] = {}
+    stalk_seen: dict[str, set[tuple[int, int]]] = {}
+
     def run_method(m: str) -> MethodRun:
         if m == CEILING:
             return MethodRun(CEILING, reports=run_ceiling(config, world_factory))
@@ -248,12 +248,12 @@ def main(argv: list[str] | None = None) -> int:
             cam = StereoCameraModel.load(CONFIG / "camera.yaml")
             offer = visible_stalks(StereoRenderer(cam, RenderOptions(noise=False, shadows=True)))
             return MethodRun(CEILING_SEEN, reports=run_ceiling(config, world_factory, offer=offer))
-        return run_fce_line(m, a, config, world_factory, frame_ms, stalk_px.setdefault(m, {}))
+        return run_fce_line(m, a, config, world_factory, frame_ms, stalk_seen.setdefault(m, set()))
 
     runs = [run_method(m) for m in a.method_list]
     totals = {run.method: print_method(run) for run in runs}
     print_comparison(totals)
-    gaps = print_gaps(runs, stalk_px)
+    gaps = print_gaps(runs, stalk_seen)
     median = statistics.median(frame_ms) if frame_ms else None
     if median is not None:
         print(f"perception {median:.0f} ms per frame (median over {len(frame_ms)} frames, all OpenCV threads)")

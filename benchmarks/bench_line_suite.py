@@ -39,7 +39,6 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ceiling_gap import GAP_CATEGORIES, add
 
 BENCH_LINE = Path(__file__).resolve().parent / "bench_line.py"

@@ -11,7 +11,7 @@ predicted to fail (the planner's score), and so on. Pure: reads BatchReport obje
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Collection, Iterable, Mapping
 
 #: Categories, in the order they are printed.
 GAP_CATEGORIES = (
@@ -64,14 +64,14 @@ def pinned_by(detail: str) -> list[int]:
 
 
 def gap_to_ceiling(line: Iterable[object], ceiling: Iterable[object],
-                   stalk_px: Mapping[tuple[int, int], int] | None = None, min_stalk_px: int = 150) -> dict[str, int]:
+                   stalk_seen: Collection[tuple[int, int]] | None = None) -> dict[str, int]:
     """Per category, the clusters the ceiling sorted and the line left (batches matched by batch_id);
     "line_sorted_ceiling_left" counts the other way round. For the pinned ones, "pinned_under.R"
     counts what became of the clusters resting on them on the line: R is the category of such a
     cluster left on the belt (e.g. never_seen: the cluster on top was never offered), or "sorted".
 
-    `stalk_px` ((batch, cluster) -> the most stalk pixels the line's camera saw of it in any frame of
-    the batch): a never-seen cluster whose stalk never showed `min_stalk_px` is also counted under
+    `stalk_seen` (the (batch, cluster) pairs whose stalk the line's camera showed in some frame of the
+    batch, as a visible stalk): a never-seen cluster not among them is also counted under
     "never_seen.stalk_hidden", and a never-seen cluster on a pinned one as "never_seen_stalk_hidden"
     (perception had no stalk to find: only perfect information grasps it)."""
     out = dict.fromkeys(GAP_CATEGORIES, 0) | {"line_sorted_ceiling_left": 0}
@@ -86,21 +86,21 @@ def gap_to_ceiling(line: Iterable[object], ceiling: Iterable[object],
                 continue
             category = classify(reason, details.get(cid, ""))
             out[category] += 1
-            if category == "never_seen" and _hidden(stalk_px, rep.batch_id, cid, min_stalk_px):
+            if category == "never_seen" and _hidden(stalk_seen, rep.batch_id, cid):
                 out["never_seen.stalk_hidden"] = out.get("never_seen.stalk_hidden", 0) + 1
             if category == "pinned":
                 for upper in pinned_by(details.get(cid, "")):
                     fate = (classify(rep.left_ids[upper], details.get(upper, "")) if upper in rep.left_ids
                             else "sorted")
-                    if fate == "never_seen" and _hidden(stalk_px, rep.batch_id, upper, min_stalk_px):
+                    if fate == "never_seen" and _hidden(stalk_seen, rep.batch_id, upper):
                         fate = "never_seen_stalk_hidden"
                     out[f"pinned_under.{fate}"] = out.get(f"pinned_under.{fate}", 0) + 1
         out["line_sorted_ceiling_left"] += sum(1 for cid in other.left_ids if cid not in rep.left_ids)
     return out
 
 
-def _hidden(stalk_px: Mapping[tuple[int, int], int] | None, batch: int, cid: int, min_px: int) -> bool:
-    return stalk_px is not None and int(stalk_px.get((batch, cid), 0)) < min_px
+def _hidden(stalk_seen: Collection[tuple[int, int]] | None, batch: int, cid: int) -> bool:
+    return stalk_seen is not None and (batch, cid) not in stalk_seen
 
 
 def add(a: Mapping[str, int], b: Mapping[str, int]) -> dict[str, int]:

@@ -69,7 +69,7 @@ def test_a_never_seen_cluster_whose_stalk_never_showed_is_counted_as_hidden():
                                       "on it)"),
                         3: ("never_seen", "never seen with a stalk"), 4: ("never_seen", "never seen with a stalk")})]
     ceiling = [_report(1, {})]
-    gap = gap_to_ceiling(line, ceiling, stalk_px={(1, 3): 149, (1, 4): 150}, min_stalk_px=150)
+    gap = gap_to_ceiling(line, ceiling, stalk_seen={(1, 4)})                 # 3's stalk never showed
     assert gap["never_seen"] == 2 and gap["never_seen.stalk_hidden"] == 1
     assert gap["pinned_under.never_seen_stalk_hidden"] == 1 and "pinned_under.never_seen" not in gap
-    assert "never_seen.stalk_hidden" not in gap_to_ceiling(line, ceiling)      # without the pixel counts
+    assert "never_seen.stalk_hidden" not in gap_to_ceiling(line, ceiling)      # without what the camera saw
