@@ -57,6 +57,7 @@
       stalk_max_above_surface_mm: 25.0   # a stalk end this far above the surface round it is a mismatch (0 = off)
       patch_radius_px: 7
       samples: 9
+      samples_on_stalk: true # each sample on the stalk pixel nearest the chord B-A (a bent stalk); false: on the chord
     pile_order:
       min_step_mm: 5.0       # higher by this along a shared border = lies on it (ClusterFactors.lying_on_it; 0 = off)
       band_mm: 3.0           # the border: each region's pixels this close to the other

@@ -126,6 +126,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               "pixels this close to the other (mm on the belt)", 0.1, 100.0),
     ParamSpec("stereo.patch_radius_px", _ST.patch_radius_px, "Half size of the matching patch (px)", 2, 30),
     ParamSpec("stereo.samples", _ST.samples, "Stalk samples matched between A and B", 2, 50),
+    ParamSpec("stereo.samples_on_stalk", _CFG.stereo_samples_on_stalk, "Each stalk sample moves to the stalk "
+              "pixel nearest its point on the chord B-A (a bent stalk is matched on itself, not on the belt "
+              "inside its bend); false: samples on the chord"),
     ParamSpec("factors.centroid_weights", _CFG.centroid_weights, "f(x, y) of Eq 25: grey, saturation or "
               "uniform", choices=("grey", "saturation", "uniform")),
     ParamSpec("factors.occlusion_line", _CFG.occlusion_line, "Eq 23: line splitting the cluster into halves: "
@@ -213,6 +216,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         berry_max_diameter_mm=float(v["berries.max_diameter_mm"]),
         berry_mean_weight_g=float(v["berries.mean_weight_g"]), max_height_mm=float(v["stereo.max_height_mm"]),
         stalk_max_above_surface_mm=float(v["stereo.stalk_max_above_surface_mm"]),
+        stereo_samples_on_stalk=bool(v["stereo.samples_on_stalk"]),
         pile_order_step_mm=float(v["pile_order.min_step_mm"]), pile_order_band_mm=float(v["pile_order.band_mm"]),
         centroid_weights=v["factors.centroid_weights"], occlusion_line=v["factors.occlusion_line"],
         occlusion_estimate=v["factors.occlusion_estimate"],

@@ -65,6 +65,7 @@ class PerceptionConfig:
     #                                           default: the closed-loop line sorts more without the rule)
     stalk_tip_touch_fallback: bool = True     # with the rule: a region left without a stalk after the overlying-
     #                                           stalk search takes its longest such candidate (the line sorts more)
+    stereo_samples_on_stalk: bool = True      # stalk depth samples on the stalk's own pixels (a bent stalk)
     overlying_stalks: bool = True             # stalks lying over other clusters' berries (overlying_stalks.py)
     overlying_min_length_mm: float = 36.0     # ... a straight run at least this long
     overlying_min_rise_mm: float = 4.5        # ... whose stereo height is this far above the berries beside it
@@ -119,6 +120,8 @@ class PerceptionConfig:
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be >= 0 (0 = off), got {v}")
+        if not isinstance(self.stereo_samples_on_stalk, bool):
+            raise ValueError(f"stereo_samples_on_stalk must be true or false, got {self.stereo_samples_on_stalk!r}")
         if not isinstance(self.stalk_tip_touch_fallback, bool):
             raise ValueError(f"stalk_tip_touch_fallback must be true or false, got {self.stalk_tip_touch_fallback!r}")
         if not np.isfinite(self.stalk_tip_touch_mm) or self.stalk_tip_touch_mm < 0:
@@ -675,10 +678,14 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         ta = time.perf_counter()
         # a stalk over berries: its own pixels only (the grown mask would take in the berries under it)
         match_mask = _own_stalk_mask(st, grey.shape) if region.label in overlying else stalk_mask
-        d_a, d_b, _ = stalk_disparities(left_rgb, right_rgb, st.p_a, st.p_b, match_mask, (d_lo, d_hi), cfg.stereo)
-        depth_source = "stalk"
         top_mm = (surface_top_mm(heights, st, max(round(scale.px(SURFACE_WINDOW_MM)), 1))
                   + cfg.stalk_max_above_surface_mm) if cfg.stalk_max_above_surface_mm > 0 else float("inf")
+        d_a, d_b, _ = stalk_disparities(
+            left_rgb, right_rgb, st.p_a, st.p_b, match_mask, (d_lo, d_hi), cfg.stereo,
+            st.pixels if cfg.stereo_samples_on_stalk else None,
+            lambda da, db, st=st, top_mm=top_mm: _plausible_stalk(stereo, st, da, db, cfg.max_height_mm,
+                                                                  scale.px_per_mm, top_mm))
+        depth_source = "stalk"
         if not (np.isfinite(d_a) and np.isfinite(d_b)) or \
                 not _plausible_stalk(stereo, st, d_a, d_b, cfg.max_height_mm, scale.px_per_mm, top_mm):
             d_b = _body_disparity(left_rgb, right_rgb, region, st.body_mask, st.p_b, (d_lo, d_hi),
