@@ -26,6 +26,7 @@
       split: watershed       # watershed | contour (article's segmentation points) | both | none (measured: docs/perception.md)
       contour_min_turn_deg: 35.0   # contour/both: least inward turn of a segmentation point
       split_saddle_ratio: 0.75
+      merge_split_leftovers: true  # a split piece too small for a cluster joins its neighbour (false: belt)
     clusters:
       min_area_mm2: 2500.0
       max_hole_area_mm2: 60.0

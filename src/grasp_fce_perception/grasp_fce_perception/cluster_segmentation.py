@@ -52,6 +52,7 @@ class SegmentationConfig:
     contour_arc_px: int = 25              # half length of the arc fitted by an ellipse around a candidate
     contour_max_cut_px: float = 110.0     # longest segment joining two segmentation points
     contour_min_turn_deg: float = 35.0    # a segmentation point turns inwards by at least this
+    merge_split_leftovers: bool = True    # split parts too small for a cluster join their neighbour (else: belt)
 
     def contour_config(self) -> ContourSplitConfig:
         return ContourSplitConfig(window_px=self.contour_window_px, arc_px=self.contour_arc_px,
@@ -413,6 +414,21 @@ def guarded_saturation(rgb: np.ndarray, cfg: SegmentationConfig, belt: BeltModel
     return s
 
 
+def merge_small_parts(parts: np.ndarray, mask: np.ndarray, min_px: float) -> np.ndarray:
+    """`parts` (labels of one region's split) with the parts smaller than `min_px` given to their nearest
+    larger part, so long as one part is large enough.
+
+    Why: a neck split can leave a piece too small to be a cluster, e.g. a few berries of a cluster mostly
+    hidden under another, with the top cluster's stalk lying over them. Dropped, those pixels become
+    belt, and the stalk with them (measured: 5,400 foreground pixels of one frame, and the stalk of the
+    pile's top cluster, docs/perception.md); given to the neighbour, the stalk stays an appendage."""
+    sizes = np.bincount(parts.ravel())
+    small = [k for k in range(1, len(sizes)) if 0 < sizes[k] < min_px]
+    if not small or len(small) == int((sizes[1:] > 0).sum()):
+        return parts
+    return nearest_label_fill(np.where(np.isin(parts, small), 0, parts), mask)
+
+
 def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
                      belt: BeltModel | None = None) -> SegmentationResult:
     """Segment the clusters of a top-view RGB image into labelled regions (`belt`: the belt's colour)."""
@@ -434,6 +450,8 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
             continue
         crop = comp[y:y + h, x:x + w] == i
         sub = split_region(crop, cfg)
+        if cfg.merge_split_leftovers:
+            sub = merge_small_parts(sub, crop, cfg.min_cluster_area_px)
         view = labels[by + y:by + y + h, bx + x:bx + x + w]
         for k in range(1, int(sub.max()) + 1):
             part = sub == k
@@ -441,7 +459,7 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
                 continue
             view[part] = next_label
             next_label += 1
-    # small leftovers of a split go to nothing; build the region list from the final labels
+    # the region list from the final labels (a split's small leftovers: merge_split_leftovers)
     regions = regions_from_labels(labels, (bx, by, bw, bh))
     return SegmentationResult(labels=labels, regions=regions, s_filtered=s, foreground=fg)
 

@@ -58,6 +58,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               "point turns inwards by at least this over the tangent window (deg)", 1.0, 179.0),
     ParamSpec("segmentation.split_saddle_ratio", _SEG.split_saddle_ratio, "Two cores are separate clusters "
               "when the neck between them is thinner than this fraction", 0.05, 0.99),
+    ParamSpec("segmentation.merge_split_leftovers", _SEG.merge_split_leftovers, "A piece of a neck split too "
+              "small for a cluster joins its nearest neighbouring piece (false: it becomes belt, and a stalk lying "
+              "over it is lost)"),
     ParamSpec("clusters.min_area_mm2", _CFG.min_cluster_area_mm2, "Smaller regions are not clusters (mm^2 "
               "on the belt)", 1.0, 1.0e6),
     ParamSpec("clusters.max_hole_area_mm2", _CFG.max_hole_area_mm2, "Enclosed background pockets up to this "
@@ -191,7 +194,8 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
                              median_ksize=int(v["segmentation.median_ksize"]), smoothing=v["segmentation.smoothing"],
                              split=v["segmentation.split"],
                              contour_min_turn_deg=float(v["segmentation.contour_min_turn_deg"]),
-                             split_saddle_ratio=float(v["segmentation.split_saddle_ratio"]))
+                             split_saddle_ratio=float(v["segmentation.split_saddle_ratio"]),
+                             merge_split_leftovers=bool(v["segmentation.merge_split_leftovers"]))
     stereo = StereoMatchConfig(patch_radius_px=int(v["stereo.patch_radius_px"]), samples=int(v["stereo.samples"]))
     cfg = PerceptionConfig(
         segmentation=seg, stereo=stereo,

@@ -12,6 +12,7 @@ from grasp_fce_perception.cluster_segmentation import (
     SegmentationConfig,
     disc_max_filter,
     fill_holes,
+    merge_small_parts,
     segment_clusters,
     split_region,
 )
@@ -86,6 +87,41 @@ def test_split_region_cuts_two_overlapping_discs_at_the_neck():
     one = np.zeros((200, 300), np.uint8)
     cv2.ellipse(one, (150, 100), (110, 60), 0, 0, 360, 1, -1)
     assert split_region(one.astype(bool), SegmentationConfig(split_min_distance_px=25)).max() == 1
+
+
+def test_merge_small_parts_gives_a_small_piece_to_its_neighbour_and_keeps_large_ones():
+    mask = np.zeros((100, 200), bool)
+    mask[20:80, 10:90] = True          # part 1: 4,800 px
+    mask[20:80, 90:170] = True         # part 2: 4,800 px
+    mask[45:55, 170:190] = True        # part 3: 200 px, touching part 2 only
+    parts = np.zeros(mask.shape, np.int32)
+    parts[:, :90] = 1
+    parts[:, 90:170] = 2
+    parts[:, 170:] = 3
+    parts[~mask] = 0
+    out = merge_small_parts(parts, mask, min_px=1000)
+    assert set(np.unique(out)) == {0, 1, 2}
+    assert (out[45:55, 170:190] == 2).all()            # the leftover joined the part it touches
+    assert ((out > 0) == mask).all()                   # no pixel of the region became belt
+    assert (out[parts == 1] == 1).all()                # large parts untouched
+    # all parts small: nothing to merge into, the split is returned as it was (the caller drops them)
+    assert (merge_small_parts(parts, mask, min_px=10_000) == parts).all()
+    assert (merge_small_parts(parts, mask, min_px=100) == parts).all()   # nothing small
+
+
+def test_segmentation_keeps_a_split_leftover_only_with_merge_split_leftovers():
+    m = np.zeros((360, 520), np.uint8)
+    cv2.circle(m, (160, 180), 70, 1, -1)
+    cv2.circle(m, (300, 180), 70, 1, -1)
+    cv2.circle(m, (398, 180), 28, 1, -1)           # a lobe of ~2,460 px behind a neck: its own split piece
+    img = np.full((360, 520, 3), 128, np.uint8)
+    img[m > 0] = (150, 40, 160)
+    kept = segment_clusters(img, SegmentationConfig(min_cluster_area_px=3000))
+    dropped = segment_clusters(img, SegmentationConfig(min_cluster_area_px=3000, merge_split_leftovers=False))
+    covered = [sum(r.full_mask(m.shape).sum() for r in res.regions) / m.sum() for res in (kept, dropped)]
+    assert len(kept.regions) == len(dropped.regions) == 2
+    assert covered[0] > 0.99               # the lobe joined the disc it hangs on
+    assert covered[1] < 0.95               # without the merge it became belt
 
 
 def test_segmentation_finds_each_cluster_with_its_area():
