@@ -41,6 +41,7 @@ class DepthSplitConfig:
     border_band_px: int = 6
     stalk_anchors: bool = True         # one stalk per cluster: pieces holding different stalks never merge
     min_border_px: int = 20
+    pad_left_edge: bool = True         # pad the crops so SGBM's unmatched left band misses the piles (height_map)
 
     def validate(self) -> None:
         if not 0.1 <= self.scale <= 1.0:
@@ -59,24 +60,38 @@ def height_map(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCamera
 
     `roi` (x, y, w, h, left image px): only this box is matched (the clusters' bounding box;
     the right image is taken wide enough for the whole search range) and the rest is NaN.
-    Disparity and height are computed at `cfg.scale` and brought to full size at the end."""
+    Disparity and height are computed at `cfg.scale` and brought to full size at the end.
+
+    SGBM leaves the first minDisparity + numDisparities columns of its input unmatched (~310 px
+    here). Where the image has fewer columns left of the box than that, both crops are padded on
+    the left (edge pixels repeated) so that the band falls on the padding: a pile near the image's
+    left edge gets its heights wherever its right-image match lies inside the right image (it was
+    NaN there, and the planner, the height split and the pile order saw no berries:
+    docs/perception.md, "Fourteenth round")."""
     s = cfg.scale
     H, W = left_rgb.shape[:2]
     d_lo_full, d_hi_full = stereo.search_disparities(max_height_mm)
-    x0, y0, x1, y1 = 0, 0, W, H
-    if roi is not None:
-        pad = 48          # SGBM's path costs need context beyond the clusters
-        x0 = max(int(roi[0]) - pad - int(np.ceil(d_hi_full)) - 16, 0)
-        y0 = max(int(roi[1]) - pad, 0)
-        x1 = min(int(roi[0] + roi[2]) + pad, W)
-        y1 = min(int(roi[1] + roi[3]) + pad, H)
+    pad = 48              # SGBM's path costs need context beyond the clusters
+    rx, ry, rw, rh = (0, 0, W, H) if roi is None else (int(roi[0]), int(roi[1]), int(roi[2]), int(roi[3]))
+    want_x0 = rx - pad - int(np.ceil(d_hi_full)) - 16
+    x0 = max(want_x0, 0)
+    lpad = max(-want_x0, 0) if cfg.pad_left_edge else 0
+    step = round(1.0 / s)
+    if lpad and abs(1.0 / s - step) < 1e-6:
+        lpad = -(-lpad // step) * step               # whole SGBM pixels: the image keeps its sampling phase
+    y0, x1, y1 = (0, W, H) if roi is None else (max(ry - pad, 0), min(rx + rw + pad, W), min(ry + rh + pad, H))
+    ox = x0 - lpad                                   # the (padded) crop's first column in image px
     lg = cv2.cvtColor(left_rgb[y0:y1, x0:x1], cv2.COLOR_RGB2GRAY)
     rg = cv2.cvtColor(right_rgb[y0:y1, x0:x1], cv2.COLOR_RGB2GRAY)
+    if lpad:
+        lg = cv2.copyMakeBorder(lg, 0, 0, lpad, 0, cv2.BORDER_REPLICATE)
+        rg = cv2.copyMakeBorder(rg, 0, 0, lpad, 0, cv2.BORDER_REPLICATE)
+    cw = x1 - ox                                     # crop width incl. the padding
     if s != 1.0:
         lg = cv2.resize(lg, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
         rg = cv2.resize(rg, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
     sy = (y1 - y0) / lg.shape[0]
-    sx = (x1 - x0) / lg.shape[1]
+    sx = cw / lg.shape[1]
     d_lo = d_lo_full / sx - 3
     d_hi = d_hi_full / sx + 3
     min_d = int(np.floor(d_lo))
@@ -87,17 +102,21 @@ def height_map(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCamera
                                  mode=_SGBM_MODES[cfg.sgbm_mode])
     disp = sgbm.compute(lg, rg).astype(np.float32) / 16.0 * sx
     disp[disp < min_d * sx] = np.nan
+    if lpad:
+        # a match on the padding is none: the point's right-image view lies off the image
+        u_full = ox + (np.arange(disp.shape[1], dtype=np.float32) + 0.5) * sx - 0.5
+        disp[(u_full[None, :] - disp) < 0.5 * b * sx] = np.nan
     z = stereo.depth_from_disparity(disp).astype(np.float32)
     # world z of the back-projected pixel (at the pixel's full-resolution position):
     # row 2 of world_from_left_optical applied to (x, y, z)
     h, w = disp.shape
     T = stereo.world_from_left_optical
-    us = ((x0 + (np.arange(w, dtype=np.float32) + 0.5) * sx - 0.5 - stereo.left.cx) / stereo.left.fx)[None, :]
+    us = ((ox + (np.arange(w, dtype=np.float32) + 0.5) * sx - 0.5 - stereo.left.cx) / stereo.left.fx)[None, :]
     vs = ((y0 + (np.arange(h, dtype=np.float32) + 0.5) * sy - 0.5 - stereo.left.cy) / stereo.left.fy)[:, None]
     height = (T[2, 0] * us * z + T[2, 1] * vs * z + T[2, 2] * z + T[2, 3]) * 1000.0
     height = np.where(np.isfinite(z), height, np.nan).astype(np.float32)
     out = np.full((H, W), np.nan, np.float32)
-    out[y0:y1, x0:x1] = cv2.resize(height, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST)
+    out[y0:y1, x0:x1] = cv2.resize(height, (cw, y1 - y0), interpolation=cv2.INTER_NEAREST)[:, lpad:]
     return out
 
 

@@ -15,6 +15,7 @@ from grasp_fce_common.gripper import GRIPPER_PARAMS, gripper_from_parameters
 from grasp_fce_common.param_spec import ParamSpec, spec_table
 from grasp_fce_common.parameter_file import ParameterFileError, load_yaml, node_parameters
 from grasp_fce_perception.cluster_segmentation import SegmentationConfig
+from grasp_fce_perception.depth_split import DepthSplitConfig
 from grasp_fce_perception.factors import GripperGeometry, ToolPose
 from grasp_fce_perception.grasp_planner import PLANNER_PARAMETERS, GraspPlannerConfig
 from grasp_fce_perception.pipeline import PerceptionConfig
@@ -23,6 +24,7 @@ from grasp_fce_perception.stereo_depth import StereoMatchConfig
 _SEG = SegmentationConfig()
 _CFG = PerceptionConfig()
 _ST = StereoMatchConfig()
+_DS = DepthSplitConfig()
 
 PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("sync.mode", "exact", "Pairing of left/right images and camera infos: 'exact' stamps, or "
@@ -132,6 +134,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stereo.samples_on_stalk", _CFG.stereo_samples_on_stalk, "Each stalk sample moves to the stalk "
               "pixel nearest its point on the chord B-A (a bent stalk is matched on itself, not on the belt "
               "inside its bend); false: samples on the chord"),
+    ParamSpec("stereo.pad_left_edge", _DS.pad_left_edge, "The height map's crops are padded on the left so that "
+              "SGBM's unmatched first minDisparity + numDisparities columns (~310 px) miss a pile near the image's "
+              "left edge (false: those columns have no height)"),
     ParamSpec("factors.centroid_weights", _CFG.centroid_weights, "f(x, y) of Eq 25: grey, saturation or "
               "uniform", choices=("grey", "saturation", "uniform")),
     ParamSpec("factors.occlusion_line", _CFG.occlusion_line, "Eq 23: line splitting the cluster into halves: "
@@ -198,7 +203,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
                              merge_split_leftovers=bool(v["segmentation.merge_split_leftovers"]))
     stereo = StereoMatchConfig(patch_radius_px=int(v["stereo.patch_radius_px"]), samples=int(v["stereo.samples"]))
     cfg = PerceptionConfig(
-        segmentation=seg, stereo=stereo,
+        segmentation=seg, stereo=stereo, depth_split=DepthSplitConfig(pad_left_edge=bool(v["stereo.pad_left_edge"])),
         min_cluster_area_mm2=float(v["clusters.min_area_mm2"]),
         max_hole_area_mm2=max(float(v["clusters.max_hole_area_mm2"]), 1e-6),
         close_mm=max(float(v["clusters.close_mm"]), 1e-6),

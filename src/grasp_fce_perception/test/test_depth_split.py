@@ -69,6 +69,30 @@ def test_height_map_of_a_flat_textured_belt_is_zero():
     assert abs(float(np.nanmedian(core))) < 8.0
 
 
+def test_height_map_pads_sgbms_unmatched_band_off_a_pile_at_the_left_edge():
+    """SGBM leaves its input's first minDisparity + numDisparities columns unmatched (63 px here). A box
+    at the image's left edge has no columns to spare, so without padding its left columns get no height;
+    with it they do wherever the match lies inside the right image (u >= the belt's disparity, 34 px)."""
+    rig = StereoCameraModel.from_intrinsics(320, 240, 300.0, 300.0, 159.5, 119.5, 0.09, height_m=0.8)
+    rng = np.random.default_rng(0)
+    tex = cv2.GaussianBlur(rng.uniform(0, 255, (240, 400)).astype(np.float32), (0, 0), 1.2)
+    d = round(float(rig.disparity_from_depth(0.8)))
+    left = np.repeat(tex[:, :320, None], 3, axis=2).astype(np.uint8)
+    right = np.repeat(tex[:, d:320 + d, None], 3, axis=2).astype(np.uint8)
+    roi = (0, 40, 160, 160)
+    padded = height_map(left, right, rig, 300.0, DepthSplitConfig(scale=1.0), roi)
+    bare = height_map(left, right, rig, 300.0, DepthSplitConfig(scale=1.0, pad_left_edge=False), roi)
+    band = (slice(60, 180), slice(d + 6, 60))          # matchable, but inside SGBM's band without padding
+    assert np.isfinite(padded[band]).mean() > 0.8
+    assert abs(float(np.nanmedian(padded[band]))) < 8.0
+    assert np.isfinite(bare[band]).mean() < 0.2
+    # away from the band both agree
+    far = (slice(60, 180), slice(80, 150))
+    both = np.isfinite(padded[far]) & np.isfinite(bare[far])
+    assert both.mean() > 0.8
+    assert float(np.max(np.abs(padded[far][both] - bare[far][both]))) < 1.0
+
+
 def test_rectify_pair_is_identity_without_distortion_and_remaps_with_it():
     rig = StereoCameraModel.from_intrinsics(160, 120, 150.0, 150.0, 79.5, 59.5, 0.09)
     img = np.random.default_rng(1).integers(0, 255, (120, 160, 3), dtype=np.uint8)
