@@ -108,4 +108,5 @@
       surface_spacing_mm: 3.0       # grid of the height-map points
       surface_stalk_band_mm: 4.0    # height-map points this close to the planned stalk are the stalk itself
       surface_min_height_mm: 5.0    # lower ones are the belt
+      stalk_polyline_mm: 3.0        # the seen stalk follows its pixels (a point every 3 mm; 0 = the line A-B)
       surface_own_region: true      # the own region's height-map points join its fitted berries

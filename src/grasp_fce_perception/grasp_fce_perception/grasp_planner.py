@@ -109,6 +109,7 @@ class GraspPlannerConfig:
     surface_stalk_band_mm: float = 4.0        # height-map points this close to the planned stalk are the stalk
     surface_min_height_mm: float = 5.0        # height-map points lower than this are the belt (stereo noise)
     surface_own_region: bool = True           # height_map: the own region's points join its berry fits
+    stalk_polyline_mm: float = 3.0            # seen stalk: a point every this along its pixels (0 = the line A-B)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "yaw_offsets_deg", tuple(float(v) for v in self.yaw_offsets_deg))
@@ -232,6 +233,9 @@ PLANNER_PARAMETERS: tuple[PlannerParam, ...] = (
     _p("surface_own_region", "With obstacle_model height_map, the own region's height-map points (outside the "
        "stalk band) join the fitted own berries (a berry the fit missed or misplaced; another cluster's berries "
        "in the same region)"),
+    _p("stalk_polyline_mm", "The seen stalk given to the planner follows its detected pixels with a point about "
+       "every this (mm), so a bent stalk's local heading sets the jaw's yaw; 0 = the straight line A-B (, E)",
+       0.0, 50.0),
 )
 
 

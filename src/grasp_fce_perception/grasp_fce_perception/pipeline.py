@@ -31,7 +31,7 @@ from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_grey_
 from grasp_fce_perception.label_fill import nearest_label_fill
 from grasp_fce_perception.overlying_stalks import OverlyingConfig, find_overlying_stalks, foot_region, stalk_for_region
 from grasp_fce_perception.pile_order import lying_on
-from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line
+from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line, stalk_centreline_px
 from grasp_fce_perception.stalk_detection import (
     StalkConfig,
     StalkObservation,
@@ -771,7 +771,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         # e211 is the move to the grasp the robot will make)
         ta = time.perf_counter()
         grasp_pt, grasp_yaw, grasp_plan = plan_seen_grasp(
-            cfg.grasp_planner, gripper, seen_stalk_line(A, B, E, st.has_node), np.vstack([st.p_a, st.p_b]),
+            cfg.grasp_planner, gripper, _planned_stalk_line(stereo, st, d_a, d_b, A, B, E, cfg, scale.px_per_mm),
+            np.vstack([st.p_a, st.p_b]),
             region, seg.regions, seen_berries, scale.px_per_mm, grasp, yaw, stalk_pixels=st.pixels)
         k211 = fx.FACTOR_NAMES.index("x211")
         values[k211:k211 + 4] = fx.e211_pose_change(tool_pose, grasp_pt, grasp_yaw)
@@ -794,6 +795,26 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     timings.update(berries=t_berry, depth=t_depth, factors=t_fac, grasp=t_grasp, total=time.perf_counter() - t0)
     return PipelineResult(observations=observations, rejected=rejected, labels=seg.labels, timings=timings,
                           belt=belt)
+
+
+def _planned_stalk_line(stereo: StereoCameraModel, st: StalkObservation, d_a: float, d_b: float, A: np.ndarray,
+                        B: np.ndarray, E: np.ndarray, cfg: PerceptionConfig, px_per_mm: float) -> np.ndarray:
+    """The seen stalk for the grasp planner (world, m): A, points along the detected stalk pixels, B (, E).
+
+    The points' depths come from the stalk's fitted disparities, affine along the chord B-A as the fit
+    itself (stereo_depth); `grasp_planner.stalk_polyline_mm` 0 gives the straight line A-B (, E)."""
+    line = seen_stalk_line(A, B, E, st.has_node)
+    step_mm = cfg.grasp_planner.stalk_polyline_mm
+    if step_mm <= 0:
+        return line
+    centre = stalk_centreline_px(st.pixels, st.p_a, st.p_b, step_mm * px_per_mm)
+    if len(centre) <= 2:
+        return line
+    chord = np.asarray(st.p_a, float) - np.asarray(st.p_b, float)
+    t = np.clip((centre - st.p_b) @ chord / max(float(chord @ chord), 1e-9), 0.0, 1.0)
+    pts = stereo.pixel_disparity_to_world(centre, d_b + t * (d_a - d_b))
+    pts[0], pts[-1] = A, B
+    return np.vstack([pts, line[2:]])
 
 
 def _with_pile_order(observations: list[ClusterObservation], labels: np.ndarray, heights: np.ndarray,

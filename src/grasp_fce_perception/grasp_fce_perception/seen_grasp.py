@@ -39,7 +39,7 @@ import numpy as np
 
 from grasp_fce_perception.grasp_planner import GraspPlan, GraspPlannerConfig, distinct_alternatives, plan_grasp
 
-__all__ = ["RegionBerries", "berry_spheres", "plan_seen_grasp", "seen_stalk_line"]
+__all__ = ["RegionBerries", "berry_spheres", "plan_seen_grasp", "seen_stalk_line", "stalk_centreline_px"]
 
 
 def _rays_to_heights(stereo: Any, uv: np.ndarray, z_world: np.ndarray) -> np.ndarray:
@@ -180,6 +180,34 @@ def seen_stalk_line(a: np.ndarray, b: np.ndarray, e: np.ndarray | None, has_node
     if has_node and e is not None and float(np.linalg.norm(np.asarray(e, dtype=float) - pts[1])) > 1e-6:
         pts.append(np.asarray(e, dtype=float))
     return np.vstack(pts)
+
+
+def stalk_centreline_px(pixels: np.ndarray, p_a: np.ndarray, p_b: np.ndarray, step_px: float) -> np.ndarray:
+    """(K, 2) image points from A to B along the detected stalk: A, the mean pixel of each `step_px`
+    slice across the chord B-A, B.
+
+    Why: the planner takes the jaw's yaw from the local heading of the stalk line it is given. The
+    straight line A-B misses a stalk's bend: on a stalk bending near its free end (mixed seed 1) the
+    one yaw that cleared its own berries at A lay 11 deg off A-B, between two of the planner's yaw
+    offsets (docs/perception.md, "Fourteenth round"). The slices are taken along the chord, so a
+    stalk that bends back on itself (more than 90 deg) is not followed; A-B is returned then, and
+    when there are no pixels."""
+    a, b = np.asarray(p_a, dtype=float), np.asarray(p_b, dtype=float)
+    chord = a - b
+    length = float(np.linalg.norm(chord))
+    px = np.asarray(pixels, dtype=float).reshape(-1, 2)
+    if length < 2.0 * step_px or len(px) < 3 or step_px <= 0:
+        return np.vstack([a, b])
+    t = (px - b) @ chord / length ** 2
+    keep = (t > 0.0) & (t < 1.0)
+    k = max(round(length / step_px), 2)
+    idx = np.minimum((t[keep] * k).astype(int), k - 1)
+    counts = np.bincount(idx, minlength=k)
+    if (counts == 0).any():
+        return np.vstack([a, b])
+    sums = np.column_stack([np.bincount(idx, px[keep, 0], k), np.bincount(idx, px[keep, 1], k)])
+    mids = (sums / counts[:, None])[::-1]                    # from the slice at A to the one at B
+    return np.vstack([a, mids, b])
 
 
 def _stalk_band(stalk_px: np.ndarray, lo: np.ndarray, hi: np.ndarray, band_px: float) -> np.ndarray:

@@ -10,7 +10,13 @@ import pytest
 from grasp_fce_perception.berry_detection import BerryFit
 from grasp_fce_perception.factors import GripperGeometry
 from grasp_fce_perception.grasp_planner import GraspPlannerConfig
-from grasp_fce_perception.seen_grasp import RegionBerries, berry_spheres, plan_seen_grasp, seen_stalk_line
+from grasp_fce_perception.seen_grasp import (
+    RegionBerries,
+    berry_spheres,
+    plan_seen_grasp,
+    seen_stalk_line,
+    stalk_centreline_px,
+)
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 
 CAM = StereoCameraModel.default()
@@ -143,3 +149,40 @@ def test_stalk_line_keeps_e_only_for_a_node():
     assert len(seen_stalk_line(a, b, e, True)) == 3
     assert len(seen_stalk_line(a, b, e, False)) == 2
     assert len(seen_stalk_line(a, b, b.copy(), True)) == 2
+
+
+def _arc_pixels(radius: float, a0: float, a1: float, width: float = 3.0) -> np.ndarray:
+    """Pixels (u, v) of a stalk drawn as an arc of `radius` px round (200, 200) from angle a0 to a1 (rad)."""
+    vs, us = np.mgrid[0:400, 0:400]
+    r = np.hypot(us - 200.0, vs - 200.0)
+    ang = np.arctan2(vs - 200.0, us - 200.0)
+    m = (np.abs(r - radius) <= width / 2) & (ang >= min(a0, a1)) & (ang <= max(a0, a1))
+    return np.column_stack([us[m], vs[m]])
+
+
+def test_the_centreline_follows_a_bent_stalk_and_its_heading_at_a():
+    a0, a1 = 0.0, 1.2                                    # a 69 deg arc of radius 80 px
+    px = _arc_pixels(80.0, a0, a1)
+    p_a = np.array([200.0 + 80.0 * np.cos(a0), 200.0 + 80.0 * np.sin(a0)])
+    p_b = np.array([200.0 + 80.0 * np.cos(a1), 200.0 + 80.0 * np.sin(a1)])
+    line = stalk_centreline_px(px, p_a, p_b, step_px=6.0)
+    assert len(line) > 8
+    assert np.allclose(line[0], p_a) and np.allclose(line[-1], p_b)
+    # every point lies on the arc (within the stalk's half width), in order from A to B
+    r = np.hypot(line[:, 0] - 200.0, line[:, 1] - 200.0)
+    assert np.abs(r[1:-1] - 80.0).max() < 2.0
+    ang = np.arctan2(line[:, 1] - 200.0, line[:, 0] - 200.0)
+    assert np.all(np.diff(ang) > 0)
+    # the heading leaving A is the arc's tangent (90 deg), not the chord's (124.4 deg)
+    d = line[2] - line[0]
+    heading = np.degrees(np.arctan2(d[1], d[0]))
+    assert abs(heading - 90.0) < 12.0
+    chord = np.degrees(np.arctan2(*(p_b - p_a)[::-1]))
+    assert abs(chord - heading) > 20.0
+
+
+def test_the_centreline_is_the_chord_without_pixels_or_for_a_stalk_shorter_than_two_steps():
+    a, b = np.array([10.0, 10.0]), np.array([40.0, 10.0])
+    assert np.allclose(stalk_centreline_px(np.zeros((0, 2)), a, b, 5.0), [a, b])
+    assert np.allclose(stalk_centreline_px(np.array([[20, 10], [25, 10], [30, 10]]), a, b, 20.0), [a, b])
+    assert np.allclose(stalk_centreline_px(np.array([[20, 10]]), a, b, 0.0), [a, b])
