@@ -120,10 +120,10 @@ class PerceptionConfig:
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be >= 0 (0 = off), got {v}")
-        if not isinstance(self.stereo_samples_on_stalk, bool):
-            raise ValueError(f"stereo_samples_on_stalk must be true or false, got {self.stereo_samples_on_stalk!r}")
-        if not isinstance(self.stalk_tip_touch_fallback, bool):
-            raise ValueError(f"stalk_tip_touch_fallback must be true or false, got {self.stalk_tip_touch_fallback!r}")
+        for name in ("stereo_samples_on_stalk", "stalk_tip_touch_fallback"):
+            v = getattr(self, name)
+            if not isinstance(v, bool):
+                raise ValueError(f"{name} must be true or false, got {v!r}")
         if not np.isfinite(self.stalk_tip_touch_mm) or self.stalk_tip_touch_mm < 0:
             raise ValueError(f"stalk_tip_touch_mm must be >= 0, got {self.stalk_tip_touch_mm}")
         if not np.isfinite(self.stalk_min_chroma) or not 0 <= self.stalk_min_chroma < 1:
