@@ -18,6 +18,9 @@ threads = --threads, 1), and compares every published cluster with the world:
   matched cluster's A: a wrong stalk, which would send the gripper astray);
 - stalk A / B errors (world, mm) of every found cluster (a published region
   matched to the true cluster it overlaps most; a wrong stalk counts with its error);
+  where several regions overlap one cluster most, the one carrying its own stalk
+  is the match (the nearest A), else the first published, and the others are its
+  second detections: the figures do not depend on the order of publication;
 - grasp_on_stalk_rate: share of the found clusters whose published grasp point
   lies within --on-stalk-mm (3-D) of their own stalk's centre line;
 - seen but not graspable: regions reported with a hidden stalk, and how many
@@ -151,6 +154,30 @@ def _pick_test(world: object, observations: list, gripper: GripperGeometry, pick
             true_picks[t.result.name] = true_picks.get(t.result.name, 0) + 1
 
 
+def match_detections(observations: list, label: np.ndarray, region_labels: np.ndarray,
+                     true_a: dict[int, np.ndarray]) -> tuple[dict[int, object], int, int]:
+    """Each true cluster's detection: (cluster id -> observation, duplicates, no-cluster count).
+
+    A detection belongs to the true cluster it overlaps most. Of several that overlap one
+    cluster most, the one carrying that cluster's own stalk (A within OWN_STALK_MM, the nearest)
+    is its match; without one, the first published; the rest are second detections. So a cluster
+    split in two pieces, one with its stalk, is found whichever piece is published first."""
+    by_cid: dict[int, list[tuple[float, int, object]]] = {}
+    nothing = 0
+    for k, o in enumerate(observations):
+        ids, cnt = np.unique(label[region_labels == o.region_label], return_counts=True)
+        cnt, ids = cnt[ids > 0], ids[ids > 0]
+        if not len(ids):
+            nothing += 1
+            continue
+        cid = int(ids[np.argmax(cnt)])
+        ea = float(np.linalg.norm(o.stalk_a - true_a[cid])) * 1000.0
+        by_cid.setdefault(cid, []).append((ea if ea < OWN_STALK_MM else np.inf, k, o))
+    matched = {cid: min(group, key=lambda t: (t[0], t[1]))[2] for cid, group in by_cid.items()}
+    duplicates = sum(len(group) - 1 for group in by_cid.values())
+    return matched, duplicates, nothing
+
+
 MISS_CAUSES = ("own stalk published on a region mostly another cluster",
                "its region holds its stalk but was published with another",
                "its region has no stalk candidate there (stalk over berries, or cut)",
@@ -188,19 +215,12 @@ def _explain(world: object, label: np.ndarray, part: np.ndarray, res: object, ca
     _, stalk_cfg, _ = _pixel_configs(cfg, scale)
     light = cv2.cvtColor(cv2.GaussianBlur(left, (0, 0), 1.0), cv2.COLOR_RGB2Lab)[:, :, 0]
     true_a = {cid: np.asarray(cl.stalk_a, float) for cid, cl in world.clusters.items()}
-    seen: set[int] = set()
     found: set[int] = set()
-    for o in res.observations:
-        ids, cnt = np.unique(label[res.labels == o.region_label], return_counts=True)
-        cnt, ids = cnt[ids > 0], ids[ids > 0]
-        if not len(ids):
-            falses[FALSE_CAUSES[3]] = falses.get(FALSE_CAUSES[3], 0) + 1
-            continue
-        cid = int(ids[np.argmax(cnt)])
-        if cid in seen:
-            falses[FALSE_CAUSES[2]] = falses.get(FALSE_CAUSES[2], 0) + 1
-            continue
-        seen.add(cid)
+    matched, n_dup, n_nothing = match_detections(res.observations, label, res.labels, true_a)
+    for k, n in ((FALSE_CAUSES[3], n_nothing), (FALSE_CAUSES[2], n_dup)):
+        if n:
+            falses[k] = falses.get(k, 0) + n
+    for cid, o in matched.items():
         if float(np.linalg.norm(o.stalk_a - true_a[cid])) * 1000.0 < OWN_STALK_MM:
             found.add(cid)
             continue
@@ -298,22 +318,13 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
         truth_tab = true_factor_table(world, cam, gripper, tool, fr) if a.factors else {}
         visible = {cid: int((label == cid).sum()) for cid in world.clusters}
         stalk_visible = {cid: int(((label == cid) & (part == 3)).sum()) for cid in world.clusters}
-        matched: dict[int, object] = {}
         n_det += len(res.observations)
-        for o in res.observations:
-            m = res.labels == o.region_label
-            ids, cnt = np.unique(label[m], return_counts=True)
-            cnt, ids = cnt[ids > 0], ids[ids > 0]
-            if len(ids) == 0:
-                n_false += 1
-                n_nothing += 1
-                continue
-            cid = int(ids[np.argmax(cnt)])
-            if cid in matched:
-                n_false += 1
-                n_dup += 1
-                continue
-            matched[cid] = o
+        true_a = {cid: np.asarray(cl.stalk_a, float) for cid, cl in world.clusters.items()}
+        matched, dup, nothing = match_detections(res.observations, label, res.labels, true_a)
+        n_false += dup + nothing
+        n_dup += dup
+        n_nothing += nothing
+        for cid, o in matched.items():
             cl = world.clusters[cid]
             ea = float(np.linalg.norm(o.stalk_a - cl.stalk_a)) * 1000.0
             if ea >= OWN_STALK_MM:

@@ -81,3 +81,35 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path, args, what):
     out = _run(*args, cache=tmp_path)
     assert out.returncode == 2
     assert what in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_a_cluster_split_in_two_is_found_by_the_piece_with_its_stalk_whichever_is_published_first():
+    sys.path.insert(0, str(BENCH.parent))
+    from types import SimpleNamespace
+
+    import bench_perception as bp
+
+    label = np.zeros((40, 80), np.int32)
+    label[:, :40] = 1                           # true cluster 1: the left half
+    label[:, 40:] = 2                           # true cluster 2: the right half
+    regions = np.zeros_like(label)
+    regions[:, :20] = 1                         # published region 1: a piece of cluster 1, a sliver as stalk
+    regions[:, 20:40] = 2                       # published region 2: the rest of cluster 1, with its stalk
+    regions[:, 40:] = 3                         # published region 3: cluster 2 with a stalk 40 mm off
+    true_a = {1: np.array([0.10, 0.0, 0.05]), 2: np.array([0.30, 0.0, 0.05])}
+    sliver = SimpleNamespace(region_label=1, stalk_a=np.array([0.16, 0.0, 0.05]))
+    own = SimpleNamespace(region_label=2, stalk_a=np.array([0.102, 0.0, 0.05]))
+    wrong = SimpleNamespace(region_label=3, stalk_a=np.array([0.34, 0.0, 0.05]))
+    for order in ([sliver, own, wrong], [own, sliver, wrong]):
+        matched, duplicates, nothing = bp.match_detections(order, label, regions, true_a)
+        assert matched[1] is own and matched[2] is wrong
+        assert (duplicates, nothing) == (1, 0)
+    # without the own stalk the first published piece is the match, the other its second detection
+    matched, duplicates, _ = bp.match_detections([sliver, wrong], label, regions, true_a)
+    assert matched[1] is sliver and duplicates == 0
+    regions[:, 40:] = 0                         # a region over the belt only
+    belt = SimpleNamespace(region_label=4, stalk_a=np.zeros(3))
+    regions[:5, 40:45] = 4
+    label[:5, 40:45] = 0
+    _, _, nothing = bp.match_detections([own, belt], label, regions, true_a)
+    assert nothing == 1
