@@ -65,6 +65,7 @@
       retry_same_pose_after_change: true  # once a pick changed the pile, a failed pose may be tried again as it is
       retry_order: fresh_first   # fresh_first: clusters that have not failed in this batch first | priority
       pile_order: true           # a target goes after the targets perception sees lying on it (docs/robot.md, "Pile order")
+      pile_order_unpublished: true   # with it: targets that no unpublished region (stalk hidden) lies on go first
       defer_predicted_failures: false     # true: targets whose planner score is below -defer_margin_miss_mm go last
       defer_margin_miss_mm: 5.0
       predicted_failure_attempts: 0       # grasps per cluster at poses the planner predicts to fail (score < -margin): 0 = none (docs/robot.md, measured 0 / 1 / 3)

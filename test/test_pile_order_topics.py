@@ -55,3 +55,33 @@ def test_a_cluster_lying_on_another_is_named_forwarded_and_taken_first(ros_conte
     accepted = queue.submit(TargetBatch(0, tuple(converted)), robot_moving=False).accepted
     order = [world_id[tg.cluster_id] for tg in accepted]
     assert order.index(4) < order.index(3), f"accepted order in world ids: {order}"
+
+
+def test_an_unpublished_cluster_lying_on_a_target_is_counted_forwarded_and_taken_last(ros_context, spin):
+    """mixed, seed 1, batch 1: regions seen without a visible stalk lie on two of the published clusters.
+    perception_node counts them (`unpublished_lying_on_it`), evaluator_node forwards the count, the robot's
+    conversion keeps it, and its queue with cycle.pile_order_unpublished takes the clear targets first."""
+    from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+    from grasp_fce_robot_sim.node.ros_messages import targets_from_msg
+    from grasp_fce_robot_sim.robot.robot_config import load_robot_config
+    from grasp_fce_robot_sim.robot.target_queue import TargetBatch, TargetQueue
+    from grasp_fce_robot_sim.world.renderer import StereoRenderer
+    from grasp_fce_robot_sim.world.scene_generator import generate_batch
+
+    cam = StereoCameraModel.load(CONFIG / "camera.yaml")
+    frame = StereoRenderer(cam).render(generate_batch("mixed", 1, 1))
+    robot = load_robot_config(CONFIG / "gripper.yaml", CONFIG / "robot.yaml")
+    assert robot.cycle.pile_order and robot.cycle.pile_order_unpublished
+    got, ranked = perception_evaluator_chain(ros_context, spin, frame.left, frame.right, cam, 43, "unpublished_probe")
+    counts = {c.id: int(c.unpublished_lying_on_it) for c in got.clusters}
+    assert any(counts.values()) and not all(counts.values()), f"unpublished regions on each cluster: {counts}"
+    for t in ranked.targets:                    # forwarded unchanged by the evaluator
+        assert int(t.unpublished_lying_on_it) == counts[t.cluster_id]
+    converted, refused = targets_from_msg(ranked, robot.geometry.base_height)
+    assert not refused
+    assert [tg.unpublished_on for tg in converted] == [counts[tg.cluster_id] for tg in converted]
+    queue = TargetQueue(lambda tg: None, robot.cycle.max_attempts, pile_order=True, pile_order_unpublished=True)
+    queue.new_batch(0)
+    accepted = queue.submit(TargetBatch(0, tuple(converted)), robot_moving=False).accepted
+    carrying = [tg.unpublished_on > 0 for tg in accepted]
+    assert not carrying[0] and carrying == sorted(carrying), f"accepted (carrying an unpublished region): {carrying}"

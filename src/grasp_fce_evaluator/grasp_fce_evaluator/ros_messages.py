@@ -111,6 +111,7 @@ def targets_message(
         target.alternative_grasp_yaws = [float(y) for y in cluster.alternative_grasp_yaws]
         target.alternative_grasp_scores = [float(x) for x in cluster.alternative_grasp_scores]
         target.lying_on_it = [int(i) for i in cluster.lying_on_it]
+        target.unpublished_lying_on_it = int(cluster.unpublished_lying_on_it)
         target.explanation = result.explanations[index]
         target.contribution_names = list(result.contribution_names)
         target.contributions = [float(x) for x in result.contributions[index]]

@@ -39,3 +39,6 @@ float64[] alternative_grasp_scores # mm, as grasp_score
 # Pile order (docs/perception.md, "Pile order"): ids of the clusters of this array that stereo sees
 # lying on this one (higher along their shared border); grasping this one first would pin or drop them.
 uint32[] lying_on_it
+# How many regions without a visible stalk (seen, not published: not in this array) stereo sees lying
+# on this one the same way: grasping this one would drop them (the robot's cycle.pile_order_unpublished).
+uint32 unpublished_lying_on_it

@@ -20,3 +20,5 @@ float64[] alternative_grasp_scores
 # Forwarded from the cluster's ClusterFactors: cluster_id of the clusters of the same frame seen lying on
 # this one (the robot's cycle.pile_order takes those first).
 uint32[] lying_on_it
+# Forwarded from ClusterFactors: regions without a visible stalk seen lying on this one (a count).
+uint32 unpublished_lying_on_it

@@ -373,6 +373,7 @@ class PerceptionNode(Node):
             c.alternative_grasp_yaws = [float(a.yaw) for a in alternatives]
             c.alternative_grasp_scores = [float(a.score) for a in alternatives]
             c.lying_on_it = [int(i) for i in o.lying_on_it]
+            c.unpublished_lying_on_it = int(o.unpublished_lying_on_it)
             msg.clusters.append(c)
         return msg
 

@@ -179,6 +179,7 @@ class ClusterObservation:
     alternatives: tuple = ()           # grasp_planner.GraspAlternative retry poses, best first (seen_grasp)
     grasp_score: float = float("nan")  # planner score of the grasp pose, mm (< 0: misses a margin; nan: midpoint)
     lying_on_it: tuple[int, ...] = ()  # ids of the observations seen lying on this one (pile_order.py)
+    unpublished_lying_on_it: int = 0   # regions seen but not published (stalk hidden, ...) lying on it
 
     def factor(self, name: str) -> float:
         return float(self.values[fx.FACTOR_NAMES.index(name)])
@@ -788,7 +789,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             grasp_score=(grasp_plan.score if grasp_plan is not None and np.array_equal(grasp_pt, grasp_plan.point)
                          else float("nan")),
         ))
-    if cfg.pile_order_step_mm > 0 and heights is not None and len(observations) > 1:
+    if cfg.pile_order_step_mm > 0 and heights is not None and observations and len(seg.regions) > 1:
         t = time.perf_counter()
         observations = _with_pile_order(observations, seg.labels, heights, cfg, scale)
         timings["pile_order"] = time.perf_counter() - t
@@ -819,11 +820,17 @@ def _planned_stalk_line(stereo: StereoCameraModel, st: StalkObservation, d_a: fl
 
 def _with_pile_order(observations: list[ClusterObservation], labels: np.ndarray, heights: np.ndarray,
                      cfg: PerceptionConfig, scale: _Scale) -> list[ClusterObservation]:
-    """The observations with `lying_on_it`: the published clusters stereo sees lying on each (pile_order.py)."""
+    """The observations with `lying_on_it`, the published clusters stereo sees lying on each, and
+    `unpublished_lying_on_it`, how many regions that are not published lie on it (pile_order.py).
+
+    Why the unpublished ones count: a cluster whose stalk is hidden cannot be taken, but taking the
+    one it lies on drops it (damaged); the robot then prefers targets nothing lies on (measured on
+    the line: docs/accuracy.md, "Fifteenth round")."""
     by_label = {o.region_label: o.id for o in observations}
-    on = lying_on(labels, heights, list(by_label), max(round(scale.px(cfg.pile_order_band_mm)), 1),
-                  cfg.pile_order_step_mm)
-    return [replace(o, lying_on_it=tuple(sorted(by_label[lab] for lab in on.get(o.region_label, ()))))
+    every = [int(v) for v in np.unique(labels) if v > 0]
+    on = lying_on(labels, heights, every, max(round(scale.px(cfg.pile_order_band_mm)), 1), cfg.pile_order_step_mm)
+    return [replace(o, lying_on_it=tuple(sorted(by_label[lab] for lab in on[o.region_label] if lab in by_label)),
+                    unpublished_lying_on_it=sum(1 for lab in on[o.region_label] if lab not in by_label))
             for o in observations]
 
 

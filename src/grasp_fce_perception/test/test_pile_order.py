@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+from pathlib import Path
+
 import numpy as np
 
 from grasp_fce_perception.pile_order import lying_on
+
+CONFIG = Path(__file__).resolve().parents[3] / "config"
 
 
 def _two_regions(h_left: float, h_right: float, gap: int = 0):
@@ -70,3 +75,23 @@ def test_the_debug_image_draws_an_arrow_from_the_upper_cluster_to_the_one_it_lie
     mid = with_arrow[98:103, 150:170].reshape(-1, 3)
     assert any(tuple(px) == (255, 140, 0) for px in mid)          # the arrow 2 -> 1 crosses the gap
     assert (without[98:103, 150:170] == 90).all()                  # nothing there without the relation
+
+
+def test_a_region_that_is_not_published_lying_on_a_cluster_is_counted_not_named():
+    """Region 2 (not published: say its stalk is hidden) lies on 1, and 3 (published) lies on 2: cluster 1
+    names no published cluster but counts one unpublished region on it; 3 carries nothing."""
+    from grasp_fce_perception.pipeline import PerceptionConfig, _Scale, _with_pile_order
+    from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+
+    labels = np.zeros((80, 240), np.int32)
+    labels[10:70, 10:80], labels[10:70, 80:150], labels[10:70, 150:230] = 1, 2, 3
+    heights = np.select([labels == 1, labels == 2, labels == 3], [40.0, 70.0, 100.0], 0.0).astype(np.float32)
+    obs = [replace(_observation(1, (45.0, 40.0)), region_label=1), replace(_observation(2, (190.0, 40.0)),
+                                                                          region_label=3)]
+    scale = _Scale(StereoCameraModel.load(CONFIG / "camera.yaml"))
+    out = {o.id: o for o in _with_pile_order(obs, labels, heights, PerceptionConfig(), scale)}
+    assert (out[1].lying_on_it, out[1].unpublished_lying_on_it) == ((), 1)
+    assert (out[2].lying_on_it, out[2].unpublished_lying_on_it) == ((), 0)
+    labels[labels == 2] = 0                    # without region 2, 3 and 1 lie apart: nothing on 1
+    out = {o.id: o for o in _with_pile_order(obs, labels, heights, PerceptionConfig(), scale)}
+    assert out[1].unpublished_lying_on_it == 0

@@ -469,3 +469,17 @@ def test_pile_order_takes_the_clusters_lying_on_a_target_first():
     assert [x.cluster_id for x in off.submit(batch, robot_moving=False).accepted] == [1, 2, 3, 4]
     loop = (replace(t(1, 1), lying_on=(2,)), replace(t(2, 2), lying_on=(1,)))
     assert [x.cluster_id for x in pile_precedence(loop)] == [1, 2]
+
+
+def test_pile_order_unpublished_takes_the_targets_nothing_lies_on_first():
+    """cycle.pile_order_unpublished: 1 is ranked first but an unpublished region (a cluster seen without a
+    visible stalk) lies on it: 2 and 3 go first, then 1. Every target carrying one: the plan's order.
+    The published relation still decides first: 4 lies on 3, so 4 goes before 3. Off: as pile_order alone."""
+    plan = (replace(t(1, 1), unpublished_on=1), t(2, 2), replace(t(3, 3), lying_on=(4,)), t(4, 4))
+    assert [x.cluster_id for x in pile_precedence(plan, unpublished_last=True)] == [2, 4, 3, 1]
+    assert [x.cluster_id for x in pile_precedence(plan)] == [1, 2, 4, 3]
+    every = tuple(replace(t(c, c), unpublished_on=2) for c in (1, 2, 3))
+    assert [x.cluster_id for x in pile_precedence(every, unpublished_last=True)] == [1, 2, 3]
+    q = TargetQueue(reach, 1, identify=lambda tg: None, pile_order=True, pile_order_unpublished=True)
+    q.new_batch(3)
+    assert [x.cluster_id for x in q.submit(TargetBatch(3, plan), robot_moving=False).accepted] == [2, 4, 3, 1]

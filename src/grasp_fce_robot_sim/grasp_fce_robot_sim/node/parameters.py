@@ -75,6 +75,10 @@ DESCRIPTIONS = {
     "cycle.pile_order": "each frame's accepted targets: one goes after every accepted target that perception sees "
                         "lying on it (GraspTarget.lying_on_it, higher along their shared border), the evaluator's "
                         "order otherwise (false: the evaluator's order only)",
+    "cycle.pile_order_unpublished": "with cycle.pile_order: of the targets no accepted target lies on, those that "
+                                    "no unpublished region (a cluster seen without a visible stalk, "
+                                    "GraspTarget.unpublished_lying_on_it) lies on go first: taking the others "
+                                    "drops that cluster",
     "cycle.retry_alternatives": "a retry of a failed pose takes the target's first published alternative pose that "
                                 "differs from every failed one; after a failure that alternative is tried once the "
                                 "frame's other targets are used up",

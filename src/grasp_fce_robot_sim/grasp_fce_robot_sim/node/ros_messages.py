@@ -57,7 +57,8 @@ def targets_from_msg(msg: GraspTargetArray, base_height: float) -> tuple[list[Ta
             for k, (q, yaw) in enumerate(zip(t.alternative_grasp_points, t.alternative_grasp_yaws, strict=False)))
         targets.append(Target(int(t.cluster_id), int(t.priority), p, float(t.grasp_yaw), float(t.score),
                               alternatives=alternatives, plan_score=float(t.grasp_score),
-                              lying_on=tuple(int(i) for i in t.lying_on_it)))
+                              lying_on=tuple(int(i) for i in t.lying_on_it),
+                              unpublished_on=int(t.unpublished_lying_on_it)))
     return targets, refused
 
 

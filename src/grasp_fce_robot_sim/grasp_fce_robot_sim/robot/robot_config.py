@@ -117,6 +117,7 @@ class CycleConfig:
     retry_same_pose_after_change: bool = True   # after a pick changed the pile a failed pose may be tried as is
     retry_order: str = "fresh_first"    # priority (evaluator's order) | fresh_first (never-failed clusters first)
     pile_order: bool = True             # a target goes after the targets perception sees lying on it (docs/robot.md)
+    pile_order_unpublished: bool = True   # ... and targets nothing unpublished lies on go first (docs/robot.md)
     defer_predicted_failures: bool = False   # targets whose planner score says a margin is missed go last
     defer_margin_miss_mm: float = 5.0   # ... when the score is below minus this (mm)
     predicted_failure_attempts: int = 0 # grasps per cluster at poses the planner predicts to fail (0: none)

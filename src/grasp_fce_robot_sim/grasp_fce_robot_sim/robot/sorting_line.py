@@ -143,7 +143,8 @@ def queue_settings(c: CycleConfig) -> dict[str, Any]:
                 defer_below_score=-c.defer_margin_miss_mm if c.defer_predicted_failures else None,
                 predicted_failure_attempts=c.predicted_failure_attempts,
                 predicted_failure_below=c.predicted_failure_margin_mm, empty_grasp_radius=c.empty_grasp_radius,
-                collision_retry_min_shift=c.collision_retry_min_shift, pile_order=c.pile_order)
+                collision_retry_min_shift=c.collision_retry_min_shift, pile_order=c.pile_order,
+                pile_order_unpublished=c.pile_order_unpublished)
 
 
 class SortingLine:

@@ -28,7 +28,8 @@ than allowed, nor repeat a grasp that has just failed on an unchanged pile. The 
    workspace or the joint limits -> REFUSED_UNREACHABLE with the kinematic reason.
 Accepted targets are executed in priority order (1 first; ties keep array order); with `pile_order`
 an accepted target goes after every accepted target of the frame that perception sees lying on it
-(`Target.lying_on`, stable otherwise: docs/robot.md, "Pile order").
+(`Target.lying_on`, stable otherwise: docs/robot.md, "Pile order"); with `pile_order_unpublished`, of
+those, the targets that no unpublished region lies on (`Target.unpublished_on`) go first.
 A new array for the current batch replaces the remaining plan (the newest frame wins).
 
 A refusal is reported once per batch: the same cluster refused for the same rule in a
@@ -70,6 +71,7 @@ class Target:
     origin_point: np.ndarray | None = None   # a retry at an alternative: the offered point (identifies the cluster)
     plan_score: float = math.nan  # the grasp planner's score of the pose, mm (< 0: a margin missed; nan: unknown)
     lying_on: tuple[int, ...] = ()   # cluster_id of the targets of the same frame seen lying on this one
+    unpublished_on: int = 0          # regions seen lying on this one that are no target (stalk hidden, ...)
 
 
 @dataclass(frozen=True)
@@ -146,7 +148,8 @@ class TargetQueue:
                   same_pose_after_change: bool = True, order: str = "priority",
                   defer_below_score: float | None = None, predicted_failure_attempts: int | None = None,
                   predicted_failure_below: float = 0.0, empty_grasp_radius: float = 0.0,
-                  collision_retry_min_shift: float = 0.0, pile_order: bool = False) -> None:
+                  collision_retry_min_shift: float = 0.0, pile_order: bool = False,
+                  pile_order_unpublished: bool = False) -> None:
         """Set the rules' thresholds (the constructor's, and a running node's parameter change: they apply
         from the next array on; the batch's attempts and failures are kept)."""
         if order not in RETRY_ORDERS:
@@ -164,6 +167,7 @@ class TargetQueue:
         self.collision_retry_min_shift = collision_retry_min_shift
         self.retry_min_yaw = math.radians(retry_min_yaw_deg)
         self.pile_order = pile_order
+        self.pile_order_unpublished = pile_order_unpublished
 
     def new_batch(self, batch_id: int) -> None:
         """The batch at the evaluation position changed: forget the old plan, attempts and refusals."""
@@ -376,7 +380,7 @@ class TargetQueue:
             taken.append((t, key))
         decision.accepted.sort(key=self._group)     # stable: each group keeps the evaluator's order
         if self.pile_order:
-            decision.accepted = pile_precedence(decision.accepted)
+            decision.accepted = pile_precedence(decision.accepted, self.pile_order_unpublished)
         self.plan = list(decision.accepted)
         decision.message = (f"batch {self.batch_id}: accepted {len(decision.accepted)}, "
                             f"refused {len(decision.refused)}"
@@ -478,14 +482,20 @@ class TargetQueue:
         return tuple(self.plan)
 
 
-def pile_precedence(plan: Sequence[Target]) -> list[Target]:
+def pile_precedence(plan: Sequence[Target], unpublished_last: bool = False) -> list[Target]:
     """`plan` reordered so that a target goes after every target of the plan lying on it (`lying_on`),
     the plan's order kept otherwise: each step takes the first remaining target that no remaining one
-    lies on (the first remaining when the relation loops)."""
+    lies on (the first remaining when the relation loops).
+
+    `unpublished_last`: of those, a target that nothing unpublished lies on either (`unpublished_on`
+    0: no cluster seen without a visible stalk rests on it) comes first; taking the others drops
+    that cluster (damaged), while the closed-loop ceiling takes the picks that move nothing first."""
     rest = list(plan)
     out: list[Target] = []
     while rest:
         ids = {t.cluster_id for t in rest}
-        k = next((i for i, t in enumerate(rest) if not (set(t.lying_on) - {t.cluster_id}) & ids), 0)
+        free = [i for i, t in enumerate(rest) if not (set(t.lying_on) - {t.cluster_id}) & ids]
+        clear = [i for i in free if not rest[i].unpublished_on] if unpublished_last else []
+        k = clear[0] if clear else (free[0] if free else 0)
         out.append(rest.pop(k))
     return out
