@@ -791,7 +791,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         ))
     if cfg.pile_order_step_mm > 0 and heights is not None and observations and len(seg.regions) > 1:
         t = time.perf_counter()
-        observations = _with_pile_order(observations, seg.labels, heights, cfg, scale)
+        observations = _with_pile_order(observations, seg.labels, heights, cfg, scale, [r.label for r in seg.regions])
         timings["pile_order"] = time.perf_counter() - t
     timings.update(berries=t_berry, depth=t_depth, factors=t_fac, grasp=t_grasp, total=time.perf_counter() - t0)
     return PipelineResult(observations=observations, rejected=rejected, labels=seg.labels, timings=timings,
@@ -819,16 +819,17 @@ def _planned_stalk_line(stereo: StereoCameraModel, st: StalkObservation, d_a: fl
 
 
 def _with_pile_order(observations: list[ClusterObservation], labels: np.ndarray, heights: np.ndarray,
-                     cfg: PerceptionConfig, scale: _Scale) -> list[ClusterObservation]:
+                     cfg: PerceptionConfig, scale: _Scale, region_labels: list[int]) -> list[ClusterObservation]:
     """The observations with `lying_on_it`, the published clusters stereo sees lying on each, and
-    `unpublished_lying_on_it`, how many regions that are not published lie on it (pile_order.py).
+    `unpublished_lying_on_it`, how many of the other `region_labels` (regions not published) lie on it
+    (pile_order.py).
 
     Why the unpublished ones count: a cluster whose stalk is hidden cannot be taken, but taking the
     one it lies on drops it (damaged); the robot then prefers targets nothing lies on (measured on
     the line: docs/accuracy.md, "Fifteenth round")."""
     by_label = {o.region_label: o.id for o in observations}
-    every = [int(v) for v in np.unique(labels) if v > 0]
-    on = lying_on(labels, heights, every, max(round(scale.px(cfg.pile_order_band_mm)), 1), cfg.pile_order_step_mm)
+    on = lying_on(labels, heights, [int(v) for v in region_labels], max(round(scale.px(cfg.pile_order_band_mm)), 1),
+                  cfg.pile_order_step_mm)
     return [replace(o, lying_on_it=tuple(sorted(by_label[lab] for lab in on[o.region_label] if lab in by_label)),
                     unpublished_lying_on_it=sum(1 for lab in on[o.region_label] if lab not in by_label))
             for o in observations]

@@ -89,9 +89,9 @@ def test_a_region_that_is_not_published_lying_on_a_cluster_is_counted_not_named(
     obs = [replace(_observation(1, (45.0, 40.0)), region_label=1), replace(_observation(2, (190.0, 40.0)),
                                                                           region_label=3)]
     scale = _Scale(StereoCameraModel.load(CONFIG / "camera.yaml"))
-    out = {o.id: o for o in _with_pile_order(obs, labels, heights, PerceptionConfig(), scale)}
+    out = {o.id: o for o in _with_pile_order(obs, labels, heights, PerceptionConfig(), scale, [1, 2, 3])}
     assert (out[1].lying_on_it, out[1].unpublished_lying_on_it) == ((), 1)
     assert (out[2].lying_on_it, out[2].unpublished_lying_on_it) == ((), 0)
     labels[labels == 2] = 0                    # without region 2, 3 and 1 lie apart: nothing on 1
-    out = {o.id: o for o in _with_pile_order(obs, labels, heights, PerceptionConfig(), scale)}
+    out = {o.id: o for o in _with_pile_order(obs, labels, heights, PerceptionConfig(), scale, [1, 3])}
     assert out[1].unpublished_lying_on_it == 0
