@@ -201,10 +201,11 @@ def _touching_stalk(label: np.ndarray, part: np.ndarray, cid: int) -> bool:
 
 
 def _explain(world: object, label: np.ndarray, part: np.ndarray, res: object, cam: StereoCameraModel,
-             cfg: PerceptionConfig, left: np.ndarray, misses: dict[str, int], falses: dict[str, int],
-             touching: dict[str, int] | None = None) -> None:
+             cfg: PerceptionConfig, left: np.ndarray, match: tuple[dict[int, object], int, int],
+             misses: dict[str, int], falses: dict[str, int], touching: dict[str, int] | None = None) -> None:
     """Why each cluster with a visible stalk was not found with it, and what each false detection is
     (docs/perception.md, "Fourth round"); the stalk candidates are the pipeline's own (stalk_candidates).
+    `match`: the frame's match_detections result.
     `touching`: counts "found" / "missed" of the clusters whose stalk runs alongside another cluster's
     (a pattern across the causes: docs/accuracy.md, "Twelfth round")."""
     from grasp_fce_perception.cluster_segmentation import regions_from_labels
@@ -216,7 +217,7 @@ def _explain(world: object, label: np.ndarray, part: np.ndarray, res: object, ca
     light = cv2.cvtColor(cv2.GaussianBlur(left, (0, 0), 1.0), cv2.COLOR_RGB2Lab)[:, :, 0]
     true_a = {cid: np.asarray(cl.stalk_a, float) for cid, cl in world.clusters.items()}
     found: set[int] = set()
-    matched, n_dup, n_nothing = match_detections(res.observations, label, res.labels, true_a)
+    matched, n_dup, n_nothing = match
     for k, n in ((FALSE_CAUSES[3], n_nothing), (FALSE_CAUSES[2], n_dup)):
         if n:
             falses[k] = falses.get(k, 0) + n
@@ -320,7 +321,8 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
         stalk_visible = {cid: int(((label == cid) & (part == 3)).sum()) for cid in world.clusters}
         n_det += len(res.observations)
         true_a = {cid: np.asarray(cl.stalk_a, float) for cid, cl in world.clusters.items()}
-        matched, dup, nothing = match_detections(res.observations, label, res.labels, true_a)
+        match = match_detections(res.observations, label, res.labels, true_a)
+        matched, dup, nothing = match
         n_false += dup + nothing
         n_dup += dup
         n_nothing += nothing
@@ -349,7 +351,7 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
         if a.pick_test:
             _pick_test(world, res.observations, gripper, picks, true_picks)
         if a.explain:
-            _explain(world, label, part, res, cam, cfg, fr["left"], misses, falses, touching)
+            _explain(world, label, part, res, cam, cfg, fr["left"], match, misses, falses, touching)
         n_seen_hidden += sum(1 for r in res.rejected if r.reason.startswith("no stalk visible"))
         for cid, cl in world.clusters.items():
             if visible[cid] < MIN_VISIBLE_PX:
