@@ -19,6 +19,8 @@
     segmentation:
       threshold: otsu        # otsu | local | fixed, on the S channel
       s_threshold: 40        # lower bound of the S threshold (0-255)
+      hysteresis_ratio: 0.5  # coloured belt: above this share of the threshold and connected to a pixel above it (1 = off)
+      hysteresis_belt_saturation: 0.5   # ... when the belt colour's HSV S (0-1) is at least this (blue 0.57; green 0.40 measured worse)
       min_value: 40          # darker pixels (shadows) are background
       pre_blur_sigma: 1.0    # px, on RGB before S
       median_ksize: 5

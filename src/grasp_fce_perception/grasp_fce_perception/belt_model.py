@@ -41,8 +41,13 @@ class BeltModel:
             raise ValueError(f"belt colour must be three values in (0, 255], got {self.rgb.tolist()}")
 
     @property
+    def saturation(self) -> float:
+        """HSV S of the belt colour (0-1)."""
+        return float(self.rgb.max() - self.rgb.min()) / float(self.rgb.max())
+
+    @property
     def is_neutral(self) -> bool:
-        return float(self.rgb.max() - self.rgb.min()) / float(self.rgb.max()) < 0.04
+        return self.saturation < 0.04
 
 
 def dominant_colour(rgb: np.ndarray, min_value: int = 40, bin_width: float = 0.01,

@@ -38,6 +38,10 @@ class SegmentationConfig:
     coherence_iterations: int = 2
     threshold: str = "otsu"               # "otsu" | "local" | "fixed"
     s_threshold: int = 40                 # "fixed": S > this; "otsu": lower bound of the Otsu value
+    hysteresis_ratio: float = 0.5         # coloured belt: pixels above this share of the threshold join the
+    #                                       foreground where they connect to pixels above it (thin stalks); 1 = off
+    hysteresis_belt_saturation: float = 0.5   # ... on a belt whose colour has at least this HSV S (0-1): blue 0.57
+    #                                           (on), green 0.40 (off: measured worse), the grey belt 0.08
     local_block_px: int = 101             # "local": odd block size of the mean threshold
     local_offset: int = -10               # "local": S > mean + (-offset)
     close_px: int = 5                     # closing kernel (joins berry gaps), 0 = off
@@ -76,6 +80,10 @@ class SegmentationConfig:
         self.contour_config().validate()
         if not 0.0 < self.split_saddle_ratio < 1.0:
             raise ValueError(f"split_saddle_ratio must be in (0, 1), got {self.split_saddle_ratio}")
+        if not 0.0 < self.hysteresis_ratio <= 1.0:
+            raise ValueError(f"hysteresis_ratio must be in (0, 1], got {self.hysteresis_ratio}")
+        if not 0.0 <= self.hysteresis_belt_saturation <= 1.0:
+            raise ValueError(f"hysteresis_belt_saturation must be in [0, 1], got {self.hysteresis_belt_saturation}")
         if not 0.0 <= self.shadow_ratio < 1.0:
             raise ValueError(f"shadow_ratio must be in [0, 1), got {self.shadow_ratio}")
         if self.min_cluster_area_px < 1:
@@ -156,18 +164,56 @@ def fill_holes(mask: np.ndarray, max_area_px: float | None = None) -> np.ndarray
     return mask.astype(bool) | (flood[1:-1, 1:-1] == 2)
 
 
-def foreground_mask(s_filtered: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
+_WEAK_PAD_PX = 16   # _with_hysteresis: how far past the strong pixels' box a weak stalk tip is followed
+
+
+def _with_hysteresis(s: np.ndarray, threshold: float, ratio: float) -> np.ndarray:
+    """s > threshold, plus the pixels above ratio * threshold connected (8-neighbours) to one of those.
+
+    Why: a stalk a few pixels wide over a coloured belt mixes with the belt's colour in the blur and
+    the median, and its score falls below the threshold in places; a thin branch then breaks into
+    dashes and its far part, cut off from the cluster, is dropped as too small (measured on the
+    blue belt: docs/perception.md, "Sixteenth round"). The belt itself stays well below the weak
+    threshold, so only what touches the clusters is added."""
+    strong = s > threshold
+    if ratio >= 1.0:
+        return strong
+    # the weak pixels that join strong ones lie inside the strong pixels' box, give or take a weak tip
+    # (a dashed stalk's dashes are strong): labelling there only skips the belt's noise elsewhere
+    x, y, w, h = cv2.boundingRect(strong.astype(np.uint8))
+    if w == 0 or h == 0:
+        return strong
+    x0, y0 = max(x - _WEAK_PAD_PX, 0), max(y - _WEAK_PAD_PX, 0)
+    x, y, w, h = x0, y0, min(x + w + _WEAK_PAD_PX, s.shape[1]) - x0, min(y + h + _WEAK_PAD_PX, s.shape[0]) - y0
+    weak = (s[y:y + h, x:x + w] > ratio * threshold).astype(np.uint8)
+    n, lab = cv2.connectedComponents(weak, connectivity=8)
+    keep = np.zeros(n, bool)
+    keep[lab[strong[y:y + h, x:x + w]]] = True
+    keep[0] = False
+    out = np.zeros_like(strong)
+    out[y:y + h, x:x + w] = keep[lab]
+    return out
+
+
+def foreground_mask(s_filtered: np.ndarray, cfg: SegmentationConfig, coloured_belt: bool = False) -> np.ndarray:
     """Cluster (berries + stalk) pixels as a bool mask.
+
+    `coloured_belt`: the belt's colour is saturated (`hysteresis_belt_saturation`); the threshold then
+    has a weak second level (`hysteresis_ratio`, _with_hysteresis). Measured on the first frames of
+    4 seeds (docs/perception.md, "Sixteenth round"): the blue belt finds 8 more own stalks (244 ->
+    252); the grey belt 3 fewer of 267 and the green 1 more with 7 more false detections, so by
+    default it is on for strongly coloured belts only.
 
     The threshold is taken over the whole image (Otsu needs its histogram); the morphology and
     the hole filling run inside the thresholded pixels' bounding box only (padded by twice the
     largest kernel, so every pixel comes out as on the whole image: the clusters cover ~10 % of
     a frame, and hole filling over the whole frame cost 14 ms)."""
+    ratio = cfg.hysteresis_ratio if coloured_belt else 1.0
     if cfg.threshold == "fixed":
-        m = s_filtered > cfg.s_threshold
+        m = _with_hysteresis(s_filtered, cfg.s_threshold, ratio)
     elif cfg.threshold == "otsu":
         t, _ = cv2.threshold(s_filtered, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-        m = s_filtered > max(t, cfg.s_threshold)
+        m = _with_hysteresis(s_filtered, max(t, cfg.s_threshold), ratio)
     else:
         m = cv2.adaptiveThreshold(s_filtered, 1, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY,
                                   cfg.local_block_px, cfg.local_offset).astype(bool)
@@ -435,7 +481,8 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
     cfg = cfg or SegmentationConfig()
     cfg.validate()
     s = preprocess_saturation(guarded_saturation(rgb, cfg, belt), cfg)
-    fg = foreground_mask(s, cfg)
+    coloured = belt is not None and belt.saturation >= cfg.hysteresis_belt_saturation
+    fg = foreground_mask(s, cfg, coloured_belt=coloured)
     labels = np.zeros(fg.shape, np.int32)
     # components inside the foreground's bounding box (same order and pixels as over the whole image)
     fg8 = fg.astype(np.uint8)

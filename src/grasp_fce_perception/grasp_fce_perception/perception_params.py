@@ -45,6 +45,12 @@ PARAMS: tuple[ParamSpec, ...] = (
               "in a block), fixed", choices=("otsu", "local", "fixed")),
     ParamSpec("segmentation.s_threshold", _SEG.s_threshold, "S threshold for 'fixed'; lower bound for "
               "'otsu' and 'local' (0-255)", 0, 255),
+    ParamSpec("segmentation.hysteresis_ratio", _SEG.hysteresis_ratio, "On a coloured belt: pixels scoring above "
+              "this share of the threshold are foreground where they connect to pixels above it (thin stalks "
+              "that the belt's colour dims); 1 = a single threshold", 0.05, 1.0),
+    ParamSpec("segmentation.hysteresis_belt_saturation", _SEG.hysteresis_belt_saturation, "The belt counts as "
+              "coloured for segmentation.hysteresis_ratio when its colour's HSV S (0-1) is at least this",
+              0.0, 1.0),
     ParamSpec("segmentation.min_value", _SEG.min_value, "Pixels darker than this V (0-255) are background: "
               "S is noise in shadows", 0, 255),
     ParamSpec("segmentation.pre_blur_sigma", _SEG.pre_blur_sigma, "Gaussian sigma (px) on RGB before the "

@@ -138,3 +138,42 @@ def test_score_lookup_is_the_table_of_the_quantised_colour():
     (table,) = belt_model._TABLES.values()
     q = (img >> 2).astype(np.int64)
     assert np.array_equal(score, table[(q[:, :, 0] << 12) | (q[:, :, 1] << 6) | q[:, :, 2]])
+
+
+def _dashed_stalk_score() -> np.ndarray:
+    """A foreground score: a berry blob (120), a thin stalk off it whose score dips below the threshold
+    every few pixels (60 / 30: a stalk dimmed by a coloured belt), and a weak blob (30) touching nothing."""
+    s = np.zeros((120, 200), np.uint8)
+    s[40:80, 10:60] = 120
+    for u in range(60, 180):
+        s[58:61, u] = 60 if (u // 6) % 2 == 0 else 30
+    s[10:20, 150:160] = 30
+    return s
+
+
+def test_hysteresis_keeps_a_dashed_stalk_connected_on_a_coloured_belt():
+    """segmentation.hysteresis_ratio: the stalk's dips (30 > 0.5 x 45) join it to the blob; the weak blob that
+    touches no strong pixel stays background; on a grey belt (coloured_belt False) the single threshold
+    leaves the stalk in dashes."""
+    from grasp_fce_perception.cluster_segmentation import foreground_mask
+
+    s = _dashed_stalk_score()
+    cfg = SegmentationConfig(threshold="fixed", s_threshold=45, close_px=0, open_px=0, hysteresis_ratio=0.5)
+    fg = foreground_mask(s, cfg, coloured_belt=True)
+    assert fg[58:61, 60:180].all()
+    assert not fg[10:20, 150:160].any()
+    plain = foreground_mask(s, cfg, coloured_belt=False)
+    assert plain[58:61, 60:66].all() and not plain[58:61, 66:72].any()
+    assert np.array_equal(foreground_mask(s, SegmentationConfig(threshold="fixed", s_threshold=45, close_px=0,
+                                                                 open_px=0, hysteresis_ratio=1.0), True), plain)
+
+
+def test_hysteresis_applies_by_the_belt_colour_saturation():
+    """The gate (HSV S >= 0.5): the blue belt is coloured; the green (0.40, measured worse with it) and the
+    world's grey belt (0.08) are not."""
+    gate = SegmentationConfig().hysteresis_belt_saturation
+    assert BeltModel(rgb=BELTS["blue"], source="parameter").saturation >= gate
+    assert BeltModel(rgb=(70, 117, 83), source="parameter").saturation < gate
+    assert BeltModel(rgb=(86, 93, 93), source="parameter").saturation < gate
+    with pytest.raises(ValueError, match="hysteresis_ratio"):
+        SegmentationConfig(hysteresis_ratio=0.0).validate()
