@@ -77,6 +77,7 @@ from grasp_fce_robot_sim.robot.robot_config import ConfigError, CycleConfig, loa
 from grasp_fce_robot_sim.robot.target_queue import TargetBatch  # noqa: E402
 from grasp_fce_robot_sim.world.renderer import PART_STALK, RenderOptions, StereoRenderer  # noqa: E402
 from grasp_fce_robot_sim.world.scene_generator import generate_batch, load_world_config  # noqa: E402
+from grasp_fce_robot_sim.world.shading import BELT_COLOURS  # noqa: E402
 
 #: The ceiling restricted to what the camera sees: in each frame it may offer only the clusters whose stalk
 #: shows more than MIN_STALK_PX pixels in the left image (bench_perception's "visible stalk").
@@ -119,6 +120,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="a robot cycle parameter for this run (config/robot.yaml cycle.NAME), e.g. "
                         "second_looks=0; repeatable")
     p.add_argument("--evaluator-config", default=str(CONFIG / "evaluator.yaml"))
+    p.add_argument("--belt", default="", help="belt colour of the world (grasp_fce_robot_sim.world.shading."
+                                              "BELT_COLOURS: grey, green, blue, white; default: config/world.yaml's)")
     p.add_argument("--frames", action="store_true", help="print every frame's present and targeted clusters")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
@@ -128,6 +131,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error(f"--methods: unknown {', '.join(bad)}")
     if a.batches < 1:
         p.error("--batches must be >= 1")
+    if a.belt and a.belt not in BELT_COLOURS:
+        p.error(f"--belt: unknown {a.belt!r} (one of {', '.join(sorted(BELT_COLOURS))})")
     known = {f.name for f in fields(CycleConfig)}
     a.overrides = _name_values(p, "--set", a.set, SPECS, "a perception parameter name")
     a.cycle_overrides = _name_values(p, "--cycle", a.cycle, known,
@@ -230,12 +235,15 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         raise SystemExit(f"bench_line: --cycle: {exc}") from exc
     world_config = load_world_config(CONFIG / "world.yaml")
+    if a.belt:
+        world_config = replace(world_config, belt_colour=a.belt)
 
     def world_factory(batch_id: int):
         return generate_batch(a.family, a.seed, batch_id, None, config=world_config)
 
     print(f"bench_line: {a.batches} batch(es), family {a.family}, seed {a.seed}, closed loop, latency "
           f"{a.latency:.2f} s, methods {', '.join(a.method_list)}"
+          + (f", belt {a.belt}" if a.belt else "")
           + (f", perception overrides {a.overrides}" if a.overrides else "")
           + (f", cycle overrides {a.cycle_overrides}" if a.cycle_overrides else ""))
     frame_ms: list[float] = []

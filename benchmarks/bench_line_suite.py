@@ -20,7 +20,7 @@ With --json the last stdout line is one JSON object:
  "all": {"runs": n, "methods": {method: TOTALS}, "of_ceiling": {method: share}, "gap_to_ceiling": {...}},
  "below_80": {method: [[family, seed, sorted, ceiling_sorted], ...]},
  "runs": [{"family", "seed", "methods": {method: bench_line's keys}, "gap_to_ceiling"}, ...],
- "batches", "seeds", "set", "cycle"}
+ "batches", "seeds", "set", "cycle", "belt"}
 where TOTALS = {on_belt, sorted, damaged, attempts, refused, successes, line_time_s, s_per_sorted}
 (line time = each run's sorted / sorted_per_min, belt moves included). "of ceiling" needs ceiling
 in --methods. A run that fails stops the suite with its command and stderr.
@@ -58,6 +58,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--jobs", type=int, default=max(os.cpu_count() or 1, 1), help="runs at once")
     p.add_argument("--set", action="append", default=[], metavar="NAME=JSON", help="passed to bench_line")
     p.add_argument("--cycle", action="append", default=[], metavar="NAME=JSON", help="passed to bench_line")
+    p.add_argument("--belt", default="", help="belt colour of the worlds, passed to bench_line")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     a.family_list = [f.strip() for f in a.families.split(",") if f.strip()]
@@ -85,6 +86,8 @@ def run_command(a: argparse.Namespace, family: str, seed: int) -> list[str]:
         cmd += ["--set", item]
     for item in a.cycle:
         cmd += ["--cycle", item]
+    if a.belt:
+        cmd += ["--belt", a.belt]
     return cmd
 
 
@@ -205,7 +208,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"families": families, "all": everything, "below_80": low,
                           "runs": [{"family": r["family"], "seed": r["seed"], "methods": r["methods"],
                                     "gap_to_ceiling": r.get("gap_to_ceiling", {})} for r in runs],
-                          "batches": a.batches, "seeds": a.seed_list, "set": a.set, "cycle": a.cycle}))
+                          "batches": a.batches, "seeds": a.seed_list, "set": a.set, "cycle": a.cycle,
+                          "belt": a.belt or "world.yaml"}))
     return 0
 
 

@@ -32,7 +32,11 @@ from grasp_fce_perception.label_fill import nearest_label_fill
 class SegmentationConfig:
     pre_blur_sigma: float = 1.0           # Gaussian on RGB before S: S of dark noisy pixels is noise
     min_value: int = 40                   # V below this (shadows, dark gaps) cannot be cluster: S is undefined there
-    shadow_ratio: float = 0.45            # coloured belt: V below this share of the belt's V is shadow
+    shadow_ratio: float = 0.35            # coloured belt: V below this share of the belt's V is shadow (0.45 until
+    #                                       the sixteenth round: it cut stalks in the shade of berries on blue)
+    shadow_belt_saturation: float = 0.2   # ... on a belt whose colour has at least this HSV S (0-1): blue 0.57 and
+    #                                       green 0.40 (on); white 0.05 and grey 0.08 keep min_value (its shadows
+    #                                       stay neutral, and 0.35 of a white belt's V cut dark stalks)
     median_ksize: int = 5                 # odd, px
     smoothing: str = "none"               # "none" | "coherence" (shock filter) | "bilateral"
     coherence_iterations: int = 2
@@ -82,6 +86,8 @@ class SegmentationConfig:
             raise ValueError(f"split_saddle_ratio must be in (0, 1), got {self.split_saddle_ratio}")
         if not 0.0 < self.hysteresis_ratio <= 1.0:
             raise ValueError(f"hysteresis_ratio must be in (0, 1], got {self.hysteresis_ratio}")
+        if not 0.0 <= self.shadow_belt_saturation <= 1.0:
+            raise ValueError(f"shadow_belt_saturation must be in [0, 1], got {self.shadow_belt_saturation}")
         if not 0.0 <= self.hysteresis_belt_saturation <= 1.0:
             raise ValueError(f"hysteresis_belt_saturation must be in [0, 1], got {self.hysteresis_belt_saturation}")
         if not 0.0 <= self.shadow_ratio < 1.0:
@@ -449,9 +455,10 @@ def guarded_saturation(rgb: np.ndarray, cfg: SegmentationConfig, belt: BeltModel
         s = foreground_saturation(src, belt, planes=planes)
         v = cv2.max(cv2.max(planes[0], planes[1]), planes[2])
     v_min = float(cfg.min_value)
-    if belt is not None and not belt.is_neutral:
+    if belt is not None and belt.saturation >= cfg.shadow_belt_saturation:
         # a coloured belt's shadows keep little of its chroma: darker than this share of the
-        # belt's own V is shadow (0.45 of the grey belt's V ~ 89 is the default min_value 40)
+        # belt's own V is shadow (a near-neutral belt's shadows stay neutral: min_value holds there;
+        # measured: docs/perception.md, "Sixteenth round")
         v_min = max(v_min, cfg.shadow_ratio * float(belt.rgb.max()))
     if v_min > 0:
         # V < v_min <=> V < ceil(v_min) for integer V; one AND with a mask instead of a boolean index

@@ -45,6 +45,10 @@ PARAMS: tuple[ParamSpec, ...] = (
               "in a block), fixed", choices=("otsu", "local", "fixed")),
     ParamSpec("segmentation.s_threshold", _SEG.s_threshold, "S threshold for 'fixed'; lower bound for "
               "'otsu' and 'local' (0-255)", 0, 255),
+    ParamSpec("segmentation.shadow_ratio", _SEG.shadow_ratio, "On a coloured belt: pixels darker (HSV V) than "
+              "this share of the belt colour's V are shadow, not cluster", 0.0, 0.99),
+    ParamSpec("segmentation.shadow_belt_saturation", _SEG.shadow_belt_saturation, "segmentation.shadow_ratio "
+              "applies on a belt whose colour's HSV S (0-1) is at least this (else min_value alone)", 0.0, 1.0),
     ParamSpec("segmentation.hysteresis_ratio", _SEG.hysteresis_ratio, "On a coloured belt: pixels scoring above "
               "this share of the threshold are foreground where they connect to pixels above it (thin stalks "
               "that the belt's colour dims); 1 = a single threshold", 0.05, 1.0),
@@ -206,7 +210,11 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
                              split=v["segmentation.split"],
                              contour_min_turn_deg=float(v["segmentation.contour_min_turn_deg"]),
                              split_saddle_ratio=float(v["segmentation.split_saddle_ratio"]),
-                             merge_split_leftovers=bool(v["segmentation.merge_split_leftovers"]))
+                             merge_split_leftovers=bool(v["segmentation.merge_split_leftovers"]),
+                             shadow_ratio=float(v["segmentation.shadow_ratio"]),
+                             shadow_belt_saturation=float(v["segmentation.shadow_belt_saturation"]),
+                             hysteresis_ratio=float(v["segmentation.hysteresis_ratio"]),
+                             hysteresis_belt_saturation=float(v["segmentation.hysteresis_belt_saturation"]))
     stereo = StereoMatchConfig(patch_radius_px=int(v["stereo.patch_radius_px"]), samples=int(v["stereo.samples"]))
     cfg = PerceptionConfig(
         segmentation=seg, stereo=stereo, depth_split=DepthSplitConfig(pad_left_edge=bool(v["stereo.pad_left_edge"])),

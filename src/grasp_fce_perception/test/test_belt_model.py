@@ -177,3 +177,25 @@ def test_hysteresis_applies_by_the_belt_colour_saturation():
     assert BeltModel(rgb=(86, 93, 93), source="parameter").saturation < gate
     with pytest.raises(ValueError, match="hysteresis_ratio"):
         SegmentationConfig(hysteresis_ratio=0.0).validate()
+
+
+def test_every_segmentation_parameter_reaches_the_segmentation_config():
+    """A declared segmentation.* parameter that perception_config dropped would be accepted and then ignored
+    (the node and bench_line --set would run the dataclass default): each one set to another valid value
+    must change the built SegmentationConfig's field of the same name."""
+    from grasp_fce_perception.perception_params import PARAMS, perception_config
+
+    for spec in PARAMS:
+        if not spec.name.startswith("segmentation."):
+            continue
+        field_name = spec.name.split(".", 1)[1]
+        if spec.choices:
+            value = next(c for c in spec.choices if c != spec.default)
+        elif isinstance(spec.default, bool):
+            value = not spec.default
+        elif isinstance(spec.default, int):
+            value = spec.default + 2 if field_name == "median_ksize" else spec.default + 1
+        else:
+            value = (spec.default + spec.low) / 2.0 if spec.low is not None else spec.default / 2.0
+        cfg = perception_config({spec.name: value}).segmentation
+        assert getattr(cfg, field_name) == value, f"{spec.name}={value!r} did not reach SegmentationConfig"
