@@ -51,7 +51,7 @@ PARAMS: tuple[ParamSpec, ...] = (
               "applies on a belt whose colour's HSV S (0-1) is at least this (else min_value alone)", 0.0, 1.0),
     ParamSpec("segmentation.hysteresis_ratio", _SEG.hysteresis_ratio, "On a coloured belt: pixels scoring above "
               "this share of the threshold are foreground where they connect to pixels above it (thin stalks "
-              "that the belt's colour dims); 1 = a single threshold", 0.05, 1.0),
+              "that the belt's colour dims; otsu and fixed thresholds); 1 = a single threshold", 0.05, 1.0),
     ParamSpec("segmentation.hysteresis_belt_saturation", _SEG.hysteresis_belt_saturation, "The belt counts as "
               "coloured for segmentation.hysteresis_ratio when its colour's HSV S (0-1) is at least this",
               0.0, 1.0),
