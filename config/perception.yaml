@@ -23,7 +23,8 @@
       hysteresis_belt_saturation: 0.5   # ... when the belt colour's HSV S (0-1) is at least this (blue 0.57; green 0.40 measured worse)
       min_value: 40          # darker pixels (shadows) are background
       shadow_ratio: 0.35     # coloured belt: darker than this share of the belt colour's V is shadow
-      shadow_belt_saturation: 0.2   # ... on a belt whose colour's HSV S (0-1) is at least this (blue 0.57, green 0.40; white, grey below)
+      shadow_belt_saturation: 0.2   # ... on a belt whose colour's HSV S (0-1) is at least this (blue 0.57, green 0.40)
+      shadow_ratio_pale: 0.45   # a paler belt that is not neutral (grey 0.08, white 0.05): the share as before
       pre_blur_sigma: 1.0    # px, on RGB before S
       median_ksize: 5
       smoothing: none        # none | coherence | bilateral (see docs/perception.md for the measured effect)

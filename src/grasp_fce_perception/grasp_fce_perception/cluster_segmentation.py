@@ -35,8 +35,9 @@ class SegmentationConfig:
     shadow_ratio: float = 0.35            # coloured belt: V below this share of the belt's V is shadow (0.45 until
     #                                       the sixteenth round: it cut stalks in the shade of berries on blue)
     shadow_belt_saturation: float = 0.2   # ... on a belt whose colour has at least this HSV S (0-1): blue 0.57 and
-    #                                       green 0.40 (on); white 0.05 and grey 0.08 keep min_value (its shadows
-    #                                       stay neutral, and 0.35 of a white belt's V cut dark stalks)
+    #                                       green 0.40; a paler one that is not neutral (the grey belt 0.08, white
+    #                                       0.05) keeps the earlier share, shadow_ratio_pale
+    shadow_ratio_pale: float = 0.45       # the grey belt: max(min_value, 0.45 x V 93) = 42 as before
     median_ksize: int = 5                 # odd, px
     smoothing: str = "none"               # "none" | "coherence" (shock filter) | "bilateral"
     coherence_iterations: int = 2
@@ -90,6 +91,8 @@ class SegmentationConfig:
             raise ValueError(f"shadow_belt_saturation must be in [0, 1], got {self.shadow_belt_saturation}")
         if not 0.0 <= self.hysteresis_belt_saturation <= 1.0:
             raise ValueError(f"hysteresis_belt_saturation must be in [0, 1], got {self.hysteresis_belt_saturation}")
+        if not 0.0 <= self.shadow_ratio_pale < 1.0:
+            raise ValueError(f"shadow_ratio_pale must be in [0, 1), got {self.shadow_ratio_pale}")
         if not 0.0 <= self.shadow_ratio < 1.0:
             raise ValueError(f"shadow_ratio must be in [0, 1), got {self.shadow_ratio}")
         if self.min_cluster_area_px < 1:
@@ -455,11 +458,12 @@ def guarded_saturation(rgb: np.ndarray, cfg: SegmentationConfig, belt: BeltModel
         s = foreground_saturation(src, belt, planes=planes)
         v = cv2.max(cv2.max(planes[0], planes[1]), planes[2])
     v_min = float(cfg.min_value)
-    if belt is not None and belt.saturation >= cfg.shadow_belt_saturation:
-        # a coloured belt's shadows keep little of its chroma: darker than this share of the
-        # belt's own V is shadow (a near-neutral belt's shadows stay neutral: min_value holds there;
-        # measured: docs/perception.md, "Sixteenth round")
-        v_min = max(v_min, cfg.shadow_ratio * float(belt.rgb.max()))
+    if belt is not None and not belt.is_neutral:
+        # a coloured belt's shadows keep little of its chroma: darker than this share of the belt's
+        # own V is shadow; a saturated belt's share is lower (a blue belt's 0.45 cut stalks in the
+        # shade of berries: docs/perception.md, "Sixteenth round"), a pale one's stays as it was
+        ratio = cfg.shadow_ratio if belt.saturation >= cfg.shadow_belt_saturation else cfg.shadow_ratio_pale
+        v_min = max(v_min, ratio * float(belt.rgb.max()))
     if v_min > 0:
         # V < v_min <=> V < ceil(v_min) for integer V; one AND with a mask instead of a boolean index
         v_ok = int(np.ceil(v_min))

@@ -48,7 +48,11 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("segmentation.shadow_ratio", _SEG.shadow_ratio, "On a coloured belt: pixels darker (HSV V) than "
               "this share of the belt colour's V are shadow, not cluster", 0.0, 0.99),
     ParamSpec("segmentation.shadow_belt_saturation", _SEG.shadow_belt_saturation, "segmentation.shadow_ratio "
-              "applies on a belt whose colour's HSV S (0-1) is at least this (else min_value alone)", 0.0, 1.0),
+              "applies on a belt whose colour's HSV S (0-1) is at least this, shadow_ratio_pale on a paler one "
+              "that is not neutral", 0.0, 1.0),
+    ParamSpec("segmentation.shadow_ratio_pale", _SEG.shadow_ratio_pale, "On a pale belt that is not neutral "
+              "(HSV S below segmentation.shadow_belt_saturation, e.g. grey): pixels darker than this share of "
+              "the belt colour's V are shadow", 0.0, 0.99),
     ParamSpec("segmentation.hysteresis_ratio", _SEG.hysteresis_ratio, "On a coloured belt: pixels scoring above "
               "this share of the threshold are foreground where they connect to pixels above it (thin stalks "
               "that the belt's colour dims; otsu and fixed thresholds); 1 = a single threshold", 0.05, 1.0),
@@ -213,6 +217,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
                              merge_split_leftovers=bool(v["segmentation.merge_split_leftovers"]),
                              shadow_ratio=float(v["segmentation.shadow_ratio"]),
                              shadow_belt_saturation=float(v["segmentation.shadow_belt_saturation"]),
+                             shadow_ratio_pale=float(v["segmentation.shadow_ratio_pale"]),
                              hysteresis_ratio=float(v["segmentation.hysteresis_ratio"]),
                              hysteresis_belt_saturation=float(v["segmentation.hysteresis_belt_saturation"]))
     stereo = StereoMatchConfig(patch_radius_px=int(v["stereo.patch_radius_px"]), samples=int(v["stereo.samples"]))
