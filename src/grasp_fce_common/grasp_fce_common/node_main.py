@@ -55,4 +55,8 @@ def run_node(name: str, factory: Callable[[], Any], args: list[str] | None = Non
     finally:
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            rclpy.try_shutdown()
+        except RuntimeError:  # rclpy's RCLError: SIGINT's handler shut the context down between
+            if rclpy.ok():    # try_shutdown's check and its call (seen once in CI: the node exited 1)
+                raise
