@@ -483,3 +483,16 @@ def test_pile_order_unpublished_takes_the_targets_nothing_lies_on_first():
     q = TargetQueue(reach, 1, identify=lambda tg: None, pile_order=True, pile_order_unpublished=True)
     q.new_batch(3)
     assert [x.cluster_id for x in q.submit(TargetBatch(3, plan), robot_moving=False).accepted] == [2, 4, 3, 1]
+
+
+def test_pile_order_a_retry_still_goes_before_the_target_it_lies_on():
+    """cycle.pile_order: 3 lies on 1, so the plan is 2, 3, 1; 3 fails and its retry at an alternative
+    pose goes before 1 (taking 1 first would drop 3), not to the end of the plan."""
+    plan = (replace(t(1, 1), lying_on=(3,)), t(2, 2), alt(t(3, 3), (0.3, 0.02, 0.0)))
+    q = TargetQueue(reach, 3, identify=lambda tg: round(tg.grasp_point[0] * 10) or None, pile_order=True)
+    q.new_batch(3)
+    assert [x.cluster_id for x in q.submit(TargetBatch(3, plan), robot_moving=False).accepted] == [2, 3, 1]
+    assert [q.next_target().cluster_id for _ in range(2)] == [2, 3]
+    retry = q.failed(replace(plan[2], priority=3))
+    assert retry is not None and np.allclose(retry.grasp_point[:2], [0.3, 0.02])
+    assert [(x.cluster_id, round(float(x.grasp_point[1]), 3)) for x in q.remaining()] == [(3, 0.02), (1, 0.0)]

@@ -456,7 +456,8 @@ class TargetQueue:
                empty: bool = False, collision: bool = False) -> Target | None:
         """The grasp of `target` failed: the same pose is not retried until the pile changes. With
         alternatives, the cluster's next distinct alternative joins the end of the plan (returned), if its
-        attempts allow and the robot can reach it. any_pose: the failure does not depend on the pose
+        attempts allow and the robot can reach it; with pile_order it still goes before the plan's targets
+        it was seen lying on. any_pose: the failure does not depend on the pose
         (FAILED_PINNED: the cluster was held but could not be lifted), so no pose is tried again until a
         pick has changed the pile. own_geometry: the failure depends on the cluster alone (its stalk too
         short or too low for the jaw at that pose), so that pose is not tried again even after a pick has
@@ -476,6 +477,10 @@ class TargetQueue:
             retry = self._alternative(key, retry)          # the next one after an unreachable alternative
         if retry is not None:
             self.plan.append(retry)
+            if self.pile_order:
+                # the retry still goes before the targets it was seen lying on: taking one of them
+                # first would drop it (damaged) before its alternative pose is tried
+                self.plan = pile_precedence(self.plan, self.pile_order_unpublished)
         return retry
 
     def remaining(self) -> Sequence[Target]:
