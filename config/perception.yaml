@@ -68,6 +68,7 @@
     pile_order:
       min_step_mm: 5.0       # higher by this along a shared border = lies on it (ClusterFactors.lying_on_it; 0 = off)
       band_mm: 3.0           # the border: each region's pixels this close to the other
+      region_step_mm: 0.0    # or higher on the border and the whole region this much higher (median; 0 = off)
     factors:
       centroid_weights: grey # f(x, y) of Eq 25: grey | saturation | uniform
       freshness_statistic: mean     # Eq 27: mean (article) | lit (see docs/perception.md)

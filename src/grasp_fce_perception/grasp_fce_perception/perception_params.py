@@ -143,6 +143,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               "(mm; 0 = none published; the robot's cycle.pile_order uses it)", 0.0, 500.0),
     ParamSpec("pile_order.band_mm", _CFG.pile_order_band_mm, "The shared border of pile_order: each region's "
               "pixels this close to the other (mm on the belt)", 0.1, 100.0),
+    ParamSpec("pile_order.region_step_mm", _CFG.pile_order_region_step_mm, "A cluster higher along the shared "
+              "border by less than pile_order.min_step_mm also lies on the other when its whole region's median "
+              "height is this much higher (mm; 0 = the border step alone)", 0.0, 500.0),
     ParamSpec("stereo.patch_radius_px", _ST.patch_radius_px, "Half size of the matching patch (px)", 2, 30),
     ParamSpec("stereo.samples", _ST.samples, "Stalk samples matched between A and B", 2, 50),
     ParamSpec("stereo.samples_on_stalk", _CFG.stereo_samples_on_stalk, "Each stalk sample moves to the stalk "
@@ -246,6 +249,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         stalk_max_above_surface_mm=float(v["stereo.stalk_max_above_surface_mm"]),
         stereo_samples_on_stalk=bool(v["stereo.samples_on_stalk"]),
         pile_order_step_mm=float(v["pile_order.min_step_mm"]), pile_order_band_mm=float(v["pile_order.band_mm"]),
+        pile_order_region_step_mm=float(v["pile_order.region_step_mm"]),
         centroid_weights=v["factors.centroid_weights"], occlusion_line=v["factors.occlusion_line"],
         occlusion_estimate=v["factors.occlusion_estimate"],
         occlusion_ring_mm=float(v["factors.occlusion_ring_mm"]),

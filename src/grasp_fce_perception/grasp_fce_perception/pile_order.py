@@ -16,12 +16,16 @@ import numpy as np
 
 
 def lying_on(labels: np.ndarray, heights_mm: np.ndarray, region_labels: list[int], band_px: int,
-             min_step_mm: float, min_border_px: int = 20) -> dict[int, set[int]]:
+             min_step_mm: float, min_border_px: int = 20, region_step_mm: float = 0.0) -> dict[int, set[int]]:
     """For each label of `region_labels`: the labels of those regions seen lying on it.
 
     Two regions meet where each has at least `min_border_px` pixels within `band_px` of the other;
     the one whose median height (`heights_mm`, NaN unmatched) on its side of that border is higher
-    by more than `min_step_mm` lies on the other. Other labels in `labels` are ignored."""
+    by more than `min_step_mm` lies on the other. `region_step_mm` > 0: where the border step is
+    smaller but on the same side, the one whose whole region's median height is higher by more than
+    `region_step_mm` lies on the other too (an upper cluster's edge berries curve down to the lower
+    one's surface, so its border step is often small while its body is a berry higher; docs/accuracy.md,
+    "Seventeenth round"). Other labels in `labels` are ignored."""
     out: dict[int, set[int]] = {int(lab): set() for lab in region_labels}
     if len(region_labels) < 2 or band_px < 1:
         return out
@@ -36,6 +40,12 @@ def lying_on(labels: np.ndarray, heights_mm: np.ndarray, region_labels: list[int
             boxes[lab] = (max(box[0].start - band_px, 0), box[0].stop + band_px,
                           max(box[1].start - band_px, 0), box[1].stop + band_px)
     labs = list(boxes)
+    body: dict[int, float] = {}                     # whole-region median heights, for region_step_mm
+    if region_step_mm > 0:
+        for lab, (y0, y1, x0, x1) in boxes.items():
+            h = heights_mm[y0:y1, x0:x1][labels[y0:y1, x0:x1] == lab]
+            h = h[np.isfinite(h)]
+            body[lab] = float(np.median(h)) if len(h) else float("nan")
     for a, i in enumerate(labs):
         for j in labs[a + 1:]:
             (iy0, iy1, ix0, ix1), (jy0, jy1, jx0, jx1) = boxes[i], boxes[j]
@@ -55,8 +65,9 @@ def lying_on(labels: np.ndarray, heights_mm: np.ndarray, region_labels: list[int
             if len(hi) < 10 or len(hj) < 10:
                 continue
             step = float(np.median(hi)) - float(np.median(hj))
-            if step > min_step_mm:
+            rise = body[i] - body[j] if body else 0.0   # NaN (a region without heights): no relation
+            if step > min_step_mm or (region_step_mm > 0 and step > 0 and rise > region_step_mm):
                 out[j].add(i)
-            elif step < -min_step_mm:
+            elif step < -min_step_mm or (region_step_mm > 0 and step < 0 and rise < -region_step_mm):
                 out[i].add(j)
     return out

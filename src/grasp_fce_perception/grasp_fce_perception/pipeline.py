@@ -99,6 +99,8 @@ class PerceptionConfig:
     pile_order_step_mm: float = 5.0           # a published region this much higher along a shared border lies on
     #                                           the other (pile_order.py; 0 = no "lying on it" is published)
     pile_order_band_mm: float = 3.0           # ... the border: each region's pixels this close to the other
+    pile_order_region_step_mm: float = 0.0    # ... or higher on the border and its whole region this much higher
+    #                                           (median heights; 0 = the border step alone)
 
     def validate(self) -> None:
         self.segmentation.validate()
@@ -116,7 +118,8 @@ class PerceptionConfig:
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f"{name} must be > 0, got {v}")
-        for name in ("overlying_own_region_min_rise_mm", "stalk_max_above_surface_mm", "pile_order_step_mm"):
+        for name in ("overlying_own_region_min_rise_mm", "stalk_max_above_surface_mm", "pile_order_step_mm",
+                     "pile_order_region_step_mm"):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be >= 0 (0 = off), got {v}")
@@ -829,7 +832,7 @@ def _with_pile_order(observations: list[ClusterObservation], labels: np.ndarray,
     the line: docs/accuracy.md, "Fifteenth round")."""
     by_label = {o.region_label: o.id for o in observations}
     on = lying_on(labels, heights, [int(v) for v in region_labels], max(round(scale.px(cfg.pile_order_band_mm)), 1),
-                  cfg.pile_order_step_mm)
+                  cfg.pile_order_step_mm, region_step_mm=cfg.pile_order_region_step_mm)
     return [replace(o, lying_on_it=tuple(sorted(by_label[lab] for lab in on[o.region_label] if lab in by_label)),
                     unpublished_lying_on_it=sum(1 for lab in on[o.region_label] if lab not in by_label))
             for o in observations]

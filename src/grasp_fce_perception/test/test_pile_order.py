@@ -46,6 +46,20 @@ def test_level_apart_unmatched_or_unlisted_regions_give_nothing():
     assert lying_on(labels, heights, [1], band_px=4, min_step_mm=5.0) == {1: set()}   # 2 not published
 
 
+def test_region_step_a_small_border_step_with_a_higher_body_lies_on_the_other():
+    """pile_order.region_step_mm: region 2 is 2 mm higher at the border (under the 5 mm step) and its
+    body 25 mm higher: with region_step_mm 12 it lies on 1, with 0 (the default) nothing. A higher body
+    with the border step the other way round names nothing, nor does a body only 8 mm higher."""
+    labels, heights = _two_regions(50.0, 52.0)
+    heights[10:70, 100:150] = 75.0                                    # 2's far side: its body is higher
+    assert lying_on(labels, heights, [1, 2], band_px=4, min_step_mm=5.0) == {1: set(), 2: set()}
+    assert lying_on(labels, heights, [1, 2], band_px=4, min_step_mm=5.0, region_step_mm=12.0) == {1: {2}, 2: set()}
+    assert lying_on(labels, heights, [1, 2], band_px=4, min_step_mm=5.0, region_step_mm=30.0) == {1: set(), 2: set()}
+    labels, heights = _two_regions(52.0, 50.0)                        # 1 higher at the border, 2's body higher
+    heights[10:70, 100:150] = 75.0
+    assert lying_on(labels, heights, [1, 2], band_px=4, min_step_mm=5.0, region_step_mm=12.0) == {1: set(), 2: set()}
+
+
 def _observation(oid: int, centre: tuple[float, float], lying_on_it: tuple[int, ...] = ()):
     from grasp_fce_perception.pipeline import ClusterObservation
 
@@ -95,3 +109,14 @@ def test_a_region_that_is_not_published_lying_on_a_cluster_is_counted_not_named(
     labels[labels == 2] = 0                    # without region 2, 3 and 1 lie apart: nothing on 1
     out = {o.id: o for o in _with_pile_order(obs, labels, heights, PerceptionConfig(), scale, [1, 3])}
     assert out[1].unpublished_lying_on_it == 0
+
+
+def test_the_pile_order_parameters_reach_the_pipeline_config():
+    """Each declared pile_order.* parameter, set to another valid value, arrives in PerceptionConfig
+    (a dropped one would be accepted by the node and bench_line --set and then ignored)."""
+    from grasp_fce_perception.perception_params import perception_config
+
+    for name, field_name, value in (("pile_order.min_step_mm", "pile_order_step_mm", 7.5),
+                                    ("pile_order.band_mm", "pile_order_band_mm", 4.5),
+                                    ("pile_order.region_step_mm", "pile_order_region_step_mm", 12.0)):
+        assert getattr(perception_config({name: value}), field_name) == value, name
