@@ -48,8 +48,8 @@ def test_level_apart_unmatched_or_unlisted_regions_give_nothing():
 
 def test_region_step_a_small_border_step_with_a_higher_body_lies_on_the_other():
     """pile_order.region_step_mm: region 2 is 2 mm higher at the border (under the 5 mm step) and its
-    body 25 mm higher: with region_step_mm 12 it lies on 1, with 0 (the default) nothing. A higher body
-    with the border step the other way round names nothing, nor does a body only 8 mm higher."""
+    body 25 mm higher: with region_step_mm 12 it lies on 1, with 0 (the default) or 30 (above the rise)
+    nothing. A higher body with the border step the other way round names nothing."""
     labels, heights = _two_regions(50.0, 52.0)
     heights[10:70, 100:150] = 75.0                                    # 2's far side: its body is higher
     assert lying_on(labels, heights, [1, 2], band_px=4, min_step_mm=5.0) == {1: set(), 2: set()}
