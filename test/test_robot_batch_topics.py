@@ -286,9 +286,12 @@ def test_targets_of_a_frame_before_the_last_pick_are_refused_as_stale(ros_contex
 
 def test_a_late_answer_to_a_repeated_frame_of_the_same_world_is_used(ros_context, spin):
     """No targets within target_timeout: the frame is published again (new stamp, same world). An
-    answer to the first publication still describes the world and is accepted, not refused as stale."""
+    answer to the first publication still describes the world and is accepted, not refused as stale.
+    target_timeout 1.0 s (was 0.3 s): on 2026-12-23 this machine's DDS delivery made the answer arrive after
+    the third timeout every time, with the code that had passed the day before; 1.0 s keeps the order
+    (answered after the repeat went out) with slack for slow delivery."""
     sim = RobotSimNode(context=ros_context, parameter_overrides=_overrides(**{
-        "render.enabled": False, "cycle.target_timeout": 0.3, "cycle.evaluation_retries": 2}))
+        "render.enabled": False, "cycle.target_timeout": 1.0, "cycle.evaluation_retries": 2}))
     node = rclpy.create_node("slow_evaluator", context=ros_context)
     outcomes, truths = [], []
     pub = node.create_publisher(GraspTargetArray, "/fce/grasp_targets", RELIABLE)
