@@ -25,7 +25,7 @@ import numpy as np
 from grasp_fce_perception.belt_model import BeltModel, foreground_saturation
 from grasp_fce_perception.contour_split import ContourSplitConfig, split_at_segmentation_points
 from grasp_fce_perception.image_channels import check_rgb
-from grasp_fce_perception.label_fill import nearest_label_fill
+from grasp_fce_perception.label_fill import nearest_label_fill, pieces_to_keep
 
 
 @dataclass
@@ -47,6 +47,8 @@ class SegmentationConfig:
     #                                       foreground where they connect to pixels above it (thin stalks); 1 = off
     hysteresis_belt_saturation: float = 0.5   # ... on a belt whose colour has at least this HSV S (0-1): blue 0.57
     #                                           (on), green 0.40 (off: measured worse), the grey belt 0.08
+    hysteresis_unfiltered: bool = False   # ... the weak level also read on the score before the median filter (a
+    #                                       stalk 2-3 px wide that the 5 px median erases on a coloured belt)
     local_block_px: int = 101             # "local": odd block size of the mean threshold
     local_offset: int = -10               # "local": S > mean + (-offset)
     close_px: int = 5                     # closing kernel (joins berry gaps), 0 = off
@@ -173,39 +175,67 @@ def fill_holes(mask: np.ndarray, max_area_px: float | None = None) -> np.ndarray
     return mask.astype(bool) | (flood[1:-1, 1:-1] == 2)
 
 
-_WEAK_PAD_PX = 16   # _with_hysteresis: how far past the strong pixels' box a weak stalk tip is followed
+_WEAK_PAD_PX = 16   # _with_hysteresis: how far past the strong pixels' box weak pixels are labelled at first
+_WEAK_GROW_PX = 64  # ... and how far the box grows on a side a kept weak component reaches
 
 
-def _with_hysteresis(s: np.ndarray, threshold: float, ratio: float) -> np.ndarray:
+def _with_hysteresis(s: np.ndarray, threshold: float, ratio: float,
+                     unfiltered: np.ndarray | None = None) -> np.ndarray:
     """s > threshold, plus the pixels above ratio * threshold connected (8-neighbours) to one of those.
 
     Why: a stalk a few pixels wide over a coloured belt mixes with the belt's colour in the blur and
     the median, and its score falls below the threshold in places; a thin branch then breaks into
     dashes and its far part, cut off from the cluster, is dropped as too small (measured on the
     blue belt: docs/perception.md, "Sixteenth round"). The belt itself stays well below the weak
-    threshold, so only what touches the clusters is added."""
+    threshold, so only what touches the clusters is added.
+
+    `unfiltered`: the score before the median filter; a pixel is weak where either score passes the
+    weak level. Why: on a coloured belt a stalk 2-3 px wide over the belt is a minority of every 5 x 5
+    median window, so the median leaves it at the belt's score along whole lengths, not just in dashes
+    (measured on the blue belt's line: a lone cluster's whole stalk lost frame after frame,
+    docs/perception.md, "Eighteenth round"); the strong level stays on the filtered score, so the
+    belt's noise, which the median removes, still cannot start a region."""
     strong = s > threshold
     if ratio >= 1.0:
         return strong
-    # the weak pixels that join strong ones lie inside the strong pixels' box, give or take a weak tip
-    # (a dashed stalk's dashes are strong): labelling there only skips the belt's noise elsewhere
+    # the weak pixels that join strong ones lie near the strong pixels' box: labelling there only skips
+    # the belt's noise elsewhere; a kept weak component reaching an inner side of the box (a weak stalk
+    # running on) grows the box on that side and the labelling is redone, so the result is the whole
+    # image's
     x, y, w, h = cv2.boundingRect(strong.astype(np.uint8))
     if w == 0 or h == 0:
         return strong
+    rows, cols = s.shape
     x0, y0 = max(x - _WEAK_PAD_PX, 0), max(y - _WEAK_PAD_PX, 0)
-    x, y, w, h = x0, y0, min(x + w + _WEAK_PAD_PX, s.shape[1]) - x0, min(y + h + _WEAK_PAD_PX, s.shape[0]) - y0
-    weak = (s[y:y + h, x:x + w] > ratio * threshold).astype(np.uint8)
-    n, lab = cv2.connectedComponents(weak, connectivity=8)
-    keep = np.zeros(n, bool)
-    keep[lab[strong[y:y + h, x:x + w]]] = True
-    keep[0] = False
+    x1, y1 = min(x + w + _WEAK_PAD_PX, cols), min(y + h + _WEAK_PAD_PX, rows)
+    while True:
+        box = (slice(y0, y1), slice(x0, x1))
+        weak = s[box] > ratio * threshold
+        if unfiltered is not None:
+            weak |= unfiltered[box] > ratio * threshold
+        n, lab = cv2.connectedComponents(weak.astype(np.uint8), connectivity=8)
+        keep = np.zeros(n, bool)
+        keep[lab[strong[box]]] = True
+        keep[0] = False
+        kept = keep[lab]
+        grown = (max(x0 - _WEAK_GROW_PX, 0) if x0 > 0 and kept[:, 0].any() else x0,
+                 max(y0 - _WEAK_GROW_PX, 0) if y0 > 0 and kept[0].any() else y0,
+                 min(x1 + _WEAK_GROW_PX, cols) if x1 < cols and kept[:, -1].any() else x1,
+                 min(y1 + _WEAK_GROW_PX, rows) if y1 < rows and kept[-1].any() else y1)
+        if grown == (x0, y0, x1, y1):
+            break
+        x0, y0, x1, y1 = grown
     out = np.zeros_like(strong)
-    out[y:y + h, x:x + w] = keep[lab]
+    out[box] = kept
     return out
 
 
-def foreground_mask(s_filtered: np.ndarray, cfg: SegmentationConfig, coloured_belt: bool = False) -> np.ndarray:
+def foreground_mask(s_filtered: np.ndarray, cfg: SegmentationConfig, coloured_belt: bool = False,
+                    s_unfiltered: np.ndarray | None = None) -> np.ndarray:
     """Cluster (berries + stalk) pixels as a bool mask.
+
+    `s_unfiltered`: the score before preprocess_saturation, for the weak level of the hysteresis
+    (`hysteresis_unfiltered`; _with_hysteresis); ignored where the hysteresis is off.
 
     `coloured_belt`: the belt's colour is saturated (`hysteresis_belt_saturation`); the threshold then
     has a weak second level (`hysteresis_ratio`, _with_hysteresis). Measured on the first frames of
@@ -218,11 +248,12 @@ def foreground_mask(s_filtered: np.ndarray, cfg: SegmentationConfig, coloured_be
     largest kernel, so every pixel comes out as on the whole image: the clusters cover ~10 % of
     a frame, and hole filling over the whole frame cost 14 ms)."""
     ratio = cfg.hysteresis_ratio if coloured_belt else 1.0
+    weak_too = s_unfiltered if cfg.hysteresis_unfiltered else None
     if cfg.threshold == "fixed":
-        m = _with_hysteresis(s_filtered, cfg.s_threshold, ratio)
+        m = _with_hysteresis(s_filtered, cfg.s_threshold, ratio, weak_too)
     elif cfg.threshold == "otsu":
         t, _ = cv2.threshold(s_filtered, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-        m = _with_hysteresis(s_filtered, max(t, cfg.s_threshold), ratio)
+        m = _with_hysteresis(s_filtered, max(t, cfg.s_threshold), ratio, weak_too)
     else:
         m = cv2.adaptiveThreshold(s_filtered, 1, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY,
                                   cfg.local_block_px, cfg.local_offset).astype(bool)
@@ -491,9 +522,10 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
     """Segment the clusters of a top-view RGB image into labelled regions (`belt`: the belt's colour)."""
     cfg = cfg or SegmentationConfig()
     cfg.validate()
-    s = preprocess_saturation(guarded_saturation(rgb, cfg, belt), cfg)
+    raw = guarded_saturation(rgb, cfg, belt)
+    s = preprocess_saturation(raw, cfg)
     coloured = belt is not None and belt.saturation >= cfg.hysteresis_belt_saturation
-    fg = foreground_mask(s, cfg, coloured_belt=coloured)
+    fg = foreground_mask(s, cfg, coloured_belt=coloured, s_unfiltered=raw)
     labels = np.zeros(fg.shape, np.int32)
     # components inside the foreground's bounding box (same order and pixels as over the whole image)
     fg8 = fg.astype(np.uint8)
@@ -511,10 +543,7 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
         if cfg.merge_split_leftovers:
             sub = merge_small_parts(sub, crop, cfg.min_cluster_area_px)
         view = labels[by + y:by + y + h, bx + x:bx + x + w]
-        for k in range(1, int(sub.max()) + 1):
-            part = sub == k
-            if part.sum() < cfg.min_cluster_area_px:
-                continue
+        for part in pieces_to_keep(sub, crop, cfg.min_cluster_area_px):
             view[part] = next_label
             next_label += 1
     # the region list from the final labels (a split's small leftovers: merge_split_leftovers)

@@ -27,3 +27,18 @@ def nearest_label_fill(labels: np.ndarray, mask: np.ndarray) -> np.ndarray:
     seeds = np.concatenate((np.zeros(1, np.int32), lab[~unlabelled]))
     lab[todo] = seeds[idx[todo]]
     return np.where(mask, lab, 0)
+
+
+def pieces_to_keep(parts: np.ndarray, mask: np.ndarray, min_px: float) -> list[np.ndarray]:
+    """The pieces (bool masks) of a region's split that are large enough for a cluster (>= `min_px`);
+    when none is but the region is, the region whole.
+
+    Why: a split may cut one cluster into pieces all smaller than a cluster (a watershed on an elongated
+    lone cluster cut 9,495 px into 4,366 / 3,882 / 1,247 with 4,800 px the minimum); dropping every piece
+    dropped the cluster, frame after frame, where the region unsplit is a cluster (docs/perception.md,
+    "Eighteenth round")."""
+    pieces = [parts == k for k in range(1, int(parts.max()) + 1)]
+    kept = [p for p in pieces if int(p.sum()) >= min_px]
+    if not kept and int(mask.sum()) >= min_px:
+        return [mask.astype(bool)]
+    return kept

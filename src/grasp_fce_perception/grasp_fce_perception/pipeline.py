@@ -28,7 +28,7 @@ from grasp_fce_perception.cluster_segmentation import (
 from grasp_fce_perception.depth_split import DepthSplitConfig, height_map, split_by_height
 from grasp_fce_perception.grasp_planner import GraspPlannerConfig
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_grey_from_rgb_values, saturation_channel
-from grasp_fce_perception.label_fill import nearest_label_fill
+from grasp_fce_perception.label_fill import nearest_label_fill, pieces_to_keep
 from grasp_fce_perception.overlying_stalks import OverlyingConfig, find_overlying_stalks, foot_region, stalk_for_region
 from grasp_fce_perception.pile_order import lying_on
 from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line, stalk_centreline_px
@@ -541,11 +541,9 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             feet = ((lambda r=r, crop=crop: stalk_feet(r.mask, stalk_cfg, _crop(light, crop)))
                     if cfg.depth_split.stalk_anchors else [])
             parts = split_by_height(r.mask, heights[crop], ab[crop], cfg.depth_split, seg_cfg, feet)
-            for k in range(1, int(parts.max()) + 1):
-                piece = parts == k
-                if piece.sum() >= seg_cfg.min_cluster_area_px:
-                    labels[crop][piece] = nxt
-                    nxt += 1
+            for piece in pieces_to_keep(parts, r.mask, seg_cfg.min_cluster_area_px):
+                labels[crop][piece] = nxt
+                nxt += 1
         seg.labels = labels
         seg.regions = regions_from_labels(labels, fg_box)
         timings["depth_split"] = time.perf_counter() - t
@@ -577,11 +575,9 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
                 iv = int(np.clip(round(float(v)), 0, r.h - 1))
                 markers[iv, iu] = k
             parts = nearest_label_fill(markers, r.mask)
-            for k in range(1, len(feet) + 1):
-                piece = parts == k
-                if piece.sum() >= seg_cfg.min_cluster_area_px // 2:
-                    labels[crop][piece] = nxt
-                    nxt += 1
+            for piece in pieces_to_keep(parts, r.mask, seg_cfg.min_cluster_area_px // 2):
+                labels[crop][piece] = nxt
+                nxt += 1
         seg.labels = labels
         seg.regions = regions_from_labels(labels, fg_box)
         timings["stalk_split"] = time.perf_counter() - t

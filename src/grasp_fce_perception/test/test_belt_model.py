@@ -168,6 +168,66 @@ def test_hysteresis_keeps_a_dashed_stalk_connected_on_a_coloured_belt():
                                                                  open_px=0, hysteresis_ratio=1.0), True), plain)
 
 
+def _thin_stalk_on_blue() -> np.ndarray:
+    """RGB: a blue belt, a yellow-green berry blob, and a brown stalk 2 px wide leaving it for 100 px
+    (the stalk's score is high on its own pixels; a 5 x 5 median window holds at most 10 of them)."""
+    img = np.empty((100, 220, 3), np.uint8)
+    img[:] = BELTS["blue"]
+    img[30:70, 10:60] = (190, 200, 120)
+    img[49:51, 60:160] = (111, 96, 67)
+    return img
+
+
+def test_hysteresis_unfiltered_keeps_a_thin_stalk_the_median_erases():
+    """segmentation.hysteresis_unfiltered: the 5 px median erases a 2 px stalk over the blue belt, so with
+    the weak level read on the filtered score only the blob is foreground; read on the score before the
+    median too, the stalk is foreground up to its tip, joined to the blob, and the belt stays background."""
+    belt = BeltModel(rgb=BELTS["blue"], source="parameter")
+    img = _thin_stalk_on_blue()
+    kw = dict(pre_blur_sigma=0.0, median_ksize=5, threshold="fixed", s_threshold=40, close_px=0, open_px=0,
+              min_cluster_area_px=100, split="none")
+    off = segment_clusters(img, SegmentationConfig(**kw), belt)
+    on = segment_clusters(img, SegmentationConfig(**kw, hysteresis_unfiltered=True), belt)
+    assert off.foreground[30:70, 12:58].all() and not off.foreground[49:51, 70:160].any()
+    assert on.foreground[49:51, 60:160].all()
+    assert len(on.regions) == 1 and on.labels[50, 155] == on.labels[50, 30] > 0
+    assert not on.foreground[:, 162:].any() and not on.foreground[:25].any()
+    # only where the hysteresis applies: on a grey belt's single threshold the option changes nothing
+    grey = BeltModel(rgb=BELTS["grey"], source="parameter")
+    grey_img = img.copy()
+    grey_img[(img == BELTS["blue"]).all(axis=2)] = BELTS["grey"]
+    assert np.array_equal(segment_clusters(grey_img, SegmentationConfig(**kw), grey).foreground,
+                          segment_clusters(grey_img, SegmentationConfig(**kw, hysteresis_unfiltered=True),
+                                           grey).foreground)
+
+
+def test_hysteresis_equals_the_whole_image_labelling():
+    """_with_hysteresis labels weak pixels in the strong pixels' box and grows it where a kept weak component
+    reaches a side: the result must equal the plain whole-image rule (weak components that hold a strong
+    pixel), here for a weak line running 300 px past the box, a weak spiral, and random speckle."""
+    import cv2
+
+    from grasp_fce_perception.cluster_segmentation import _with_hysteresis
+
+    rng = np.random.default_rng(5)
+    s = (rng.random((240, 400)) < 0.3).astype(np.uint8) * 30          # weak speckle (30 > 0.5 x 45)
+    s[100:120, 20:40] = 120                                             # strong blob
+    s[110:112, 40:390] = 30                                             # a weak stalk running on to the right
+    for k in range(0, 600, 1):                                          # a weak spiral round the blob
+        r = 20 + k * 0.15
+        a = k * 0.05
+        s[int(np.clip(110 + r * np.sin(a), 0, 239)), int(np.clip(30 + r * np.cos(a), 0, 399))] = 30
+    for unfiltered in (None, s // 2 + 25 * (rng.random(s.shape) < 0.1).astype(np.uint8)):
+        weak = s > 22.5 if unfiltered is None else (s > 22.5) | (unfiltered > 22.5)
+        n, lab = cv2.connectedComponents(weak.astype(np.uint8), connectivity=8)
+        keep = np.zeros(n, bool)
+        keep[lab[s > 45]] = True
+        keep[0] = False
+        got = _with_hysteresis(s, 45, 0.5, unfiltered)
+        assert np.array_equal(got, keep[lab])
+        assert got[110:112, 40:390].all()
+
+
 def test_hysteresis_applies_by_the_belt_colour_saturation():
     """The gate (HSV S >= 0.5): the blue belt is coloured; the green (0.40, measured worse with it) and the
     world's grey belt (0.08) are not."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -122,6 +124,46 @@ def test_segmentation_keeps_a_split_leftover_only_with_merge_split_leftovers():
     assert len(kept.regions) == len(dropped.regions) == 2
     assert covered[0] > 0.99               # the lobe joined the disc it hangs on
     assert covered[1] < 0.95               # without the merge it became belt
+
+
+def _three_disc_chain() -> np.ndarray:
+    """A lone elongated cluster: three overlapping discs of 22 px in a row, cut at their necks (~1,300 px each)."""
+    m = np.zeros((120, 260), np.uint8)
+    for u in (60, 96, 132):
+        cv2.circle(m, (u, 60), 22, 1, -1)
+    return m
+
+
+@pytest.mark.parametrize("merge", [True, False])
+def test_a_region_split_into_pieces_all_too_small_is_kept_whole(merge):
+    """pieces_to_keep: a component large enough for a cluster whose split pieces are all smaller than a
+    cluster is kept whole (one region, every pixel), with or without merge_split_leftovers; before, every
+    piece was dropped and the cluster was never seen (docs/perception.md, "Eighteenth round")."""
+    m = _three_disc_chain()
+    cfg = SegmentationConfig(min_cluster_area_px=3000, split_min_distance_px=25, split_min_peak_px=10,
+                             merge_split_leftovers=merge)
+    assert split_region(m.astype(bool), cfg).max() == 3 and m.sum() > 3000
+    img = np.full((120, 260, 3), 128, np.uint8)
+    img[m > 0] = (150, 40, 160)
+    res = segment_clusters(img, cfg)
+    assert len(res.regions) == 1
+    assert (res.labels > 0).sum() >= 0.99 * m.sum()
+    # a component too small as a whole is still dropped
+    assert segment_clusters(img, replace(cfg, min_cluster_area_px=2 * int(m.sum()))).regions == []
+
+
+def test_pieces_to_keep_keeps_large_pieces_or_else_the_whole_region():
+    from grasp_fce_perception.label_fill import pieces_to_keep
+
+    mask = np.zeros((60, 200), bool)
+    mask[10:50, 10:190] = True                          # 7,200 px
+    parts = np.zeros(mask.shape, np.int32)
+    parts[10:50, 10:100], parts[10:50, 100:170], parts[10:50, 170:190] = 1, 2, 3   # 3,600 / 2,800 / 800
+    assert [int(p.sum()) for p in pieces_to_keep(parts, mask, 2000)] == [3600, 2800]
+    assert [int(p.sum()) for p in pieces_to_keep(parts, mask, 3000)] == [3600]
+    (whole,) = pieces_to_keep(parts, mask, 5000)        # no piece large enough, the region is
+    assert (whole == mask).all()
+    assert pieces_to_keep(parts, mask, 8000) == []       # the region itself too small
 
 
 def test_segmentation_finds_each_cluster_with_its_area():
