@@ -47,7 +47,7 @@ class SegmentationConfig:
     #                                       foreground where they connect to pixels above it (thin stalks); 1 = off
     hysteresis_belt_saturation: float = 0.5   # ... on a belt whose colour has at least this HSV S (0-1): blue 0.57
     #                                           (on), green 0.40 (off: measured worse), the grey belt 0.08
-    hysteresis_unfiltered: bool = False   # ... the weak level also read on the score before the median filter (a
+    hysteresis_unfiltered: bool = True    # ... the weak level also read on the score before the median filter (a
     #                                       stalk 2-3 px wide that the 5 px median erases on a coloured belt)
     local_block_px: int = 101             # "local": odd block size of the mean threshold
     local_offset: int = -10               # "local": S > mean + (-offset)

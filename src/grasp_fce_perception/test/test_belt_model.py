@@ -186,7 +186,7 @@ def test_hysteresis_unfiltered_keeps_a_thin_stalk_the_median_erases():
     img = _thin_stalk_on_blue()
     kw = dict(pre_blur_sigma=0.0, median_ksize=5, threshold="fixed", s_threshold=40, close_px=0, open_px=0,
               min_cluster_area_px=100, split="none")
-    off = segment_clusters(img, SegmentationConfig(**kw), belt)
+    off = segment_clusters(img, SegmentationConfig(**kw, hysteresis_unfiltered=False), belt)
     on = segment_clusters(img, SegmentationConfig(**kw, hysteresis_unfiltered=True), belt)
     assert off.foreground[30:70, 12:58].all() and not off.foreground[49:51, 70:160].any()
     assert on.foreground[49:51, 60:160].all()
@@ -196,7 +196,8 @@ def test_hysteresis_unfiltered_keeps_a_thin_stalk_the_median_erases():
     grey = BeltModel(rgb=BELTS["grey"], source="parameter")
     grey_img = img.copy()
     grey_img[(img == BELTS["blue"]).all(axis=2)] = BELTS["grey"]
-    assert np.array_equal(segment_clusters(grey_img, SegmentationConfig(**kw), grey).foreground,
+    assert np.array_equal(segment_clusters(grey_img, SegmentationConfig(**kw, hysteresis_unfiltered=False),
+                                           grey).foreground,
                           segment_clusters(grey_img, SegmentationConfig(**kw, hysteresis_unfiltered=True),
                                            grey).foreground)
 
