@@ -1,4 +1,5 @@
-"""Completing a partial label image inside a mask: every pixel takes its nearest label.
+"""Completing a partial label image inside a mask (every pixel takes its nearest label), and which
+pieces of a split to keep.
 
 Shared by the region splitters (necks, segmentation points, height jumps, stalk
 seeds): each cuts a region into cores and then gives the cut lines and crumbs

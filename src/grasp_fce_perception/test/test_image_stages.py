@@ -106,7 +106,8 @@ def test_merge_small_parts_gives_a_small_piece_to_its_neighbour_and_keeps_large_
     assert (out[45:55, 170:190] == 2).all()            # the leftover joined the part it touches
     assert ((out > 0) == mask).all()                   # no pixel of the region became belt
     assert (out[parts == 1] == 1).all()                # large parts untouched
-    # all parts small: nothing to merge into, the split is returned as it was (the caller drops them)
+    # all parts small: nothing to merge into, the split is returned as it was (the caller keeps the region
+    # whole if it is large enough: label_fill.pieces_to_keep)
     assert (merge_small_parts(parts, mask, min_px=10_000) == parts).all()
     assert (merge_small_parts(parts, mask, min_px=100) == parts).all()   # nothing small
 
