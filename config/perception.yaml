@@ -22,6 +22,7 @@
       hysteresis_ratio: 0.5  # coloured belt: above this share of the threshold and connected to a pixel above it (1 = off)
       hysteresis_belt_saturation: 0.5   # ... when the belt colour's HSV S (0-1) is at least this (blue 0.57; green 0.40 measured worse)
       hysteresis_unfiltered: true    # ... the weak level also read before the median filter (thin stalks over the belt)
+      hysteresis_unblurred: false    # ... and before the pre-blur too (a second score pass on a coloured belt)
       min_value: 40          # darker pixels (shadows) are background
       shadow_ratio: 0.35     # coloured belt: darker than this share of the belt colour's V is shadow
       shadow_belt_saturation: 0.2   # ... on a belt whose colour's HSV S (0-1) is at least this (blue 0.57, green 0.40)

@@ -17,7 +17,7 @@ the article looks for, so both find the same cuts on convex-ish clusters.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -49,6 +49,8 @@ class SegmentationConfig:
     #                                           (on), green 0.40 (off: measured worse), the grey belt 0.08
     hysteresis_unfiltered: bool = True    # ... the weak level also read on the score before the median filter (a
     #                                       stalk 2-3 px wide that the 5 px median erases on a coloured belt)
+    hysteresis_unblurred: bool = False    # ... with hysteresis_unfiltered: that score also without the pre-blur
+    #                                       (a second score pass on a coloured belt)
     local_block_px: int = 101             # "local": odd block size of the mean threshold
     local_offset: int = -10               # "local": S > mean + (-offset)
     close_px: int = 5                     # closing kernel (joins berry gaps), 0 = off
@@ -525,7 +527,11 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
     raw = guarded_saturation(rgb, cfg, belt)
     s = preprocess_saturation(raw, cfg)
     coloured = belt is not None and belt.saturation >= cfg.hysteresis_belt_saturation
-    fg = foreground_mask(s, cfg, coloured_belt=coloured, s_unfiltered=raw)
+    weak_score = raw
+    if coloured and cfg.hysteresis_unfiltered and cfg.hysteresis_unblurred and cfg.pre_blur_sigma > 0:
+        # the pre-blur mixes a 2-3 px stalk's edges with the belt too: the weak level also on the sharp score
+        weak_score = cv2.max(raw, guarded_saturation(rgb, replace(cfg, pre_blur_sigma=0.0), belt))
+    fg = foreground_mask(s, cfg, coloured_belt=coloured, s_unfiltered=weak_score)
     labels = np.zeros(fg.shape, np.int32)
     # components inside the foreground's bounding box (same order and pixels as over the whole image)
     fg8 = fg.astype(np.uint8)

@@ -62,6 +62,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("segmentation.hysteresis_unfiltered", _SEG.hysteresis_unfiltered, "Where the hysteresis applies: "
               "a pixel is weak where its score before the median filter passes the weak level too (keeps stalks "
               "2-3 px wide that the median erases over a coloured belt)"),
+    ParamSpec("segmentation.hysteresis_unblurred", _SEG.hysteresis_unblurred, "With "
+              "segmentation.hysteresis_unfiltered: the weak level is also read on the score without the pre-blur "
+              "(a second score pass over the image on a coloured belt)"),
     ParamSpec("segmentation.min_value", _SEG.min_value, "Pixels darker than this V (0-255) are background: "
               "S is noise in shadows", 0, 255),
     ParamSpec("segmentation.pre_blur_sigma", _SEG.pre_blur_sigma, "Gaussian sigma (px) on RGB before the "
@@ -226,7 +229,8 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
                              shadow_ratio_pale=float(v["segmentation.shadow_ratio_pale"]),
                              hysteresis_ratio=float(v["segmentation.hysteresis_ratio"]),
                              hysteresis_belt_saturation=float(v["segmentation.hysteresis_belt_saturation"]),
-                             hysteresis_unfiltered=bool(v["segmentation.hysteresis_unfiltered"]))
+                             hysteresis_unfiltered=bool(v["segmentation.hysteresis_unfiltered"]),
+                             hysteresis_unblurred=bool(v["segmentation.hysteresis_unblurred"]))
     stereo = StereoMatchConfig(patch_radius_px=int(v["stereo.patch_radius_px"]), samples=int(v["stereo.samples"]))
     cfg = PerceptionConfig(
         segmentation=seg, stereo=stereo, depth_split=DepthSplitConfig(pad_left_edge=bool(v["stereo.pad_left_edge"])),

@@ -202,6 +202,22 @@ def test_hysteresis_unfiltered_keeps_a_thin_stalk_the_median_erases():
                                            grey).foreground)
 
 
+def test_hysteresis_unblurred_keeps_a_stalk_the_pre_blur_mixes_into_the_belt():
+    """segmentation.hysteresis_unblurred: with the 1 px pre-blur a 2 px brown stalk mixes with the blue belt to
+    almost neutral (background) before the median, so the unfiltered weak level alone loses all of it; read on
+    the score without the pre-blur too, the stalk is foreground along its whole length; the belt stays background."""
+    belt = BeltModel(rgb=BELTS["blue"], source="parameter")
+    img = _thin_stalk_on_blue()
+    kw = dict(pre_blur_sigma=1.0, median_ksize=5, threshold="fixed", s_threshold=40, close_px=0, open_px=0,
+              min_cluster_area_px=100, split="none", hysteresis_unfiltered=True)
+    blurred_only = segment_clusters(img, SegmentationConfig(**kw), belt)
+    sharp_too = segment_clusters(img, SegmentationConfig(**kw, hysteresis_unblurred=True), belt)
+    assert not blurred_only.foreground[49:51, 70:160].any()
+    assert sharp_too.foreground[49:51, 60:160].any(axis=0).all()
+    assert len(sharp_too.regions) == 1 and sharp_too.labels[50, 155] == sharp_too.labels[50, 30] > 0
+    assert not sharp_too.foreground[:, 164:].any() and not sharp_too.foreground[:25].any()
+
+
 def test_hysteresis_equals_the_whole_image_labelling():
     """_with_hysteresis labels weak pixels in the strong pixels' box and grows it where a kept weak component
     reaches a side: the result must equal the plain whole-image rule (weak components that hold a strong
