@@ -46,6 +46,8 @@
       require: true
       min_darkening: 20.0    # Lab L: stalk candidates darker than the berries by this (drops berry slivers); 0 = off
       min_chroma: 0.02       # ... or of another (r, g) chromaticity than the berries (shadowed clusters); 0 = off
+      short_reach_mm: 20.0   # a candidate reaching less than this from the body passes by colour alone ...
+      short_min_chroma: 0.0  # ... differing by this (short dark gaps between berries are of their colour); 0 = off (0.015: fewer false detections, the line sorts less)
       tip_touch_mm: 0.0      # > 0 (e.g. 3.0): a candidate whose far end touches another region is a cut stalk / sliver; 0 = off (the line sorts more)
       tip_touch_fallback: true   # with the rule: still taken when no stalk over berries reaches that region
       overlying: true        # stalks lying over other clusters' berries, given to the stalk-less region at their foot

@@ -103,6 +103,11 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stalk.min_chroma", _CFG.stalk_min_chroma, "... or a stalk candidate whose (r, g) chromaticity "
               "differs from its region's bright berries' by this passes too (the berries of a shadowed cluster are "
               "dark as well); 0 = darkness only", 0.0, 0.5),
+    ParamSpec("stalk.short_reach_mm", _CFG.stalk_short_reach_mm, "A stalk candidate reaching less than this "
+              "from its region's body passes by colour alone (stalk.short_min_chroma): a short dark gap or shadow "
+              "between berries is as dark as a stalk but of the berries' colour (mm)", 0.0, 200.0),
+    ParamSpec("stalk.short_min_chroma", _CFG.stalk_short_min_chroma, "... its (r, g) chromaticity must differ "
+              "from the bright berries' by this; 0 = off (darkness passes short candidates too)", 0.0, 0.5),
     ParamSpec("stalk.tip_touch_mm", _CFG.stalk_tip_touch_mm, "A stalk candidate whose far end lies this close "
               "to another region is a stalk cut by that region or a sliver between the two, not a free end A: "
               "not taken (mm, 0 = off)", 0.0, 50.0),
@@ -242,6 +247,8 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         stalk_branch_offset_mm=float(v["stalk.branch_offset_mm"]), require_stalk=bool(v["stalk.require"]),
         stalk_min_darkening=float(v["stalk.min_darkening"]),
         stalk_min_chroma=float(v["stalk.min_chroma"]),
+        stalk_short_reach_mm=float(v["stalk.short_reach_mm"]),
+        stalk_short_min_chroma=float(v["stalk.short_min_chroma"]),
         stalk_tip_touch_mm=float(v["stalk.tip_touch_mm"]),
         stalk_tip_touch_fallback=bool(v["stalk.tip_touch_fallback"]),
         overlying_stalks=bool(v["stalk.overlying"]),

@@ -60,6 +60,11 @@ class PerceptionConfig:
     stalk_min_darkening: float = 20.0         # stalk candidates darker than the berries by this (Lab L); 0 = off
     stalk_min_chroma: float = 0.02            # ... or whose (r, g) chromaticity differs from theirs by this (a
     #                                           shadowed cluster's berries are dark too); 0 = darkness only
+    stalk_short_reach_mm: float = 20.0        # a candidate reaching less than this from the body passes by colour
+    stalk_short_min_chroma: float = 0.0       # ... alone, differing by this (a short dark gap between berries is
+    #                                           of their colour); 0 = off, the default: 0.015 halved the first
+    #                                           frames' false detections of that kind but the line sorted less
+    #                                           (docs/perception.md, "Nineteenth round")
     stalk_tip_touch_mm: float = 0.0           # > 0: a candidate whose far end lies this close to another region
     #                                           is a cut stalk or a sliver, not a stalk's free end A; 0 = off (the
     #                                           default: the closed-loop line sorts more without the rule)
@@ -131,6 +136,10 @@ class PerceptionConfig:
             raise ValueError(f"stalk_tip_touch_mm must be >= 0, got {self.stalk_tip_touch_mm}")
         if not np.isfinite(self.stalk_min_chroma) or not 0 <= self.stalk_min_chroma < 1:
             raise ValueError(f"stalk_min_chroma must be in [0, 1), got {self.stalk_min_chroma}")
+        if not np.isfinite(self.stalk_short_reach_mm) or self.stalk_short_reach_mm < 0:
+            raise ValueError(f"stalk_short_reach_mm must be >= 0, got {self.stalk_short_reach_mm}")
+        if not np.isfinite(self.stalk_short_min_chroma) or not 0 <= self.stalk_short_min_chroma < 1:
+            raise ValueError(f"stalk_short_min_chroma must be in [0, 1), got {self.stalk_short_min_chroma}")
         if not np.isfinite(self.stalk_min_darkening) or self.stalk_min_darkening < 0:
             raise ValueError(f"stalk_min_darkening must be >= 0, got {self.stalk_min_darkening}")
         if self.stalk_split_method not in ("seeded", "nearest_foot"):
@@ -265,7 +274,9 @@ def _pixel_configs(cfg: PerceptionConfig, scale: _Scale) -> tuple[SegmentationCo
     stalk = StalkConfig(max_width_px=max(scale.px(cfg.stalk_max_width_mm), 3.0),
                         min_length_px=max(scale.px(cfg.stalk_min_length_mm), 2.0),
                         branch_min_offset_px=scale.px(cfg.stalk_branch_offset_mm),
-                        min_darkening=cfg.stalk_min_darkening, min_chroma=cfg.stalk_min_chroma)
+                        min_darkening=cfg.stalk_min_darkening, min_chroma=cfg.stalk_min_chroma,
+                        short_reach_px=scale.px(cfg.stalk_short_reach_mm),
+                        short_min_chroma=cfg.stalk_short_min_chroma)
     berry = BerryConfig(min_diameter_px=scale.px(cfg.berry_min_diameter_mm),
                         max_diameter_px=scale.px(cfg.berry_max_diameter_mm))
     return seg, stalk, berry

@@ -29,6 +29,8 @@ class StalkConfig:
     branch_min_pixels: int = 25
     min_darkening: float = 0.0        # a stalk is darker than the berries by this (Lab L, 0-255); 0 = off
     min_chroma: float = 0.0           # ... or its (r, g) chromaticity differs from theirs by this; 0 = off
+    short_reach_px: float = 0.0       # a candidate reaching less than this from the body must differ in colour
+    short_min_chroma: float = 0.0     # ... by this (darkness alone does not pass it); 0 = off
 
     def validate(self) -> None:
         if self.max_width_px < 3:
@@ -39,6 +41,10 @@ class StalkConfig:
             raise ValueError(f"stalk min_darkening must be >= 0, got {self.min_darkening}")
         if not np.isfinite(self.min_chroma) or self.min_chroma < 0:
             raise ValueError(f"stalk min_chroma must be >= 0, got {self.min_chroma}")
+        if not np.isfinite(self.short_reach_px) or self.short_reach_px < 0:
+            raise ValueError(f"stalk short_reach_px must be >= 0, got {self.short_reach_px}")
+        if not np.isfinite(self.short_min_chroma) or self.short_min_chroma < 0:
+            raise ValueError(f"stalk short_min_chroma must be >= 0, got {self.short_min_chroma}")
         if self.min_elongation < 1:
             raise ValueError(f"stalk min_elongation must be >= 1, got {self.min_elongation}")
 
@@ -127,6 +133,9 @@ def _appendages(m: np.ndarray, cfg: StalkConfig,
     be darker than the body's median by that much: peduncles (green to brown) are darker than
     the berries, while a thin sliver of berries cut off by a neighbour or the image border is
     not (measured on rendered scenes: stalks 27-140 L units darker, slivers of berries -1..+13).
+    With the (r, g) chromaticity in `light` too, a candidate reaching less than `cfg.short_reach_px`
+    passes only by colour (`cfg.short_min_chroma`): a short dark gap or shadow between berries is as
+    dark as a stalk but of the berries' colour (docs/perception.md, "Nineteenth round").
     """
     body = body_of(m, cfg)
     if not body.any():
@@ -165,6 +174,8 @@ def _appendages(m: np.ndarray, cfg: StalkConfig,
 
         def stalk_like(c: tuple) -> bool:
             v, u = c[2][:, 1].astype(int), c[2][:, 0].astype(int)
+            if c0 is not None and cfg.short_min_chroma > 0 and c[0] < cfg.short_reach_px:
+                return float(np.median(np.linalg.norm(chroma[v, u] - c0, axis=1))) > cfg.short_min_chroma
             if float(np.median(light[v, u])) <= body_l - cfg.min_darkening:
                 return True
             # in a shadowed cluster the berries are dark too; a peduncle still differs in colour

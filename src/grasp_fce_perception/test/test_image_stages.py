@@ -316,6 +316,38 @@ def test_a_stalk_no_darker_than_shadowed_berries_passes_by_its_colour():
     assert detect_stalk(mask, (0, 0), off, np.dstack([light, chroma])) is None
 
 
+def test_a_short_dark_gap_of_the_berries_colour_is_no_stalk_but_a_short_green_stalk_is():
+    """`short_reach_px` / `short_min_chroma`: a short appendage (reach ~20 px < 28) as dark as a stalk but of
+    the berries' own chromaticity (a shadowed gap between berries) is no stalk candidate; one of a stalk's colour
+    is. With the rule off, darkness passes the gap; a long dark appendage of the berries' colour passes either way."""
+    from grasp_fce_perception.stalk_detection import StalkConfig, stalk_candidates
+
+    def scene(length: int, green: bool) -> tuple[np.ndarray, np.ndarray]:
+        mask = np.zeros((200, 260), bool)
+        cv2.circle(mask.view(np.uint8), (90, 100), 55, 1, -1)
+        mask[97:104, 140:145 + length] = True
+        light = (140.0 + 0.2 * np.arange(260)[None, :]) * np.ones((200, 1))   # berries, median ~158
+        light[97:104, 140:145 + length] = 90.0            # ~70 darker than the berries: passes min_darkening
+        chroma = np.empty((200, 260, 2), np.float32)
+        chroma[...] = (0.38, 0.385)
+        if green:
+            chroma[97:104, 140:145 + length] = (0.37, 0.43)
+        return mask, np.dstack([light, chroma])
+
+    on = StalkConfig(max_width_px=14.0, min_length_px=12.0, min_darkening=20.0, min_chroma=0.02,
+                     short_reach_px=28.0, short_min_chroma=0.015)
+    off = replace(on, short_min_chroma=0.0)
+    mask, img = scene(16, green=False)
+    assert stalk_candidates(mask, on, img) == []
+    assert len(stalk_candidates(mask, off, img)) == 1
+    assert len(stalk_candidates(mask, on, img[:, :, 0])) == 1    # L alone (no colour to tell): darkness decides
+    mask, img = scene(16, green=True)
+    assert len(stalk_candidates(mask, on, img)) == 1
+    mask, img = scene(60, green=False)
+    (long,) = stalk_candidates(mask, on, img)
+    assert long.reach_px > 28.0
+
+
 def test_disc_max_filter_is_the_max_of_its_five_rectangle_dilations():
     """The chained row / column dilations give exactly the max of the five rectangle dilations."""
     rng = np.random.default_rng(4)
