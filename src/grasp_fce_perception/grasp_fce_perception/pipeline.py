@@ -62,9 +62,9 @@ class PerceptionConfig:
     #                                           shadowed cluster's berries are dark too); 0 = darkness only
     stalk_short_reach_mm: float = 20.0        # a candidate reaching less than this from the body passes by colour
     stalk_short_min_chroma: float = 0.0       # ... alone, differing by this (a short dark gap between berries is
-    #                                           of their colour); 0 = off, the default: 0.015 halved the first
-    #                                           frames' false detections of that kind but the line sorted less
-    #                                           (docs/perception.md, "Nineteenth round")
+    #                                           of their colour); 0 = off, the default: 0.015 dropped about half
+    #                                           of such false candidates on first frames, but the line sorted
+    #                                           less (docs/perception.md, "Nineteenth round")
     stalk_tip_touch_mm: float = 0.0           # > 0: a candidate whose far end lies this close to another region
     #                                           is a cut stalk or a sliver, not a stalk's free end A; 0 = off (the
     #                                           default: the closed-loop line sorts more without the rule)

@@ -317,7 +317,7 @@ def test_a_stalk_no_darker_than_shadowed_berries_passes_by_its_colour():
 
 
 def test_a_short_dark_gap_of_the_berries_colour_is_no_stalk_but_a_short_green_stalk_is():
-    """`short_reach_px` / `short_min_chroma`: a short appendage (reach ~20 px < 28) as dark as a stalk but of
+    """`short_reach_px` / `short_min_chroma`: a short appendage (reach 15 px < 28) as dark as a stalk but of
     the berries' own chromaticity (a shadowed gap between berries) is no stalk candidate; one of a stalk's colour
     is. With the rule off, darkness passes the gap; a long dark appendage of the berries' colour passes either way."""
     from grasp_fce_perception.stalk_detection import StalkConfig, stalk_candidates
