@@ -168,18 +168,22 @@ def _appendages(m: np.ndarray, cfg: StalkConfig,
             light, chroma = light[:, :, 0], light[:, :, 1:3]
         body_l = float(np.median(light[body]))
         c0 = None
-        if chroma is not None and cfg.min_chroma > 0:
+        if chroma is not None and (cfg.min_chroma > 0 or cfg.short_min_chroma > 0):
             bright = body & (light > body_l)
             c0 = np.median(chroma[bright], axis=0) if bright.sum() >= 20 else None
 
         def stalk_like(c: tuple) -> bool:
             v, u = c[2][:, 1].astype(int), c[2][:, 0].astype(int)
+
+            def colour_gap() -> float:        # median (r, g) distance of the candidate from the bright berries
+                return float(np.median(np.linalg.norm(chroma[v, u] - c0, axis=1)))
+
             if c0 is not None and cfg.short_min_chroma > 0 and c[0] < cfg.short_reach_px:
-                return float(np.median(np.linalg.norm(chroma[v, u] - c0, axis=1))) > cfg.short_min_chroma
+                return colour_gap() > cfg.short_min_chroma
             if float(np.median(light[v, u])) <= body_l - cfg.min_darkening:
                 return True
             # in a shadowed cluster the berries are dark too; a peduncle still differs in colour
-            return c0 is not None and float(np.median(np.linalg.norm(chroma[v, u] - c0, axis=1))) > cfg.min_chroma
+            return c0 is not None and cfg.min_chroma > 0 and colour_gap() > cfg.min_chroma
 
         cands = [c for c in cands if stalk_like(c)]
     return body, dist_body, cands

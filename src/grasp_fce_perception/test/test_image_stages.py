@@ -341,6 +341,7 @@ def test_a_short_dark_gap_of_the_berries_colour_is_no_stalk_but_a_short_green_st
     assert stalk_candidates(mask, on, img) == []
     assert len(stalk_candidates(mask, off, img)) == 1
     assert len(stalk_candidates(mask, on, img[:, :, 0])) == 1    # L alone (no colour to tell): darkness decides
+    assert stalk_candidates(mask, replace(on, min_chroma=0.0), img) == []   # the rule needs no min_chroma
     mask, img = scene(16, green=True)
     assert len(stalk_candidates(mask, on, img)) == 1
     mask, img = scene(60, green=False)
