@@ -22,7 +22,7 @@ Quote main.sh for the line figures; use this to choose what to run main.sh on.
 --frames prints, per frame, the clusters present and the world clusters the targets name (the
 ground truth is used for this print and for the counts only, never by the pipeline). With --json
 the last stdout line is {"methods": {method: {on_belt, sorted, damaged, attempts, successes,
-refused, left_on_belt, eq37_held, pick_cycle_s, sorted_per_min}}, "family", "seed", "batches",
+refused, left_on_belt, eq37_held, pick_cycle_s, sorted_per_min, grasp_outcomes}}, "family", "seed", "batches",
 "latency_s", "set", "frame_ms_median", "gap_to_ceiling"} (the keys of main.sh plus the run's options).
 
 With the ceiling among --methods, "gap to the ceiling" lines (JSON "gap_to_ceiling": {method:

@@ -21,8 +21,9 @@ With --json the last stdout line is one JSON object:
  "below_80": {method: [[family, seed, sorted, ceiling_sorted], ...]},
  "runs": [{"family", "seed", "methods": {method: bench_line's keys}, "gap_to_ceiling"}, ...],
  "batches", "seeds", "set", "cycle", "belt"}
-where TOTALS = {on_belt, sorted, damaged, attempts, refused, successes, line_time_s, s_per_sorted}
-(line time = each run's sorted / sorted_per_min, belt moves included). "of ceiling" needs ceiling
+where TOTALS = {on_belt, sorted, damaged, attempts, refused, successes, line_time_s, s_per_sorted,
+grasp_outcomes: {PickResult name: grasps}} (line time = each run's sorted / sorted_per_min, belt moves
+included; grasp_outcomes: the grasps by outcome, so the failed ones say where the time went). "of ceiling" needs ceiling
 in --methods. A run that fails stops the suite with its command and stderr.
 
 Run time: one 5-batch run takes 15-40 s per method on this machine (2026-12-22), the ceiling a
@@ -40,6 +41,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from ceiling_gap import GAP_CATEGORIES, add
+
+from grasp_fce_robot_sim.robot.batch_report import failed_grasps_text
 
 BENCH_LINE = Path(__file__).resolve().parent / "bench_line.py"
 FAMILIES = ("mixed", "position_constraints", "cluster_features", "stalk_features", "robot_pose")
@@ -105,9 +108,10 @@ def totals(runs: list[dict]) -> dict:
     methods: dict[str, dict] = {}
     for run in runs:
         for m, t in run["methods"].items():
-            acc = methods.setdefault(m, {k: 0 for k in SUMMED} | {"line_time_s": 0.0})
+            acc = methods.setdefault(m, {k: 0 for k in SUMMED} | {"line_time_s": 0.0, "grasp_outcomes": {}})
             for k in SUMMED:
                 acc[k] += int(t[k])
+            acc["grasp_outcomes"] = add(acc["grasp_outcomes"], t.get("grasp_outcomes", {}))
             if t["sorted"] and t.get("sorted_per_min"):
                 acc["line_time_s"] += 60.0 * t["sorted"] / t["sorted_per_min"]
     for acc in methods.values():
@@ -161,6 +165,10 @@ def print_tables(runs: list[dict], families: dict[str, dict], everything: dict, 
                   f"{_pct(f['of_ceiling'].get(m)):>7} {t['damaged']:>7} {t['attempts']:>6} {s:>8}")
     print("of ceil = sorted / the ceiling's sorted; grasps = attempts executed (refusals apart); s/sorted = line "
           "time (belt moves included) per sorted cluster")
+    print("\n=== failed grasps by outcome ===")
+    for fam, f in [*families.items(), ("all", everything)]:
+        for m, t in f["methods"].items():
+            print(f"{fam:<21} {m:<13} {failed_grasps_text(t['grasp_outcomes']) or 'none'}")
     gap_rows = [(fam, m, g) for fam, f in [*families.items(), ("all", everything)]
                 for m, g in f.get("gap_to_ceiling", {}).items()]
     if gap_rows:

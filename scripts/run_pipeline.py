@@ -11,7 +11,8 @@ default (re-image and re-rank after every pick); --open-loop for one evaluation 
 Prints per method the batches and the totals, then the comparison table with each method's
 sorted share as a fraction of the ceiling's; with --json the last stdout line is
 {"methods": {"<method>": {on_belt, sorted, damaged, attempts, successes, refused,
-left_on_belt: {reason: count}, eq37_held, pick_cycle_s, sorted_per_min}}}.
+left_on_belt: {reason: count}, eq37_held, pick_cycle_s, sorted_per_min,
+grasp_outcomes: {PickResult name: grasps}}}}.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ CONFIG = ROOT / "config"
 FCE_METHODS = ("improved_fce", "existing_fce")
 CEILING = "ceiling"
 JSON_KEYS = ("on_belt", "sorted", "damaged", "attempts", "successes", "refused", "left_on_belt", "eq37_held",
-             "pick_cycle_s", "sorted_per_min")
+             "pick_cycle_s", "sorted_per_min", "grasp_outcomes")
 
 
 @dataclass
@@ -259,7 +260,7 @@ def _fmt(value: float | None, spec: str, missing: str = "n/a") -> str:
 
 
 def print_method(run: MethodRun) -> dict:
-    from grasp_fce_robot_sim.robot.batch_report import LEFT_TEXT, aggregate
+    from grasp_fce_robot_sim.robot.batch_report import LEFT_TEXT, aggregate, failed_grasps_text
     from grasp_fce_robot_sim.robot.grasp_outcome import PickResult
 
     print(f"\n=== {run.method} ===")
@@ -275,9 +276,11 @@ def print_method(run: MethodRun) -> dict:
         print(f"WARNING: {run.method}: {run.note}")
     totals = aggregate(run.reports)
     left = ", ".join(f"{LEFT_TEXT[k]} {n}" for k, n in totals["left_on_belt"].items() if n) or "none"
+    failed = failed_grasps_text(totals["grasp_outcomes"])
     print(f"total: {totals['on_belt']} clusters on the belt, sorted {totals['sorted']} "
           f"({_fmt(totals['sorted_share'], '.1%')}), damaged {totals['damaged']}, attempts {totals['attempts']} "
-          f"(success per attempt {_fmt(totals['success_per_attempt'], '.1%')}), refused {totals['refused']}; "
+          f"(success per attempt {_fmt(totals['success_per_attempt'], '.1%')}"
+          f"{f'; failed: {failed}' if failed else ''}), refused {totals['refused']}; "
           f"left on the belt: {left}; Eq 37 held {_fmt(totals['eq37_held'], '.0%')}; pick cycle "
           f"{_fmt(totals['pick_cycle_s'], '.2f')} s; {_fmt(totals['sorted_per_min'], '.1f')} sorted/min")
     return totals

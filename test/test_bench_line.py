@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "bench_line.py"
 KEYS = {"on_belt", "sorted", "damaged", "attempts", "successes", "refused", "left_on_belt", "eq37_held",
-        "pick_cycle_s", "sorted_per_min"}
+        "pick_cycle_s", "sorted_per_min", "grasp_outcomes"}
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
@@ -46,6 +46,9 @@ def test_json_counts_and_the_ceiling_match_the_pure_ceiling():
     assert line["on_belt"] == ceiling["on_belt"]
     assert 0 < line["sorted"] == line["successes"] <= line["attempts"]
     assert line["sorted"] + sum(line["left_on_belt"].values()) == line["on_belt"]
+    for method in (line, ceiling):                     # every grasp counted once, by its outcome
+        assert sum(method["grasp_outcomes"].values()) == method["attempts"]
+        assert method["grasp_outcomes"].get("SUCCESS", 0) == method["sorted"]
     assert report["frame_ms_median"] > 0 and "frame 1: present" in out.stdout
     # the gap to the ceiling accounts for the difference in sorted clusters, cluster by cluster
     gap = report["gap_to_ceiling"]["improved_fce"]

@@ -46,6 +46,14 @@ def test_the_gaps_to_the_ceiling_are_summed_over_the_runs():
     assert (gap["pinned"], gap["never_seen"], gap["pinned_under.never_seen"]) == (3, 1, 3)
 
 
+def test_the_grasps_by_outcome_are_summed_and_a_run_without_them_adds_none():
+    runs = [{"family": "mixed", "seed": s, "methods": {"improved_fce": _method(10, 6) | extra}}
+            for s, extra in ((1, {"grasp_outcomes": {"SUCCESS": 6, "FAILED_PINNED": 2}}),
+                             (2, {"grasp_outcomes": {"SUCCESS": 6, "FAILED_NOT_FOUND": 1}}), (3, {}))]
+    got = suite.totals(runs)["methods"]["improved_fce"]["grasp_outcomes"]
+    assert got == {"SUCCESS": 12, "FAILED_PINNED": 2, "FAILED_NOT_FOUND": 1}
+
+
 def test_without_the_ceiling_there_is_no_share_and_nothing_below():
     runs = [{"family": "mixed", "seed": 1, "methods": {"improved_fce": _method(10, 0, per_min=None)}}]
     t = suite.totals(runs)

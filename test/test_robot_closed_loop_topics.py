@@ -140,11 +140,13 @@ def test_a_pinned_pile_is_sorted_completely_in_the_closed_loop_only(ros_context,
             assert judged == [(lower, PickOutcome.FAILED_PINNED), (upper, PickOutcome.SUCCESS),
                               (lower, PickOutcome.SUCCESS)]
             assert (report.on_belt, report.sorted, report.attempts, report.left_on_belt) == (2, 2, 3, 0)
+            assert report.grasps == {"FAILED_PINNED": 1, "SUCCESS": 2}     # by outcome, over /diagnostics
             assert len(line.truths) == 2 and [c.id for c in line.truths[1].clusters] == [lower]
             assert report.eq37_checked == 2 and report.eq37_held == 2
         else:
             assert len(judged) == 2 and len(line.truths) == 1
             assert (report.on_belt, report.sorted, report.attempts) == (2, 1, 2)
+            assert report.grasps == {"FAILED_PINNED": 1, "SUCCESS": 1}
             assert report.left_on_belt == 1 and report.left["failed"] == 1, report
             tries = line.sim.line.config.cycle.max_attempts
             assert f"1 of {tries}, last: FAILED_PINNED" in report.left_detail[0], report.left_detail

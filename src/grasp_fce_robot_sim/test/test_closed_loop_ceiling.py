@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from fake_world import FakeWorld, blob, targets_for, three_clusters
 
-from grasp_fce_robot_sim.robot.batch_report import LEFT_REASONS, BatchLedger, BatchReport, aggregate
+from grasp_fce_robot_sim.robot.batch_report import LEFT_REASONS, BatchLedger, BatchReport, aggregate, failed_grasps_text
 from grasp_fce_robot_sim.robot.closed_loop_ceiling import oracle_targets, run_ceiling, run_line
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult, evaluate_grasp
 from grasp_fce_robot_sim.robot.robot_config import RobotConfig
@@ -78,7 +78,9 @@ def test_batch_report_round_trip_and_totals():
 def pile(batch_id: int) -> FakeWorld:
     """Cluster 2 lies on cluster 1, its berries right above 1's stalk end B: 1 is pinned until 2 is gone."""
     low = blob(1, (0.10, 0.0, 0.012))
-    up = blob(2, (low.stalk_b[0] - 0.005, 0.0, 0.034), stalk=((0.35, 0.0, 0.06), (0.30, 0.0, 0.05)))
+    # 5 mm past B (away from the jaw): on B's shoulder, out of the fingers' way (5 mm towards A, the grasp
+    # failed by finger collision, and this pile tested no pinned grasp; the grasp counts showed it)
+    up = blob(2, (low.stalk_b[0] + 0.005, 0.0, 0.034), stalk=((0.35, 0.0, 0.06), (0.30, 0.0, 0.05)))
     return FakeWorld([low, up], rests_on={2: {1}}, batch_id=batch_id)
 
 
@@ -116,6 +118,8 @@ def test_closed_loop_retries_a_pinned_cluster_once_the_pile_changed():
     closed = run_line(cfg(), pile, lower_first)
     opened = run_line(cfg(reevaluate_after_each_pick=False), pile, lower_first)
     assert closed.reports[0].sorted == 2 and closed.reports[0].attempts == 3
+    assert closed.reports[0].grasps == {"FAILED_PINNED": 1, "SUCCESS": 2}     # the grasps by outcome
+    assert "(failed: pinned 1)" in closed.reports[0].summary()
     assert opened.reports[0].sorted == 1 and opened.reports[0].left_on_belt == 1
 
 
@@ -132,6 +136,32 @@ def test_refusals_are_reported_once_per_batch():
     assert line.reports[0].refused == 1 and line.reports[0].sorted == 3
     assert PickResult.REFUSED_UNREACHABLE.name
     assert not any(isinstance(e, PickReport) and e.result == PickResult.REFUSED_DUPLICATE for e in events)
+
+
+def test_grasps_are_counted_by_outcome_carried_and_summed():
+    """The batch report counts the grasps by outcome (the result named, else SUCCESS or the failure text's
+    prefix), carries them through /diagnostics key-values (a report without them reads as none), and the
+    totals sum them; the summary names the failed ones, most first."""
+    ledger = BatchLedger(batch_id=1, on_belt=4)
+    ledger.attempted(1, True, result="SUCCESS")
+    ledger.attempted(2, False, "FAILED_PINNED: cluster(s) [3] rest on it")
+    ledger.attempted(2, False, "whatever the text", result="FAILED_PINNED")
+    ledger.attempted(4, False, "FAILED_FINGER_COLLISION: a berry of cluster 3", result="FAILED_FINGER_COLLISION")
+    ledger.attempted(0, False, "FAILED_NOT_FOUND: no stalk within 30 mm")
+    r = ledger.report([2, 3, 4], max_attempts=5, eq37=[], pick_cycle_times=[], line_time=1.0, resume_reason="")
+    assert r.grasps == {"SUCCESS": 1, "FAILED_PINNED": 2, "FAILED_FINGER_COLLISION": 1, "FAILED_NOT_FOUND": 1}
+    assert sum(r.grasps.values()) == r.attempts == 5
+    assert "(failed: pinned 2, finger_collision 1, not_found 1)" in r.summary()
+    back = BatchReport.from_values(r.to_values())
+    assert back.grasps == r.grasps
+    old = {k: v for k, v in r.to_values().items() if not k.startswith("grasps.")}
+    assert BatchReport.from_values(old).grasps == {}
+    with pytest.raises(ValueError, match=r"grasps\.FAILED_PINNED"):
+        BatchReport.from_values(r.to_values() | {"grasps.FAILED_PINNED": "two"})
+    t = aggregate([r, back])
+    assert t["grasp_outcomes"] == {"FAILED_FINGER_COLLISION": 2, "FAILED_NOT_FOUND": 2, "FAILED_PINNED": 4,
+                                   "SUCCESS": 2}
+    assert failed_grasps_text({"SUCCESS": 3}) == ""
 
 
 def test_a_cluster_targeted_but_not_taken_names_its_last_refusal():

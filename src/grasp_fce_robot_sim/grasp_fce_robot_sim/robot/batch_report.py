@@ -6,6 +6,8 @@ Counting rules (docs/robot.md, "Counts"):
 
 - attempts are grasps executed (the fingers closed); refusals are counted apart, each
   distinct refusal once per batch (a target refused again in a later frame is not counted again);
+- grasps are also counted by their outcome (PickResult name: SUCCESS, FAILED_PINNED, ...), so the
+  operator sees where the failed grasps, and with them the line's time, went;
 - sorted = successful picks; damaged = distinct clusters that fell because of a pick;
 - every cluster left on the belt has exactly one reason, the first that applies of
   LEFT_REASONS: its attempts were used up (the last failure is named), it failed and no
@@ -56,6 +58,7 @@ class BatchLedger:
     attempts: int = 0
     refused: int = 0
     budget_spent: bool = False
+    grasps: dict[str, int] = field(default_factory=dict)    # outcome (PickResult name) -> grasps
 
     def _rec(self, cid: int) -> _ClusterRecord:
         return self.records.setdefault(int(cid), _ClusterRecord())
@@ -78,9 +81,13 @@ class BatchLedger:
             rec.seen = True
             rec.last_refusal = why
 
-    def attempted(self, cid: int, success: bool, failure: str = "", damaged: Iterable[int] = ()) -> None:
-        """One grasp executed on world cluster cid (0: the fingers closed on no cluster)."""
+    def attempted(self, cid: int, success: bool, failure: str = "", damaged: Iterable[int] = (),
+                  result: str = "") -> None:
+        """One grasp executed on world cluster cid (0: the fingers closed on no cluster). `result`: its
+        outcome's name (default: SUCCESS, or the text before the first ':' of `failure`)."""
         self.attempts += 1
+        name = result or ("SUCCESS" if success else failure.split(":", 1)[0].strip() or "FAILED")
+        self.grasps[name] = self.grasps.get(name, 0) + 1
         self.damaged_ids.update(int(d) for d in damaged)
         if not cid:
             return
@@ -128,7 +135,7 @@ class BatchLedger:
         cycles = list(pick_cycle_times)
         return BatchReport(self.batch_id, self.on_belt, len(self.sorted_ids), len(self.damaged_ids), self.attempts,
                            self.refused, left, tuple(details), len(checks), sum(bool(c) for c in checks),
-                           float(sum(cycles)), float(line_time), resume_reason, dict(reasons))
+                           float(sum(cycles)), float(line_time), resume_reason, dict(reasons), dict(self.grasps))
 
 
 @dataclass(frozen=True)
@@ -149,6 +156,7 @@ class BatchReport:
     line_time: float = 0.0            # s, transport + stop + resume
     resume_reason: str = ""
     left_ids: Mapping[int, str] = field(default_factory=dict)   # world cluster id -> its LEFT_REASONS entry
+    grasps: Mapping[str, int] = field(default_factory=dict)     # outcome (PickResult name) -> grasps executed
 
     @property
     def left_on_belt(self) -> int:
@@ -156,9 +164,10 @@ class BatchReport:
 
     def summary(self) -> str:
         left = ", ".join(f"{LEFT_TEXT[r]} {n}" for r, n in self.left.items() if n) or "none"
+        failed = failed_grasps_text(self.grasps)
         return (f"batch {self.batch_id}: {self.on_belt} on the belt, sorted {self.sorted}, damaged {self.damaged}, "
-                f"attempts {self.attempts}, refused {self.refused}; left: {left}; "
-                f"Eq 37 held {self.eq37_held}/{self.eq37_checked}; line time {self.line_time:.1f} s")
+                f"attempts {self.attempts}{f' (failed: {failed})' if failed else ''}, refused {self.refused}; "
+                f"left: {left}; Eq 37 held {self.eq37_held}/{self.eq37_checked}; line time {self.line_time:.1f} s")
 
     def to_values(self) -> dict[str, str]:
         """As /diagnostics key-values (strings); from_values reads them back."""
@@ -169,6 +178,7 @@ class BatchReport:
                "resume_reason": self.resume_reason, "left_detail": "; ".join(self.left_detail),
                "left_clusters": ",".join(f"{cid}:{r}" for cid, r in sorted(self.left_ids.items()))}
         out.update({f"left.{r}": str(int(self.left.get(r, 0))) for r in LEFT_REASONS})
+        out.update({f"grasps.{name}": str(int(n)) for name, n in sorted(self.grasps.items())})
         return out
 
     @classmethod
@@ -189,10 +199,11 @@ class BatchReport:
                 raise ValueError(f"batch report: key 'left_clusters' has {item!r}, expected id:reason with a reason "
                                  f"of {', '.join(LEFT_REASONS)}")
             left_ids[int(cid)] = reason
+        grasps = {key.split(".", 1)[1]: int(num(key, int)) for key in values if key.startswith("grasps.")}
         return cls(int(num("batch_id", int)), int(num("on_belt", int)), int(num("sorted", int)),
                    int(num("damaged", int)), int(num("attempts", int)), int(num("refused", int)), left, detail,
                    int(num("eq37_checked", int)), int(num("eq37_held", int)), float(num("pick_cycle_total_s", float)),
-                   float(num("line_time_s", float)), values.get("resume_reason", ""), left_ids)
+                   float(num("line_time_s", float)), values.get("resume_reason", ""), left_ids, grasps)
 
 
 def aggregate(reports: Iterable[BatchReport]) -> dict:
@@ -204,6 +215,10 @@ def aggregate(reports: Iterable[BatchReport]) -> dict:
     checked = sum(r.eq37_checked for r in reps)
     line_time = sum(r.line_time for r in reps)
     left = {reason: sum(r.left.get(reason, 0) for r in reps) for reason in LEFT_REASONS}
+    grasps: dict[str, int] = {}
+    for r in reps:
+        for name, n in r.grasps.items():
+            grasps[name] = grasps.get(name, 0) + int(n)
     return {
         "batches": len(reps),
         "on_belt": on_belt,
@@ -218,7 +233,14 @@ def aggregate(reports: Iterable[BatchReport]) -> dict:
         "sorted_per_min": (60.0 * sorted_ / line_time) if line_time > 0 else None,
         "sorted_share": (sorted_ / on_belt) if on_belt else None,
         "success_per_attempt": (sorted_ / attempts) if attempts else None,
+        "grasp_outcomes": dict(sorted(grasps.items())),
     }
 
 
-__all__ = ["LEFT_REASONS", "LEFT_TEXT", "BatchLedger", "BatchReport", "aggregate"]
+def failed_grasps_text(grasps: Mapping[str, int]) -> str:
+    """The failed grasps by outcome, most first ("pinned 3, finger_collision 1"); "" when none failed."""
+    failed = sorted(((n, name) for name, n in grasps.items() if name != "SUCCESS" and n), key=lambda x: (-x[0], x[1]))
+    return ", ".join(f"{name.removeprefix('FAILED_').lower()} {n}" for n, name in failed)
+
+
+__all__ = ["LEFT_REASONS", "LEFT_TEXT", "BatchLedger", "BatchReport", "aggregate", "failed_grasps_text"]
