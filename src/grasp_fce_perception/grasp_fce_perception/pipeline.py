@@ -537,8 +537,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     light = lab[:, :, 0] if lab is not None and cfg.stalk_min_darkening > 0 else None
     # the stalk test's input: L, plus the (r, g) chromaticity when the colour alternative is on
     chroma = _chromaticity_in_box(left_rgb, fg_box) if light is not None else None
-    stalk_light = (_StalkInput(light, chroma)
-                   if light is not None and (cfg.stalk_min_chroma > 0 or cfg.stalk_short_min_chroma > 0) else light)
+    stalk_light = _StalkInput(light, chroma) if light is not None and stalk_cfg.uses_colour else light
     timings["segmentation"] = time.perf_counter() - t
     heights = None
     if cfg.depth_split.enabled and seg.regions:

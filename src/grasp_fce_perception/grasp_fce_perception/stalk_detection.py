@@ -32,6 +32,11 @@ class StalkConfig:
     short_reach_px: float = 0.0       # a candidate reaching less than this from the body must differ in colour
     short_min_chroma: float = 0.0     # ... by this (darkness alone does not pass it); 0 = off
 
+    @property
+    def uses_colour(self) -> bool:
+        """A colour rule is on (min_chroma or short_min_chroma): the stalk test needs the (r, g) chromaticity."""
+        return self.min_chroma > 0 or self.short_min_chroma > 0
+
     def validate(self) -> None:
         if self.max_width_px < 3:
             raise ValueError(f"stalk max_width_px must be >= 3, got {self.max_width_px}")
@@ -168,7 +173,7 @@ def _appendages(m: np.ndarray, cfg: StalkConfig,
             light, chroma = light[:, :, 0], light[:, :, 1:3]
         body_l = float(np.median(light[body]))
         c0 = None
-        if chroma is not None and (cfg.min_chroma > 0 or cfg.short_min_chroma > 0):
+        if chroma is not None and cfg.uses_colour:
             bright = body & (light > body_l)
             c0 = np.median(chroma[bright], axis=0) if bright.sum() >= 20 else None
 
