@@ -47,9 +47,14 @@ def test_a_cluster_lying_on_another_is_named_forwarded_and_taken_first(ros_conte
     by_id = {c.id: c for c in got.clusters}
     for t in ranked.targets:                    # forwarded unchanged by the evaluator
         assert list(t.lying_on_it) == list(by_id[t.cluster_id].lying_on_it)
+        assert t.visible_area_px == by_id[t.cluster_id].visible_area_px
+    for cid in (3, 4):                          # the region's area against the renderer's visible area
+        (c,) = [c for c in got.clusters if world_id[c.id] == cid]
+        assert 0.5 < c.visible_area_px / frame.visible_area_px[cid] < 1.5, (cid, c.visible_area_px)
     converted, refused = targets_from_msg(ranked, robot.geometry.base_height)
     assert not refused
     assert [tg.lying_on for tg in converted] == [tuple(t.lying_on_it) for t in ranked.targets]
+    assert [tg.visible_area_px for tg in converted] == [t.visible_area_px for t in ranked.targets]
     queue = TargetQueue(lambda tg: None, robot.cycle.max_attempts, pile_order=True)
     queue.new_batch(0)
     accepted = queue.submit(TargetBatch(0, tuple(converted)), robot_moving=False).accepted

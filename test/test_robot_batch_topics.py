@@ -216,6 +216,9 @@ def test_parameters_validated(ros_context):
         assert abs(sim.line.queue.retry_min_yaw - math.radians(20.0)) < 1e-12
         bad = sim.set_parameters([Parameter("cycle.collision_retry_min_shift", value=-0.01)])[0]
         assert not bad.successful and "collision_retry_min_shift" in bad.reason
+        assert sim.line.queue.pinned_retry_area_change == 0.01
+        assert sim.set_parameters([Parameter("cycle.pinned_retry_area_change", value=0.0)])[0].successful
+        assert sim.line.queue.pinned_retry_area_change == 0.0
     finally:
         sim.destroy_node()
 

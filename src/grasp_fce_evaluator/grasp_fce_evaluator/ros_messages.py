@@ -112,6 +112,7 @@ def targets_message(
         target.alternative_grasp_scores = [float(x) for x in cluster.alternative_grasp_scores]
         target.lying_on_it = [int(i) for i in cluster.lying_on_it]
         target.unpublished_lying_on_it = int(cluster.unpublished_lying_on_it)
+        target.visible_area_px = int(cluster.visible_area_px)
         target.explanation = result.explanations[index]
         target.contribution_names = list(result.contribution_names)
         target.contributions = [float(x) for x in result.contributions[index]]

@@ -22,3 +22,5 @@ float64[] alternative_grasp_scores
 uint32[] lying_on_it
 # Forwarded from ClusterFactors: regions without a visible stalk seen lying on this one (a count).
 uint32 unpublished_lying_on_it
+# Forwarded from ClusterFactors: the cluster's region in pixels in the left image (0 = unknown).
+uint32 visible_area_px

@@ -374,6 +374,8 @@ class PerceptionNode(Node):
             c.alternative_grasp_scores = [float(a.score) for a in alternatives]
             c.lying_on_it = [int(i) for i in o.lying_on_it]
             c.unpublished_lying_on_it = int(o.unpublished_lying_on_it)
+            area = float(o.visible_area_px)
+            c.visible_area_px = round(area) if math.isfinite(area) and area > 0 else 0
             msg.clusters.append(c)
         return msg
 

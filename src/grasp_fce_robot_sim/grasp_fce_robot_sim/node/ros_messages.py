@@ -58,7 +58,8 @@ def targets_from_msg(msg: GraspTargetArray, base_height: float) -> tuple[list[Ta
         targets.append(Target(int(t.cluster_id), int(t.priority), p, float(t.grasp_yaw), float(t.score),
                               alternatives=alternatives, plan_score=float(t.grasp_score),
                               lying_on=tuple(int(i) for i in t.lying_on_it),
-                              unpublished_on=int(t.unpublished_lying_on_it)))
+                              unpublished_on=int(t.unpublished_lying_on_it),
+                              visible_area_px=int(t.visible_area_px)))
     return targets, refused
 
 

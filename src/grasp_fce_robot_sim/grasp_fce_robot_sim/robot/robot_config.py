@@ -123,6 +123,8 @@ class CycleConfig:
     predicted_failure_attempts: int = 0 # grasps per cluster at poses the planner predicts to fail (0: none)
     predicted_failure_margin_mm: float = 5.0   # ... i.e. whose planner score is below minus this (mm)
     empty_grasp_radius: float = 0.015   # m: no grasp this close to one that closed on no stalk, same pile (0 = off)
+    pinned_retry_area_change: float = 0.01   # a pinned cluster is retried after a pick only if its visible area
+    #                                          changed by more than this share (0 = after any pick)
 
 
 MATCH_TOLERANCE = CycleConfig.grasp_match_tolerance  # the one default of the grasp match tolerance (m)
@@ -288,7 +290,7 @@ def validate(config: RobotConfig) -> None:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     for name in ("conveyor_transport_time", "resume_time", "max_batch_time", "retry_min_shift",
                  "retry_min_yaw_deg", "defer_margin_miss_mm", "predicted_failure_margin_mm", "empty_grasp_radius",
-                 "collision_retry_min_shift"):
+                 "collision_retry_min_shift", "pinned_retry_area_change"):
         if getattr(c, name) < 0.0:
             raise ConfigError(f"cycle.{name}: must be >= 0, got {getattr(c, name)}")
     _positive("cycle.target_timeout", c.target_timeout)

@@ -144,7 +144,7 @@ def queue_settings(c: CycleConfig) -> dict[str, Any]:
                 predicted_failure_attempts=c.predicted_failure_attempts,
                 predicted_failure_below=c.predicted_failure_margin_mm, empty_grasp_radius=c.empty_grasp_radius,
                 collision_retry_min_shift=c.collision_retry_min_shift, pile_order=c.pile_order,
-                pile_order_unpublished=c.pile_order_unpublished)
+                pile_order_unpublished=c.pile_order_unpublished, pinned_retry_area_change=c.pinned_retry_area_change)
 
 
 class SortingLine:

@@ -72,6 +72,7 @@ class Target:
     plan_score: float = math.nan  # the grasp planner's score of the pose, mm (< 0: a margin missed; nan: unknown)
     lying_on: tuple[int, ...] = ()   # cluster_id of the targets of the same frame seen lying on this one
     unpublished_on: int = 0          # regions seen lying on this one that are no target (stalk hidden, ...)
+    visible_area_px: int = 0         # pixels of its region in the frame (0: unknown)
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,7 @@ class _Failure:
     #                               change of the pile does not mend this pose
     collision: bool = False       # the fingers hit a berry on the way down: on the same pile, any yaw at a point
     #                               within collision_retry_min_shift sweeps the same berries
+    area_px: int = 0              # the target's visible area (px) in the frame it was taken from (0: unknown)
 
 
 
@@ -149,7 +151,7 @@ class TargetQueue:
                   defer_below_score: float | None = None, predicted_failure_attempts: int | None = None,
                   predicted_failure_below: float = 0.0, empty_grasp_radius: float = 0.0,
                   collision_retry_min_shift: float = 0.0, pile_order: bool = False,
-                  pile_order_unpublished: bool = False) -> None:
+                  pile_order_unpublished: bool = False, pinned_retry_area_change: float = 0.0) -> None:
         """Set the rules' thresholds (the constructor's, and a running node's parameter change: they apply
         from the next array on; the batch's attempts and failures are kept)."""
         if order not in RETRY_ORDERS:
@@ -168,6 +170,7 @@ class TargetQueue:
         self.retry_min_yaw = math.radians(retry_min_yaw_deg)
         self.pile_order = pile_order
         self.pile_order_unpublished = pile_order_unpublished
+        self.pinned_retry_area_change = pinned_retry_area_change
 
     def new_batch(self, batch_id: int) -> None:
         """The batch at the evaluation position changed: forget the old plan, attempts and refusals."""
@@ -281,12 +284,23 @@ class TargetQueue:
                                alternatives=target.alternatives[k + 1:], origin_point=np.asarray(origin, dtype=float))
         return None
 
-    def _pinned_here(self, key: Hashable) -> bool:
-        return any(f.any_pose and f.pile_version == self.pile_version for f in self._failures.get(key, ()))
+    def _area_unchanged(self, f: _Failure, target: Target) -> bool:
+        """`target`'s visible area is within pinned_retry_area_change (relative) of that at failure `f`
+        (both known): nothing that lay on the cluster has gone, since a cluster freed from what pinned
+        it is seen larger (docs/robot.md, "Pinned clusters")."""
+        limit = self.pinned_retry_area_change
+        return (limit > 0.0 and f.area_px > 0 and target.visible_area_px > 0
+                and abs(target.visible_area_px / f.area_px - 1.0) <= limit)
+
+    def _pinned_here(self, key: Hashable, target: Target) -> _Failure | None:
+        """The pinned failure of this cluster that still holds for `target`: on the pile as it is now, or
+        on a changed pile with the cluster's visible area unchanged (pinned_retry_area_change)."""
+        return next((f for f in self._failures.get(key, ()) if f.any_pose and (
+            f.pile_version == self.pile_version or self._area_unchanged(f, target))), None)
 
     def _retry_pose(self, key: Hashable, target: Target) -> Target | None:
         """The pose to try `target` at: itself, an alternative, or None (a repeat of a failed pose)."""
-        if self._pinned_here(key):
+        if self._pinned_here(key, target) is not None:
             return None
         if self._repeated_failure(key, target, any_pile=True) is None:
             return target
@@ -341,10 +355,15 @@ class TargetQueue:
                               "grasp point or yaw is not finite")
                 continue
             retry = self._retry_pose(key, t)
-            if retry is None and self._pinned_here(key):
+            pinned = self._pinned_here(key, t) if retry is None else None
+            if pinned is not None:
+                since = ("the pile has not changed since" if pinned.pile_version == self.pile_version else
+                         f"its visible area ({t.visible_area_px} px) is within "
+                         f"{self.pinned_retry_area_change:.0%} of that at the failure ({pinned.area_px} px), so "
+                         "what lies on it is still there")
                 self._refusal(decision, key, "pinned", t, PickResult.REFUSED_DUPLICATE,
-                              f"cluster {t.cluster_id} was held but could not be lifted (pinned) and the pile has "
-                              "not changed since: no grasp pose can help")
+                              f"cluster {t.cluster_id} was held but could not be lifted (pinned) and {since}: no "
+                              "grasp pose can help")
                 continue
             if retry is None:
                 same = self._repeated_failure(key, t)
@@ -466,7 +485,7 @@ class TargetQueue:
         key = self.key(target)
         self._failures.setdefault(key, []).append(
             _Failure(np.asarray(target.grasp_point, dtype=float).copy(), float(target.grasp_yaw), self.pile_version,
-                     any_pose, own_geometry, collision))
+                     any_pose, own_geometry, collision, int(target.visible_area_px)))
         if empty and self.empty_grasp_radius > 0.0:
             self._empty_spots.append(np.asarray(target.grasp_point, dtype=float).copy())
         if any_pose or self.attempts.get(key, 0) >= self.max_attempts:
