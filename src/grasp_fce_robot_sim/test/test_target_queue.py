@@ -267,10 +267,11 @@ def test_a_pinned_cluster_is_not_retried_on_the_same_pile_at_any_pose():
     assert [x.cluster_id for x in d.accepted] == [2]
 
 
-def test_a_pinned_cluster_seen_with_the_same_area_after_a_pick_is_not_retried():
+def test_a_pinned_cluster_seen_with_the_same_area_after_a_pick_goes_only_when_nothing_else_can():
     """pinned_retry_area_change: after a pick elsewhere, a pinned cluster whose visible area is within the
-    share of that at the failure is refused ('pinned', with both areas); a larger area, an unknown area
-    (0) or the rule off (0.0) retries it, and a new pinned failure records the new area."""
+    share of that at the failure is refused ('pinned', with both areas) while another target of the frame
+    can go, and accepted when none can; a larger or smaller area, an unknown area (0) or the rule off (0.0)
+    retries it at once, and a new pinned failure records the new area."""
     from dataclasses import replace
 
     def pinned_at(area: int, limit: float) -> TargetQueue:
@@ -282,22 +283,25 @@ def test_a_pinned_cluster_seen_with_the_same_area_after_a_pick_is_not_retried():
         q.pile_changed(drop_plan=True)
         return q
 
+    def ids(q: TargetQueue, area: int, *others: Target) -> list[int]:
+        d = q.submit(TargetBatch(3, (replace(t(2, 1), visible_area_px=area), *others)), robot_moving=False)
+        return [x.cluster_id for x in d.accepted]
+
     q = pinned_at(20000, 0.01)
-    d = q.submit(TargetBatch(3, (replace(t(2, 1), visible_area_px=20150),)), robot_moving=False)
-    assert not d.accepted and "pinned" in d.refused[0].detail
+    d = q.submit(TargetBatch(3, (replace(t(2, 1), visible_area_px=20150), t(4, 2))), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [4] and "pinned" in d.refused[0].detail
     assert "20150 px" in d.refused[0].detail and "20000 px" in d.refused[0].detail
+    assert ids(pinned_at(20000, 0.01), 20150) == [2]                      # nothing else can go
+    assert ids(pinned_at(20000, 0.01), 20150, t(12, 2)) == [2]            # the other one is out of reach
     for area, limit in ((20300, 0.01), (19700, 0.01), (0, 0.01), (20000, 0.0)):
-        q = pinned_at(20000, limit)
-        d = q.submit(TargetBatch(3, (replace(t(2, 1), visible_area_px=area),)), robot_moving=False)
-        assert [x.cluster_id for x in d.accepted] == [2], (area, limit)
-    assert pinned_at(0, 0.01).submit(TargetBatch(3, (replace(t(2, 1), visible_area_px=20000),)),
-                                     robot_moving=False).accepted
+        assert ids(pinned_at(20000, limit), area, t(4, 2)) == [2, 4], (area, limit)
+    assert ids(pinned_at(0, 0.01), 20000, t(4, 2)) == [2, 4]
     q = pinned_at(20000, 0.01)                          # retried at a larger area, pinned there again
     q.submit(TargetBatch(3, (replace(t(2, 1), visible_area_px=24000),)), robot_moving=False)
     q.failed(q.next_target(), any_pose=True)
     q.pile_changed(drop_plan=True)
-    d = q.submit(TargetBatch(3, (replace(t(2, 1), visible_area_px=24100),)), robot_moving=False)
-    assert not d.accepted and "24000 px" in d.refused[0].detail
+    d = q.submit(TargetBatch(3, (replace(t(2, 1), visible_area_px=24100), t(4, 2))), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [4] and "24000 px" in d.refused[0].detail
 
 
 def test_fresh_first_order_and_deferred_predicted_failures():

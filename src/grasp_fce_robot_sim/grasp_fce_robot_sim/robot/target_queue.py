@@ -292,15 +292,15 @@ class TargetQueue:
         return (limit > 0.0 and f.area_px > 0 and target.visible_area_px > 0
                 and abs(target.visible_area_px / f.area_px - 1.0) <= limit)
 
-    def _pinned_here(self, key: Hashable, target: Target) -> _Failure | None:
+    def _pinned_here(self, key: Hashable, target: Target, by_area: bool = True) -> _Failure | None:
         """The pinned failure of this cluster that still holds for `target`: on the pile as it is now, or
-        on a changed pile with the cluster's visible area unchanged (pinned_retry_area_change)."""
+        (by_area) on a changed pile with the cluster's visible area unchanged (pinned_retry_area_change)."""
         return next((f for f in self._failures.get(key, ()) if f.any_pose and (
-            f.pile_version == self.pile_version or self._area_unchanged(f, target))), None)
+            f.pile_version == self.pile_version or (by_area and self._area_unchanged(f, target)))), None)
 
-    def _retry_pose(self, key: Hashable, target: Target) -> Target | None:
+    def _retry_pose(self, key: Hashable, target: Target, by_area: bool = True) -> Target | None:
         """The pose to try `target` at: itself, an alternative, or None (a repeat of a failed pose)."""
-        if self._pinned_here(key, target) is not None:
+        if self._pinned_here(key, target, by_area) is not None:
             return None
         if self._repeated_failure(key, target, any_pile=True) is None:
             return target
@@ -317,6 +317,7 @@ class TargetQueue:
         seen_ids: set[int] = set()
         seen_keys: set[Hashable] = set()
         taken: list[tuple[Target, Hashable]] = []
+        held: list[tuple[Target, Hashable, _Failure]] = []   # pinned, area unchanged: only if nothing else goes
         order = sorted(range(len(batch.targets)), key=lambda i: (batch.targets[i].priority, i))
         for i in order:
             t = batch.targets[i]
@@ -356,47 +357,26 @@ class TargetQueue:
                 continue
             retry = self._retry_pose(key, t)
             pinned = self._pinned_here(key, t) if retry is None else None
+            if pinned is not None and pinned.pile_version != self.pile_version:
+                held.append((t, key, pinned))
+                continue
             if pinned is not None:
-                since = ("the pile has not changed since" if pinned.pile_version == self.pile_version else
-                         f"its visible area ({t.visible_area_px} px) is within "
-                         f"{self.pinned_retry_area_change:.0%} of that at the failure ({pinned.area_px} px), so "
-                         "what lies on it is still there")
                 self._refusal(decision, key, "pinned", t, PickResult.REFUSED_DUPLICATE,
-                              f"cluster {t.cluster_id} was held but could not be lifted (pinned) and {since}: no "
-                              "grasp pose can help")
+                              f"cluster {t.cluster_id} was held but could not be lifted (pinned) and the pile has "
+                              "not changed since: no grasp pose can help")
                 continue
-            if retry is None:
-                same = self._repeated_failure(key, t)
-                near = (f"within {self.collision_retry_min_shift * 1000:.0f} mm of one whose fingers hit a "
-                        "neighbour's berry, at any yaw" if same is not None and same.collision else
-                        f"within {self.retry_min_shift * 1000:.0f} mm and {math.degrees(self.retry_min_yaw):.0f} deg")
-                self._refusal(decision, key, "repeat", t, PickResult.REFUSED_DUPLICATE,
-                              f"cluster {t.cluster_id}: the grasp pose repeats a failed one ({near}), "
-                              + ("which failed for the cluster's own stalk (a pile change cannot mend it)"
-                                 if same is not None and same.own_geometry else "the pile has not changed since")
-                              + (" and no published alternative differs from every failed pose"
-                                 if self.use_alternatives else ""))
-                continue
-            t = retry
-            if self._empty_here(t):
-                self._refusal(decision, key, "empty", t, PickResult.REFUSED_DUPLICATE,
-                              f"target {t.cluster_id}: a grasp within {self.empty_grasp_radius * 1000:.0f} mm of its "
-                              "grasp point closed on no stalk, and the pile has not changed since")
-                continue
-            if self._predicted_used(key, t):
-                limit = ("poses predicted to fail are not grasped (predicted_failure_attempts 0)"
-                         if self.predicted_failure_attempts == 0 else
-                         f"its {self.predicted_failure_attempts} grasp(s) at predicted failures are used")
-                self._refusal(decision, key, "predicted", t, PickResult.REFUSED_DUPLICATE,
-                              f"cluster {t.cluster_id}: the planner predicts the pose to fail (score "
-                              f"{t.plan_score:.1f} mm, below -{self.predicted_failure_below:.1f} mm) and {limit}")
-                continue
-            reason = self._reachability(t)
-            if reason:
-                self._refusal(decision, key, "unreachable", t, PickResult.REFUSED_UNREACHABLE, reason)
-                continue
-            decision.accepted.append(t)
-            taken.append((t, key))
+            self._admit(decision, key, t, retry, taken)
+        if held and not decision.accepted:
+            # nothing else in this frame can go: a cluster whose area has not changed is tried after all
+            for t, key, _ in held:
+                self._admit(decision, key, t, self._retry_pose(key, t, by_area=False), taken)
+        else:
+            for t, key, pinned in held:
+                self._refusal(decision, key, "pinned", t, PickResult.REFUSED_DUPLICATE,
+                              f"cluster {t.cluster_id} was held but could not be lifted (pinned) and its visible "
+                              f"area ({t.visible_area_px} px) is within {self.pinned_retry_area_change:.0%} of that "
+                              f"at the failure ({pinned.area_px} px), so what lies on it is still there: it is "
+                              "tried only when no other target of the frame can go")
         decision.accepted.sort(key=self._group)     # stable: each group keeps the evaluator's order
         if self.pile_order:
             decision.accepted = pile_precedence(decision.accepted, self.pile_order_unpublished)
@@ -405,6 +385,43 @@ class TargetQueue:
                             f"refused {len(decision.refused)}"
                             + (f" (+{decision.repeats} refused again, not repeated)" if decision.repeats else ""))
         return decision
+
+    def _admit(self, decision: Decision, key: Hashable, t: Target, retry: Target | None,
+               taken: list[tuple[Target, Hashable]]) -> None:
+        """The checks after the pinned rule (a repeated pose, an empty spot, a predicted failure, reach):
+        `t` at `retry`, its pose for this pile, is accepted or refused."""
+        if retry is None:
+            same = self._repeated_failure(key, t)
+            near = (f"within {self.collision_retry_min_shift * 1000:.0f} mm of one whose fingers hit a "
+                    "neighbour's berry, at any yaw" if same is not None and same.collision else
+                    f"within {self.retry_min_shift * 1000:.0f} mm and {math.degrees(self.retry_min_yaw):.0f} deg")
+            self._refusal(decision, key, "repeat", t, PickResult.REFUSED_DUPLICATE,
+                          f"cluster {t.cluster_id}: the grasp pose repeats a failed one ({near}), "
+                          + ("which failed for the cluster's own stalk (a pile change cannot mend it)"
+                             if same is not None and same.own_geometry else "the pile has not changed since")
+                          + (" and no published alternative differs from every failed pose"
+                             if self.use_alternatives else ""))
+            return
+        t = retry
+        if self._empty_here(t):
+            self._refusal(decision, key, "empty", t, PickResult.REFUSED_DUPLICATE,
+                          f"target {t.cluster_id}: a grasp within {self.empty_grasp_radius * 1000:.0f} mm of its "
+                          "grasp point closed on no stalk, and the pile has not changed since")
+            return
+        if self._predicted_used(key, t):
+            limit = ("poses predicted to fail are not grasped (predicted_failure_attempts 0)"
+                     if self.predicted_failure_attempts == 0 else
+                     f"its {self.predicted_failure_attempts} grasp(s) at predicted failures are used")
+            self._refusal(decision, key, "predicted", t, PickResult.REFUSED_DUPLICATE,
+                          f"cluster {t.cluster_id}: the planner predicts the pose to fail (score "
+                          f"{t.plan_score:.1f} mm, below -{self.predicted_failure_below:.1f} mm) and {limit}")
+            return
+        reason = self._reachability(t)
+        if reason:
+            self._refusal(decision, key, "unreachable", t, PickResult.REFUSED_UNREACHABLE, reason)
+            return
+        decision.accepted.append(t)
+        taken.append((t, key))
 
     @staticmethod
     def _scored_below(target: Target, limit: float) -> bool:
