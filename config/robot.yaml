@@ -71,7 +71,7 @@
       predicted_failure_attempts: 0       # grasps per cluster at poses the planner predicts to fail (score < -margin): 0 = none (docs/robot.md, measured 0 / 1 / 3)
       predicted_failure_margin_mm: 5.0    # mm: a pose missing a margin by more than this is a predicted failure (SGBM is ~4.4 mm low at berry tops)
       empty_grasp_radius: 0.015  # m: no grasp this close to one that closed on no stalk until a pick changes the pile (0 = off)
-      pinned_retry_area_change: 0.01   # a pinned cluster is retried after a pick only if its visible area changed by more than this share (0 = any pick; docs/robot.md)
+      pinned_retry_area_change: 0.01   # a pinned cluster whose visible area changed by no more than this share since is retried only when nothing else can go (0 = off; docs/robot.md)
     outcome:                     # grasp outcome rules (docs/robot.md); gripper sizes: config/gripper.yaml
       collision_radius_scale: 1.0         # berry bounding sphere scale in the finger sweep test
       finger_tip_margin_mm: 1.0           # fingertips close this far below the stalk's underside

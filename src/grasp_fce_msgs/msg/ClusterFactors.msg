@@ -44,5 +44,5 @@ uint32[] lying_on_it
 uint32 unpublished_lying_on_it
 # Pixels of this cluster's region in the left image (its visible area as segmented; 0 = unknown). The robot
 # compares it between frames: a cluster that failed as pinned and is seen with the same area after a pick
-# elsewhere still has the same cluster lying on it (the robot's cycle.pinned_retry_area_change).
+# elsewhere most likely still has the same cluster lying on it (the robot's cycle.pinned_retry_area_change).
 uint32 visible_area_px

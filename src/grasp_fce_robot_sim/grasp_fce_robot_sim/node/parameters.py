@@ -94,10 +94,11 @@ DESCRIPTIONS = {
     "cycle.predicted_failure_margin_mm": "planner score (mm) below minus this makes a pose a predicted failure for "
                                          "predicted_failure_attempts (5 mm: above SGBM's ~4.4 mm low bias at "
                                          "berry tops)",
-    "cycle.pinned_retry_area_change": "a cluster that failed as pinned (held, not lifted) is retried after a pick "
-                                      "changed the pile only if its visible area (GraspTarget.visible_area_px) "
-                                      "changed by more than this share since the failure: a cluster freed from what "
-                                      "lay on it is seen larger (0 = after any pick; an unknown area, 0, retries)",
+    "cycle.pinned_retry_area_change": "a cluster that failed as pinned (held, not lifted) and is seen after a pick "
+                                      "with its visible area (GraspTarget.visible_area_px) within this share of "
+                                      "that at the failure is tried only when no other target of the frame can go: "
+                                      "a cluster freed from what lay on it is seen larger (0 = retried after any "
+                                      "pick; an unknown area, 0, is retried)",
     "cycle.empty_grasp_radius": "no grasp within this distance (m) of one that closed on no stalk "
                                 "(FAILED_NOT_FOUND: a stalk perception saw that is not there) until a pick changes "
                                 "the pile; 0 = off",

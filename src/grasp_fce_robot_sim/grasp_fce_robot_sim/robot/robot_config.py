@@ -123,8 +123,8 @@ class CycleConfig:
     predicted_failure_attempts: int = 0 # grasps per cluster at poses the planner predicts to fail (0: none)
     predicted_failure_margin_mm: float = 5.0   # ... i.e. whose planner score is below minus this (mm)
     empty_grasp_radius: float = 0.015   # m: no grasp this close to one that closed on no stalk, same pile (0 = off)
-    pinned_retry_area_change: float = 0.01   # a pinned cluster is retried after a pick only if its visible area
-    #                                          changed by more than this share (0 = after any pick)
+    pinned_retry_area_change: float = 0.01   # a pinned cluster whose visible area changed by no more than this
+    #                                          share is retried only when nothing else can go (0 = off)
 
 
 MATCH_TOLERANCE = CycleConfig.grasp_match_tolerance  # the one default of the grasp match tolerance (m)

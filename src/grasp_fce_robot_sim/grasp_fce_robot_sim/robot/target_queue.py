@@ -293,10 +293,12 @@ class TargetQueue:
                 and abs(target.visible_area_px / f.area_px - 1.0) <= limit)
 
     def _pinned_here(self, key: Hashable, target: Target, by_area: bool = True) -> _Failure | None:
-        """The pinned failure of this cluster that still holds for `target`: on the pile as it is now, or
-        (by_area) on a changed pile with the cluster's visible area unchanged (pinned_retry_area_change)."""
-        return next((f for f in self._failures.get(key, ()) if f.any_pose and (
-            f.pile_version == self.pile_version or (by_area and self._area_unchanged(f, target)))), None)
+        """The pinned failure of this cluster that still holds for `target`: one on the pile as it is now,
+        else (by_area) one on an earlier pile with the cluster's visible area unchanged since
+        (pinned_retry_area_change)."""
+        pinned = [f for f in self._failures.get(key, ()) if f.any_pose]
+        return next((f for f in pinned if f.pile_version == self.pile_version), None) or next(
+            (f for f in pinned if by_area and self._area_unchanged(f, target)), None)
 
     def _retry_pose(self, key: Hashable, target: Target, by_area: bool = True) -> Target | None:
         """The pose to try `target` at: itself, an alternative, or None (a repeat of a failed pose)."""
