@@ -286,8 +286,8 @@ class TargetQueue:
 
     def _area_unchanged(self, f: _Failure, target: Target) -> bool:
         """`target`'s visible area is within pinned_retry_area_change (relative) of that at failure `f`
-        (both known): nothing that lay on the cluster has gone, since a cluster freed from what pinned
-        it is seen larger (docs/robot.md, "Pinned clusters")."""
+        (both known): most likely what lay on the cluster is still there, since a cluster freed from what
+        pinned it is usually seen larger (docs/robot.md, "Pinned clusters whose area has not changed")."""
         limit = self.pinned_retry_area_change
         return (limit > 0.0 and f.area_px > 0 and target.visible_area_px > 0
                 and abs(target.visible_area_px / f.area_px - 1.0) <= limit)
@@ -297,8 +297,10 @@ class TargetQueue:
         else (by_area) one on an earlier pile with the cluster's visible area unchanged since
         (pinned_retry_area_change)."""
         pinned = [f for f in self._failures.get(key, ()) if f.any_pose]
-        return next((f for f in pinned if f.pile_version == self.pile_version), None) or next(
-            (f for f in pinned if by_area and self._area_unchanged(f, target)), None)
+        here = next((f for f in pinned if f.pile_version == self.pile_version), None)
+        if here is not None or not by_area:
+            return here
+        return next((f for f in pinned if self._area_unchanged(f, target)), None)
 
     def _retry_pose(self, key: Hashable, target: Target, by_area: bool = True) -> Target | None:
         """The pose to try `target` at: itself, an alternative, or None (a repeat of a failed pose)."""
