@@ -22,9 +22,12 @@ With --json the last stdout line is one JSON object:
  "runs": [{"family", "seed", "methods": {method: bench_line's keys}, "gap_to_ceiling"}, ...],
  "batches", "seeds", "set", "cycle", "belt"}
 where TOTALS = {on_belt, sorted, damaged, attempts, refused, successes, line_time_s, s_per_sorted,
-grasp_outcomes: {PickResult name: grasps}} (line time = each run's sorted / sorted_per_min, belt moves
-included; grasp_outcomes: the grasps by outcome, so the failed ones say where the time went). "of ceiling" needs ceiling
-in --methods. A run that fails stops the suite with its command and stderr.
+grasp_outcomes: {PickResult name: grasps}, grasp_outcomes_by_plan_score: {band: {PickResult name: grasps}}}
+(line time = each run's sorted / sorted_per_min, belt moves included; grasp_outcomes: the grasps by outcome,
+so the failed ones say where the time went; grasp_outcomes_by_plan_score: the same within each band of the
+planner's score of the grasped pose, batch_report.SCORE_BANDS, so the table says how far the score foretells
+the outcome). "of ceiling" needs ceiling in --methods. A run that fails stops the suite with its command and
+stderr.
 
 Run time: one 5-batch run takes 15-40 s per method on this machine (2026-12-22), the ceiling a
 few seconds; --jobs runs that many at once (one core each).
@@ -42,7 +45,7 @@ from pathlib import Path
 
 from ceiling_gap import GAP_CATEGORIES, add
 
-from grasp_fce_robot_sim.robot.batch_report import failed_grasps_text
+from grasp_fce_robot_sim.robot.batch_report import SCORE_BANDS, failed_grasps_text
 
 BENCH_LINE = Path(__file__).resolve().parent / "bench_line.py"
 FAMILIES = ("mixed", "position_constraints", "cluster_features", "stalk_features", "robot_pose")
@@ -108,10 +111,14 @@ def totals(runs: list[dict]) -> dict:
     methods: dict[str, dict] = {}
     for run in runs:
         for m, t in run["methods"].items():
-            acc = methods.setdefault(m, {k: 0 for k in SUMMED} | {"line_time_s": 0.0, "grasp_outcomes": {}})
+            acc = methods.setdefault(m, {k: 0 for k in SUMMED} | {"line_time_s": 0.0, "grasp_outcomes": {},
+                                                                   "grasp_outcomes_by_plan_score": {}})
             for k in SUMMED:
                 acc[k] += int(t[k])
             acc["grasp_outcomes"] = add(acc["grasp_outcomes"], t.get("grasp_outcomes", {}))
+            bands = acc["grasp_outcomes_by_plan_score"]
+            for band, g in t.get("grasp_outcomes_by_plan_score", {}).items():
+                bands[band] = add(bands.get(band, {}), g)
             if t["sorted"] and t.get("sorted_per_min"):
                 acc["line_time_s"] += 60.0 * t["sorted"] / t["sorted_per_min"]
     for acc in methods.values():
@@ -169,6 +176,7 @@ def print_tables(runs: list[dict], families: dict[str, dict], everything: dict, 
     for fam, f in [*families.items(), ("all", everything)]:
         for m, t in f["methods"].items():
             print(f"{fam:<21} {m:<13} {failed_grasps_text(t['grasp_outcomes']) or 'none'}")
+    print_score_bands(everything)
     gap_rows = [(fam, m, g) for fam, f in [*families.items(), ("all", everything)]
                 for m, g in f.get("gap_to_ceiling", {}).items()]
     if gap_rows:
@@ -187,6 +195,31 @@ def print_tables(runs: list[dict], families: dict[str, dict], everything: dict, 
         print(f"{m}: below 80 % of the ceiling in {len(rows)} of {len(runs)} runs: {listed}")
     if CEILING in methods and not low:
         print("every method reaches 80 % of the ceiling in every run")
+
+
+def print_score_bands(everything: dict) -> None:
+    """All runs: grasps by the planner score of the grasped pose (band) and outcome, with each band's
+    success share; methods without scores (the ceiling) are left out."""
+    rows = [(m, t["grasp_outcomes_by_plan_score"]) for m, t in everything["methods"].items()
+            if set(t.get("grasp_outcomes_by_plan_score", {})) - {"none"}]
+    if not rows:
+        return
+    names = sorted({n for _, bands in rows for g in bands.values() for n in g},
+                   key=lambda n: (n != "SUCCESS", n))
+    print("\n=== grasps by the planner score of the grasped pose (mm) and outcome, all runs ===")
+    label = {n: "succeeded" if n == "SUCCESS" else n.removeprefix("FAILED_").lower() for n in names}
+    head = f"{'method':<13} {'score':<9} {'grasps':>6} {'share':>7} " + " ".join(f"{label[n]:>17}" for n in names)
+    print(head)
+    print("-" * len(head))
+    for m, bands in rows:
+        for band in (b for b in SCORE_BANDS if b in bands):
+            g = bands[band]
+            n = sum(g.values())
+            print(f"{m:<13} {band:<9} {n:>6} {_pct(g.get('SUCCESS', 0) / n if n else None):>7} "
+                  + " ".join(f"{g.get(k, 0):>17}" for k in names))
+    print("score: the tightest margin's excess over its safety allowance (grasp_planner); below -5 = predicted to "
+          "fail (cycle.predicted_failure_margin_mm 5, not grasped by default), -5_to_0 = no pose keeps every margin; "
+          "share = succeeded / grasps")
 
 
 def main(argv: list[str] | None = None) -> int:

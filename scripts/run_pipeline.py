@@ -12,7 +12,8 @@ Prints per method the batches and the totals, then the comparison table with eac
 sorted share as a fraction of the ceiling's; with --json the last stdout line is
 {"methods": {"<method>": {on_belt, sorted, damaged, attempts, successes, refused,
 left_on_belt: {reason: count}, eq37_held, pick_cycle_s, sorted_per_min,
-grasp_outcomes: {PickResult name: grasps}}}}.
+grasp_outcomes: {PickResult name: grasps}, grasp_outcomes_by_plan_score: {band: {PickResult name: grasps}}}}}
+(the bands of the planner score of the grasped pose: batch_report.SCORE_BANDS).
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ CONFIG = ROOT / "config"
 FCE_METHODS = ("improved_fce", "existing_fce")
 CEILING = "ceiling"
 JSON_KEYS = ("on_belt", "sorted", "damaged", "attempts", "successes", "refused", "left_on_belt", "eq37_held",
-             "pick_cycle_s", "sorted_per_min", "grasp_outcomes")
+             "pick_cycle_s", "sorted_per_min", "grasp_outcomes", "grasp_outcomes_by_plan_score")
 
 
 @dataclass
@@ -283,6 +284,10 @@ def print_method(run: MethodRun) -> dict:
           f"{f'; failed: {failed}' if failed else ''}), refused {totals['refused']}; "
           f"left on the belt: {left}; Eq 37 held {_fmt(totals['eq37_held'], '.0%')}; pick cycle "
           f"{_fmt(totals['pick_cycle_s'], '.2f')} s; {_fmt(totals['sorted_per_min'], '.1f')} sorted/min")
+    bands = totals["grasp_outcomes_by_plan_score"]
+    if set(bands) - {"none"}:
+        print("grasps by the planner score of the grasped pose (mm): " + "; ".join(
+            f"{band} {sum(g.values())} ({g.get('SUCCESS', 0)} succeeded)" for band, g in bands.items()))
     return totals
 
 

@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "bench_line.py"
 KEYS = {"on_belt", "sorted", "damaged", "attempts", "successes", "refused", "left_on_belt", "eq37_held",
-        "pick_cycle_s", "sorted_per_min", "grasp_outcomes"}
+        "pick_cycle_s", "sorted_per_min", "grasp_outcomes", "grasp_outcomes_by_plan_score"}
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
@@ -49,6 +49,10 @@ def test_json_counts_and_the_ceiling_match_the_pure_ceiling():
     for method in (line, ceiling):                     # every grasp counted once, by its outcome
         assert sum(method["grasp_outcomes"].values()) == method["attempts"]
         assert method["grasp_outcomes"].get("SUCCESS", 0) == method["sorted"]
+        bands = method["grasp_outcomes_by_plan_score"]        # ... and once within its planner-score band
+        assert sum(sum(g.values()) for g in bands.values()) == method["attempts"]
+    assert set(ceiling["grasp_outcomes_by_plan_score"]) <= {"none"}   # the ceiling's targets carry no score
+    assert set(line["grasp_outcomes_by_plan_score"]) - {"none"}         # the line's do
     assert report["frame_ms_median"] > 0 and "frame 1: present" in out.stdout
     # the gap to the ceiling accounts for the difference in sorted clusters, cluster by cluster
     gap = report["gap_to_ceiling"]["improved_fce"]

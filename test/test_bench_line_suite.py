@@ -54,6 +54,22 @@ def test_the_grasps_by_outcome_are_summed_and_a_run_without_them_adds_none():
     assert got == {"SUCCESS": 12, "FAILED_PINNED": 2, "FAILED_NOT_FOUND": 1}
 
 
+def test_the_grasps_by_planner_score_are_summed_and_tabled_with_each_bands_success_share(capsys):
+    runs = [{"family": "mixed", "seed": s, "methods": {"improved_fce": _method(10, 6) | extra,
+                                                        "ceiling": _method(10, 8) | {"grasp_outcomes_by_plan_score":
+                                                                                     {"none": {"SUCCESS": 8}}}}}
+            for s, extra in ((1, {"grasp_outcomes_by_plan_score": {"5_and_up": {"SUCCESS": 5, "FAILED_PINNED": 1},
+                                                                   "-5_to_0": {"SUCCESS": 1, "FAILED_NOT_FOUND": 2}}}),
+                             (2, {"grasp_outcomes_by_plan_score": {"5_and_up": {"SUCCESS": 3}}}), (3, {}))]
+    t = suite.totals(runs)
+    got = t["methods"]["improved_fce"]["grasp_outcomes_by_plan_score"]
+    assert got == {"5_and_up": {"SUCCESS": 8, "FAILED_PINNED": 1}, "-5_to_0": {"SUCCESS": 1, "FAILED_NOT_FOUND": 2}}
+    suite.print_score_bands(t)
+    rows = {tuple(line.split()[:4]) for line in capsys.readouterr().out.splitlines()}
+    assert ("improved_fce", "-5_to_0", "3", "33.3%") in rows and ("improved_fce", "5_and_up", "9", "88.9%") in rows
+    assert not any(r[:1] == ("ceiling",) for r in rows)      # no scores: no rows
+
+
 def test_without_the_ceiling_there_is_no_share_and_nothing_below():
     runs = [{"family": "mixed", "seed": 1, "methods": {"improved_fce": _method(10, 0, per_min=None)}}]
     t = suite.totals(runs)

@@ -141,6 +141,8 @@ def test_a_pinned_pile_is_sorted_completely_in_the_closed_loop_only(ros_context,
                               (lower, PickOutcome.SUCCESS)]
             assert (report.on_belt, report.sorted, report.attempts, report.left_on_belt) == (2, 2, 3, 0)
             assert report.grasps == {"FAILED_PINNED": 1, "SUCCESS": 2}     # by outcome, over /diagnostics
+            # ... and by the band of the targets' planner score (grasp_score 0, the message's default)
+            assert report.grasps_by_score == {"0_to_5": {"FAILED_PINNED": 1, "SUCCESS": 2}}
             assert len(line.truths) == 2 and [c.id for c in line.truths[1].clusters] == [lower]
             assert report.eq37_checked == 2 and report.eq37_held == 2
         else:

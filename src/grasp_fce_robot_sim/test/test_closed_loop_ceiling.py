@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 from fake_world import FakeWorld, blob, targets_for, three_clusters
 
-from grasp_fce_robot_sim.robot.batch_report import LEFT_REASONS, BatchLedger, BatchReport, aggregate, failed_grasps_text
+from grasp_fce_robot_sim.robot.batch_report import (
+    LEFT_REASONS,
+    BatchLedger,
+    BatchReport,
+    aggregate,
+    failed_grasps_text,
+    score_band,
+)
 from grasp_fce_robot_sim.robot.closed_loop_ceiling import oracle_targets, run_ceiling, run_line
 from grasp_fce_robot_sim.robot.grasp_outcome import PickResult, evaluate_grasp
 from grasp_fce_robot_sim.robot.robot_config import RobotConfig
@@ -162,6 +170,50 @@ def test_grasps_are_counted_by_outcome_carried_and_summed():
     assert t["grasp_outcomes"] == {"FAILED_FINGER_COLLISION": 2, "FAILED_NOT_FOUND": 2, "FAILED_PINNED": 4,
                                    "SUCCESS": 2}
     assert failed_grasps_text({"SUCCESS": 3}) == ""
+
+
+def test_grasps_are_counted_by_the_band_of_their_planner_score_carried_and_summed():
+    """Each grasp is also counted within its band of the planner score (batch_report.SCORE_BANDS; the
+    band edges -5 / 0 / 5 mm belong to the band above them, NaN and None count as none); the bands
+    travel through /diagnostics key-values (a report without them reads as none), a malformed band
+    is refused by name, and the totals sum them in band order."""
+    assert [score_band(v) for v in (-7.0, -5.0, -2.0, 0.0, 4.9, 5.0, 10.0, math.nan, None)] == [
+        "below_-5", "-5_to_0", "-5_to_0", "0_to_5", "0_to_5", "5_and_up", "5_and_up", "none", "none"]
+    ledger = BatchLedger(batch_id=1, on_belt=4)
+    ledger.attempted(1, True, result="SUCCESS", score=10.0)
+    ledger.attempted(2, False, "FAILED_PINNED: cluster(s) [3] rest on it", score=8.5)
+    ledger.attempted(3, False, "x", result="FAILED_STALK_TOO_SHORT", score=-2.0)
+    ledger.attempted(3, True, result="SUCCESS", score=-2.0)
+    ledger.attempted(4, True, result="SUCCESS")
+    r = ledger.report([2], max_attempts=5, eq37=[], pick_cycle_times=[], line_time=1.0, resume_reason="")
+    assert r.grasps_by_score == {"5_and_up": {"SUCCESS": 1, "FAILED_PINNED": 1},
+                                 "-5_to_0": {"FAILED_STALK_TOO_SHORT": 1, "SUCCESS": 1}, "none": {"SUCCESS": 1}}
+    assert sum(sum(g.values()) for g in r.grasps_by_score.values()) == r.attempts == 5
+    back = BatchReport.from_values(r.to_values())
+    assert back.grasps_by_score == r.grasps_by_score
+    old = {k: v for k, v in r.to_values().items() if not k.startswith("grasps_by_score.")}
+    assert BatchReport.from_values(old).grasps_by_score == {}
+    with pytest.raises(ValueError, match=r"grasps_by_score\.-9_to_-5\.SUCCESS"):
+        BatchReport.from_values(r.to_values() | {"grasps_by_score.-9_to_-5.SUCCESS": "1"})
+    t = aggregate([r, back])
+    assert t["grasp_outcomes_by_plan_score"] == {"-5_to_0": {"FAILED_STALK_TOO_SHORT": 2, "SUCCESS": 2},
+                                                 "5_and_up": {"FAILED_PINNED": 2, "SUCCESS": 2},
+                                                 "none": {"SUCCESS": 2}}
+    assert list(t["grasp_outcomes_by_plan_score"]) == ["-5_to_0", "5_and_up", "none"]
+
+
+def test_the_line_counts_each_grasp_in_the_band_of_its_targets_planner_score():
+    """SortingLine hands the grasped target's plan_score to the batch report: the three clusters
+    published with scores 7 / -2 / none are sorted and counted in 5_and_up / -5_to_0 / none."""
+    scores = {1: 7.0, 2: -2.0, 3: math.nan}
+
+    def answer(req, ln):
+        b = targets_for(req.world, sorted(req.world.clusters))
+        return TargetBatch(b.batch_id, tuple(replace(t, plan_score=scores[t.cluster_id]) for t in b.targets))
+
+    r = run_line(cfg(), three_clusters, answer).reports[0]
+    assert r.sorted == 3
+    assert r.grasps_by_score == {"5_and_up": {"SUCCESS": 1}, "-5_to_0": {"SUCCESS": 1}, "none": {"SUCCESS": 1}}
 
 
 def test_a_cluster_targeted_but_not_taken_names_its_last_refusal():

@@ -7,7 +7,9 @@ Counting rules (docs/robot.md, "Counts"):
 - attempts are grasps executed (the fingers closed); refusals are counted apart, each
   distinct refusal once per batch (a target refused again in a later frame is not counted again);
 - grasps are also counted by their outcome (PickResult name: SUCCESS, FAILED_PINNED, ...), so the
-  operator sees where the failed grasps, and with them the line's time, went;
+  operator sees where the failed grasps, and with them the line's time, went; and by outcome within
+  a band of the planner's score of the grasped pose (SCORE_BANDS), which says how far the line can
+  trust that score (docs/robot.md, "Outcomes by planner score");
 - sorted = successful picks; damaged = distinct clusters that fell because of a pick;
 - every cluster left on the belt has exactly one reason, the first that applies of
   LEFT_REASONS: its attempts were used up (the last failure is named), it failed and no
@@ -26,6 +28,24 @@ from dataclasses import dataclass, field
 
 #: Why a cluster stayed on the belt, in the order the first that applies is chosen.
 LEFT_REASONS = ("attempts_used", "failed", "unreachable", "budget_spent", "not_taken", "never_seen")
+
+#: Bands of the published planner score (grasp_fce_perception.grasp_planner: the tightest margin's
+#: excess over its safety allowance, mm, capped at margin_cap_mm) of a grasped pose: below -5 (what
+#: cycle.predicted_failure_margin_mm 5 calls a predicted failure), -5 to 0 (no pose keeps every
+#: margin), 0 to 5 (acceptable, tight), 5 and above, and none (no score: the midpoint method, the ceiling).
+SCORE_BANDS = ("below_-5", "-5_to_0", "0_to_5", "5_and_up", "none")
+
+
+def score_band(score: float) -> str:
+    """The SCORE_BANDS entry of a planner score (NaN or None: "none")."""
+    if score is None or score != score:
+        return "none"
+    if score < -5.0:
+        return "below_-5"
+    if score < 0.0:
+        return "-5_to_0"
+    return "0_to_5" if score < 5.0 else "5_and_up"
+
 
 LEFT_TEXT = {
     "attempts_used": "attempts used up",
@@ -59,6 +79,7 @@ class BatchLedger:
     refused: int = 0
     budget_spent: bool = False
     grasps: dict[str, int] = field(default_factory=dict)    # outcome (PickResult name) -> grasps
+    grasps_by_score: dict[str, dict[str, int]] = field(default_factory=dict)   # SCORE_BANDS entry -> grasps
 
     def _rec(self, cid: int) -> _ClusterRecord:
         return self.records.setdefault(int(cid), _ClusterRecord())
@@ -82,12 +103,15 @@ class BatchLedger:
             rec.last_refusal = why
 
     def attempted(self, cid: int, success: bool, failure: str = "", damaged: Iterable[int] = (),
-                  result: str = "") -> None:
+                  result: str = "", score: float | None = None) -> None:
         """One grasp executed on world cluster cid (0: the fingers closed on no cluster). `result`: its
-        outcome's name (default: SUCCESS, or the text before the first ':' of `failure`)."""
+        outcome's name (default: SUCCESS, or the text before the first ':' of `failure`). `score`: the
+        planner score of the grasped pose (None or NaN: none)."""
         self.attempts += 1
         name = result or ("SUCCESS" if success else failure.split(":", 1)[0].strip() or "FAILED")
         self.grasps[name] = self.grasps.get(name, 0) + 1
+        band = self.grasps_by_score.setdefault(score_band(score), {})
+        band[name] = band.get(name, 0) + 1
         self.damaged_ids.update(int(d) for d in damaged)
         if not cid:
             return
@@ -135,7 +159,8 @@ class BatchLedger:
         cycles = list(pick_cycle_times)
         return BatchReport(self.batch_id, self.on_belt, len(self.sorted_ids), len(self.damaged_ids), self.attempts,
                            self.refused, left, tuple(details), len(checks), sum(bool(c) for c in checks),
-                           float(sum(cycles)), float(line_time), resume_reason, dict(reasons), dict(self.grasps))
+                           float(sum(cycles)), float(line_time), resume_reason, dict(reasons), dict(self.grasps),
+                           {b: dict(g) for b, g in self.grasps_by_score.items()})
 
 
 @dataclass(frozen=True)
@@ -157,6 +182,7 @@ class BatchReport:
     resume_reason: str = ""
     left_ids: Mapping[int, str] = field(default_factory=dict)   # world cluster id -> its LEFT_REASONS entry
     grasps: Mapping[str, int] = field(default_factory=dict)     # outcome (PickResult name) -> grasps executed
+    grasps_by_score: Mapping[str, Mapping[str, int]] = field(default_factory=dict)   # SCORE_BANDS entry -> grasps
 
     @property
     def left_on_belt(self) -> int:
@@ -179,6 +205,8 @@ class BatchReport:
                "left_clusters": ",".join(f"{cid}:{r}" for cid, r in sorted(self.left_ids.items()))}
         out.update({f"left.{r}": str(int(self.left.get(r, 0))) for r in LEFT_REASONS})
         out.update({f"grasps.{name}": str(int(n)) for name, n in sorted(self.grasps.items())})
+        out.update({f"grasps_by_score.{band}.{name}": str(int(n)) for band, g in sorted(self.grasps_by_score.items())
+                    for name, n in sorted(g.items())})
         return out
 
     @classmethod
@@ -200,10 +228,17 @@ class BatchReport:
                                  f"of {', '.join(LEFT_REASONS)}")
             left_ids[int(cid)] = reason
         grasps = {key.split(".", 1)[1]: int(num(key, int)) for key in values if key.startswith("grasps.")}
+        by_score: dict[str, dict[str, int]] = {}
+        for key in (k for k in values if k.startswith("grasps_by_score.")):
+            band, _, name = key.split(".", 1)[1].partition(".")
+            if band not in SCORE_BANDS or not name:
+                raise ValueError(f"batch report: key {key!r} is not grasps_by_score.<band>.<outcome> with a band "
+                                 f"of {', '.join(SCORE_BANDS)}")
+            by_score.setdefault(band, {})[name] = int(num(key, int))
         return cls(int(num("batch_id", int)), int(num("on_belt", int)), int(num("sorted", int)),
                    int(num("damaged", int)), int(num("attempts", int)), int(num("refused", int)), left, detail,
                    int(num("eq37_checked", int)), int(num("eq37_held", int)), float(num("pick_cycle_total_s", float)),
-                   float(num("line_time_s", float)), values.get("resume_reason", ""), left_ids, grasps)
+                   float(num("line_time_s", float)), values.get("resume_reason", ""), left_ids, grasps, by_score)
 
 
 def aggregate(reports: Iterable[BatchReport]) -> dict:
@@ -216,9 +251,14 @@ def aggregate(reports: Iterable[BatchReport]) -> dict:
     line_time = sum(r.line_time for r in reps)
     left = {reason: sum(r.left.get(reason, 0) for r in reps) for reason in LEFT_REASONS}
     grasps: dict[str, int] = {}
+    by_score: dict[str, dict[str, int]] = {}
     for r in reps:
         for name, n in r.grasps.items():
             grasps[name] = grasps.get(name, 0) + int(n)
+        for band, g in r.grasps_by_score.items():
+            into = by_score.setdefault(band, {})
+            for name, n in g.items():
+                into[name] = into.get(name, 0) + int(n)
     return {
         "batches": len(reps),
         "on_belt": on_belt,
@@ -234,6 +274,7 @@ def aggregate(reports: Iterable[BatchReport]) -> dict:
         "sorted_share": (sorted_ / on_belt) if on_belt else None,
         "success_per_attempt": (sorted_ / attempts) if attempts else None,
         "grasp_outcomes": dict(sorted(grasps.items())),
+        "grasp_outcomes_by_plan_score": {b: dict(sorted(by_score[b].items())) for b in SCORE_BANDS if b in by_score},
     }
 
 
@@ -243,4 +284,5 @@ def failed_grasps_text(grasps: Mapping[str, int]) -> str:
     return ", ".join(f"{name.removeprefix('FAILED_').lower()} {n}" for n, name in failed)
 
 
-__all__ = ["LEFT_REASONS", "LEFT_TEXT", "BatchLedger", "BatchReport", "aggregate", "failed_grasps_text"]
+__all__ = ["LEFT_REASONS", "LEFT_TEXT", "SCORE_BANDS", "BatchLedger", "BatchReport", "aggregate",
+           "failed_grasps_text", "score_band"]

@@ -500,7 +500,7 @@ class SortingLine:
         self.queue.judged(t, oc.cluster_id)
         if self.ledger is not None:
             self.ledger.attempted(oc.cluster_id, oc.success, f"{oc.result.name}: {oc.detail}", oc.damaged,
-                                  result=oc.result.name)
+                                  result=oc.result.name, score=t.plan_score)
         if oc.success:
             self.queue.succeeded(t)
             self.queue.pile_changed(drop_plan=self.config.cycle.reevaluate_after_each_pick)
