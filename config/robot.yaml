@@ -66,8 +66,8 @@
       retry_order: fresh_first   # fresh_first: clusters that have not failed in this batch first | priority
       pile_order: true           # a target goes after the targets perception sees lying on it (docs/robot.md, "Pile order")
       pile_order_unpublished: true   # with it: targets that no unpublished region (stalk hidden) lies on go first
-      defer_predicted_failures: false     # true: targets whose planner score is below -defer_margin_miss_mm go last
-      defer_margin_miss_mm: 5.0
+      defer_predicted_failures: true      # targets whose planner score is below -defer_margin_miss_mm go after the frame's others
+      defer_margin_miss_mm: 0.0           # 0: every pose that misses a margin (docs/robot.md, "Predicted failures")
       predicted_failure_attempts: 0       # grasps per cluster at poses the planner predicts to fail (score < -margin): 0 = none (docs/robot.md, measured 0 / 1 / 3)
       predicted_failure_margin_mm: 5.0    # mm: a pose missing a margin by more than this is a predicted failure (SGBM is ~4.4 mm low at berry tops)
       empty_grasp_radius: 0.015  # m: no grasp this close to one that closed on no stalk until a pick changes the pile (0 = off)

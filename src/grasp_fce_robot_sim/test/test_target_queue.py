@@ -533,3 +533,25 @@ def test_pile_order_a_retry_still_goes_before_the_target_it_lies_on():
     retry = q.failed(replace(plan[2], priority=3))
     assert retry is not None and np.allclose(retry.grasp_point[:2], [0.3, 0.02])
     assert [(x.cluster_id, round(float(x.grasp_point[1]), 3)) for x in q.remaining()] == [(3, 0.02), (1, 0.0)]
+
+
+def test_the_shipped_config_tries_a_pose_missing_a_margin_after_the_frames_others():
+    """config/robot.yaml defers targets whose planner score is below 0 (no pose kept every margin) behind
+    the frame's others, whatever their rank; a score of exactly 0 or an unknown one is not deferred
+    (docs/robot.md, "Predicted failures")."""
+    from pathlib import Path
+
+    from grasp_fce_robot_sim.robot.robot_config import load_robot_config
+    from grasp_fce_robot_sim.robot.sorting_line import queue_settings
+
+    root = Path(__file__).resolve().parents[3]
+    cycle = load_robot_config(root / "config" / "gripper.yaml", root / "config" / "robot.yaml").cycle
+    q = TargetQueue(reach, 3)
+    q.configure(**queue_settings(cycle))
+    q.new_batch(3)
+    tight = Target(1, 1, np.array([0.1, 0.0, 0.05]), 0.0, plan_score=-2.0)
+    edge = Target(2, 2, np.array([0.2, 0.0, 0.05]), 0.0, plan_score=0.0)
+    roomy = Target(3, 3, np.array([0.3, 0.0, 0.05]), 0.0, plan_score=7.0)
+    unknown = Target(4, 4, np.array([0.4, 0.0, 0.05]), 0.0)
+    d = q.submit(TargetBatch(3, (tight, edge, roomy, unknown)), robot_moving=False)
+    assert [x.cluster_id for x in d.accepted] == [2, 3, 4, 1]

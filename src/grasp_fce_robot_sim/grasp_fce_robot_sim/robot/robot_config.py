@@ -118,8 +118,8 @@ class CycleConfig:
     retry_order: str = "fresh_first"    # priority (evaluator's order) | fresh_first (never-failed clusters first)
     pile_order: bool = True             # a target goes after the targets perception sees lying on it (docs/robot.md)
     pile_order_unpublished: bool = True   # ... and targets nothing unpublished lies on go first (docs/robot.md)
-    defer_predicted_failures: bool = False   # targets whose planner score says a margin is missed go last
-    defer_margin_miss_mm: float = 5.0   # ... when the score is below minus this (mm)
+    defer_predicted_failures: bool = True    # targets whose planner score says a margin is missed go last
+    defer_margin_miss_mm: float = 0.0   # ... when the score is below minus this (mm; 0: any margin missed)
     predicted_failure_attempts: int = 0 # grasps per cluster at poses the planner predicts to fail (0: none)
     predicted_failure_margin_mm: float = 5.0   # ... i.e. whose planner score is below minus this (mm)
     empty_grasp_radius: float = 0.015   # m: no grasp this close to one that closed on no stalk, same pile (0 = off)
