@@ -23,6 +23,7 @@ Counting rules (docs/robot.md, "Counts"):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
@@ -38,7 +39,7 @@ SCORE_BANDS = ("below_-5", "-5_to_0", "0_to_5", "5_and_up", "none")
 
 def score_band(score: float) -> str:
     """The SCORE_BANDS entry of a planner score (NaN or None: "none")."""
-    if score is None or score != score:
+    if score is None or math.isnan(score):
         return "none"
     if score < -5.0:
         return "below_-5"
@@ -253,12 +254,9 @@ def aggregate(reports: Iterable[BatchReport]) -> dict:
     grasps: dict[str, int] = {}
     by_score: dict[str, dict[str, int]] = {}
     for r in reps:
-        for name, n in r.grasps.items():
-            grasps[name] = grasps.get(name, 0) + int(n)
+        _add_counts(grasps, r.grasps)
         for band, g in r.grasps_by_score.items():
-            into = by_score.setdefault(band, {})
-            for name, n in g.items():
-                into[name] = into.get(name, 0) + int(n)
+            _add_counts(by_score.setdefault(band, {}), g)
     return {
         "batches": len(reps),
         "on_belt": on_belt,
@@ -276,6 +274,12 @@ def aggregate(reports: Iterable[BatchReport]) -> dict:
         "grasp_outcomes": dict(sorted(grasps.items())),
         "grasp_outcomes_by_plan_score": {b: dict(sorted(by_score[b].items())) for b in SCORE_BANDS if b in by_score},
     }
+
+
+def _add_counts(into: dict[str, int], counts: Mapping[str, int]) -> None:
+    """Adds `counts` (outcome name -> grasps) into `into`, in place."""
+    for name, n in counts.items():
+        into[name] = into.get(name, 0) + int(n)
 
 
 def failed_grasps_text(grasps: Mapping[str, int]) -> str:
