@@ -13,7 +13,10 @@ branch arms give D and C for the point E of Eq 28 (computed in factors.py).
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import cv2
@@ -74,6 +77,11 @@ class StalkObservation:
         return float(np.linalg.norm(self.p_a - self.p_b))
 
 
+_THIN_PARTS_CACHE_SIZE = 64     # masks; a frame asks for about 110 distinct ones, a repeat comes soon after
+_THIN_PARTS_CACHE: OrderedDict = OrderedDict()
+_THIN_PARTS_LOCK = threading.Lock()
+
+
 def _disc(d: float) -> np.ndarray:
     k = max(round(d) | 1, 3)
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
@@ -98,29 +106,33 @@ def body_of(mask: np.ndarray, cfg: StalkConfig) -> np.ndarray:
 def geodesic_steps(region: np.ndarray, seed_vu: tuple[int, int]) -> np.ndarray:
     """Steps (8-connected) from `seed_vu` to every pixel of `region` inside it; -1 where unreachable.
 
-    The breadth-first growth runs inside the region's bounding box only (a stalk is a small part
-    of its padded region crop)."""
-    x, y, w, h = cv2.boundingRect(region.astype(np.uint8))
-    if w and h and (w < region.shape[1] or h < region.shape[0]) and y <= seed_vu[0] < y + h \
-            and x <= seed_vu[1] < x + w:
-        out = np.full(region.shape, -1, np.int32)
-        out[y:y + h, x:x + w] = geodesic_steps(region[y:y + h, x:x + w], (seed_vu[0] - y, seed_vu[1] - x))
-        return out
+    A breadth-first search on the graph of the region's pixels (scipy's csgraph): the same step
+    counts as growing the seed by 3 x 3 dilations inside the region, without a full-box dilation
+    per step (a stalk of 100 px took 100 of them)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import shortest_path
+
     reg = region.astype(np.uint8)
+    reg[seed_vu] = 1                    # the seed counts as reached even off the region
+    x0, y0, w, h = cv2.boundingRect(reg)        # the search runs inside the pixels' box
+    vs, us = np.nonzero(reg[y0:y0 + h, x0:x0 + w])
+    index = np.full((h, w), -1, np.int64)
+    index[vs, us] = np.arange(len(vs))
+    rows, cols = [], []
+    for dv, du in ((0, 1), (1, -1), (1, 0), (1, 1)):      # each neighbour pair once (undirected)
+        v2, u2 = vs + dv, us + du
+        ok = (v2 < h) & (u2 >= 0) & (u2 < w)
+        j = index[v2[ok], u2[ok]]
+        hit = j >= 0
+        rows.append(np.flatnonzero(ok)[hit])
+        cols.append(j[hit])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(len(r)), (r, c)), shape=(len(vs), len(vs))).tocsr()
+    steps = shortest_path(graph, directed=False, unweighted=True, indices=int(index[seed_vu[0] - y0, seed_vu[1] - x0]))
     dist = np.full(region.shape, -1, np.int32)
-    reached = np.zeros(region.shape, np.uint8)
-    reached[seed_vu] = 1
-    dist[seed_vu] = 0
-    kernel = np.ones((3, 3), np.uint8)
-    k = 0
-    while True:
-        k += 1
-        grown = cv2.dilate(reached, kernel) & reg
-        new = (grown > 0) & (reached == 0)
-        if not new.any():
-            return dist
-        dist[new] = k
-        reached = grown
+    reached = np.isfinite(steps)
+    dist[vs[reached] + y0, us[reached] + x0] = steps[reached].astype(np.int32)
+    return dist
 
 
 def _arm_end(pts: np.ndarray, db: np.ndarray) -> np.ndarray:
@@ -129,19 +141,31 @@ def _arm_end(pts: np.ndarray, db: np.ndarray) -> np.ndarray:
     return pts[np.argsort(db)[:k]].mean(axis=0)
 
 
-def _appendages(m: np.ndarray, cfg: StalkConfig,
-                light: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list] | None:
-    """Body, distance-to-body map and the thin parts touching the body that qualify as stalks.
+def _thin_parts(m: np.ndarray, cfg: StalkConfig) -> tuple[np.ndarray, np.ndarray, list] | None:
+    """Body, distance-to-body map and the thin parts touching the body long and slender enough for a stalk.
 
-    Each candidate: (reach px, component mask, pixels (N, 2) u v, distance to the body per pixel).
-    With `light` (Lab L of the same padded crop) and `cfg.min_darkening` > 0, a candidate must
-    be darker than the body's median by that much: peduncles (green to brown) are darker than
-    the berries, while a thin sliver of berries cut off by a neighbour or the image border is
-    not (measured on rendered scenes: stalks 27-140 L units darker, slivers of berries -1..+13).
-    With the (r, g) chromaticity in `light` too, a candidate reaching less than `cfg.short_reach_px`
-    passes only by colour (`cfg.short_min_chroma`): a short dark gap or shadow between berries is as
-    dark as a stalk but of the berries' colour (docs/perception.md, "Nineteenth round").
-    """
+    The geometry half of `_appendages` (no colour). The stages ask it several times for the same
+    region mask (stalk feet for the depth split, candidates for the stalk split, the stalk itself),
+    so the answer is memoised on the mask's bytes (`_THIN_PARTS_CACHE`): the same mask gives the
+    same arrays, which are made read-only so that no caller can change another's."""
+    key = (m.shape, cfg.max_width_px, cfg.min_length_px, cfg.min_elongation,
+           hashlib.blake2b(np.packbits(m).tobytes(), digest_size=16).digest())
+    with _THIN_PARTS_LOCK:
+        if key in _THIN_PARTS_CACHE:
+            _THIN_PARTS_CACHE.move_to_end(key)
+            return _THIN_PARTS_CACHE[key]
+    found = _thin_parts_uncached(m, cfg)
+    if found is not None:
+        for a in (found[0], found[1], *(x for c in found[2] for x in c[1:])):
+            a.flags.writeable = False
+    with _THIN_PARTS_LOCK:
+        _THIN_PARTS_CACHE[key] = found
+        while len(_THIN_PARTS_CACHE) > _THIN_PARTS_CACHE_SIZE:
+            _THIN_PARTS_CACHE.popitem(last=False)
+    return found
+
+
+def _thin_parts_uncached(m: np.ndarray, cfg: StalkConfig) -> tuple[np.ndarray, np.ndarray, list] | None:
     body = body_of(m, cfg)
     if not body.any():
         return None
@@ -167,6 +191,26 @@ def _appendages(m: np.ndarray, cfg: StalkConfig,
         comp = np.zeros(m.shape, bool)
         comp[y:y + h, x:x + w] = own
         cands.append((reach, comp, np.column_stack([us, vs]).astype(np.float64), db))
+    return body, dist_body, cands
+
+
+def _appendages(m: np.ndarray, cfg: StalkConfig,
+                light: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list] | None:
+    """Body, distance-to-body map and the thin parts touching the body that qualify as stalks.
+
+    Each candidate: (reach px, component mask, pixels (N, 2) u v, distance to the body per pixel).
+    With `light` (Lab L of the same padded crop) and `cfg.min_darkening` > 0, a candidate must
+    be darker than the body's median by that much: peduncles (green to brown) are darker than
+    the berries, while a thin sliver of berries cut off by a neighbour or the image border is
+    not (measured on rendered scenes: stalks 27-140 L units darker, slivers of berries -1..+13).
+    With the (r, g) chromaticity in `light` too, a candidate reaching less than `cfg.short_reach_px`
+    passes only by colour (`cfg.short_min_chroma`): a short dark gap or shadow between berries is as
+    dark as a stalk but of the berries' colour (docs/perception.md, "Nineteenth round").
+    """
+    found = _thin_parts(m, cfg)
+    if found is None:
+        return None
+    body, dist_body, cands = found
     if light is not None and cfg.min_darkening > 0 and cands:
         chroma = None
         if light.ndim == 3:            # L plus (r, g) chromaticity: a stalk is darker OR of another colour

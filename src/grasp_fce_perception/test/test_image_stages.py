@@ -19,7 +19,8 @@ from grasp_fce_perception.cluster_segmentation import (
     split_region,
 )
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_channel, saturation_channel
-from grasp_fce_perception.stalk_detection import detect_stalk
+from grasp_fce_perception import stalk_detection
+from grasp_fce_perception.stalk_detection import detect_stalk, stalk_candidates, stalk_feet
 
 
 def _three() -> tuple[list[SynthCluster], np.ndarray, np.ndarray]:
@@ -253,6 +254,46 @@ def test_a_stalk_whose_far_end_touches_another_region_is_not_taken():
     other = detect_stalk(mask, (region.x, region.y), blocked=blocked)
     assert other is not None and np.linalg.norm(other.p_a - free.p_a) > 20.0
     assert other.p_a[1] > free.p_b[1]      # the strip's end, below the body
+
+
+def test_the_stalk_stages_share_one_memoised_answer_per_mask_and_a_changed_mask_gets_its_own():
+    """Stalk feet, candidates and the stalk ask for the same region's thin parts; the answer is memoised
+    on the mask's bytes, read-only, and a mask that differs by one pixel or another setting is recomputed."""
+    cs = [SynthCluster((200, 180), (70, 45), -30, stalk_length=70)]
+    res = segment_clusters(render(cs), SegmentationConfig(min_cluster_area_px=800))
+    (region,) = res.regions
+    stalk_detection._THIN_PARTS_CACHE.clear()
+    st = detect_stalk(region.mask, (region.x, region.y))
+    assert st is not None and len(stalk_detection._THIN_PARTS_CACHE) == 1
+    (found,) = stalk_detection._THIN_PARTS_CACHE.values()
+    body, dist_body, cands = found
+    assert not body.flags.writeable and not dist_body.flags.writeable
+    assert all(not a.flags.writeable for c in cands for a in c[1:])
+    (cand,) = stalk_candidates(region.mask)
+    (foot,) = stalk_feet(region.mask)
+    assert len(stalk_detection._THIN_PARTS_CACHE) == 1           # both answered from the memo
+    assert np.linalg.norm(cand.foot - foot) < 1e-9
+    # the answer equals a fresh computation
+    stalk_detection._THIN_PARTS_CACHE.clear()
+    again = detect_stalk(region.mask, (region.x, region.y))
+    assert np.array_equal(again.p_a, st.p_a) and np.array_equal(again.p_b, st.p_b)
+    # one pixel off the stalk's tip: a new entry, and a shorter stalk
+    tip = np.round(st.p_a - np.array([region.x, region.y])).astype(int)
+    cut = region.mask.copy()
+    cut[max(tip[1] - 3, 0):tip[1] + 4, max(tip[0] - 3, 0):tip[0] + 4] = False
+    shorter = detect_stalk(cut, (region.x, region.y))
+    assert len(stalk_detection._THIN_PARTS_CACHE) == 2
+    assert shorter is not None and shorter.length_px < st.length_px - 1.0
+    # another opening disc on the same mask: a new entry
+    detect_stalk(region.mask, (region.x, region.y), replace(stalk_detection.StalkConfig(), max_width_px=16.0))
+    assert len(stalk_detection._THIN_PARTS_CACHE) == 3
+    # bounded: the oldest answers leave first
+    size = stalk_detection._THIN_PARTS_CACHE_SIZE
+    for k in range(size + 5):
+        m = np.zeros((40, 40 + k), bool)
+        m[10:30, 10:30] = True
+        stalk_feet(m)
+    assert len(stalk_detection._THIN_PARTS_CACHE) == size
 
 
 def test_no_stalk_returns_none():
