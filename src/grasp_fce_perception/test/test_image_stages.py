@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from synthetic_scene import BROWN_STALK, SynthCluster, render
 
+from grasp_fce_perception import stalk_detection
 from grasp_fce_perception.berry_detection import BerryConfig, detect_berries
 from grasp_fce_perception.cluster_segmentation import (
     SegmentationConfig,
@@ -19,7 +20,6 @@ from grasp_fce_perception.cluster_segmentation import (
     split_region,
 )
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_channel, saturation_channel
-from grasp_fce_perception import stalk_detection
 from grasp_fce_perception.stalk_detection import detect_stalk, stalk_candidates, stalk_feet
 
 
