@@ -25,7 +25,7 @@ import numpy as np
 from grasp_fce_perception.belt_model import BeltModel, foreground_saturation
 from grasp_fce_perception.contour_split import ContourSplitConfig, split_at_segmentation_points
 from grasp_fce_perception.image_channels import check_rgb
-from grasp_fce_perception.label_fill import nearest_label_fill, pieces_to_keep
+from grasp_fce_perception.label_fill import grow_labels_into, nearest_label_fill, pieces_to_keep
 
 
 @dataclass
@@ -451,21 +451,10 @@ def _immerse_uint8(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, leve
     first[~(mask & (d >= asc[0]))] = 255          # never reached (outside the mask)
     first = first.astype(np.uint8)
     lab = markers.astype(np.uint8)
-    kernel = np.ones((3, 3), np.uint8)
-    grown, free, allowed = np.empty_like(lab), np.empty_like(lab), np.empty_like(lab)
+    scratch, allowed = (np.empty_like(lab), np.empty_like(lab)), np.empty_like(lab)
     for k in range(len(levels)):
         cv2.compare(first, k, cv2.CMP_LE, dst=allowed)
-        cv2.bitwise_and(allowed, cv2.compare(lab, 0, cv2.CMP_EQ, dst=free), dst=allowed)
-        n_allowed = cv2.countNonZero(allowed)
-        while n_allowed:
-            # allowed pixels take their neighbours' largest label (0 where none is labelled yet),
-            # then leave the allowed set: four calls per step, in buffers reused across steps
-            cv2.copyTo(cv2.dilate(lab, kernel, dst=grown), allowed, lab)
-            cv2.bitwise_and(allowed, cv2.compare(lab, 0, cv2.CMP_EQ, dst=free), dst=allowed)
-            n_left = cv2.countNonZero(allowed)
-            if n_left == n_allowed:
-                break
-            n_allowed = n_left
+        grow_labels_into(lab, allowed, scratch)      # buffers reused across the levels
     return lab
 
 

@@ -1,5 +1,5 @@
-"""Completing a partial label image inside a mask (every pixel takes its nearest label), and which
-pieces of a split to keep.
+"""Completing a partial label image inside a mask (every pixel takes its nearest label, or the label
+that reaches it first by paths inside the mask), and which pieces of a split to keep.
 
 Shared by the region splitters (necks, segmentation points, height jumps, stalk
 seeds): each cuts a region into cores and then gives the cut lines and crumbs
@@ -28,6 +28,31 @@ def nearest_label_fill(labels: np.ndarray, mask: np.ndarray) -> np.ndarray:
     seeds = np.concatenate((np.zeros(1, np.int32), lab[~unlabelled]))
     lab[todo] = seeds[idx[todo]]
     return np.where(mask, lab, 0)
+
+
+_KERNEL3 = np.ones((3, 3), np.uint8)
+
+
+def grow_labels_into(lab: np.ndarray, allowed: np.ndarray,
+                     scratch: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+    """Grow the labels of `lab` (uint8, 0 = none) into the pixels of `allowed` (uint8, 255 = may be
+    labelled) by 3 x 3 steps until no more is reached; each reached pixel takes its neighbours' largest label.
+
+    A breadth-first growth in four OpenCV calls per step on uint8 images, in place: `lab` gains the
+    labels and `allowed` keeps the pixels that were not reached. `scratch`: two uint8 buffers of
+    lab's shape, reused by a caller that grows many times (the immersion's levels)."""
+    grown, free = scratch if scratch is not None else (np.empty_like(lab), np.empty_like(lab))
+    cv2.bitwise_and(allowed, cv2.compare(lab, 0, cv2.CMP_EQ, dst=free), dst=allowed)
+    n_allowed = cv2.countNonZero(allowed)
+    while n_allowed:
+        # allowed pixels take their neighbours' largest label (0 where none is labelled yet),
+        # then leave the allowed set
+        cv2.copyTo(cv2.dilate(lab, _KERNEL3, dst=grown), allowed, lab)
+        cv2.bitwise_and(allowed, cv2.compare(lab, 0, cv2.CMP_EQ, dst=free), dst=allowed)
+        n_left = cv2.countNonZero(allowed)
+        if n_left == n_allowed:
+            break
+        n_allowed = n_left
 
 
 def pieces_to_keep(parts: np.ndarray, mask: np.ndarray, min_px: float) -> list[np.ndarray]:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from grasp_fce_perception.label_fill import nearest_label_fill
+from grasp_fce_perception.label_fill import grow_labels_into, nearest_label_fill
 from grasp_fce_perception.stalk_detection import StalkCandidate, StalkConfig, stalk_candidates
 
 
@@ -77,9 +77,14 @@ def height_barrier(mask: np.ndarray, height: np.ndarray | None, jump_mm_per_px: 
 def geodesic_voronoi(markers: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     """Each pixel of `allowed` takes the label of the seed it reaches first by paths inside `allowed`.
 
-    Breadth-first growth of all seeds at once (3x3 steps): walls (background, height jumps)
-    are walked around, so a seed does not claim pixels behind an occlusion edge or a neck.
+    Breadth-first growth of all seeds at once (3x3 steps; where two meet, the larger label): walls
+    (background, height jumps) are walked around, so a seed does not claim pixels behind an
+    occlusion edge or a neck. Up to 255 seeds the growth runs on uint8 images (grow_labels_into).
     """
+    if int(markers.max(initial=0)) <= 255:
+        lab8 = np.where(allowed, markers, 0).astype(np.uint8)
+        grow_labels_into(lab8, allowed.astype(np.uint8) * np.uint8(255))
+        return lab8.astype(np.int32)
     lab = np.where(allowed, markers, 0).astype(np.float32)
     free = allowed & (lab == 0)
     kernel = np.ones((3, 3), np.uint8)

@@ -106,6 +106,28 @@ def test_geodesic_voronoi_walks_around_walls() -> None:
     assert lab[0, 55] == 2                # straight-line nearer to 1, but 1 must walk around the wall
 
 
+def test_geodesic_voronoi_gives_the_same_labels_on_its_uint8_and_its_float_path() -> None:
+    """Up to 255 seeds the growth runs on uint8 images (grow_labels_into); more take the float32 loop.
+    The same layout with labels 1..3 and 301..303 must give the same pieces, ties to the larger label,
+    and leave a pocket that no path reaches unlabelled."""
+    allowed = np.ones((40, 60), bool)
+    allowed[:30, 20] = False                  # a wall with a gap at the bottom
+    allowed[5:10, 40:45] = False
+    allowed[6:9, 41:44] = True                # a pocket walled in on every side
+    markers = np.zeros(allowed.shape, np.int32)
+    markers[0, 10], markers[0, 30], markers[39, 59] = 1, 2, 3
+    markers[20, 25] = 2
+    small = geodesic_voronoi(markers, allowed)
+    big = geodesic_voronoi(np.where(markers > 0, markers + 300, 0), allowed)
+    assert np.array_equal(np.where(big > 0, big - 300, 0), small)
+    assert (small[6:9, 41:44] == 0).all() and (small[~allowed] == 0).all()
+    assert set(np.unique(small[allowed])) == {0, 1, 2, 3}
+    # a pixel as far from 1 as from 2 (by 8-connected steps) takes the larger label
+    tie = np.zeros((1, 5), np.int32)
+    tie[0, 0], tie[0, 4] = 1, 2
+    assert geodesic_voronoi(tie, np.ones((1, 5), bool)).tolist() == [[1, 1, 2, 2, 2]]
+
+
 def test_height_barrier_marks_the_step_only() -> None:
     mask = np.ones((60, 60), bool)
     h = np.zeros((60, 60), np.float32)
