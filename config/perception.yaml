@@ -73,6 +73,8 @@
       min_step_mm: 5.0       # higher by this along a shared border = lies on it (ClusterFactors.lying_on_it; 0 = off)
       band_mm: 3.0           # the border: each region's pixels this close to the other
       region_step_mm: 0.0    # or higher on the border and the whole region this much higher (median; 0 = off)
+      shoulder_rise_mm: 40.0  # the seen surface round the stalk foot this much above it = one more unseen cluster on it (0 = off)
+      shoulder_radius_mm: 25.0  # ... within this of the foot (mm on the belt)
     factors:
       centroid_weights: grey # f(x, y) of Eq 25: grey | saturation | uniform
       freshness_statistic: mean     # Eq 27: mean (article) | lit (see docs/perception.md)

@@ -157,6 +157,12 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("pile_order.region_step_mm", _CFG.pile_order_region_step_mm, "A cluster higher along the shared "
               "border by less than pile_order.min_step_mm also lies on the other when its whole region's median "
               "height is this much higher (mm; 0 = the border step alone)", 0.0, 500.0),
+    ParamSpec("pile_order.shoulder_rise_mm", _CFG.pile_order_shoulder_rise_mm, "A published cluster whose seen "
+              "surface within pile_order.shoulder_radius_mm of its stalk foot B (away from the stalk) rises this much "
+              "above B counts one more unseen cluster lying on it (ClusterFactors.unpublished_lying_on_it), so that "
+              "cycle.pile_order_unpublished tries it after the targets nothing lies on (mm; 0 = off)", 0.0, 500.0),
+    ParamSpec("pile_order.shoulder_radius_mm", _CFG.pile_order_shoulder_radius_mm, "The disc round the stalk foot "
+              "of pile_order.shoulder_rise_mm (mm on the belt)", 1.0, 200.0),
     ParamSpec("stereo.patch_radius_px", _ST.patch_radius_px, "Half size of the matching patch (px)", 2, 30),
     ParamSpec("stereo.samples", _ST.samples, "Stalk samples matched between A and B", 2, 50),
     ParamSpec("stereo.samples_on_stalk", _CFG.stereo_samples_on_stalk, "Each stalk sample moves to the stalk "
@@ -265,6 +271,8 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         stereo_samples_on_stalk=bool(v["stereo.samples_on_stalk"]),
         pile_order_step_mm=float(v["pile_order.min_step_mm"]), pile_order_band_mm=float(v["pile_order.band_mm"]),
         pile_order_region_step_mm=float(v["pile_order.region_step_mm"]),
+        pile_order_shoulder_rise_mm=float(v["pile_order.shoulder_rise_mm"]),
+        pile_order_shoulder_radius_mm=float(v["pile_order.shoulder_radius_mm"]),
         centroid_weights=v["factors.centroid_weights"], occlusion_line=v["factors.occlusion_line"],
         occlusion_estimate=v["factors.occlusion_estimate"],
         occlusion_ring_mm=float(v["factors.occlusion_ring_mm"]),

@@ -71,3 +71,32 @@ def lying_on(labels: np.ndarray, heights_mm: np.ndarray, region_labels: list[int
             elif step < -min_step_mm or (region_step_mm > 0 and step < 0 and rise < -region_step_mm):
                 out[i].add(j)
     return out
+
+
+def shoulder_rise_mm(heights_mm: np.ndarray, b_px: np.ndarray, a_px: np.ndarray, b_height_mm: float,
+                     radius_px: float, min_px: int = 10) -> float:
+    """How far the seen surface around a stalk's foot B rises above B: the 90th percentile of the
+    stereo heights (`heights_mm`, NaN unmatched) within `radius_px` of B, on the side away from the
+    stalk (the pixels not more than 2 px towards A), minus B's own height. -inf with no more than `min_px`
+    matched pixels there.
+
+    Why: a cluster that lies on another's shoulder, where the stalk lifts it, pins it. Inside one merged
+    region, or through a region that does not touch, no border shows that (docs/accuracy.md,
+    "Twenty-third round"), but its berries still stand over the foot. On the line, grasps whose
+    surface rose more than 40 mm over B were pinned half the time, against 15 % overall."""
+    h, w = heights_mm.shape
+    r = float(radius_px)
+    u0, u1 = int(max(np.floor(b_px[0] - r), 0)), int(min(np.ceil(b_px[0] + r) + 1, w))
+    v0, v1 = int(max(np.floor(b_px[1] - r), 0)), int(min(np.ceil(b_px[1] + r) + 1, h))
+    if u0 >= u1 or v0 >= v1:
+        return float("-inf")
+    win = heights_mm[v0:v1, u0:u1]
+    dv, du = np.mgrid[v0:v1, u0:u1].astype(np.float64)
+    du -= float(b_px[0])
+    dv -= float(b_px[1])
+    ab = np.asarray(a_px, float) - np.asarray(b_px, float)
+    ab /= max(float(np.linalg.norm(ab)), 1e-6)
+    sel = (du * du + dv * dv <= r * r) & (du * ab[0] + dv * ab[1] < 2.0) & np.isfinite(win)
+    if int(sel.sum()) <= min_px:
+        return float("-inf")
+    return float(np.percentile(win[sel], 90)) - float(b_height_mm)

@@ -30,7 +30,7 @@ from grasp_fce_perception.grasp_planner import GraspPlannerConfig
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_grey_from_rgb_values, saturation_channel
 from grasp_fce_perception.label_fill import nearest_label_fill, pieces_to_keep
 from grasp_fce_perception.overlying_stalks import OverlyingConfig, find_overlying_stalks, foot_region, stalk_for_region
-from grasp_fce_perception.pile_order import lying_on
+from grasp_fce_perception.pile_order import lying_on, shoulder_rise_mm
 from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line, stalk_centreline_px
 from grasp_fce_perception.stalk_detection import (
     StalkConfig,
@@ -106,6 +106,9 @@ class PerceptionConfig:
     pile_order_band_mm: float = 3.0           # ... the border: each region's pixels this close to the other
     pile_order_region_step_mm: float = 0.0    # ... or higher on the border and its whole region this much higher
     #                                           (median heights; 0 = the border step alone)
+    pile_order_shoulder_rise_mm: float = 40.0  # the surface round the stalk foot this much above it counts as one
+    #                                           more unseen cluster lying on it (pile_order.shoulder_rise_mm; 0 = off)
+    pile_order_shoulder_radius_mm: float = 25.0  # ... within this of the foot
 
     def validate(self) -> None:
         self.segmentation.validate()
@@ -119,12 +122,13 @@ class PerceptionConfig:
                 raise ValueError(f"{name} must be a positive number, got {v}")
         if self.berry_min_diameter_mm >= self.berry_max_diameter_mm:
             raise ValueError("berry_min_diameter_mm must be smaller than berry_max_diameter_mm")
-        for name in ("overlying_min_length_mm", "overlying_min_rise_mm", "pile_order_band_mm"):
+        for name in ("overlying_min_length_mm", "overlying_min_rise_mm", "pile_order_band_mm",
+                     "pile_order_shoulder_radius_mm"):
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f"{name} must be > 0, got {v}")
         for name in ("overlying_own_region_min_rise_mm", "stalk_max_above_surface_mm", "pile_order_step_mm",
-                     "pile_order_region_step_mm"):
+                     "pile_order_region_step_mm", "pile_order_shoulder_rise_mm"):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be >= 0 (0 = off), got {v}")
@@ -191,7 +195,7 @@ class ClusterObservation:
     alternatives: tuple = ()           # grasp_planner.GraspAlternative retry poses, best first (seen_grasp)
     grasp_score: float = float("nan")  # planner score of the grasp pose, mm (< 0: misses a margin; nan: midpoint)
     lying_on_it: tuple[int, ...] = ()  # ids of the observations seen lying on this one (pile_order.py)
-    unpublished_lying_on_it: int = 0   # regions seen but not published (stalk hidden, ...) lying on it
+    unpublished_lying_on_it: int = 0   # unpublished regions (stalk hidden, ...) lying on it, + 1 for a raised shoulder
 
     def factor(self, name: str) -> float:
         return float(self.values[fx.FACTOR_NAMES.index(name)])
@@ -832,16 +836,26 @@ def _with_pile_order(observations: list[ClusterObservation], labels: np.ndarray,
                      cfg: PerceptionConfig, scale: _Scale, region_labels: list[int]) -> list[ClusterObservation]:
     """The observations with `lying_on_it`, the published clusters stereo sees lying on each, and
     `unpublished_lying_on_it`, how many of the other `region_labels` (regions not published) lie on it
-    (pile_order.py).
+    (pile_order.py), plus one where the surface round its stalk foot rises more than
+    `pile_order_shoulder_rise_mm` above the foot (pile_order.shoulder_rise_mm).
 
     Why the unpublished ones count: a cluster whose stalk is hidden cannot be taken, but taking the
     one it lies on drops it (damaged); the robot then prefers targets nothing lies on (measured on
-    the line: docs/accuracy.md, "Fifteenth round")."""
+    the line: docs/accuracy.md, "Fifteenth round"). Why the raised shoulder counts: a cluster lying on
+    the foot pins the stalk even where no region border shows it (docs/accuracy.md, "Twenty-third round")."""
     by_label = {o.region_label: o.id for o in observations}
     on = lying_on(labels, heights, [int(v) for v in region_labels], max(round(scale.px(cfg.pile_order_band_mm)), 1),
                   cfg.pile_order_step_mm, region_step_mm=cfg.pile_order_region_step_mm)
+
+    def raised(o: ClusterObservation) -> int:
+        if cfg.pile_order_shoulder_rise_mm <= 0:
+            return 0
+        rise = shoulder_rise_mm(heights, o.stalk_b_px, o.stalk_a_px, float(o.stalk_b[2]) * 1000.0,
+                                scale.px(cfg.pile_order_shoulder_radius_mm))
+        return int(rise > cfg.pile_order_shoulder_rise_mm)
+
     return [replace(o, lying_on_it=tuple(sorted(by_label[lab] for lab in on[o.region_label] if lab in by_label)),
-                    unpublished_lying_on_it=sum(1 for lab in on[o.region_label] if lab not in by_label))
+                    unpublished_lying_on_it=sum(1 for lab in on[o.region_label] if lab not in by_label) + raised(o))
             for o in observations]
 
 

@@ -6,6 +6,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from grasp_fce_perception.pile_order import lying_on
 
@@ -103,12 +104,59 @@ def test_a_region_that_is_not_published_lying_on_a_cluster_is_counted_not_named(
     obs = [replace(_observation(1, (45.0, 40.0)), region_label=1), replace(_observation(2, (190.0, 40.0)),
                                                                           region_label=3)]
     scale = _Scale(StereoCameraModel.load(CONFIG / "camera.yaml"))
-    out = {o.id: o for o in _with_pile_order(obs, labels, heights, PerceptionConfig(), scale, [1, 2, 3])}
+    cfg = replace(PerceptionConfig(), pile_order_shoulder_rise_mm=0.0)    # the border relation alone
+    out = {o.id: o for o in _with_pile_order(obs, labels, heights, cfg, scale, [1, 2, 3])}
     assert (out[1].lying_on_it, out[1].unpublished_lying_on_it) == ((), 1)
     assert (out[2].lying_on_it, out[2].unpublished_lying_on_it) == ((), 0)
     labels[labels == 2] = 0                    # without region 2, 3 and 1 lie apart: nothing on 1
-    out = {o.id: o for o in _with_pile_order(obs, labels, heights, PerceptionConfig(), scale, [1, 3])}
+    out = {o.id: o for o in _with_pile_order(obs, labels, heights, cfg, scale, [1, 3])}
     assert out[1].unpublished_lying_on_it == 0
+
+
+def test_shoulder_rise_sees_a_surface_raised_over_the_foot_away_from_the_stalk_only():
+    """pile_order.shoulder_rise_mm: the 90th percentile of the heights round B (away from A) minus B's height."""
+    from grasp_fce_perception.pile_order import shoulder_rise_mm
+
+    heights = np.full((100, 100), 40.0, np.float32)
+    b, a = np.array([50.0, 50.0]), np.array([50.0, 10.0])          # the stalk runs up from B to A
+    assert shoulder_rise_mm(heights, b, a, 40.0, 20.0) == pytest.approx(0.0)
+    over_foot = heights.copy()
+    over_foot[52:75, 35:65] = 95.0                                  # berries of another cluster below B
+    assert shoulder_rise_mm(over_foot, b, a, 40.0, 20.0) == pytest.approx(55.0)
+    on_stalk_side = heights.copy()
+    on_stalk_side[30:47, 35:65] = 95.0                              # as high, but along the stalk
+    assert shoulder_rise_mm(on_stalk_side, b, a, 40.0, 20.0) == pytest.approx(0.0)
+    far = heights.copy()
+    far[75:100, :] = 95.0                                           # beyond the radius
+    assert shoulder_rise_mm(far, b, a, 40.0, 20.0) == pytest.approx(0.0)
+    assert shoulder_rise_mm(np.full((100, 100), np.nan, np.float32), b, a, 40.0, 20.0) == float("-inf")
+    assert shoulder_rise_mm(heights, np.array([500.0, 500.0]), a, 40.0, 20.0) == float("-inf")   # off the image
+
+
+def test_a_raised_shoulder_counts_one_more_unseen_cluster_on_the_target_when_switched_on():
+    """With pile_order.shoulder_rise_mm > 0, a cluster whose foot has a surface that much higher beside it
+    carries one more unpublished cluster lying on it (the robot takes it after those nothing lies on);
+    0 leaves the counts alone."""
+    from grasp_fce_perception.pipeline import PerceptionConfig, _Scale, _with_pile_order
+    from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+
+    labels = np.zeros((80, 240), np.int32)
+    labels[10:70, 10:110], labels[10:70, 130:230] = 1, 2                 # apart: no border relation
+    heights = np.where(labels > 0, 40.0, 0.0).astype(np.float32)
+    heights[45:70, 30:90] = 100.0                                          # raised under cluster 1's foot
+    b = np.array([0.0, 0.0, 0.040])
+    obs = [replace(_observation(1, (60.0, 40.0)), region_label=1, stalk_b=b), replace(_observation(2, (180.0, 40.0)),
+                                                                                      region_label=2, stalk_b=b)]
+    scale = _Scale(StereoCameraModel.load(CONFIG / "camera.yaml"))
+
+    def counts(rise_mm: float) -> dict[int, int]:
+        cfg = replace(PerceptionConfig(), pile_order_shoulder_rise_mm=rise_mm)
+        return {o.id: o.unpublished_lying_on_it for o in _with_pile_order(obs, labels, heights, cfg, scale, [1, 2])}
+
+    assert counts(0.0) == {1: 0, 2: 0}
+    assert counts(40.0) == {1: 1, 2: 0}
+    high = counts(70.0)
+    assert high == {1: 0, 2: 0}                                            # the 60 mm rise is under 70
 
 
 def test_the_pile_order_parameters_reach_the_pipeline_config():
@@ -118,5 +166,7 @@ def test_the_pile_order_parameters_reach_the_pipeline_config():
 
     for name, field_name, value in (("pile_order.min_step_mm", "pile_order_step_mm", 7.5),
                                     ("pile_order.band_mm", "pile_order_band_mm", 4.5),
-                                    ("pile_order.region_step_mm", "pile_order_region_step_mm", 12.0)):
+                                    ("pile_order.region_step_mm", "pile_order_region_step_mm", 12.0),
+                                    ("pile_order.shoulder_rise_mm", "pile_order_shoulder_rise_mm", 45.0),
+                                    ("pile_order.shoulder_radius_mm", "pile_order_shoulder_radius_mm", 30.0)):
         assert getattr(perception_config({name: value}), field_name) == value, name
