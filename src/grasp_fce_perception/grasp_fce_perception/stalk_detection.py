@@ -77,7 +77,7 @@ class StalkObservation:
         return float(np.linalg.norm(self.p_a - self.p_b))
 
 
-_THIN_PARTS_CACHE_SIZE = 64     # masks; a frame asks for about 110 distinct ones, a repeat comes soon after
+_THIN_PARTS_CACHE_SIZE = 64     # masks; a frame asks about 12 times for about 7 distinct ones
 _THIN_PARTS_CACHE: OrderedDict = OrderedDict()
 _THIN_PARTS_LOCK = threading.Lock()
 
