@@ -77,7 +77,7 @@ class StalkObservation:
         return float(np.linalg.norm(self.p_a - self.p_b))
 
 
-_THIN_PARTS_CACHE_SIZE = 64     # masks; a frame asks about 12 times for about 7 distinct ones
+_THIN_PARTS_CACHE_SIZE = 32     # masks: a frame asks for 7-15 distinct ones (16 held every repeat of seed 13's piles)
 _THIN_PARTS_CACHE: OrderedDict = OrderedDict()
 _THIN_PARTS_LOCK = threading.Lock()
 
