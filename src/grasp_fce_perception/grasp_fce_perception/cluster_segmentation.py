@@ -25,7 +25,7 @@ import numpy as np
 from grasp_fce_perception.belt_model import BeltModel, foreground_saturation
 from grasp_fce_perception.contour_split import ContourSplitConfig, split_at_segmentation_points
 from grasp_fce_perception.image_channels import check_rgb
-from grasp_fce_perception.label_fill import grow_labels_into, nearest_label_fill, pieces_to_keep
+from grasp_fce_perception.label_fill import grow_labels_into, grow_wide_labels_into, nearest_label_fill, pieces_to_keep
 
 
 @dataclass
@@ -425,16 +425,8 @@ def flood_from_markers(dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, 
         lab = _immerse_uint8(dist, markers, mask, np.linspace(top, 0.0, levels))
     else:
         lab = markers.astype(np.float32)
-        kernel = np.ones((3, 3), np.uint8)
         for level in np.linspace(top, 0.0, levels):
-            allowed = mask & (dist >= level) & (lab == 0)
-            while allowed.any():
-                grown = cv2.dilate(lab, kernel)
-                new = allowed & (grown > 0)
-                if not new.any():
-                    break
-                np.copyto(lab, grown, where=new)
-                allowed &= ~new
+            grow_wide_labels_into(lab, mask & (dist >= level))
     out = lab.astype(np.int32)
     out[~mask] = 0
     return out

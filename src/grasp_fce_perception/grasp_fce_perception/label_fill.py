@@ -55,6 +55,21 @@ def grow_labels_into(lab: np.ndarray, allowed: np.ndarray,
         n_allowed = n_left
 
 
+def grow_wide_labels_into(lab: np.ndarray, allowed: np.ndarray) -> None:
+    """grow_labels_into for more than 255 labels: `lab` float32 (0 = none, exact up to 2**24),
+    `allowed` bool, both changed in place. The same steps (3 x 3, each reached pixel takes its
+    neighbours' largest label), in float32 dilations; shared by the immersion
+    (cluster_segmentation.flood_from_markers) and the stalk split's geodesic Voronoi."""
+    allowed &= lab == 0
+    while allowed.any():
+        grown = cv2.dilate(lab, _KERNEL3)
+        new = allowed & (grown > 0)
+        if not new.any():
+            break
+        np.copyto(lab, grown, where=new)
+        allowed &= ~new
+
+
 def pieces_to_keep(parts: np.ndarray, mask: np.ndarray, min_px: float) -> list[np.ndarray]:
     """The pieces (bool masks) of a region's split that are large enough for a cluster (>= `min_px`);
     when none is but the region is, the region whole.

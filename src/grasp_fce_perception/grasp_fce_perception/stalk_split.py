@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from grasp_fce_perception.label_fill import grow_labels_into, nearest_label_fill
+from grasp_fce_perception.label_fill import grow_labels_into, grow_wide_labels_into, nearest_label_fill
 from grasp_fce_perception.stalk_detection import StalkCandidate, StalkConfig, stalk_candidates
 
 
@@ -86,15 +86,7 @@ def geodesic_voronoi(markers: np.ndarray, allowed: np.ndarray) -> np.ndarray:
         grow_labels_into(lab8, allowed.astype(np.uint8) * np.uint8(255))
         return lab8.astype(np.int32)
     lab = np.where(allowed, markers, 0).astype(np.float32)
-    free = allowed & (lab == 0)
-    kernel = np.ones((3, 3), np.uint8)
-    while free.any():
-        grown = cv2.dilate(lab, kernel)
-        new = free & (grown > 0)
-        if not new.any():
-            break
-        lab[new] = grown[new]
-        free &= ~new
+    grow_wide_labels_into(lab, allowed.astype(bool))     # a copy: the caller's mask stays as it was
     return lab.astype(np.int32)
 
 

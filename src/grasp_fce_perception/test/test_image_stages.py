@@ -15,6 +15,7 @@ from grasp_fce_perception.cluster_segmentation import (
     SegmentationConfig,
     disc_max_filter,
     fill_holes,
+    flood_from_markers,
     merge_small_parts,
     segment_clusters,
     split_region,
@@ -402,3 +403,21 @@ def test_disc_max_filter_is_the_max_of_its_five_rectangle_dilations():
             d = cv2.dilate(img, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * hw + 1, 2 * hh + 1)))
             ref = d if ref is None else np.maximum(ref, d)
         assert np.array_equal(disc_max_filter(img, radius), ref), radius
+
+
+def test_the_immersion_gives_the_same_labels_on_its_uint8_and_its_float_path() -> None:
+    """Up to 255 markers the immersion runs in uint8 (_immerse_uint8); more take the float32 loop
+    (label_fill.grow_wide_labels_into). Three overlapping discs flooded from their centres, with
+    labels 1..3 and 401..403, must give the same cells, and the neck between two discs must part them."""
+    mask = np.zeros((80, 140), np.uint8)
+    for cx, r in ((30, 25), (72, 22), (112, 20)):
+        cv2.circle(mask, (cx, 40), r, 1, -1)
+    dist = cv2.distanceTransform(mask, cv2.DIST_L2, 5)
+    markers = np.zeros(mask.shape, np.int32)
+    markers[40, 30], markers[40, 72], markers[40, 112] = 1, 2, 3
+    m = mask.astype(bool)
+    small = flood_from_markers(dist, markers, m, levels=24, coarse_above_px=None)
+    big = flood_from_markers(dist, np.where(markers > 0, markers + 400, 0), m, levels=24, coarse_above_px=None)
+    assert np.array_equal(np.where(big > 0, big - 400, 0), small)
+    assert set(np.unique(small[m])) == {1, 2, 3} and (small[~m] == 0).all()
+    assert small[40, 10] == 1 and small[40, 60] == 2 and small[40, 125] == 3
