@@ -136,6 +136,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               "jumps) or nearest_foot (straight-line nearest stalk foot)", choices=("seeded", "nearest_foot")),
     ParamSpec("stalk.seed_depth_mm", _CFG.stalk_seed_depth_mm, "seeded split: how far the seed runs past the "
               "stalk foot into the cluster (mm)", 0.0, 300.0),
+    ParamSpec("stalk.same_node_mm", _CFG.stalk_same_node_mm, "seeded split: two stalk candidates of a region "
+              "whose free ends are closer than this are the two arms of one node, one stalk (mm; 0 = off)",
+              0.0, 100.0),
     ParamSpec("stalk.require", _CFG.require_stalk, "Publish only clusters whose stalk was found (the "
               "factors need it)"),
     ParamSpec("berries.min_diameter_mm", _CFG.berry_min_diameter_mm, "Smallest berry ellipse kept (mm)",
@@ -264,6 +267,7 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         overlying_own_region_min_rise_mm=float(v["stalk.overlying_own_region_min_rise_mm"]),
         split_by_stalks=bool(v["stalk.split_regions"]), stalk_split_method=v["stalk.split_method"],
         stalk_seed_depth_mm=float(v["stalk.seed_depth_mm"]),
+        stalk_same_node_mm=float(v["stalk.same_node_mm"]),
         berry_min_diameter_mm=float(v["berries.min_diameter_mm"]),
         berry_max_diameter_mm=float(v["berries.max_diameter_mm"]),
         berry_mean_weight_g=float(v["berries.mean_weight_g"]), max_height_mm=float(v["stereo.max_height_mm"]),

@@ -88,6 +88,7 @@ class PerceptionConfig:
     split_by_stalks: bool = True              # a region with k visible stalks is k clusters (on the line: more sorted)
     stalk_split_method: str = "seeded"        # "seeded" (geodesic growth around height jumps) | "nearest_foot"
     stalk_seed_depth_mm: float = 30.0         # seeded: the seed runs this far past the stalk foot into the body
+    stalk_same_node_mm: float = 0.0           # seeded: candidates whose free ends are closer are one node's arms
     require_stalk: bool = True                # clusters without a visible stalk cannot be grasped
     centroid_weights: str = "grey"            # Eq 25 f(x, y): "grey" | "saturation" | "uniform"
     freshness_statistic: str = "mean"         # Eq 27: "mean" (article) | "lit" (10th percentile of Q - 127.5)
@@ -150,6 +151,8 @@ class PerceptionConfig:
             raise ValueError(f"stalk_split_method must be seeded|nearest_foot, got {self.stalk_split_method!r}")
         if not np.isfinite(self.stalk_seed_depth_mm) or self.stalk_seed_depth_mm < 0:
             raise ValueError(f"stalk_seed_depth_mm must be >= 0, got {self.stalk_seed_depth_mm}")
+        if not np.isfinite(self.stalk_same_node_mm) or self.stalk_same_node_mm < 0:
+            raise ValueError(f"stalk_same_node_mm must be >= 0 (0 = off), got {self.stalk_same_node_mm}")
         if self.freshness_statistic not in ("mean", "lit"):
             raise ValueError(f"freshness_statistic must be mean|lit, got {self.freshness_statistic!r}")
         if self.occlusion_estimate not in ("stereo", "halves"):
@@ -566,6 +569,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     if cfg.split_by_stalks and seg.regions:
         t = time.perf_counter()
         split_cfg = StalkSplitConfig(seed_depth_px=scale.px(cfg.stalk_seed_depth_mm),
+                                     same_node_px=scale.px(cfg.stalk_same_node_mm),
                                      jump_mm_per_px=cfg.depth_split.jump_mm_per_px,
                                      min_piece_px=seg_cfg.min_cluster_area_px // 2)
         labels = np.zeros_like(seg.labels)

@@ -271,6 +271,7 @@ class StalkCandidate:
     foot: np.ndarray           # where it meets the body
     inward: np.ndarray         # unit vector from the free end to the foot (into the cluster)
     reach_px: float            # how far it reaches from the body
+    tip: np.ndarray            # its far end (mean of its pixels farthest from the body)
 
 
 def stalk_candidates(mask: np.ndarray, cfg: StalkConfig | None = None,
@@ -290,7 +291,8 @@ def stalk_candidates(mask: np.ndarray, cfg: StalkConfig | None = None,
         inward = d / n if n > 1e-6 else np.zeros(2)
         px = (pts - pad).astype(np.int32)
         ok = (px[:, 0] >= 0) & (px[:, 1] >= 0) & (px[:, 0] < mask.shape[1]) & (px[:, 1] < mask.shape[0])
-        out.append(StalkCandidate(pixels=px[ok], foot=foot - pad, inward=inward, reach_px=float(reach)))
+        out.append(StalkCandidate(pixels=px[ok], foot=foot - pad, inward=inward, reach_px=float(reach),
+                                  tip=tip - pad))
     return out
 
 

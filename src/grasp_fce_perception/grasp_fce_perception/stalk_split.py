@@ -34,6 +34,7 @@ class StalkSplitConfig:
     jump_mm_per_px: float = 2.5       # height gradient that is an occlusion edge (as depth_split)
     min_piece_px: int = 1000          # smaller pieces join their neighbour
     same_stalk_px: float = 28.0       # candidates whose feet are closer are one stalk (node arms, a gap)
+    same_node_px: float = 0.0         # ... or whose free ends are closer: the two arms of one node (0 = off)
 
     def validate(self) -> None:
         if not np.isfinite(self.seed_depth_px) or self.seed_depth_px < 0:
@@ -42,6 +43,8 @@ class StalkSplitConfig:
             raise ValueError(f"stalk split seed_width_px must be >= 1, got {self.seed_width_px}")
         if self.jump_mm_per_px <= 0:
             raise ValueError(f"stalk split jump_mm_per_px must be > 0, got {self.jump_mm_per_px}")
+        if not np.isfinite(self.same_node_px) or self.same_node_px < 0:
+            raise ValueError(f"stalk split same_node_px must be >= 0 (0 = off), got {self.same_node_px}")
 
 
 def _seed_line(mask: np.ndarray, foot: np.ndarray, direction: np.ndarray, depth_px: float) -> np.ndarray:
@@ -90,15 +93,20 @@ def geodesic_voronoi(markers: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     return lab.astype(np.int32)
 
 
-def distinct_stalks(cands: list[StalkCandidate], same_px: float) -> list[StalkCandidate]:
-    """Candidates of different stalks: of two whose feet are within `same_px`, the longer one stays.
+def distinct_stalks(cands: list[StalkCandidate], same_px: float, same_node_px: float = 0.0) -> list[StalkCandidate]:
+    """Candidates of different stalks: of two whose feet are within `same_px`, or whose free ends are
+    within `same_node_px` (> 0), the longer one stays.
 
     The two arms of a node, or a stalk crossed by a berry, are two thin parts of one stalk;
-    seeding both would cut one cluster in two.
+    seeding both would cut one cluster in two. A node's arms enter the cluster at two shoulder
+    berries up to ~50 mm apart, farther than `same_px`, but they leave it towards one point, the
+    node, so their far ends meet; two clusters' stalks seldom end that close (docs/perception.md,
+    "Twenty-fourth round").
     """
     kept: list[StalkCandidate] = []
     for c in sorted(cands, key=lambda c: -c.reach_px):
-        if all(np.linalg.norm(c.foot - k.foot) >= same_px for k in kept):
+        if all(np.linalg.norm(c.foot - k.foot) >= same_px
+               and not (same_node_px > 0 and np.linalg.norm(c.tip - k.tip) < same_node_px) for k in kept):
             kept.append(c)
     return kept
 
@@ -113,7 +121,7 @@ def split_by_stalk_seeds(mask: np.ndarray, height: np.ndarray | None, stalk_cfg:
     """
     cfg.validate()
     m = mask.astype(bool)
-    cands = distinct_stalks(stalk_candidates(m, stalk_cfg, light), cfg.same_stalk_px)
+    cands = distinct_stalks(stalk_candidates(m, stalk_cfg, light), cfg.same_stalk_px, cfg.same_node_px)
     if len(cands) < 2:
         return m.astype(np.int32)
     markers = np.zeros(m.shape, np.int32)

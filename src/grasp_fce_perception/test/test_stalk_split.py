@@ -60,6 +60,27 @@ def test_candidates_give_foot_and_direction_into_the_body() -> None:
     assert abs(left.foot[0] - 80) < 6 and abs(up.foot[1] - 85) < 6
 
 
+def test_a_nodes_two_arms_are_one_stalk_when_their_free_ends_meet() -> None:
+    """Two arms entering one cluster 60 px apart (farther than same_stalk_px) and leaving it towards one
+    node (their far ends 10 px apart) are one stalk with same_node_px; two stalks whose free ends lie
+    apart stay two whatever same_node_px is, and same_node_px 0 keeps the arms apart as before."""
+    shape = (220, 240)
+    body = _disc(shape, (120, 150), 62)
+    arms = body | _stalk(shape, (90, 92), (115, 28)) | _stalk(shape, (150, 92), (125, 28))
+    cands = stalk_candidates(arms, STALK)
+    assert len(cands) == 2
+    assert np.linalg.norm(cands[0].foot - cands[1].foot) > 45 and np.linalg.norm(cands[0].tip - cands[1].tip) < 16
+    assert len(distinct_stalks(cands, 28.0)) == 2
+    assert len(distinct_stalks(cands, 28.0, same_node_px=25.0)) == 1
+    assert split_by_stalk_seeds(arms, None, STALK, StalkSplitConfig(seed_depth_px=40, min_piece_px=500,
+                                                                    same_node_px=25.0)).max() == 1
+    assert split_by_stalk_seeds(arms, None, STALK, StalkSplitConfig(seed_depth_px=40, min_piece_px=500)).max() == 2
+    apart = body | _stalk(shape, (90, 92), (60, 28)) | _stalk(shape, (150, 92), (180, 28))
+    assert len(distinct_stalks(stalk_candidates(apart, STALK), 28.0, same_node_px=25.0)) == 2
+    with pytest.raises(ValueError, match="same_node_px"):
+        StalkSplitConfig(same_node_px=-1.0).validate()
+
+
 def test_seeded_split_follows_the_height_jump_not_the_bisector() -> None:
     mask, height, big_only, small = _pile()
     cfg = StalkSplitConfig(seed_depth_px=40, min_piece_px=500)
@@ -141,6 +162,10 @@ def test_config_option_is_validated() -> None:
     assert perception_config({"stalk.split_method": "nearest_foot"}).stalk_split_method == "nearest_foot"
     assert check_params({"stalk.split_method": "voronoi"})
     assert check_params({"stalk.seed_depth_mm": -1.0})
+    assert check_params({"stalk.same_node_mm": -1.0})
+    assert perception_config({"stalk.same_node_mm": 20.0}).stalk_same_node_mm == 20.0
+    with pytest.raises(ValueError, match="stalk_same_node_mm"):
+        PerceptionConfig(stalk_same_node_mm=float("nan")).validate()
     with pytest.raises(ValueError, match="stalk_split_method"):
         PerceptionConfig(stalk_split_method="x").validate()
     with pytest.raises(ValueError, match="seed_depth_px"):
