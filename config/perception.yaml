@@ -58,7 +58,7 @@
       split_regions: true    # k visible stalks -> k clusters (the line sorts more with it, docs/perception.md)
       split_method: seeded   # seeded (stalk seeds grow geodesically around height jumps) | nearest_foot
       seed_depth_mm: 30.0    # seeded: the seed runs this far past the stalk foot into the cluster
-      same_node_mm: 0.0      # seeded: two stalk candidates whose free ends are closer are one node's arms (0 = off)
+      same_node_mm: 20.0     # seeded: two stalk candidates whose free ends are closer are one node's arms (0 = off)
     berries:
       min_diameter_mm: 12.0
       max_diameter_mm: 32.0
