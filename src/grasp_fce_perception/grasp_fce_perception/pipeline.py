@@ -88,7 +88,7 @@ class PerceptionConfig:
     split_by_stalks: bool = True              # a region with k visible stalks is k clusters (on the line: more sorted)
     stalk_split_method: str = "seeded"        # "seeded" (geodesic growth around height jumps) | "nearest_foot"
     stalk_seed_depth_mm: float = 30.0         # seeded: the seed runs this far past the stalk foot into the body
-    stalk_same_node_mm: float = 20.0          # seeded: candidates whose free ends are closer are one node's arms (0 = off)
+    stalk_same_node_mm: float = 20.0          # seeded: free ends closer than this are one node's arms (0 = off)
     require_stalk: bool = True                # clusters without a visible stalk cannot be grasped
     centroid_weights: str = "grey"            # Eq 25 f(x, y): "grey" | "saturation" | "uniform"
     freshness_statistic: str = "mean"         # Eq 27: "mean" (article) | "lit" (10th percentile of Q - 127.5)
