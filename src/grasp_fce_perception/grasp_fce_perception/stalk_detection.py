@@ -250,17 +250,9 @@ def stalk_feet(mask: np.ndarray, cfg: StalkConfig | None = None,
                light: np.ndarray | None = None) -> list[np.ndarray]:
     """(u, v) crop pixels where each stalk candidate of a region meets its body: one per visible stalk.
 
-    `light`: Lab L of the crop, for the darkness test (`cfg.min_darkening`)."""
-    cfg = cfg or StalkConfig()
-    pad = int(cfg.max_width_px) + 2
-    found = _appendages(np.pad(mask.astype(bool), pad), cfg, _pad_light(light, pad))
-    if found is None:
-        return []
-    feet = []
-    for _, _, pts, db in found[2]:
-        near = pts[db <= np.percentile(db, 5) + 1.0]
-        feet.append(near.mean(axis=0) - pad)
-    return feet
+    `light`: Lab L of the crop, for the darkness test (`cfg.min_darkening`). The candidates' own
+    feet (stalk_candidates), so that the depth split and the stalk split place a foot alike."""
+    return [c.foot for c in stalk_candidates(mask, cfg, light)]
 
 
 @dataclass
