@@ -27,13 +27,16 @@ threads = --threads, 1), and compares every published cluster with the world:
   true clusters with a hidden stalk were published anyway (a wrong stalk);
 - per-stage times (median over the frames) and the frame time; with --repeat R each frame runs R
   times and its time (and each stage's) is the fastest of them, the steadier figure on a machine
-  whose speed varies (the counts are those of every run: the pipeline is deterministic).
+  whose speed varies (the counts are those of every run: the pipeline is deterministic);
+- the machine's speed before and after the frames (machine_speed.py: a Python loop and an OpenCV
+  blur), so that frame times of different days can be compared.
 
 Ground truth is used here only, never by the pipeline. With --json the last
 stdout line is one JSON object:
 {"families": {name: {"own_stalk_recall", "false_detection_rate", "stalk_a_p90_mm",
 "stalk_b_p90_mm", "grasp_on_stalk_rate", "time_median_ms", ...}}, "time_median_ms": ...,
-"stage_median_ms": {...}, "belt": ..., "seed": ..., "scenes": ...}.
+"stage_median_ms": {...}, "belt": ..., "seed": ..., "scenes": ...,
+"machine_speed": {"python_loop_s": [before, after], "opencv_blur_ms": [before, after]}}.
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ PERCEPTION_SRC = (Path(sys.argv[sys.argv.index("--perception-src") + 1]).resolve
 sys.path.insert(0, str(PERCEPTION_SRC))
 sys.path.insert(0, str(ROOT / "src" / "grasp_fce_robot_sim"))
 
+from machine_speed import reference as machine_reference  # noqa: E402
 from progress import Progress  # noqa: E402
 
 from grasp_fce_perception.factors import FACTOR_NAMES, GripperGeometry, ToolPose  # noqa: E402
@@ -501,6 +505,8 @@ def main() -> None:
           f"{cam.width}x{cam.height}, OpenCV threads {cv2.getNumThreads()}, "
           f"{'each frame the fastest of ' + str(a.repeat) + ' runs, ' if a.repeat > 1 else ''}"
           f"perception from {PERCEPTION_SRC}")
+    # the machine's speed before and after the frames (machine_speed.py): it drifts on shared VMs
+    speed_before = machine_reference()
     results = {}
     progress = Progress(len(families) * a.scenes, a.quiet)
     for fam in families:
@@ -519,12 +525,17 @@ def main() -> None:
     print("per-stage time, median over all frames (ms):")
     print("| " + " | ".join(stage_med) + " |")
     print("| " + " | ".join(f"{v:.1f}" for v in stage_med.values()) + " |")
+    speed_after = machine_reference()
+    speed = {k: [speed_before[k], speed_after[k]] for k in speed_before}
+    print(f"machine speed (benchmarks/machine_speed.py), before / after the frames: Python loop of 10^7 additions "
+          f"{speed['python_loop_s'][0]:.2f} / {speed['python_loop_s'][1]:.2f} s, OpenCV blur of a 1280x960 "
+          f"image {speed['opencv_blur_ms'][0]:.2f} / {speed['opencv_blur_ms'][1]:.2f} ms")
     for r in results.values():
         r.pop("factor_error_median_p90", None)
     result = {"families": results, "time_median_ms": float(np.median(all_times)) * 1000.0,
               "cpu_median_ms": float(np.median(all_cpu)) * 1000.0,
               "stage_median_ms": stage_med, "belt": a.belt, "seed": a.seed, "scenes": a.scenes,
-              "threads": a.threads, "repeat": a.repeat}
+              "threads": a.threads, "repeat": a.repeat, "machine_speed": speed}
     if a.plot is not None:
         import plots
 

@@ -31,6 +31,9 @@ def test_json_is_the_last_line_with_every_key(tmp_path):
     assert set(fam) >= KEYS
     assert report["belt"] == "green" and report["scenes"] == 1 and report["repeat"] == 2
     assert report["time_median_ms"] > 0 and set(report["stage_median_ms"]) >= {"segmentation", "stalks", "total"}
+    speed = report["machine_speed"]      # the machine's speed before and after the frames
+    assert all(len(v) == 2 and min(v) > 0 for v in (speed["python_loop_s"], speed["opencv_blur_ms"]))
+    assert "machine speed" in out.stdout
     # separated clusters on a green belt: found with their own stalk, the grasp point on it
     assert fam["own_stalk_recall"] >= 0.75
     assert fam["grasp_on_stalk_rate"] >= 0.75
