@@ -2,7 +2,7 @@
 
     . scripts/setup_env.sh && python benchmarks/bench_line.py [--family position_constraints] [--seed 3]
         [--batches 5] [--methods improved_fce,ceiling] [--set stalk.split_regions=false] [--latency 1.0]
-        [--frames] [--json]
+        [--frames] [--true-regions] [--json]
 
 What runs: the robot's SortingLine (grasp_fce_robot_sim.robot), the renderer the robot node uses
 (noise and shadows on), the perception pipeline with config/perception.yaml, and the FCE
@@ -19,11 +19,14 @@ time_scale 0 the sorted counts equal main.sh's: position_constraints seeds 3 and
 30 (of 48 and 40) in both before this benchmark's round, batch by batch, and 33 and 34 after it.
 Quote main.sh for the line figures; use this to choose what to run main.sh on.
 
+--true-regions runs perception on the renderer's true visible regions (its region splits off), the
+line a perfect segmentation would give (ground truth used by perception: a bound, not a line).
+
 --frames prints, per frame, the clusters present and the world clusters the targets name (the
 ground truth is used for this print and for the counts only, never by the pipeline). With --json
 the last stdout line is {"methods": {method: {on_belt, sorted, damaged, attempts, successes,
 refused, left_on_belt, eq37_held, pick_cycle_s, sorted_per_min, grasp_outcomes}}, "family", "seed", "batches",
-"latency_s", "set", "frame_ms_median", "gap_to_ceiling"} (the keys of main.sh plus the run's options).
+"latency_s", "set", "true_regions", "frame_ms_median", "gap_to_ceiling"} (the keys of main.sh plus the run's options).
 
 With the ceiling among --methods, "gap to the ceiling" lines (JSON "gap_to_ceiling": {method:
 {category: clusters}}) count the clusters the ceiling sorted and the line left, by why the line
@@ -50,7 +53,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from bench_perception import MIN_STALK_PX  # noqa: E402  (one definition of a visible stalk)
+from bench_perception import MIN_STALK_PX, true_regions_config  # noqa: E402  (one definition of a visible stalk)
 from run_pipeline import CEILING, FCE_METHODS, MethodRun, json_line, print_comparison, print_method  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
@@ -123,6 +126,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--belt", default="", help="belt colour of the world (grasp_fce_robot_sim.world.shading."
                                               "BELT_COLOURS: grey, green, blue, white; default: config/world.yaml's)")
     p.add_argument("--frames", action="store_true", help="print every frame's present and targeted clusters")
+    p.add_argument("--true-regions", action="store_true",
+                   help="perception on the renderer's true visible regions, its splits off (bench_perception.py "
+                        "--true-regions): the line a perfect segmentation would give")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     a.method_list = [m.strip() for m in a.methods.split(",") if m.strip()]
@@ -162,6 +168,8 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
     if errors:
         raise SystemExit(f"bench_line: --set: {'; '.join(errors)}")
     pcfg = perception_config(values)
+    if a.true_regions:
+        true_regions_config(pcfg)
     gripper = gripper_geometry(values)
     cam = StereoCameraModel.load(CONFIG / "camera.yaml")
     renderer = StereoRenderer(cam, RenderOptions(noise=True, shadows=True))
@@ -182,7 +190,8 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
         p = line.sample()
         tool = ToolPose(float(p.position[0]), float(p.position[1]), float(p.position[2]), float(p.yaw))
         t0 = time.perf_counter()
-        res = run_pipeline(frame.left, frame.right, cam, gripper, tool, pcfg)
+        res = run_pipeline(frame.left, frame.right, cam, gripper, tool, pcfg,
+                           regions=frame.label_left if a.true_regions else None)
         frame_ms.append((time.perf_counter() - t0) * 1000.0)
         glue._batch_id = req.batch_id
         header = Header()
@@ -244,6 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_line: {a.batches} batch(es), family {a.family}, seed {a.seed}, closed loop, latency "
           f"{a.latency:.2f} s, methods {', '.join(a.method_list)}"
           + (f", belt {a.belt}" if a.belt else "")
+          + (", the TRUE regions instead of the segmentation" if a.true_regions else "")
           + (f", perception overrides {a.overrides}" if a.overrides else "")
           + (f", cycle overrides {a.cycle_overrides}" if a.cycle_overrides else ""))
     frame_ms: list[float] = []
@@ -268,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         out = json.loads(json_line(totals))
         out.update(family=a.family, seed=a.seed, batches=a.batches, latency_s=a.latency, set=a.overrides,
-                   cycle=a.cycle_overrides,
+                   cycle=a.cycle_overrides, true_regions=a.true_regions,
                    frame_ms_median=median, gap_to_ceiling=gaps)
         print(json.dumps(out))
     return 0

@@ -20,7 +20,7 @@ With --json the last stdout line is one JSON object:
  "all": {"runs": n, "methods": {method: TOTALS}, "of_ceiling": {method: share}, "gap_to_ceiling": {...}},
  "below_80": {method: [[family, seed, sorted, ceiling_sorted], ...]},
  "runs": [{"family", "seed", "methods": {method: bench_line's keys}, "gap_to_ceiling"}, ...],
- "batches", "seeds", "set", "cycle", "belt"}
+ "batches", "seeds", "set", "cycle", "belt", "true_regions"}
 where TOTALS = {on_belt, sorted, damaged, attempts, refused, successes, line_time_s, s_per_sorted,
 grasp_outcomes: {PickResult name: grasps}, grasp_outcomes_by_plan_score: {band: {PickResult name: grasps}}}
 (line time = each run's sorted / sorted_per_min, belt moves included; grasp_outcomes: the grasps by outcome,
@@ -65,6 +65,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--set", action="append", default=[], metavar="NAME=JSON", help="passed to bench_line")
     p.add_argument("--cycle", action="append", default=[], metavar="NAME=JSON", help="passed to bench_line")
     p.add_argument("--belt", default="", help="belt colour of the worlds, passed to bench_line")
+    p.add_argument("--true-regions", action="store_true",
+                   help="perception on the true visible regions (bench_line --true-regions)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     a.family_list = [f.strip() for f in a.families.split(",") if f.strip()]
@@ -94,6 +96,8 @@ def run_command(a: argparse.Namespace, family: str, seed: int) -> list[str]:
         cmd += ["--cycle", item]
     if a.belt:
         cmd += ["--belt", a.belt]
+    if a.true_regions:
+        cmd.append("--true-regions")
     return cmd
 
 
@@ -250,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
                           "runs": [{"family": r["family"], "seed": r["seed"], "methods": r["methods"],
                                     "gap_to_ceiling": r.get("gap_to_ceiling", {})} for r in runs],
                           "batches": a.batches, "seeds": a.seed_list, "set": a.set, "cycle": a.cycle,
-                          "belt": a.belt or "world.yaml"}))
+                          "belt": a.belt or "world.yaml", "true_regions": a.true_regions}))
     return 0
 
 

@@ -3,7 +3,7 @@
 Usage:
     python benchmarks/bench_perception.py [--scenes N] [--families a,b] [--seed S] [--belt COLOUR]
                                           [--threads N] [--repeat R] [--factors] [--pick-test] [--explain]
-                                          [--set FIELD=VALUE] [--perception-src DIR] [--json] [-v]
+                                          [--set FIELD=VALUE] [--perception-src DIR] [--true-regions] [--json] [-v]
 
 Renders `--scenes` batches per family with the world's renderer (cached in
 --cache), runs the perception pipeline on one core by default (OpenCV
@@ -29,7 +29,9 @@ threads = --threads, 1), and compares every published cluster with the world:
   times and its time (and each stage's) is the fastest of them, the steadier figure on a machine
   whose speed varies (the counts are those of every run: the pipeline is deterministic);
 - the machine's speed before and after the frames (machine_speed.py: a Python loop and an OpenCV
-  blur), so that frame times of different days can be compared.
+  blur), so that frame times of different days can be compared;
+- with --true-regions, the pipeline runs on the renderer's true visible regions instead of its
+  segmentation (its three region splits off): what a perfect segmentation would buy.
 
 Ground truth is used here only, never by the pipeline. With --json the last
 stdout line is one JSON object:
@@ -310,7 +312,8 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
         best: dict[str, float] = {}
         for _ in range(a.repeat):
             t0, c0 = time.perf_counter(), time.process_time()
-            res = run_pipeline(fr["left"], fr["right"], cam, gripper, tool, cfg)
+            res = run_pipeline(fr["left"], fr["right"], cam, gripper, tool, cfg,
+                               regions=fr["label"] if a.true_regions else None)
             wall, used = time.perf_counter() - t0, time.process_time() - c0
             best["_wall"] = min(best.get("_wall", wall), wall)
             best["_cpu"] = min(best.get("_cpu", used), used)
@@ -428,6 +431,14 @@ def print_family(fam: str, r: dict) -> None:
             f"{n} {m:.2f}/{p:.2f}" for n, (m, p) in r["factor_error_median_p90"].items()))
 
 
+def true_regions_config(cfg: PerceptionConfig) -> None:
+    """--true-regions: the splits that cut regions (height, stalk seeds, overlying stalk feet) off, since the
+    regions given are whole clusters already (shared with bench_line.py)."""
+    cfg.depth_split.enabled = False
+    cfg.split_by_stalks = False
+    cfg.overlying_split = False
+
+
 def apply_override(cfg: object, item: str) -> None:
     """Set `a.b=value` on a nested dataclass config (value parsed as YAML: numbers, true/false, lists)."""
     import yaml
@@ -467,6 +478,9 @@ def main() -> None:
     ap.add_argument("--explain", action="store_true",
                     help="classify why each cluster was not found with its own stalk and what each false "
                          "detection is (miss_causes, false_causes in --json)")
+    ap.add_argument("--true-regions", action="store_true",
+                    help="the renderer's true visible regions instead of the segmentation, the height, stalk and "
+                         "overlying splits off: what a perfect segmentation would buy (run_pipeline regions=)")
     ap.add_argument("--cache", default="/tmp/grasp_fce_bench_cache", help="rendered-scene cache ('' = none)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a PerceptionConfig field, e.g. depth_split.scale=0.25 (repeatable)")
@@ -493,6 +507,8 @@ def main() -> None:
     gripper = GripperGeometry()
     tool = ToolPose(0.0, 0.0, 0.30, 0.0)
     cfg = PerceptionConfig()
+    if a.true_regions:
+        true_regions_config(cfg)
     try:
         for item in a.set:
             apply_override(cfg, item)
@@ -504,6 +520,7 @@ def main() -> None:
     print(f"perception benchmark: {a.scenes} scene(s) per family, seed {a.seed}, belt {a.belt}, "
           f"{cam.width}x{cam.height}, OpenCV threads {cv2.getNumThreads()}, "
           f"{'each frame the fastest of ' + str(a.repeat) + ' runs, ' if a.repeat > 1 else ''}"
+          f"{'the TRUE regions instead of the segmentation, ' if a.true_regions else ''}"
           f"perception from {PERCEPTION_SRC}")
     # the machine's speed before and after the frames (machine_speed.py): it drifts on shared VMs
     speed_before = machine_reference()
@@ -535,7 +552,7 @@ def main() -> None:
     result = {"families": results, "time_median_ms": float(np.median(all_times)) * 1000.0,
               "cpu_median_ms": float(np.median(all_cpu)) * 1000.0,
               "stage_median_ms": stage_med, "belt": a.belt, "seed": a.seed, "scenes": a.scenes,
-              "threads": a.threads, "repeat": a.repeat, "machine_speed": speed}
+              "threads": a.threads, "repeat": a.repeat, "machine_speed": speed, "true_regions": a.true_regions}
     if a.plot is not None:
         import plots
 

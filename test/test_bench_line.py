@@ -77,3 +77,17 @@ def test_bad_overrides_are_refused_with_the_name():
     assert out.returncode != 0 and "stalk.no_such_thing" in out.stderr
     out = _run("--set", "stalk.min_length_mm=-5")
     assert out.returncode != 0 and "stalk.min_length_mm" in out.stderr
+
+
+@pytest.mark.slow
+def test_the_true_regions_reach_the_pipeline():
+    """--true-regions: perception on the renderer's true regions, and the run says it used them; a batch
+    of separated clusters (robot_pose seed 3, batch 1: the segmentation cuts two of its lone clusters) is
+    sorted all but at most two."""
+    out = _run("--family", "robot_pose", "--seed", "3", "--batches", "1", "--methods", "improved_fce",
+               "--true-regions", "--json")
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout.strip().splitlines()[-1])
+    assert report["true_regions"] is True and "the TRUE regions" in out.stdout
+    line = report["methods"]["improved_fce"]
+    assert line["sorted"] >= line["on_belt"] - 2 and line["attempts"] >= line["sorted"] > 0

@@ -34,6 +34,7 @@ def test_json_is_the_last_line_with_every_key(tmp_path):
     speed = report["machine_speed"]      # the machine's speed before and after the frames
     assert all(len(v) == 2 and min(v) > 0 for v in (speed["python_loop_s"], speed["opencv_blur_ms"]))
     assert "machine speed" in out.stdout
+    assert report["true_regions"] is False     # the pipeline's own segmentation unless --true-regions
     # separated clusters on a green belt: found with their own stalk, the grasp point on it
     assert fam["own_stalk_recall"] >= 0.75
     assert fam["grasp_on_stalk_rate"] >= 0.75

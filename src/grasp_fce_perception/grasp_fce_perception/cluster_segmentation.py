@@ -538,6 +538,30 @@ def segment_clusters(rgb: np.ndarray, cfg: SegmentationConfig | None = None,
     return SegmentationResult(labels=labels, regions=regions, s_filtered=s, foreground=fg)
 
 
+def segmentation_from_labels(labels: np.ndarray, min_area_px: float) -> SegmentationResult:
+    """A segmentation given as a label image (0 = background, any positive id per region), for
+    run_pipeline(regions=...): ids with fewer than `min_area_px` pixels are dropped, the rest are
+    renumbered 1..k in the order of their ids.
+
+    Why: the later stages (stalks, stereo, berries, factors, grasp) need not care where the regions
+    came from. A benchmark passes the renderer's true regions to measure what a perfect segmentation
+    would buy (docs/perception.md, "Twenty-fifth round"); an external segmenter plugs in the same way."""
+    lab = np.asarray(labels)
+    if lab.ndim != 2 or not np.issubdtype(lab.dtype, np.integer) or (lab < 0).any():
+        raise ValueError(f"regions: expected a 2-D image of non-negative integer labels, got {lab.dtype} "
+                         f"with shape {lab.shape}")
+    lab = lab.astype(np.int64)
+    counts = np.bincount(lab.ravel())
+    keep = np.flatnonzero(counts >= max(float(min_area_px), 1.0))
+    keep = keep[keep > 0]
+    remap = np.zeros(len(counts), np.int32)
+    remap[keep] = np.arange(1, len(keep) + 1, dtype=np.int32)
+    out = remap[lab]
+    fg = out > 0
+    return SegmentationResult(labels=out, regions=regions_from_labels(out), s_filtered=np.zeros(out.shape, np.uint8),
+                              foreground=fg)
+
+
 def regions_from_labels(labels: np.ndarray, within: tuple[int, int, int, int] | None = None) -> list[ClusterRegion]:
     """ClusterRegion per positive label (largest outer contour of each label); one pass for the boxes.
 

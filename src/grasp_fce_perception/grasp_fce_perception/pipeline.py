@@ -24,6 +24,7 @@ from grasp_fce_perception.cluster_segmentation import (
     SegmentationConfig,
     regions_from_labels,
     segment_clusters,
+    segmentation_from_labels,
 )
 from grasp_fce_perception.depth_split import DepthSplitConfig, height_map, split_by_height
 from grasp_fce_perception.grasp_planner import GraspPlannerConfig
@@ -512,10 +513,14 @@ def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, S
 
 def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel,
                  gripper: fx.GripperGeometry, tool_pose: fx.ToolPose,
-                 cfg: PerceptionConfig | None = None, belt: BeltModel | None = None) -> PipelineResult:
+                 cfg: PerceptionConfig | None = None, belt: BeltModel | None = None,
+                 regions: np.ndarray | None = None) -> PipelineResult:
     """All stages on one stereo pair; observations for clusters with complete factors.
 
-    `belt`: a belt model learned from empty-belt frames (belt_model.learn_belt_model), if any."""
+    `belt`: a belt model learned from empty-belt frames (belt_model.learn_belt_model), if any.
+    `regions`: a label image of the rectified left image (0 = background) to use instead of the
+    segmentation (cluster_segmentation.segmentation_from_labels); the height, stalk and overlying
+    splits still run as `cfg` says. The benchmarks pass the true regions (`--true-regions`)."""
     cfg = cfg or PerceptionConfig()
     cfg.validate()
     t0 = time.perf_counter()
@@ -533,8 +538,13 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     timings: dict[str, float] = {}
 
     t = time.perf_counter()
-    belt = resolve_belt(left_rgb, cfg, belt)
-    seg = segment_clusters(left_rgb, seg_cfg, belt)
+    if regions is not None:
+        if np.shape(regions) != left_rgb.shape[:2]:
+            raise ValueError(f"regions: label image is {np.shape(regions)}, the images {left_rgb.shape[:2]}")
+        seg = segmentation_from_labels(regions, seg_cfg.min_cluster_area_px)
+    else:
+        belt = resolve_belt(left_rgb, cfg, belt)
+        seg = segment_clusters(left_rgb, seg_cfg, belt)
     # the clusters' bounding box: every later stage works inside it (every region lies in it)
     fg_box = cv2.boundingRect(np.vstack([r.contour for r in seg.regions])) if seg.regions else None
     # Lab of the left image, once: L for the stalk darkness test (stalks are darker than the

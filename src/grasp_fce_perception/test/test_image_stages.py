@@ -18,6 +18,7 @@ from grasp_fce_perception.cluster_segmentation import (
     flood_from_markers,
     merge_small_parts,
     segment_clusters,
+    segmentation_from_labels,
     split_region,
 )
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_channel, saturation_channel
@@ -421,3 +422,21 @@ def test_the_immersion_gives_the_same_labels_on_its_uint8_and_its_float_path() -
     assert np.array_equal(np.where(big > 0, big - 400, 0), small)
     assert set(np.unique(small[m])) == {1, 2, 3} and (small[~m] == 0).all()
     assert small[40, 10] == 1 and small[40, 60] == 2 and small[40, 125] == 3
+
+
+def test_a_given_label_image_becomes_the_segmentation_without_its_small_ids():
+    """segmentation_from_labels (run_pipeline regions=): ids with fewer pixels than the minimum are
+    background, the rest are renumbered 1..k in id order with one region each; bad input is refused."""
+    lab = np.zeros((60, 80), np.int32)
+    lab[5:25, 5:35] = 7          # 600 px
+    lab[30:55, 40:75] = 3        # 875 px
+    lab[0:3, 70:73] = 9          # 9 px: a crumb
+    seg = segmentation_from_labels(lab, 100)
+    assert seg.labels.max() == 2 and (seg.labels[lab == 9] == 0).all()
+    assert (seg.labels[lab == 3] == 1).all() and (seg.labels[lab == 7] == 2).all()
+    assert [r.label for r in seg.regions] == [1, 2] and [r.area_px for r in seg.regions] == [875.0, 600.0]
+    assert (seg.foreground == (seg.labels > 0)).all()
+    with pytest.raises(ValueError, match="non-negative integer"):
+        segmentation_from_labels(lab.astype(np.float32), 100)
+    with pytest.raises(ValueError, match="non-negative integer"):
+        segmentation_from_labels(-lab, 100)

@@ -199,3 +199,26 @@ def test_a_region_left_without_a_stalk_takes_its_cut_candidate(cam):
     for cid in (4, 6):
         assert any(np.linalg.norm(o.stalk_a - world.clusters[cid].stalk_a) < 0.015
                    for o in with_fallback.observations), f"cluster {cid} lost its own stalk"
+
+
+@pytest.mark.slow
+def test_given_true_regions_are_the_pipelines_regions_and_find_the_piles_stalks(cam):
+    """run_pipeline(regions=...): the renderer's true regions replace the segmentation (the benchmarks'
+    --true-regions). Every published region is one true cluster's pixels, and on a stacked pile
+    (position_constraints #1, seed 3) more clusters are found with their own stalk than with the
+    segmentation (28 against 14 of 37 over 4 batches, docs/perception.md "Twenty-fifth round")."""
+    from grasp_fce_perception.pipeline import PerceptionConfig
+
+    world = generate_batch("position_constraints", 3, 1)
+    frame = render.StereoRenderer(cam).render(world)
+    gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
+    cfg = PerceptionConfig(split_by_stalks=False, overlying_split=False)
+    cfg.depth_split.enabled = False
+    given = run_pipeline(frame.left, frame.right, cam, gripper, tool, cfg, regions=frame.label_left)
+    own = run_pipeline(frame.left, frame.right, cam, gripper, tool)
+    for o in given.observations:
+        ids = np.unique(frame.label_left[given.labels == o.region_label])
+        assert len(ids) == 1 and ids[0] > 0          # exactly one true cluster's pixels
+    assert len(_own_stalk(given, frame, world)) > len(_own_stalk(own, frame, world))
+    with pytest.raises(ValueError, match="regions"):
+        run_pipeline(frame.left, frame.right, cam, gripper, tool, cfg, regions=frame.label_left[:10])
