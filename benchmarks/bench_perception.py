@@ -38,7 +38,7 @@ stdout line is one JSON object:
 {"families": {name: {"own_stalk_recall", "false_detection_rate", "stalk_a_p90_mm",
 "stalk_b_p90_mm", "grasp_on_stalk_rate", "time_median_ms", ...}}, "time_median_ms": ...,
 "stage_median_ms": {...}, "belt": ..., "seed": ..., "scenes": ...,
-"machine_speed": {"python_loop_s": [before, after], "opencv_blur_ms": [before, after]}}.
+"machine_speed": {"python_loop_s": [before, after], "opencv_blur_ms": [before, after]}, "true_regions": ...}.
 """
 
 from __future__ import annotations

@@ -558,8 +558,10 @@ def segmentation_from_labels(labels: np.ndarray, min_area_px: float) -> Segmenta
     remap[keep] = np.arange(1, len(keep) + 1, dtype=np.int32)
     out = remap[lab]
     fg = out > 0
-    return SegmentationResult(labels=out, regions=regions_from_labels(out), s_filtered=np.zeros(out.shape, np.uint8),
-                              foreground=fg)
+    # the regions' boxes searched inside the labelled pixels' box only, as segment_clusters does
+    box = cv2.boundingRect(fg.astype(np.uint8))
+    return SegmentationResult(labels=out, regions=regions_from_labels(out, box),
+                              s_filtered=np.zeros(out.shape, np.uint8), foreground=fg)
 
 
 def regions_from_labels(labels: np.ndarray, within: tuple[int, int, int, int] | None = None) -> list[ClusterRegion]:
