@@ -4,6 +4,7 @@ GraspTargetArray that came back."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import rclpy
@@ -41,8 +42,14 @@ def perception_evaluator_chain(ros_context, spin, left, right, cam, stamp_sec: i
         ex.add_node(n)
     msgs = stereo_messages(left, right, cam, stamp_sec)
 
+    last_sent = [float("-inf")]
+
     def sent() -> bool:
-        if not factors:
+        # the set again once a second until factors come back (the first may precede discovery): not
+        # at every spin, where publishing two full-size images each time starved perception's worker
+        # thread (19.5 s for one frame that takes 0.7 s alone; a CI run timed out at 90 s)
+        if not factors and time.monotonic() - last_sent[0] >= 1.0:
+            last_sent[0] = time.monotonic()
             for pub, m in zip(pubs, msgs, strict=True):
                 pub.publish(m)
         return bool(targets)
