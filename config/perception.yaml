@@ -34,6 +34,12 @@
       contour_min_turn_deg: 35.0   # contour/both: least inward turn of a segmentation point
       split_saddle_ratio: 0.75
       merge_split_leftovers: true  # a split piece too small for a cluster joins its neighbour (false: belt)
+      method: classical      # classical | learned (a net of cluster centres and offsets; measured: docs/perception.md, "Twenty-sixth round")
+      learned_model: ""      # learned: ONNX file ("" = the package's models/region_net.onnx)
+      learned_centre_threshold: 0.3   # learned: a centre-map peak above this is a cluster
+      learned_centre_spacing_px: 21   # learned: peaks closer than this (net input px, a quarter of the image's) are one
+      learned_min_instance_px: 30     # learned: a centre gathering fewer net input px is dropped
+      learned_splits: true   # learned: the height, stalk-seed and overlying splits still cut its regions
     clusters:
       min_area_mm2: 2500.0
       max_hole_area_mm2: 60.0

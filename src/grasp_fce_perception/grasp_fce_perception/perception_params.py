@@ -18,6 +18,7 @@ from grasp_fce_perception.cluster_segmentation import SegmentationConfig
 from grasp_fce_perception.depth_split import DepthSplitConfig
 from grasp_fce_perception.factors import GripperGeometry, ToolPose
 from grasp_fce_perception.grasp_planner import PLANNER_PARAMETERS, GraspPlannerConfig
+from grasp_fce_perception.learned_regions import LearnedRegionsConfig, load_region_net
 from grasp_fce_perception.pipeline import PerceptionConfig
 from grasp_fce_perception.stereo_depth import StereoMatchConfig
 
@@ -25,6 +26,7 @@ _SEG = SegmentationConfig()
 _CFG = PerceptionConfig()
 _ST = StereoMatchConfig()
 _DS = DepthSplitConfig()
+_LR = LearnedRegionsConfig()
 
 PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("sync.mode", "exact", "Pairing of left/right images and camera infos: 'exact' stamps, or "
@@ -83,6 +85,20 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("segmentation.merge_split_leftovers", _SEG.merge_split_leftovers, "A piece of a neck split too "
               "small for a cluster joins its nearest neighbouring piece (false: it becomes belt, and a stalk lying "
               "over it is lost)"),
+    ParamSpec("segmentation.method", _CFG.segmenter, "How the foreground becomes cluster regions: classical "
+              "(saturation necks, then the height, stalk-seed and overlying-stalk splits) or learned (a small net "
+              "predicts each cluster's centre and every pixel's offset to it: learned_regions.py, "
+              "docs/perception.md, 'Twenty-sixth round')", choices=("classical", "learned")),
+    ParamSpec("segmentation.learned_model", _LR.model, "ONNX file of the learned segmentation ('' = the net shipped "
+              "in the package, grasp_fce_perception/models/region_net.onnx)", read_only=True),
+    ParamSpec("segmentation.learned_centre_threshold", _LR.centre_threshold, "learned: a peak of the centre map "
+              "above this (0-1) is a cluster", 0.01, 0.99),
+    ParamSpec("segmentation.learned_centre_spacing_px", _LR.centre_spacing_px, "learned: peaks closer than this "
+              "(net input px, a quarter of the image's) are one cluster", 1, 63),
+    ParamSpec("segmentation.learned_min_instance_px", _LR.min_instance_px, "learned: a centre gathering fewer net "
+              "input px than this is dropped", 1, 10000),
+    ParamSpec("segmentation.learned_splits", _CFG.learned_splits, "learned: the classical height, stalk-seed and "
+              "overlying-foot splits still cut the learned regions"),
     ParamSpec("clusters.min_area_mm2", _CFG.min_cluster_area_mm2, "Smaller regions are not clusters (mm^2 "
               "on the belt)", 1.0, 1.0e6),
     ParamSpec("clusters.max_hole_area_mm2", _CFG.max_hole_area_mm2, "Enclosed background pockets up to this "
@@ -246,8 +262,14 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
                              hysteresis_unfiltered=bool(v["segmentation.hysteresis_unfiltered"]),
                              hysteresis_unblurred=bool(v["segmentation.hysteresis_unblurred"]))
     stereo = StereoMatchConfig(patch_radius_px=int(v["stereo.patch_radius_px"]), samples=int(v["stereo.samples"]))
+    learned = LearnedRegionsConfig(model=str(v["segmentation.learned_model"]),
+                                   centre_threshold=float(v["segmentation.learned_centre_threshold"]),
+                                   centre_spacing_px=int(v["segmentation.learned_centre_spacing_px"]),
+                                   min_instance_px=int(v["segmentation.learned_min_instance_px"]))
     cfg = PerceptionConfig(
-        segmentation=seg, stereo=stereo, depth_split=DepthSplitConfig(pad_left_edge=bool(v["stereo.pad_left_edge"])),
+        segmentation=seg, segmenter=v["segmentation.method"], learned=learned,
+        learned_splits=bool(v["segmentation.learned_splits"]), stereo=stereo,
+        depth_split=DepthSplitConfig(pad_left_edge=bool(v["stereo.pad_left_edge"])),
         min_cluster_area_mm2=float(v["clusters.min_area_mm2"]),
         max_hole_area_mm2=max(float(v["clusters.max_hole_area_mm2"]), 1e-6),
         close_mm=max(float(v["clusters.close_mm"]), 1e-6),
@@ -288,6 +310,8 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
                           if any(float(c) > 0 for c in v["belt.colour_srgb"]) else None),
     )
     cfg.validate()
+    if cfg.segmenter == "learned":
+        load_region_net(cfg.learned.model)   # a missing or unreadable model is refused here, not at the first frame
     return cfg
 
 

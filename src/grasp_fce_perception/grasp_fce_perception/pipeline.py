@@ -30,6 +30,7 @@ from grasp_fce_perception.depth_split import DepthSplitConfig, height_map, split
 from grasp_fce_perception.grasp_planner import GraspPlannerConfig
 from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_grey_from_rgb_values, saturation_channel
 from grasp_fce_perception.label_fill import nearest_label_fill, pieces_to_keep
+from grasp_fce_perception.learned_regions import LearnedRegionsConfig, learned_regions
 from grasp_fce_perception.overlying_stalks import OverlyingConfig, find_overlying_stalks, foot_region, stalk_for_region
 from grasp_fce_perception.pile_order import lying_on, shoulder_rise_mm
 from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line, stalk_centreline_px
@@ -50,6 +51,11 @@ class PerceptionConfig:
     """Pipeline settings; lengths in mm on the belt plane (converted with the rig's px/mm)."""
 
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    segmenter: str = "classical"              # "classical" (saturation, necks, height and stalk splits) |
+    #                                           "learned" (learned_regions.py on the classical foreground)
+    learned: LearnedRegionsConfig = field(default_factory=LearnedRegionsConfig)
+    learned_splits: bool = True               # "learned": the height, stalk-seed and overlying splits still run
+    #                                           (the line sorted 496 of 625 with them, 451 without)
     min_cluster_area_mm2: float = 2500.0
     max_hole_area_mm2: float = 60.0           # highlight / inter-berry pockets filled, larger ones kept
     close_mm: float = 6.0                     # closing across the belt seen between a cluster's berries
@@ -114,6 +120,9 @@ class PerceptionConfig:
 
     def validate(self) -> None:
         self.segmentation.validate()
+        if self.segmenter not in ("classical", "learned"):
+            raise ValueError(f"segmenter must be classical|learned, got {self.segmenter!r}")
+        self.learned.validate()
         self.stereo.validate()
         self.depth_split.validate()
         for name in ("min_cluster_area_mm2", "max_hole_area_mm2", "close_mm", "split_min_distance_mm",
@@ -523,6 +532,11 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     splits still run as `cfg` says. The benchmarks pass the true regions (`--true-regions`)."""
     cfg = cfg or PerceptionConfig()
     cfg.validate()
+    if cfg.segmenter == "learned" and regions is None and not cfg.learned_splits:
+        # the learned regions are whole clusters already: the classical cuts measured worse on them
+        # (docs/perception.md, "Twenty-sixth round")
+        cfg = replace(cfg, depth_split=replace(cfg.depth_split, enabled=False), split_by_stalks=False,
+                      overlying_split=False)
     t0 = time.perf_counter()
     check_rgb(left_rgb, "left image")
     check_rgb(right_rgb, "right image")
@@ -545,6 +559,24 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     else:
         belt = resolve_belt(left_rgb, cfg, belt)
         seg = segment_clusters(left_rgb, seg_cfg, belt)
+    heights = None
+    if cfg.segmenter == "learned" and regions is None and seg.regions:
+        # the net needs the heights first: over the classical regions' box, as the height split would
+        timings["segmentation"] = time.perf_counter() - t
+        t = time.perf_counter()
+        box = cv2.boundingRect(np.vstack([r.contour for r in seg.regions]))
+        heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, box)
+        timings["heights"] = time.perf_counter() - t
+        t = time.perf_counter()
+        # every pixel of a classical region (not the specks it dropped) goes to one learned region
+        # thin parts (stalks) follow the body they leave: an opening with the stalk test's own disc
+        lcfg = replace(cfg.learned, thin_px=max(round(scale.px(cfg.stalk_max_width_mm)), 3))
+        lab = learned_regions(left_rgb, heights, seg.foreground, lcfg) * (seg.labels > 0)
+        learned_seg = segmentation_from_labels(lab, seg_cfg.min_cluster_area_px)
+        learned_seg.foreground, learned_seg.s_filtered = seg.foreground, seg.s_filtered
+        seg = learned_seg
+        timings["learned_regions"] = time.perf_counter() - t
+        t = time.perf_counter()
     # the clusters' bounding box: every later stage works inside it (every region lies in it)
     fg_box = cv2.boundingRect(np.vstack([r.contour for r in seg.regions])) if seg.regions else None
     # Lab of the left image, once: L for the stalk darkness test (stalks are darker than the
@@ -555,11 +587,11 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     # the stalk test's input: L, plus the (r, g) chromaticity when the colour alternative is on
     chroma = _chromaticity_in_box(left_rgb, fg_box) if light is not None else None
     stalk_light = _StalkInput(light, chroma) if light is not None and stalk_cfg.uses_colour else light
-    timings["segmentation"] = time.perf_counter() - t
-    heights = None
+    timings["segmentation"] = timings.get("segmentation", 0.0) + time.perf_counter() - t
     if cfg.depth_split.enabled and seg.regions:
         t = time.perf_counter()
-        heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
+        if heights is None:
+            heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
         ab = lab[:, :, 1:]
         labels = np.zeros_like(seg.labels)
         nxt = 1

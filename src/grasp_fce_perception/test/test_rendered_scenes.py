@@ -14,7 +14,7 @@ import pytest
 render = pytest.importorskip("grasp_fce_robot_sim.world.renderer")
 from grasp_fce_common.parameter_file import find_config  # noqa: E402
 from grasp_fce_perception.factors import FACTOR_NAMES, GripperGeometry, ToolPose  # noqa: E402
-from grasp_fce_perception.pipeline import run_pipeline  # noqa: E402
+from grasp_fce_perception.pipeline import PerceptionConfig, run_pipeline  # noqa: E402
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel  # noqa: E402
 from grasp_fce_robot_sim.world.scene_generator import generate_batch  # noqa: E402
 from grasp_fce_robot_sim.world.true_factors import cluster_true_factors  # noqa: E402
@@ -222,3 +222,36 @@ def test_given_true_regions_are_the_pipelines_regions_and_find_the_piles_stalks(
     assert len(_own_stalk(given, frame, world)) > len(_own_stalk(own, frame, world))
     with pytest.raises(ValueError, match="regions"):
         run_pipeline(frame.left, frame.right, cam, gripper, tool, cfg, regions=frame.label_left[:10])
+
+
+def _matched_at(labels: np.ndarray, truth: np.ndarray, min_iou: float) -> int:
+    """True clusters (>= 2000 visible px) that one region of `labels` overlaps at IoU >= min_iou."""
+    n = 0
+    for cid in np.unique(truth):
+        own = truth == cid
+        if cid == 0 or own.sum() < 2000:
+            continue
+        regs, inter = np.unique(labels[own], return_counts=True)
+        ious = [c / (own.sum() + (labels == r).sum() - c) for r, c in zip(regs, inter, strict=True) if r > 0]
+        n += bool(ious) and max(ious) >= min_iou
+    return n
+
+
+@pytest.mark.slow
+def test_the_learned_regions_of_a_stacked_pile_are_whole_clusters_more_often_than_the_classical_ones(cam):
+    """The shipped net on a pile it was not trained on (training seeds are 1000+, this is seed 7): its regions
+    alone match more of the pile's clusters closely than the classical segmentation with its splits
+    (docs/perception.md, "Twenty-sixth round")."""
+    world = generate_batch("position_constraints", 7, 4)
+    frame = render.StereoRenderer(cam).render(world)
+    gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.45, 0.0)
+    classical = run_pipeline(frame.left, frame.right, cam, gripper, tool)
+    learned = run_pipeline(frame.left, frame.right, cam, gripper, tool,
+                           PerceptionConfig(segmenter="learned", learned_splits=False))
+    assert learned.timings.get("learned_regions", 0) > 0
+    n_true = _matched_at(frame.label_left, frame.label_left, 1.0)
+    n_learned = _matched_at(learned.labels, frame.label_left, 0.75)
+    n_classical = _matched_at(classical.labels, frame.label_left, 0.75)
+    assert n_true == 8
+    # measured: 7 of 8 learned, 4 of 8 classical (the shipped net and segmentation of this commit)
+    assert n_learned >= 6 and n_learned > n_classical, (n_learned, n_classical)

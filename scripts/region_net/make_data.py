@@ -1,0 +1,79 @@
+#!/usr/bin/env python3
+"""Training scenes for the region net: rendered piles, the net's input as perception builds it, true labels.
+
+Usage (in the project's environment, `. scripts/setup_env.sh`):
+    python scripts/region_net/make_data.py --out DIR [--start 0] [--count 640]
+
+Scene i is family FAMILIES[i % 8] (position_constraints three times in eight: the stacked piles are the
+hard case), belt BELTS[i % 5], seed 1000 + i, batch 1 + i % 3: seeds no benchmark of this project uses
+(they use 1-113), so the benchmarks measure the net on piles it has not seen. Each scene is one .npz with
+`x` (learned_regions.net_input of the rectified left image, its stereo heights and the belt model's
+foreground, float16) and `label` (the renderer's true visible cluster ids at the input's resolution, the
+pixel at the centre of each 4 x 4 block). Scenes already in DIR are skipped, so two processes can fill
+one DIR with disjoint --start ranges.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+FAMILIES = ["position_constraints", "cluster_features", "position_constraints", "mixed", "stalk_features",
+            "position_constraints", "cluster_features", "robot_pose"]
+BELTS = ["grey", "green", "blue", "white", "grey"]
+
+
+def scene(i: int) -> tuple[str, str, int, int]:
+    """(family, belt, seed, batch) of training scene i."""
+    return FAMILIES[i % len(FAMILIES)], BELTS[i % len(BELTS)], 1000 + i, 1 + i % 3
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--start", type=int, default=0)
+    p.add_argument("--count", type=int, default=640)
+    a = p.parse_args()
+    from grasp_fce_perception.cluster_segmentation import segment_clusters
+    from grasp_fce_perception.depth_split import height_map
+    from grasp_fce_perception.learned_regions import INPUT_SIZE, net_input
+    from grasp_fce_perception.pipeline import PerceptionConfig, _pixel_configs, _Scale, rectify_pair, resolve_belt
+    from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+    from grasp_fce_robot_sim.world.renderer import StereoRenderer
+    from grasp_fce_robot_sim.world.scene_generator import generate_batch
+
+    cam = StereoCameraModel.load(ROOT / "config" / "camera.yaml")
+    cfg = PerceptionConfig()
+    seg_cfg, _, _ = _pixel_configs(cfg, _Scale(cam))
+    renderer = StereoRenderer(cam)
+    a.out.mkdir(parents=True, exist_ok=True)
+    step = cam.width // INPUT_SIZE[0]
+    for i in range(a.start, a.start + a.count):
+        path = a.out / f"{i:04d}.npz"
+        if path.exists():
+            continue
+        t = time.perf_counter()
+        family, belt, seed, batch = scene(i)
+        frame = renderer.render(generate_batch(family, seed, batch, config={"belt_colour": belt}))
+        left, right = rectify_pair(frame.left, frame.right, cam)
+        seg = segment_clusters(left, seg_cfg, resolve_belt(left, cfg, None))
+        if not seg.regions:
+            continue
+        box = cv2.boundingRect(np.vstack([r.contour for r in seg.regions]))
+        heights = height_map(left, right, cam, cfg.max_height_mm, cfg.depth_split, box)
+        x, _ = net_input(left, heights, seg.foreground)
+        label = frame.label_left[step // 2::step, step // 2::step][:INPUT_SIZE[1], :INPUT_SIZE[0]]
+        np.savez_compressed(path, x=x.astype(np.float16), label=label, family=family, belt=belt, seed=seed,
+                            batch=batch)
+        print(f"{i} {family} {belt} seed {seed} batch {batch}: {time.perf_counter() - t:.1f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
