@@ -62,6 +62,8 @@ class LearnedRegionsConfig:
             raise ValueError(f"learned foreground_share must be in (0, 1), got {self.foreground_share}")
         if self.min_instance_px < 1:
             raise ValueError(f"learned min_instance_px must be >= 1, got {self.min_instance_px}")
+        if self.thin_px < 0:
+            raise ValueError(f"learned thin_px must be >= 0 (0 = off), got {self.thin_px}")
 
 
 class RegionNet:

@@ -55,7 +55,7 @@ class PerceptionConfig:
     #                                           "learned" (learned_regions.py on the classical foreground)
     learned: LearnedRegionsConfig = field(default_factory=LearnedRegionsConfig)
     learned_splits: bool = True               # "learned": the height, stalk-seed and overlying splits still run
-    #                                           (the line sorted 496 of 625 with them, 451 without)
+    #                                           (the line sorted 514 of 625 with them, 469 without)
     min_cluster_area_mm2: float = 2500.0
     max_hole_area_mm2: float = 60.0           # highlight / inter-berry pockets filled, larger ones kept
     close_mm: float = 6.0                     # closing across the belt seen between a cluster's berries
@@ -533,8 +533,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     cfg = cfg or PerceptionConfig()
     cfg.validate()
     if cfg.segmenter == "learned" and regions is None and not cfg.learned_splits:
-        # the learned regions are whole clusters already: the classical cuts measured worse on them
-        # (docs/perception.md, "Twenty-sixth round")
+        # the learned regions as they come: on first frames the most whole clusters and the fewest false
+        # detections, on the line fewer sorted (docs/perception.md, "Twenty-sixth round")
         cfg = replace(cfg, depth_split=replace(cfg.depth_split, enabled=False), split_by_stalks=False,
                       overlying_split=False)
     t0 = time.perf_counter()
@@ -571,8 +571,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         # every pixel of a classical region (not the specks it dropped) goes to one learned region
         # thin parts (stalks) follow the body they leave: an opening with the stalk test's own disc
         lcfg = replace(cfg.learned, thin_px=max(round(scale.px(cfg.stalk_max_width_mm)), 3))
-        lab = learned_regions(left_rgb, heights, seg.foreground, lcfg) * (seg.labels > 0)
-        learned_seg = segmentation_from_labels(lab, seg_cfg.min_cluster_area_px)
+        learned_labels = learned_regions(left_rgb, heights, seg.foreground, lcfg) * (seg.labels > 0)
+        learned_seg = segmentation_from_labels(learned_labels, seg_cfg.min_cluster_area_px)
         learned_seg.foreground, learned_seg.s_filtered = seg.foreground, seg.s_filtered
         seg = learned_seg
         timings["learned_regions"] = time.perf_counter() - t

@@ -109,7 +109,7 @@ def test_a_missing_or_broken_model_file_is_refused_with_its_path(tmp_path):
 
 @pytest.mark.parametrize("field, value", [("centre_threshold", 0.0), ("centre_threshold", 1.0),
                                           ("centre_spacing_px", 0), ("foreground_share", 1.0),
-                                          ("min_instance_px", 0)])
+                                          ("min_instance_px", 0), ("thin_px", -1)])
 def test_config_values_out_of_range_are_refused(field, value):
     with pytest.raises(ValueError, match=field):
         lr.LearnedRegionsConfig(**{field: value}).validate()
