@@ -149,8 +149,9 @@ def regions_from_output(out: np.ndarray, foreground: np.ndarray, fg_share: np.nd
 
     Every full-resolution foreground pixel whose input pixel is foreground follows its bilinearly
     interpolated offset to the nearest centre (so region borders are as fine as the image, not the
-    input grid); the other foreground pixels (thin stalks, edges) take the nearest labelled pixel's label.
-    Centres that gather fewer than cfg.min_instance_px input pixels are dropped first."""
+    input grid); with cfg.thin_px > 0 the parts an opening with that disc removes (stalks) grow from the
+    body they leave instead, and the other foreground pixels (edges) take the nearest labelled pixel's
+    label. Centres that gather fewer than cfg.min_instance_px input pixels are dropped first."""
     H, W = foreground.shape
     labels = np.zeros((H, W), np.int32)
     mask = fg_share > cfg.foreground_share
