@@ -260,12 +260,26 @@ def test_every_segmentation_parameter_reaches_the_segmentation_config():
     """A declared segmentation.* parameter that perception_config dropped would be accepted and then ignored
     (the node and bench_line --set would run the dataclass default): each one set to another valid value
     must change the built SegmentationConfig's field of the same name."""
+    from grasp_fce_perception.learned_regions import DEFAULT_MODEL
     from grasp_fce_perception.perception_params import PARAMS, perception_config
 
+    # the learned segmentation's parameters live beside SegmentationConfig (PerceptionConfig, its learned part)
+    beside = {"segmentation.method": lambda c: c.segmenter, "segmentation.learned_splits": lambda c: c.learned_splits,
+              "segmentation.learned_model": lambda c: c.learned.model}
     for spec in PARAMS:
         if not spec.name.startswith("segmentation."):
             continue
         field_name = spec.name.split(".", 1)[1]
+        if spec.name in beside or field_name.startswith("learned_"):
+            value = (str(DEFAULT_MODEL) if spec.name == "segmentation.learned_model" else
+                     next(c for c in spec.choices if c != spec.default) if spec.choices else
+                     (not spec.default) if isinstance(spec.default, bool) else
+                     spec.default + 1 if isinstance(spec.default, int) else (spec.default + spec.low) / 2.0)
+            cfg = perception_config({spec.name: value})
+            got = (beside[spec.name](cfg) if spec.name in beside
+                   else getattr(cfg.learned, field_name.removeprefix("learned_")))
+            assert got == value, f"{spec.name}={value!r} did not arrive"
+            continue
         if spec.choices:
             value = next(c for c in spec.choices if c != spec.default)
         elif isinstance(spec.default, bool):
