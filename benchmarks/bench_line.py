@@ -53,7 +53,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from bench_perception import MIN_STALK_PX, true_regions_config  # noqa: E402  (one definition of a visible stalk)
+from bench_perception import MIN_STALK_PX  # noqa: E402  (one definition of a visible stalk)
 from run_pipeline import CEILING, FCE_METHODS, MethodRun, json_line, print_comparison, print_method  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
@@ -169,7 +169,7 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
         raise SystemExit(f"bench_line: --set: {'; '.join(errors)}")
     pcfg = perception_config(values)
     if a.true_regions:
-        true_regions_config(pcfg)
+        pcfg = pcfg.without_region_splits()     # the given regions are whole clusters
     gripper = gripper_geometry(values)
     cam = StereoCameraModel.load(CONFIG / "camera.yaml")
     renderer = StereoRenderer(cam, RenderOptions(noise=True, shadows=True))

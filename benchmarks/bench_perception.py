@@ -431,14 +431,6 @@ def print_family(fam: str, r: dict) -> None:
             f"{n} {m:.2f}/{p:.2f}" for n, (m, p) in r["factor_error_median_p90"].items()))
 
 
-def true_regions_config(cfg: PerceptionConfig) -> None:
-    """--true-regions: the splits that cut regions (height, stalk seeds, overlying stalk feet) off, since the
-    regions given are whole clusters already (shared with bench_line.py)."""
-    cfg.depth_split.enabled = False
-    cfg.split_by_stalks = False
-    cfg.overlying_split = False
-
-
 def apply_override(cfg: object, item: str) -> None:
     """Set `a.b=value` on a nested dataclass config (value parsed as YAML: numbers, true/false, lists)."""
     import yaml
@@ -508,7 +500,7 @@ def main() -> None:
     tool = ToolPose(0.0, 0.0, 0.30, 0.0)
     cfg = PerceptionConfig()
     if a.true_regions:
-        true_regions_config(cfg)
+        cfg = cfg.without_region_splits()       # the given regions are whole clusters
     try:
         for item in a.set:
             apply_override(cfg, item)

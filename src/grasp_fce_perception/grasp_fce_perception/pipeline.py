@@ -118,6 +118,13 @@ class PerceptionConfig:
     #                                           more unseen cluster lying on it (pile_order.shoulder_rise_mm; 0 = off)
     pile_order_shoulder_radius_mm: float = 25.0  # ... within this of the foot
 
+    def without_region_splits(self) -> PerceptionConfig:
+        """A copy with the splits that cut regions off (height, stalk seeds, overlying stalk feet): for regions
+        that are whole clusters already (the benchmarks' true regions, the learned ones without
+        learned_splits)."""
+        return replace(self, depth_split=replace(self.depth_split, enabled=False), split_by_stalks=False,
+                       overlying_split=False)
+
     def validate(self) -> None:
         self.segmentation.validate()
         if self.segmenter not in ("classical", "learned"):
@@ -532,11 +539,11 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     splits still run as `cfg` says. The benchmarks pass the true regions (`--true-regions`)."""
     cfg = cfg or PerceptionConfig()
     cfg.validate()
-    if cfg.segmenter == "learned" and regions is None and not cfg.learned_splits:
+    learned = cfg.segmenter == "learned" and regions is None
+    if learned and not cfg.learned_splits:
         # the learned regions as they come: on first frames the most whole clusters and the fewest false
         # detections, on the line fewer sorted (docs/perception.md, "Twenty-sixth round")
-        cfg = replace(cfg, depth_split=replace(cfg.depth_split, enabled=False), split_by_stalks=False,
-                      overlying_split=False)
+        cfg = cfg.without_region_splits()
     t0 = time.perf_counter()
     check_rgb(left_rgb, "left image")
     check_rgb(right_rgb, "right image")
@@ -560,7 +567,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         belt = resolve_belt(left_rgb, cfg, belt)
         seg = segment_clusters(left_rgb, seg_cfg, belt)
     heights = None
-    if cfg.segmenter == "learned" and regions is None and seg.regions:
+    if learned and seg.regions:
         # the net needs the heights first: over the classical regions' box, as the height split would
         timings["segmentation"] = time.perf_counter() - t
         t = time.perf_counter()

@@ -270,17 +270,9 @@ def test_every_segmentation_parameter_reaches_the_segmentation_config():
         if not spec.name.startswith("segmentation."):
             continue
         field_name = spec.name.split(".", 1)[1]
-        if spec.name in beside or field_name.startswith("learned_"):
-            value = (str(DEFAULT_MODEL) if spec.name == "segmentation.learned_model" else
-                     next(c for c in spec.choices if c != spec.default) if spec.choices else
-                     (not spec.default) if isinstance(spec.default, bool) else
-                     spec.default + 1 if isinstance(spec.default, int) else (spec.default + spec.low) / 2.0)
-            cfg = perception_config({spec.name: value})
-            got = (beside[spec.name](cfg) if spec.name in beside
-                   else getattr(cfg.learned, field_name.removeprefix("learned_")))
-            assert got == value, f"{spec.name}={value!r} did not arrive"
-            continue
-        if spec.choices:
+        if spec.name == "segmentation.learned_model":
+            value = str(DEFAULT_MODEL)          # a file that exists: perception_config loads it
+        elif spec.choices:
             value = next(c for c in spec.choices if c != spec.default)
         elif isinstance(spec.default, bool):
             value = not spec.default
@@ -288,5 +280,11 @@ def test_every_segmentation_parameter_reaches_the_segmentation_config():
             value = spec.default + 2 if field_name == "median_ksize" else spec.default + 1
         else:
             value = (spec.default + spec.low) / 2.0 if spec.low is not None else spec.default / 2.0
-        cfg = perception_config({spec.name: value}).segmentation
-        assert getattr(cfg, field_name) == value, f"{spec.name}={value!r} did not reach SegmentationConfig"
+        cfg = perception_config({spec.name: value})
+        if spec.name in beside:
+            got = beside[spec.name](cfg)
+        elif field_name.startswith("learned_"):
+            got = getattr(cfg.learned, field_name.removeprefix("learned_"))
+        else:
+            got = getattr(cfg.segmentation, field_name)
+        assert got == value, f"{spec.name}={value!r} did not reach its config"

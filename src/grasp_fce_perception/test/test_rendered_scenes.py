@@ -88,8 +88,6 @@ def test_stalk_darkness_test_gives_a_cluster_back_its_own_stalk(cam):
     further than its stalk; with one stalk per region (stalk.split_regions false) and without the darkness
     test that part is taken as the stalk (docs/perception.md). With the split (the default) the region is cut
     per candidate, so both are published and the test shows nothing; it is pinned off here."""
-    from grasp_fce_perception.pipeline import PerceptionConfig
-
     world = generate_batch("stalk_features", 11, 4)
     frame = render.StereoRenderer(cam).render(world)
     gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
@@ -207,13 +205,11 @@ def test_given_true_regions_are_the_pipelines_regions_and_find_the_piles_stalks(
     --true-regions). Every published region is one true cluster's pixels, and on a stacked pile
     (position_constraints #1, seed 3) more clusters are found with their own stalk than with the
     segmentation (28 against 14 of 37 over 4 batches, docs/perception.md "Twenty-fifth round")."""
-    from grasp_fce_perception.pipeline import PerceptionConfig
-
     world = generate_batch("position_constraints", 3, 1)
     frame = render.StereoRenderer(cam).render(world)
     gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
-    cfg = PerceptionConfig(split_by_stalks=False, overlying_split=False)
-    cfg.depth_split.enabled = False
+    cfg = PerceptionConfig().without_region_splits()
+    assert not (cfg.depth_split.enabled or cfg.split_by_stalks or cfg.overlying_split)
     given = run_pipeline(frame.left, frame.right, cam, gripper, tool, cfg, regions=frame.label_left)
     own = run_pipeline(frame.left, frame.right, cam, gripper, tool)
     for o in given.observations:
