@@ -2,7 +2,7 @@
 
     . scripts/setup_env.sh && python benchmarks/bench_line.py [--family position_constraints] [--seed 3]
         [--batches 5] [--methods improved_fce,ceiling] [--set stalk.split_regions=false] [--latency 1.0]
-        [--frames] [--true-regions] [--json]
+        [--frames] [--save-frames DIR] [--true-regions] [--json]
 
 What runs: the robot's SortingLine (grasp_fce_robot_sim.robot), the renderer the robot node uses
 (noise and shadows on), the perception pipeline with config/perception.yaml, and the FCE
@@ -23,7 +23,12 @@ Quote main.sh for the line figures; use this to choose what to run main.sh on.
 line a perfect segmentation would give (ground truth used by perception: a bound, not a line).
 
 --frames prints, per frame, the clusters present and the world clusters the targets name (the
-ground truth is used for this print and for the counts only, never by the pipeline). With --json
+ground truth is used for this print and for the counts only, never by the pipeline). --save-frames DIR
+writes every frame the perception sees to DIR as one .npz (left, right: the rendered pair; label, part:
+the renderer's true visible cluster ids and parts; present: the clusters on the belt; targets: the world
+clusters the targets name, 0 = none; family, seed, batch, frame, method), for looking at a run frame by
+frame and for training the region net on the line's own frames (scripts/region_net/make_data.py
+--frames). With --json
 the last stdout line is {"methods": {method: {on_belt, sorted, damaged, attempts, successes,
 refused, left_on_belt, eq37_held, pick_cycle_s, sorted_per_min, grasp_outcomes}}, "family", "seed", "batches",
 "latency_s", "set", "true_regions", "frame_ms_median", "gap_to_ceiling"} (the keys of main.sh plus the run's options).
@@ -126,6 +131,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--belt", default="", help="belt colour of the world (grasp_fce_robot_sim.world.shading."
                                               "BELT_COLOURS: grey, green, blue, white; default: config/world.yaml's)")
     p.add_argument("--frames", action="store_true", help="print every frame's present and targeted clusters")
+    p.add_argument("--save-frames", type=Path, default=None, metavar="DIR",
+                   help="write every frame (the rendered pair, the true labels, the targets' clusters) to DIR")
     p.add_argument("--true-regions", action="store_true",
                    help="perception on the renderer's true visible regions, its splits off (bench_perception.py "
                         "--true-regions): the line a perfect segmentation would give")
@@ -201,9 +208,18 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
         result = evaluator.evaluate(table.values) if len(table.clusters) else None
         targets, _ = rm.targets_from_msg(targets_message(factors, table, result, 0.0, method),
                                          config.geometry.base_height)
+        named = ([match_cluster(req.world, t.cluster_id, t.grasp_point, config.cycle.grasp_match_tolerance,
+                                config.cycle.match_mode)[0] for t in targets]
+                 if a.frames or a.save_frames else [])
+        if a.save_frames:
+            a.save_frames.mkdir(parents=True, exist_ok=True)
+            name = f"{method}_{a.family}_{a.seed}_b{req.batch_id:02d}_f{req.frame_index:03d}.npz"
+            np.savez_compressed(a.save_frames / name,
+                                left=frame.left, right=frame.right, label=frame.label_left, part=frame.part_left,
+                                present=np.array(sorted(req.world.clusters), np.int32),
+                                targets=np.array(named, np.int32), family=a.family, seed=a.seed,
+                                batch=req.batch_id, frame=req.frame_index, method=method)
         if a.frames:
-            named = [match_cluster(req.world, t.cluster_id, t.grasp_point, config.cycle.grasp_match_tolerance,
-                                   config.cycle.match_mode)[0] for t in targets]
             print(f"  batch {req.batch_id} frame {req.frame_index}: present {sorted(req.world.clusters)}, "
                   f"targets name {named} (0: no cluster), {frame_ms[-1]:.0f} ms", flush=True)
         return TargetBatch(req.batch_id, tuple(targets))

@@ -91,3 +91,32 @@ def test_the_true_regions_reach_the_pipeline():
     assert report["true_regions"] is True and "the TRUE regions" in out.stdout
     line = report["methods"]["improved_fce"]
     assert line["sorted"] >= line["on_belt"] - 2 and line["attempts"] >= line["sorted"] > 0
+
+
+@pytest.mark.slow
+def test_saved_frames_hold_every_frame_with_its_truth_and_make_training_examples(tmp_path: Path):
+    """--save-frames DIR: one .npz per frame perception saw, each with the rendered pair, the true labels
+    (the clusters present and no other), and the clusters the targets named; make_data.py --frames turns
+    each into the region net's input and labels at its resolution."""
+    import numpy as np
+
+    frames = tmp_path / "frames"
+    out = _run("--family", "robot_pose", "--seed", "3", "--batches", "1", "--methods", "improved_fce",
+               "--frames", "--save-frames", str(frames))
+    assert out.returncode == 0, out.stderr
+    files = sorted(frames.glob("*.npz"))
+    assert len(files) == out.stdout.count(": present [") > 1
+    first = np.load(files[0])
+    assert first["left"].shape == first["right"].shape == (960, 1280, 3)
+    assert set(np.unique(first["label"])) - {0} == set(first["present"].tolist())
+    assert set(first["targets"].tolist()) - {0} <= set(first["present"].tolist())
+    assert len(np.load(files[-1])["present"]) < len(first["present"])          # clusters left the belt
+    data = tmp_path / "data"
+    made = subprocess.run([sys.executable, str(ROOT / "scripts" / "region_net" / "make_data.py"), "--out", str(data),
+                           "--frames", str(frames)], capture_output=True, text=True, timeout=600)
+    assert made.returncode == 0, made.stderr
+    examples = sorted(data.glob("line_*.npz"))
+    assert len(examples) == len(files)
+    ex = np.load(examples[0])
+    assert ex["x"].shape == (6, 240, 320) and ex["label"].shape == (240, 320)
+    assert set(np.unique(ex["label"])) - {0} <= set(first["present"].tolist())

@@ -3,7 +3,8 @@
 
 Usage (PyTorch is a development dependency only: `pip install -r scripts/region_net/requirements.txt`
 in a separate venv with the project's requirements; the shipped model was trained on 2 CPU cores):
-    python scripts/region_net/train.py --data DIR --out region_net.onnx [--iters 5000] [--width 16] [--seed 0]
+    python scripts/region_net/train.py --data DIR [DIR ...] --out region_net.onnx [--iters 5000] [--width 16]
+        [--seed 0]
 
 Targets, at the input's resolution (learned_regions.py explains the formulation): a Gaussian
 (sigma --sigma px) at each true cluster's visible centroid, the heat map's target, learned with a binary
@@ -11,8 +12,9 @@ cross-entropy weighted 1.3 on foreground and 0.3 on the belt; and each foregroun
 cluster's centroid / OFFSET_SCALE, learned with an L1 loss on the foreground. Clusters with fewer than 40
 input pixels are belt. Training crops of 128 x 128 are centred near a random foreground pixel, flipped and
 transposed at random (the offsets with them), with the colour channels scaled by 0.8-1.2 each. AdamW, learning
-rate 3e-3 on a cosine to 0, batches of 8. The first tenth of the scenes (by file name) is held out and its
-offset error printed every 200 steps.
+rate 3e-3 on a cosine to 0, batches of 8. The first tenth of each --data directory's scenes (by file name)
+is held out and its offset error printed every 200 steps, per directory (first frames from make_data.py,
+line frames from make_data.py --frames).
 """
 
 from __future__ import annotations
@@ -56,7 +58,7 @@ def targets(label: np.ndarray, sigma: float) -> np.ndarray:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--data", type=Path, nargs="+", required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--iters", type=int, default=5000)
     p.add_argument("--width", type=int, default=16)
@@ -66,20 +68,24 @@ def main() -> int:
     a = p.parse_args()
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
-    files = sorted(a.data.glob("*.npz"))
-    if len(files) < 10:
-        print(f"train.py: {a.data} holds {len(files)} scenes; make_data.py makes them", file=sys.stderr)
-        return 2
-    xs, ys = [], []
-    for f in files:
-        d = np.load(f)
-        xs.append(d["x"].astype(np.float32))
-        ys.append(targets(d["label"], a.sigma))
-    X, Y = np.stack(xs), np.stack(ys)
-    n_val = max(len(X) // 10, 4)
-    Xv, Yv, X, Y = X[:n_val], Y[:n_val], X[n_val:], Y[n_val:]
+    train_x, train_y, held = [], [], []
+    for directory in a.data:
+        files = sorted(directory.glob("*.npz"))
+        if len(files) < 10:
+            print(f"train.py: {directory} holds {len(files)} scenes; make_data.py makes them", file=sys.stderr)
+            return 2
+        xs, ys = [], []
+        for f in files:
+            d = np.load(f)
+            xs.append(d["x"].astype(np.float32))
+            ys.append(targets(d["label"], a.sigma))
+        n_val = max(len(xs) // 10, 4)
+        held.append((directory.name, np.stack(xs[:n_val]), np.stack(ys[:n_val])))
+        train_x += xs[n_val:]
+        train_y += ys[n_val:]
+    X, Y = np.stack(train_x), np.stack(train_y)
     fg_pixels = [np.nonzero(y[0] > 0) for y in Y]
-    print(f"{len(X)} training scenes, {n_val} held out", flush=True)
+    print(f"{len(X)} training scenes, held out: {', '.join(f'{n} {len(x)}' for n, x, _ in held)}", flush=True)
     net = RegionNet(width=a.width)
     opt = torch.optim.AdamW(net.parameters(), lr=3e-3, weight_decay=1e-4)
     rng = np.random.default_rng(a.seed)
@@ -121,12 +127,14 @@ def main() -> int:
         opt.step()
         if it % 200 == 0 or it == a.iters - 1:
             net.eval()
-            with torch.no_grad():
-                pv = net(torch.from_numpy(Xv)).numpy()
-            fgv = Yv[:, 0] > 0
-            err = np.abs(pv[:, 1:] - Yv[:, 2:]).sum(1)[fgv].mean() * OFFSET_SCALE
-            print(f"step {it}: loss {loss.item():.4f}, held-out offset error {err:.2f} px, {time.time() - t0:.0f} s",
-                  flush=True)
+            errs = []
+            for name, xv, yv in held:
+                with torch.no_grad():
+                    pv = net(torch.from_numpy(xv)).numpy()
+                fgv = yv[:, 0] > 0
+                errs.append(f"{name} {np.abs(pv[:, 1:] - yv[:, 2:]).sum(1)[fgv].mean() * OFFSET_SCALE:.2f}")
+            print(f"step {it}: loss {loss.item():.4f}, held-out offset error (px) {', '.join(errs)}, "
+                  f"{time.time() - t0:.0f} s", flush=True)
     net.eval()
     a.out.parent.mkdir(parents=True, exist_ok=True)
     torch.onnx.export(net, torch.zeros(1, X.shape[1], H, W), str(a.out), dynamo=False, opset_version=13,
