@@ -74,6 +74,27 @@ def test_thin_parts_follow_the_body_they_leave():
     assert (with_thin[stalk] == with_thin[4 * 120, 4 * 250]).all()
 
 
+def test_thin_parts_grow_the_same_on_the_uint8_and_the_float_path(monkeypatch):
+    """Up to 255 centres the thin parts grow in uint8 images (label_fill.grow_labels_into), beyond on float32
+    (grow_wide_labels_into): the same growth rule, so the same labels. The float path forced on the stalk
+    case of the test above gives its labels pixel for pixel."""
+    out, fg, share = _two_clusters_output(split_col=160)
+    fg[4 * 120:4 * 120 + 4, 4 * 260:4 * 300] = True
+    share[120, 260:300] = 1.0
+    out[1, 115:125, 262:300] = (100.0 - np.arange(262, 300, dtype=np.float32)) / lr.OFFSET_SCALE
+    cfg = lr.LearnedRegionsConfig(thin_px=14)
+    fast = lr.regions_from_output(out, fg, share, cfg)
+
+    def float_growth(lab: np.ndarray, allowed: np.ndarray) -> None:
+        grown = lab.astype(np.float32)
+        lr.grow_wide_labels_into(grown, allowed > 0)
+        lab[:] = grown.astype(lab.dtype)
+
+    monkeypatch.setattr(lr, "grow_labels_into", float_growth)
+    assert np.array_equal(lr.regions_from_output(out, fg, share, cfg), fast)
+    assert len(np.unique(fast)) == 3
+
+
 def test_the_input_masks_colour_with_the_foreground_and_flags_unmatched_heights():
     rgb = np.full((4 * H, 4 * W, 3), 200, np.uint8)
     fg = np.zeros((4 * H, 4 * W), bool)
