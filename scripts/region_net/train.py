@@ -5,6 +5,8 @@ Usage (PyTorch is a development dependency only: `pip install -r scripts/region_
 in a separate venv with the project's requirements; the shipped model was trained on 2 CPU cores):
     python scripts/region_net/train.py --data DIR [DIR ...] --out region_net.onnx [--iters 5000] [--width 16]
         [--seed 0]
+The shipped model: `--data FIRST LINE_A LINE_B --iters 6000`, FIRST from make_data.py, LINE_A and LINE_B from
+make_data.py --frames on line_frames.sh's OUT/a and OUT/b (docs/perception.md, "Twenty-seventh round").
 
 Targets, at the input's resolution (learned_regions.py explains the formulation): a Gaussian
 (sigma --sigma px) at each true cluster's visible centroid, the heat map's target, learned with a binary

@@ -17,7 +17,8 @@ map (a logit) and the offset (dx, dy) in quarter-resolution pixels / OFFSET_SCAL
 
 The net runs with OpenCV's dnn module from an ONNX file, so perception needs nothing beyond OpenCV at run
 time. It is trained by scripts/region_net/train.py (PyTorch, a development dependency only) on piles
-rendered by scripts/region_net/make_data.py (docs/perception.md, "Twenty-sixth round").
+rendered by scripts/region_net/make_data.py and on the closed-loop line's own frames
+(scripts/region_net/line_frames.sh; docs/perception.md, "Twenty-sixth round" and "Twenty-seventh round").
 """
 
 from __future__ import annotations
@@ -190,8 +191,8 @@ def regions_from_output(out: np.ndarray, foreground: np.ndarray, fg_share: np.nd
     crop = np.zeros(fg.shape, np.int32)
     crop[vv, uu] = lab
     if cfg.thin_px > 0 and len(peaks) <= 255:
-        # the same growth on uint8 images: half the time of the float one (every frame has far fewer
-        # than 255 clusters)
+        # the same growth on uint8 images, faster than the float one (the assignment of 8 piles took 127
+        # instead of 164 ms: docs/perception.md, "Twenty-seventh round"); a frame has far fewer than 255 clusters
         grown = crop.astype(np.uint8)
         grow_labels_into(grown, thin.astype(np.uint8) * 255)
         crop = grown.astype(np.int32)
