@@ -26,9 +26,9 @@ line a perfect segmentation would give (ground truth used by perception: a bound
 ground truth is used for this print and for the counts only, never by the pipeline). --save-frames DIR
 writes every frame the perception sees to DIR as one .npz (left, right: the rendered pair; label, part:
 the renderer's true visible cluster ids and parts; present: the clusters on the belt; targets: the world
-clusters the targets name, 0 = none; family, seed, batch, frame, method), for looking at a run frame by
-frame and for training the region net on the line's own frames (scripts/region_net/make_data.py
---frames). With --json
+clusters the targets name, 0 = none; family, seed, belt ('' = config/world.yaml's), batch, frame,
+method), for looking at a run frame by frame and for training the region net on the line's own frames
+(scripts/region_net/make_data.py --frames). With --json
 the last stdout line is {"methods": {method: {on_belt, sorted, damaged, attempts, successes,
 refused, left_on_belt, eq37_held, pick_cycle_s, sorted_per_min, grasp_outcomes}}, "family", "seed", "batches",
 "latency_s", "set", "true_regions", "frame_ms_median", "gap_to_ceiling"} (the keys of main.sh plus the run's options).
@@ -217,7 +217,7 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
             np.savez_compressed(a.save_frames / name,
                                 left=frame.left, right=frame.right, label=frame.label_left, part=frame.part_left,
                                 present=np.array(sorted(req.world.clusters), np.int32),
-                                targets=np.array(named, np.int32), family=a.family, seed=a.seed,
+                                targets=np.array(named, np.int32), family=a.family, seed=a.seed, belt=a.belt,
                                 batch=req.batch_id, frame=req.frame_index, method=method)
         if a.frames:
             print(f"  batch {req.batch_id} frame {req.frame_index}: present {sorted(req.world.clusters)}, "

@@ -87,8 +87,8 @@ def main() -> int:
             d = np.load(f)
             ex = example(d["left"], d["right"], d["label"])
             if ex is not None:
-                np.savez_compressed(path, **ex, family=d["family"], seed=d["seed"], batch=d["batch"],
-                                    frame=d["frame"])
+                np.savez_compressed(path, **ex, family=d["family"], seed=d["seed"], belt=d["belt"],
+                                    batch=d["batch"], frame=d["frame"])
         print(f"{len(files)} line frames of {a.frames} in {a.out}")
         return 0
     renderer = StereoRenderer(cam)
