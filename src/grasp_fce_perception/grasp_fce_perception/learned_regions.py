@@ -191,8 +191,8 @@ def regions_from_output(out: np.ndarray, foreground: np.ndarray, fg_share: np.nd
     crop = np.zeros(fg.shape, np.int32)
     crop[vv, uu] = lab
     if cfg.thin_px > 0 and len(peaks) <= 255:
-        # the same growth on uint8 images, faster than the float one (the assignment of 8 piles took 127
-        # instead of 164 ms: docs/perception.md, "Twenty-seventh round"); a frame has far fewer than 255 clusters
+        # the same growth on uint8 images, faster than the float one (the learned_regions stage 49 instead of
+        # 63 ms median on seed 7: docs/perception.md, "Twenty-seventh round"); a frame has far fewer than 255
         grown = crop.astype(np.uint8)
         grow_labels_into(grown, thin.astype(np.uint8) * 255)
         crop = grown.astype(np.int32)

@@ -59,13 +59,20 @@ def test_peaks_closer_than_the_spacing_are_one_centre():
     assert len(lr.centres(heat, np.zeros_like(mask), 0.3, 13)) == 0     # off the foreground: none
 
 
+def _stalk_output() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """_two_clusters_output with a 4 px wide stalk (full resolution) leaving the right body, its offsets
+    pointing at the left centre."""
+    out, fg, share = _two_clusters_output(split_col=160)
+    fg[4 * 120:4 * 120 + 4, 4 * 260:4 * 300] = True
+    share[120, 260:300] = 1.0
+    out[1, 115:125, 262:300] = (100.0 - np.arange(262, 300, dtype=np.float32)) / lr.OFFSET_SCALE
+    return out, fg, share
+
+
 def test_thin_parts_follow_the_body_they_leave():
     """A stalk (thin, full resolution) whose offsets point at the other centre still joins the body it
     leaves when thin_px is on."""
-    out, fg, share = _two_clusters_output(split_col=160)
-    fg[4 * 120:4 * 120 + 4, 4 * 260:4 * 300] = True              # a 4 px wide stalk leaving the right body
-    share[120, 260:300] = 1.0
-    out[1, 115:125, 262:300] = (100.0 - np.arange(262, 300, dtype=np.float32)) / lr.OFFSET_SCALE  # points left
+    out, fg, share = _stalk_output()
     stalk = (slice(4 * 120, 4 * 120 + 4), slice(4 * 270, 4 * 300))
     right_body = lr.regions_from_output(out, fg, share, lr.LearnedRegionsConfig())[4 * 120, 4 * 250]
     without = lr.regions_from_output(out, fg, share, lr.LearnedRegionsConfig())
@@ -78,10 +85,7 @@ def test_thin_parts_grow_the_same_on_the_uint8_and_the_float_path(monkeypatch):
     """Up to 255 centres the thin parts grow in uint8 images (label_fill.grow_labels_into), beyond on float32
     (grow_wide_labels_into): the same growth rule, so the same labels. The float path forced on the stalk
     case of the test above gives its labels pixel for pixel."""
-    out, fg, share = _two_clusters_output(split_col=160)
-    fg[4 * 120:4 * 120 + 4, 4 * 260:4 * 300] = True
-    share[120, 260:300] = 1.0
-    out[1, 115:125, 262:300] = (100.0 - np.arange(262, 300, dtype=np.float32)) / lr.OFFSET_SCALE
+    out, fg, share = _stalk_output()
     cfg = lr.LearnedRegionsConfig(thin_px=14)
     fast = lr.regions_from_output(out, fg, share, cfg)
 
