@@ -3,7 +3,8 @@ that reaches it first by paths inside the mask), and which pieces of a split to 
 
 Shared by the region splitters (necks, segmentation points, height jumps, stalk
 seeds): each cuts a region into cores and then gives the cut lines and crumbs
-back to the nearest core. It lives on its own so that the splitters do not
+back to the nearest core; and by the learned regions (stalks grown from the body
+they leave). It lives on its own so that the splitters do not
 import each other (contour_split and cluster_segmentation formed an import
 cycle through it).
 """
@@ -68,6 +69,22 @@ def grow_wide_labels_into(lab: np.ndarray, allowed: np.ndarray) -> None:
             break
         np.copyto(lab, grown, where=new)
         allowed &= ~new
+
+
+def geodesic_voronoi(markers: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    """Each pixel of `allowed` takes the label of the seed it reaches first by paths inside `allowed`.
+
+    Breadth-first growth of all seeds at once (3x3 steps; where two meet, the larger label): walls
+    (background, height jumps) are walked around, so a seed does not claim pixels behind an
+    occlusion edge or a neck. Up to 255 seeds the growth runs on uint8 images (grow_labels_into).
+    """
+    if int(markers.max(initial=0)) <= 255:
+        lab8 = np.where(allowed, markers, 0).astype(np.uint8)
+        grow_labels_into(lab8, allowed.astype(np.uint8) * np.uint8(255))
+        return lab8.astype(np.int32)
+    lab = np.where(allowed, markers, 0).astype(np.float32)
+    grow_wide_labels_into(lab, allowed.astype(bool))     # a copy: the caller's mask stays as it was
+    return lab.astype(np.int32)
 
 
 def pieces_to_keep(parts: np.ndarray, mask: np.ndarray, min_px: float) -> list[np.ndarray]:

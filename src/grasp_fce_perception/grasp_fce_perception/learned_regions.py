@@ -30,7 +30,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from grasp_fce_perception.label_fill import grow_labels_into, grow_wide_labels_into, nearest_label_fill
+from grasp_fce_perception.label_fill import geodesic_voronoi, nearest_label_fill
 
 INPUT_SIZE = (320, 240)          # (width, height) the shipped net was trained at: a quarter of 1280 x 960
 INPUT_CHANNELS = 6               # R, G, B (times foreground), height / 100 mm, matched flag, foreground
@@ -190,16 +190,11 @@ def regions_from_output(out: np.ndarray, foreground: np.ndarray, fg_share: np.nd
         lab[closer] = k
     crop = np.zeros(fg.shape, np.int32)
     crop[vv, uu] = lab
-    if cfg.thin_px > 0 and len(peaks) <= 255:
-        # the same growth on uint8 images, faster than the float one (the learned_regions stage 49 instead of
-        # 63 ms median on seed 7: docs/perception.md, "Twenty-seventh round"); a frame has far fewer than 255
-        grown = crop.astype(np.uint8)
-        grow_labels_into(grown, thin.astype(np.uint8) * 255)
-        crop = grown.astype(np.int32)
-    elif cfg.thin_px > 0:
-        grown = crop.astype(np.float32)
-        grow_wide_labels_into(grown, thin.copy())
-        crop = grown.astype(np.int32)
+    if cfg.thin_px > 0:
+        # the thin parts grow from the labelled body (geodesic_voronoi runs on uint8 images up to 255 labels:
+        # the learned_regions stage 49 instead of 63 ms median on seed 7, docs/perception.md,
+        # "Twenty-seventh round"); the labelled pixels are its seeds and stay as they are
+        crop = geodesic_voronoi(crop, thin | (crop > 0))
     labels[by:by + bh, bx:bx + bw] = nearest_label_fill(crop, fg)
     return labels
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from grasp_fce_perception.label_fill import grow_labels_into, grow_wide_labels_into, nearest_label_fill
+from grasp_fce_perception.label_fill import geodesic_voronoi, nearest_label_fill
 from grasp_fce_perception.stalk_detection import StalkCandidate, StalkConfig, stalk_candidates
 
 
@@ -75,22 +75,6 @@ def height_barrier(mask: np.ndarray, height: np.ndarray | None, jump_mm_per_px: 
     hs = np.where(den > 0.2, num / np.maximum(den, 1e-6), 0.0).astype(np.float32)
     g = np.hypot(cv2.Sobel(hs, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(hs, cv2.CV_32F, 0, 1, ksize=3)) / 8.0
     return (g > jump_mm_per_px) & (den > 0.5) & mask
-
-
-def geodesic_voronoi(markers: np.ndarray, allowed: np.ndarray) -> np.ndarray:
-    """Each pixel of `allowed` takes the label of the seed it reaches first by paths inside `allowed`.
-
-    Breadth-first growth of all seeds at once (3x3 steps; where two meet, the larger label): walls
-    (background, height jumps) are walked around, so a seed does not claim pixels behind an
-    occlusion edge or a neck. Up to 255 seeds the growth runs on uint8 images (grow_labels_into).
-    """
-    if int(markers.max(initial=0)) <= 255:
-        lab8 = np.where(allowed, markers, 0).astype(np.uint8)
-        grow_labels_into(lab8, allowed.astype(np.uint8) * np.uint8(255))
-        return lab8.astype(np.int32)
-    lab = np.where(allowed, markers, 0).astype(np.float32)
-    grow_wide_labels_into(lab, allowed.astype(bool))     # a copy: the caller's mask stays as it was
-    return lab.astype(np.int32)
 
 
 def distinct_stalks(cands: list[StalkCandidate], same_px: float, same_node_px: float = 0.0) -> list[StalkCandidate]:

@@ -82,19 +82,21 @@ def test_thin_parts_follow_the_body_they_leave():
 
 
 def test_thin_parts_grow_the_same_on_the_uint8_and_the_float_path(monkeypatch):
-    """Up to 255 centres the thin parts grow in uint8 images (label_fill.grow_labels_into), beyond on float32
-    (grow_wide_labels_into): the same growth rule, so the same labels. The float path forced on the stalk
-    case of the test above gives its labels pixel for pixel."""
+    """Up to 255 centres the thin parts grow in uint8 images (label_fill.geodesic_voronoi's grow_labels_into),
+    beyond on float32 (grow_wide_labels_into): the same growth rule, so the same labels. The float path forced
+    on the stalk case of the test above gives its labels pixel for pixel."""
+    from grasp_fce_perception import label_fill
+
     out, fg, share = _stalk_output()
     cfg = lr.LearnedRegionsConfig(thin_px=14)
     fast = lr.regions_from_output(out, fg, share, cfg)
 
     def float_growth(lab: np.ndarray, allowed: np.ndarray) -> None:
         grown = lab.astype(np.float32)
-        lr.grow_wide_labels_into(grown, allowed > 0)
+        label_fill.grow_wide_labels_into(grown, allowed > 0)
         lab[:] = grown.astype(lab.dtype)
 
-    monkeypatch.setattr(lr, "grow_labels_into", float_growth)
+    monkeypatch.setattr(label_fill, "grow_labels_into", float_growth)
     assert np.array_equal(lr.regions_from_output(out, fg, share, cfg), fast)
     assert len(np.unique(fast)) == 3
 
