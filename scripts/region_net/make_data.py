@@ -26,7 +26,6 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -49,9 +48,15 @@ def main() -> int:
                    help="convert bench_line.py --save-frames frames from DIR instead of rendering scenes")
     a = p.parse_args()
     from grasp_fce_perception.cluster_segmentation import segment_clusters
-    from grasp_fce_perception.depth_split import height_map
     from grasp_fce_perception.learned_regions import INPUT_SIZE, net_input
-    from grasp_fce_perception.pipeline import PerceptionConfig, _pixel_configs, _Scale, rectify_pair, resolve_belt
+    from grasp_fce_perception.pipeline import (
+        PerceptionConfig,
+        _pixel_configs,
+        _Scale,
+        learned_input_heights,
+        rectify_pair,
+        resolve_belt,
+    )
     from grasp_fce_perception.stereo_camera_model import StereoCameraModel
     from grasp_fce_robot_sim.world.renderer import StereoRenderer
     from grasp_fce_robot_sim.world.scene_generator import generate_batch
@@ -67,9 +72,7 @@ def main() -> int:
         seg = segment_clusters(left, seg_cfg, resolve_belt(left, cfg, None))
         if not seg.regions:
             return None
-        box = cv2.boundingRect(np.vstack([r.contour for r in seg.regions]))
-        heights = height_map(left, right, cam, cfg.max_height_mm, cfg.depth_split, box)
-        x, _ = net_input(left, heights, seg.foreground)
+        x, _ = net_input(left, learned_input_heights(left, right, cam, cfg, seg.regions), seg.foreground)
         label = true_label[step // 2::step, step // 2::step][:INPUT_SIZE[1], :INPUT_SIZE[0]]
         return {"x": x.astype(np.float16), "label": label}
 

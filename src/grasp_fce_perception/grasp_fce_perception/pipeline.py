@@ -527,6 +527,15 @@ def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, S
     return new
 
 
+def learned_input_heights(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel,
+                          cfg: PerceptionConfig, regions: list[ClusterRegion]) -> np.ndarray:
+    """The learned segmentation's height input: the stereo heights over the classical regions' box, as the
+    height split takes them. scripts/region_net/make_data.py builds the training input with it, so the net
+    is trained on the heights it is given at run time."""
+    box = cv2.boundingRect(np.vstack([r.contour for r in regions]))
+    return height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, box)
+
+
 def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel,
                  gripper: fx.GripperGeometry, tool_pose: fx.ToolPose,
                  cfg: PerceptionConfig | None = None, belt: BeltModel | None = None,
@@ -571,8 +580,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         # the net needs the heights first: over the classical regions' box, as the height split would
         timings["segmentation"] = time.perf_counter() - t
         t = time.perf_counter()
-        box = cv2.boundingRect(np.vstack([r.contour for r in seg.regions]))
-        heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, box)
+        heights = learned_input_heights(left_rgb, right_rgb, stereo, cfg, seg.regions)
         timings["heights"] = time.perf_counter() - t
         t = time.perf_counter()
         # every pixel of a classical region (not the specks it dropped) goes to one learned region
