@@ -767,7 +767,11 @@ def test_talker_sample_reaches_a_running_subscriber_10_of_10_in_10_of_10_runs_wi
             outputs.append((proc.returncode, out, err))
         counts = [len(r) for r in received]
         assert all(code == 0 for code, _o, _e in outputs), outputs
-        assert counts == [10] * 10, (counts, [e for _c, _o, e in outputs])
+        # a short run says which messages it lost and what its player logged (the first, unmatched in
+        # time, or the last, unacknowledged when the player left, are different faults)
+        short = {k: ([expected.index(bytes(d)) + 1 if bytes(d) in expected else "?" for d in received[k]],
+                     outputs[k][2]) for k, n in enumerate(counts) if n != 10}
+        assert not short, (counts, short)
         assert all([bytes(d) for d in r] == expected for r in received)  # in order, byte for byte
         assert all("published 20 messages (/topic 10, /rosout 10" in o for _c, o, _e in outputs)
     finally:
