@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
+from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -735,13 +736,20 @@ def test_talker_sample_reaches_a_running_subscriber_10_of_10_in_10_of_10_runs_wi
     domains = _spare_domains(10)
     contexts, nodes, executors = [], [], []
     received: list[list[bytes]] = [[] for _ in domains]
+    matched_at: list[float | None] = [None] * len(domains)   # wall time of each reader's match with its player
     try:
         for k, domain in enumerate(domains):
             ctx = rclpy.context.Context()
             rclpy.init(context=ctx, domain_id=domain)
             contexts.append(ctx)
             node = rclpy.create_node(f"talker_listener_{k}", context=ctx, enable_rosout=False)
-            node.create_subscription(String, "/topic", received[k].append, QoSProfile(depth=100), raw=True)
+
+            def on_matched(status, k=k) -> None:
+                if matched_at[k] is None and status.current_count > 0:
+                    matched_at[k] = time.time()
+
+            node.create_subscription(String, "/topic", received[k].append, QoSProfile(depth=100), raw=True,
+                                     event_callbacks=SubscriptionEventCallbacks(matched=on_matched))
             nodes.append(node)
             executor = SingleThreadedExecutor(context=ctx)
             executor.add_node(node)
@@ -767,11 +775,14 @@ def test_talker_sample_reaches_a_running_subscriber_10_of_10_in_10_of_10_runs_wi
             outputs.append((proc.returncode, out, err))
         counts = [len(r) for r in received]
         assert all(code == 0 for code, _o, _e in outputs), outputs
-        # a short run says which messages it lost and what its player logged (the first, unmatched in
-        # time, or the last, unacknowledged when the player left, are different faults)
+        # a short run says which messages it got, when its reader matched the player (the matched event as
+        # the executor saw it, wall time, to compare with the player's log stamps) and what the player
+        # logged: the first message lost to a late match and the last unacknowledged at exit differ
         short = {k: ([expected.index(bytes(d)) + 1 if bytes(d) in expected else "?" for d in received[k]],
-                     outputs[k][2]) for k, n in enumerate(counts) if n != 10}
-        assert not short, (counts, short)
+                     f"reader matched at {matched_at[k]}", outputs[k][2])
+                 for k, n in enumerate(counts) if n != 10}
+        assert not short, "\n".join(f"run {k}: got {got}; {when}; player log:\n{log}"
+                                     for k, (got, when, log) in short.items())
         assert all([bytes(d) for d in r] == expected for r in received)  # in order, byte for byte
         assert all("published 20 messages (/topic 10, /rosout 10" in o for _c, o, _e in outputs)
     finally:
