@@ -489,6 +489,20 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
     return got
 
 
+def _cut_pieces(labels: np.ndarray, region: ClusterRegion,
+                new: int) -> tuple[ClusterRegion | None, ClusterRegion | None]:
+    """The two pieces of `region` after a cut gave part of it the label `new` (None for a piece left empty).
+
+    Only the two pieces are made again, inside the region's box. Regions made from the whole label image
+    can differ from the published ones elsewhere: a label's specks outside the clusters' box, which
+    regions_from_labels(labels, fg_box) leaves out, join its region there, and a stalk measured on the old
+    region no longer fits the new mask (a crash in detect_berries on a line frame: docs/perception.md,
+    "Twenty-eighth round")."""
+    pieces = {r.label: r for r in regions_from_labels(labels, (region.x, region.y, region.w, region.h))
+              if r.label in (region.label, new)}
+    return pieces.get(region.label), pieces.get(new)
+
+
 def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, StalkObservation | None],
                          run: object, foot_end: int, stalk_cfg: StalkConfig, light: np.ndarray, scale: _Scale,
                          cfg: PerceptionConfig, stalk_light: object, touch_px: int) -> int | None:
@@ -510,8 +524,7 @@ def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, S
     new = int(seg.labels.max()) + 1
     before = seg.labels[crop].copy()
     seg.labels[crop][parts == 2] = new
-    regions = {r.label: r for r in regions_from_labels(seg.labels)}
-    r1, r2 = regions.get(region.label), regions.get(new)
+    r1, r2 = _cut_pieces(seg.labels, region, new)
     st2 = None if r2 is None else stalk_for_region(r2.mask, (r2.x, r2.y, r2.w, r2.h), run, foot_end,
                                                    seg.labels.shape, stalk_cfg, light,
                                                    own_region_min_rise_mm=cfg.overlying_own_region_min_rise_mm)
@@ -521,7 +534,7 @@ def _split_for_overlying(seg: object, region: ClusterRegion, stalks: dict[int, S
     if st1 is None or st2 is None:
         seg.labels[crop] = before
         return None
-    seg.regions = list(regions.values())
+    seg.regions = sorted([r for r in seg.regions if r.label != region.label] + [r1, r2], key=lambda r: r.label)
     stalks[region.label] = st1
     stalks[new] = st2
     return new

@@ -145,3 +145,26 @@ def test_a_stalk_matched_far_above_the_surface_round_it_is_implausible():
     assert _plausible_stalk(rig, st, d, d, 450.0, 1.25)
     assert _plausible_stalk(rig, st, d, d, 450.0, 1.25, top_mm=40.0 + 25.0)
     assert not _plausible_stalk(rig, st, d, d, 450.0, 1.25, top_mm=20.0 + 25.0)
+
+
+def test_a_cut_remakes_only_its_two_pieces_and_a_speck_of_another_label_stays_out():
+    """The overlying split's cut (pipeline._cut_pieces): the two pieces come from the cut region's box alone.
+    Made from the whole label image, region 2 below would take in its speck outside the clusters' box, and a
+    stalk measured on the published region 2 would no longer fit its mask (a crash in detect_berries)."""
+    from grasp_fce_perception.cluster_segmentation import regions_from_labels
+    from grasp_fce_perception.pipeline import _cut_pieces
+
+    labels = np.zeros((100, 200), np.int32)
+    labels[10:40, 10:60] = 1
+    labels[10:40, 70:120] = 2
+    labels[90:95, 190:195] = 2                       # a speck of label 2 outside the clusters' box
+    box = (10, 10, 110, 30)
+    published = {r.label: r for r in regions_from_labels(labels, box)}
+    assert published[2].h == 30
+    assert {r.label: r.h for r in regions_from_labels(labels)}[2] == 85      # what the whole image would give
+    labels[10:40, 35:60] = 3                         # the cut gives the right half of region 1 the label 3
+    r1, r3 = _cut_pieces(labels, published[1], 3)
+    assert (r1.x, r1.y, r1.w, r1.h) == (10, 10, 25, 30) and r1.mask.all()
+    assert (r3.x, r3.y, r3.w, r3.h) == (35, 10, 25, 30) and r3.area_px == 750
+    labels[10:40, 35:60] = 1
+    assert _cut_pieces(labels, published[1], 3)[1] is None       # an empty piece
