@@ -39,6 +39,7 @@
       learned_centre_threshold: 0.3   # learned: a centre-map peak above this is a cluster
       learned_centre_spacing_px: 21   # learned: peaks closer than this (net input px, a quarter of the image's) are one
       learned_min_instance_px: 30     # learned: a centre gathering fewer net input px is dropped
+      learned_thin_rule: vote         # learned: a stalk touching two bodies goes whole to the one its offsets point to | grow
       learned_splits: true   # learned: the height, stalk-seed and overlying splits still cut its regions
     clusters:
       min_area_mm2: 2500.0

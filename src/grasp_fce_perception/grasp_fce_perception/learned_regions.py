@@ -29,6 +29,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy.ndimage import find_objects
 
 from grasp_fce_perception.label_fill import geodesic_voronoi, nearest_label_fill
 
@@ -39,6 +40,7 @@ OFFSET_SCALE = 50.0              # the net's offsets are in input pixels / this
 HEIGHT_SCALE_MM = 100.0          # the height channel is mm / this, clipped to [0, 3]
 UNMATCHED = -100.0               # height stored for unmatched pixels before the flag is taken
 DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "region_net.onnx"
+THIN_RULES = ("vote", "grow")
 
 
 @dataclass
@@ -53,6 +55,8 @@ class LearnedRegionsConfig:
     #                                  61 mm at 1280 x 960 (9 split long lone clusters in two on the line)
     foreground_share: float = 0.3    # an input pixel is foreground when this share of its full pixels is
     min_instance_px: int = 30        # centres whose pixels number fewer (input px) are dropped
+    thin_rule: str = "vote"          # with thin_px: a thin part touching two bodies goes "vote": whole to the one
+    #                                  most of its offsets point to | "grow": is shared by geodesic growth from them
 
     def validate(self) -> None:
         if not 0.0 < self.centre_threshold < 1.0:
@@ -65,6 +69,8 @@ class LearnedRegionsConfig:
             raise ValueError(f"learned min_instance_px must be >= 1, got {self.min_instance_px}")
         if self.thin_px < 0:
             raise ValueError(f"learned thin_px must be >= 0 (0 = off), got {self.thin_px}")
+        if self.thin_rule not in THIN_RULES:
+            raise ValueError(f"learned thin_rule must be one of {THIN_RULES}, got {self.thin_rule!r}")
 
 
 class RegionNet:
@@ -150,9 +156,10 @@ def regions_from_output(out: np.ndarray, foreground: np.ndarray, fg_share: np.nd
 
     Every full-resolution foreground pixel whose input pixel is foreground follows its bilinearly
     interpolated offset to the nearest centre (so region borders are as fine as the image, not the
-    input grid); with cfg.thin_px > 0 the parts an opening with that disc removes (stalks) grow from the
-    body they leave instead, and the other foreground pixels (edges) take the nearest labelled pixel's
-    label. Centres that gather fewer than cfg.min_instance_px input pixels are dropped first."""
+    input grid); with cfg.thin_px > 0 the parts an opening with that disc removes (stalks) go to the body
+    they leave instead (one that touches two bodies: cfg.thin_rule), and the other foreground pixels
+    (edges) take the nearest labelled pixel's label. Centres that gather fewer than cfg.min_instance_px
+    input pixels are dropped first."""
     H, W = foreground.shape
     labels = np.zeros((H, W), np.int32)
     mask = fg_share > cfg.foreground_share
@@ -190,6 +197,8 @@ def regions_from_output(out: np.ndarray, foreground: np.ndarray, fg_share: np.nd
         lab[closer] = k
     crop = np.zeros(fg.shape, np.int32)
     crop[vv, uu] = lab
+    if cfg.thin_px > 0 and cfg.thin_rule == "vote":
+        crop = _thin_parts_by_vote(crop, thin, out, peaks, (bx, by), (sx, sy))
     if cfg.thin_px > 0:
         # the thin parts grow from the labelled body (geodesic_voronoi runs on uint8 images up to 255 labels:
         # the learned_regions stage 49 instead of 63 ms median on seed 7, docs/perception.md,
@@ -197,6 +206,46 @@ def regions_from_output(out: np.ndarray, foreground: np.ndarray, fg_share: np.nd
         crop = geodesic_voronoi(crop, thin | (crop > 0))
     labels[by:by + bh, bx:bx + bw] = nearest_label_fill(crop, fg)
     return labels
+
+
+def _thin_parts_by_vote(crop: np.ndarray, thin: np.ndarray, out: np.ndarray, peaks: np.ndarray,
+                        origin: tuple[int, int], scale: tuple[float, float]) -> np.ndarray:
+    """`crop` (the body labels, 0 on the thin parts) with each thin component (8-connected) that touches two
+    or more bodies given whole to the one of them that most of its pixels' offsets point to.
+
+    Why: grown from both bodies, such a stalk is cut where the two growths meet, and each body keeps a piece
+    too short for a stalk (the line sorted 12 more of the 16 tuning runs' clusters with the vote, 500 instead
+    of 488: docs/perception.md, "Twenty-eighth round"). A component touching one body is left to the growth.
+    `origin` is the crop's place in the image, `scale` the full pixels per input pixel (x, y)."""
+    n, comp = cv2.connectedComponents(thin.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return crop
+    crop = crop.copy()
+    (bx, by), (sx, sy) = origin, scale
+    k3 = np.ones((3, 3), np.uint8)
+    for i, box in enumerate(find_objects(comp), start=1):
+        if box is None:
+            continue
+        y0, y1 = max(box[0].start - 1, 0), min(box[0].stop + 1, comp.shape[0])
+        x0, x1 = max(box[1].start - 1, 0), min(box[1].stop + 1, comp.shape[1])
+        own = comp[y0:y1, x0:x1] == i
+        ring = cv2.dilate(own.astype(np.uint8), k3).astype(bool) & ~own
+        touched = np.unique(crop[y0:y1, x0:x1][ring])
+        touched = touched[touched > 0]
+        if len(touched) < 2:
+            continue
+        vv, uu = np.nonzero(own)
+        # each pixel's target in input coordinates: its own position plus the offset of its input pixel
+        ux = (uu + x0 + bx + 0.5) / sx - 0.5
+        uy = (vv + y0 + by + 0.5) / sy - 0.5
+        iu = np.clip(np.rint(ux).astype(int), 0, out.shape[2] - 1)
+        iv = np.clip(np.rint(uy).astype(int), 0, out.shape[1] - 1)
+        qx, qy = ux + out[1][iv, iu] * OFFSET_SCALE, uy + out[2][iv, iu] * OFFSET_SCALE
+        cand = peaks[touched - 1]
+        d = (qy[:, None] - cand[None, :, 0]) ** 2 + (qx[:, None] - cand[None, :, 1]) ** 2
+        votes = np.bincount(d.argmin(axis=1), minlength=len(touched))
+        crop[y0:y1, x0:x1][own] = int(touched[int(np.argmax(votes))])
+    return crop
 
 
 def learned_regions(left_rgb: np.ndarray, heights_mm: np.ndarray | None, foreground: np.ndarray,

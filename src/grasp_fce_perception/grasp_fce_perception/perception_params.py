@@ -18,7 +18,7 @@ from grasp_fce_perception.cluster_segmentation import SegmentationConfig
 from grasp_fce_perception.depth_split import DepthSplitConfig
 from grasp_fce_perception.factors import GripperGeometry, ToolPose
 from grasp_fce_perception.grasp_planner import PLANNER_PARAMETERS, GraspPlannerConfig
-from grasp_fce_perception.learned_regions import LearnedRegionsConfig, load_region_net
+from grasp_fce_perception.learned_regions import THIN_RULES, LearnedRegionsConfig, load_region_net
 from grasp_fce_perception.pipeline import PerceptionConfig
 from grasp_fce_perception.stereo_depth import StereoMatchConfig
 
@@ -97,6 +97,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               "(net input px, a quarter of the image's) are one cluster", 1, 63),
     ParamSpec("segmentation.learned_min_instance_px", _LR.min_instance_px, "learned: a centre gathering fewer net "
               "input px than this is dropped", 1, 10000),
+    ParamSpec("segmentation.learned_thin_rule", _LR.thin_rule, "learned: a thin part (stalk) touching two cluster "
+              "bodies goes whole to the one most of its offsets point to (vote) or is shared by growth from both "
+              "(grow; docs/perception.md, 'Twenty-eighth round')", choices=THIN_RULES),
     ParamSpec("segmentation.learned_splits", _CFG.learned_splits, "learned: the classical height, stalk-seed and "
               "overlying-foot splits still cut the learned regions"),
     ParamSpec("clusters.min_area_mm2", _CFG.min_cluster_area_mm2, "Smaller regions are not clusters (mm^2 "
@@ -265,7 +268,8 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
     learned = LearnedRegionsConfig(model=str(v["segmentation.learned_model"]),
                                    centre_threshold=float(v["segmentation.learned_centre_threshold"]),
                                    centre_spacing_px=int(v["segmentation.learned_centre_spacing_px"]),
-                                   min_instance_px=int(v["segmentation.learned_min_instance_px"]))
+                                   min_instance_px=int(v["segmentation.learned_min_instance_px"]),
+                                   thin_rule=str(v["segmentation.learned_thin_rule"]))
     cfg = PerceptionConfig(
         segmentation=seg, segmenter=v["segmentation.method"], learned=learned,
         learned_splits=bool(v["segmentation.learned_splits"]), stereo=stereo,

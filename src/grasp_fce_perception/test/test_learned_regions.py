@@ -101,6 +101,42 @@ def test_thin_parts_grow_the_same_on_the_uint8_and_the_float_path(monkeypatch):
     assert len(np.unique(fast)) == 3
 
 
+def _bridge_output() -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[slice, slice]]:
+    """_two_clusters_output with a gap between the bodies (input columns 150-170) that a 4 px wide stalk
+    (full resolution) bridges, touching both; its offsets point at the right centre (but where it leaves the left
+    body)."""
+    out, fg, share = _two_clusters_output(split_col=160)
+    fg[:, 4 * 150:4 * 170] = False
+    share[:, 150:170] = 0.0
+    stalk = (slice(4 * 120, 4 * 120 + 4), slice(4 * 150, 4 * 170))
+    fg[stalk] = True
+    share[120, 150:170] = 1.0
+    out[1, 115:125, 152:170] = (220.0 - np.arange(152, 170, dtype=np.float32)) / lr.OFFSET_SCALE
+    return out, fg, share, stalk
+
+
+def test_a_stalk_touching_two_bodies_goes_whole_to_the_one_its_offsets_point_to():
+    """thin_rule "vote": the bridge joins the right body whole; "grow" cuts it between the two bodies."""
+    out, fg, share, stalk = _bridge_output()
+    grow = lr.regions_from_output(out, fg, share, lr.LearnedRegionsConfig(thin_px=14, thin_rule="grow"))
+    left, right = grow[4 * 120, 4 * 100], grow[4 * 120, 4 * 220]
+    assert left != right and 0.3 < (grow[stalk] == right).mean() < 0.7    # cut about in the middle
+    vote = lr.regions_from_output(out, fg, share, lr.LearnedRegionsConfig(thin_px=14, thin_rule="vote"))
+    assert (vote[stalk] == right).mean() > 0.95      # all but where the opening kept it as the left body's edge
+    assert np.array_equal(vote > 0, fg) and np.array_equal(grow > 0, fg)
+    body = fg.copy()
+    body[stalk] = False
+    assert np.array_equal(vote[body], grow[body])                     # the bodies are as before
+
+
+def test_a_stalk_touching_one_body_is_the_same_with_either_rule():
+    """The vote decides between bodies only: a stalk leaving one body grows from it under either rule."""
+    out, fg, share = _stalk_output()
+    grow = lr.regions_from_output(out, fg, share, lr.LearnedRegionsConfig(thin_px=14, thin_rule="grow"))
+    vote = lr.regions_from_output(out, fg, share, lr.LearnedRegionsConfig(thin_px=14, thin_rule="vote"))
+    assert np.array_equal(grow, vote)
+
+
 def test_the_input_masks_colour_with_the_foreground_and_flags_unmatched_heights():
     rgb = np.full((4 * H, 4 * W, 3), 200, np.uint8)
     fg = np.zeros((4 * H, 4 * W), bool)
@@ -136,7 +172,7 @@ def test_a_missing_or_broken_model_file_is_refused_with_its_path(tmp_path):
 
 @pytest.mark.parametrize("field, value", [("centre_threshold", 0.0), ("centre_threshold", 1.0),
                                           ("centre_spacing_px", 0), ("foreground_share", 1.0),
-                                          ("min_instance_px", 0), ("thin_px", -1)])
+                                          ("min_instance_px", 0), ("thin_px", -1), ("thin_rule", "nearest")])
 def test_config_values_out_of_range_are_refused(field, value):
     with pytest.raises(ValueError, match=field):
         lr.LearnedRegionsConfig(**{field: value}).validate()
