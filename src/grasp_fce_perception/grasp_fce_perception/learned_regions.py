@@ -214,8 +214,9 @@ def _thin_parts_by_vote(crop: np.ndarray, thin: np.ndarray, out: np.ndarray, pea
     or more bodies given whole to the one of them that most of its pixels' offsets point to.
 
     Why: grown from both bodies, such a stalk is cut where the two growths meet, and each body keeps a piece
-    too short for a stalk (the line sorted 12 more of the 16 tuning runs' clusters with the vote, 500 instead
-    of 488: docs/perception.md, "Twenty-eighth round"). A component touching one body is left to the growth.
+    too short for a stalk (with the vote the learned regions alone sorted 500 instead of 488 of the 16 tuning
+    runs' clusters and damaged 41 instead of 47: docs/perception.md, "Twenty-eighth round"). A component
+    touching one body is left to the growth.
     `origin` is the crop's place in the image, `scale` the full pixels per input pixel (x, y)."""
     n, comp = cv2.connectedComponents(thin.astype(np.uint8), connectivity=8)
     if n <= 1:
