@@ -185,9 +185,8 @@ def regions_from_output(out: np.ndarray, foreground: np.ndarray, fg_share: np.nd
     vv, uu = np.nonzero(fg & inside & ~thin)
     offx = cv2.resize(out[1], (W, H), interpolation=cv2.INTER_LINEAR)[by:by + bh, bx:bx + bw][vv, uu]
     offy = cv2.resize(out[2], (W, H), interpolation=cv2.INTER_LINEAR)[by:by + bh, bx:bx + bw][vv, uu]
-    # full pixel centre -> input coordinates, plus the offset
-    qx = (uu + bx + 0.5) / sx - 0.5 + offx * OFFSET_SCALE
-    qy = (vv + by + 0.5) / sy - 0.5 + offy * OFFSET_SCALE
+    ux, uy = _input_coords(uu, vv, (bx, by), (sx, sy))
+    qx, qy = ux + offx * OFFSET_SCALE, uy + offy * OFFSET_SCALE
     best = np.full(len(vv), np.inf, np.float32)
     lab = np.zeros(len(vv), np.int32)
     for k, (cy, cx) in enumerate(peaks, start=1):
@@ -198,7 +197,7 @@ def regions_from_output(out: np.ndarray, foreground: np.ndarray, fg_share: np.nd
     crop = np.zeros(fg.shape, np.int32)
     crop[vv, uu] = lab
     if cfg.thin_px > 0 and cfg.thin_rule == "vote":
-        crop = _thin_parts_by_vote(crop, thin, out, peaks, (bx, by), (sx, sy))
+        _thin_parts_by_vote(crop, thin, out, peaks, (bx, by), (sx, sy))
     if cfg.thin_px > 0:
         # the thin parts grow from the labelled body (geodesic_voronoi runs on uint8 images up to 255 labels:
         # the learned_regions stage 49 instead of 63 ms median on seed 7, docs/perception.md,
@@ -208,10 +207,17 @@ def regions_from_output(out: np.ndarray, foreground: np.ndarray, fg_share: np.nd
     return labels
 
 
+def _input_coords(u: np.ndarray, v: np.ndarray, origin: tuple[int, int],
+                  scale: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Net input coordinates (x, y) of the centres of full-resolution pixels (u, v) of a crop whose top-left
+    pixel is `origin` in the image; `scale`: full pixels per input pixel (x, y)."""
+    return (u + origin[0] + 0.5) / scale[0] - 0.5, (v + origin[1] + 0.5) / scale[1] - 0.5
+
+
 def _thin_parts_by_vote(crop: np.ndarray, thin: np.ndarray, out: np.ndarray, peaks: np.ndarray,
-                        origin: tuple[int, int], scale: tuple[float, float]) -> np.ndarray:
-    """`crop` (the body labels, 0 on the thin parts) with each thin component (8-connected) that touches two
-    or more bodies given whole to the one of them that most of its pixels' offsets point to.
+                        origin: tuple[int, int], scale: tuple[float, float]) -> None:
+    """In `crop` (the body labels, 0 on the thin parts, changed in place), each thin component (8-connected)
+    that touches two or more bodies is given whole to the one of them that most of its pixels' offsets point to.
 
     Why: grown from both bodies, such a stalk is cut where the two growths meet, and each body keeps a piece
     too short for a stalk (with the vote the learned regions alone sorted 500 instead of 488 of the 16 tuning
@@ -220,9 +226,7 @@ def _thin_parts_by_vote(crop: np.ndarray, thin: np.ndarray, out: np.ndarray, pea
     `origin` is the crop's place in the image, `scale` the full pixels per input pixel (x, y)."""
     n, comp = cv2.connectedComponents(thin.astype(np.uint8), connectivity=8)
     if n <= 1:
-        return crop
-    crop = crop.copy()
-    (bx, by), (sx, sy) = origin, scale
+        return
     k3 = np.ones((3, 3), np.uint8)
     for i, box in enumerate(find_objects(comp), start=1):
         if box is None:
@@ -237,8 +241,7 @@ def _thin_parts_by_vote(crop: np.ndarray, thin: np.ndarray, out: np.ndarray, pea
             continue
         vv, uu = np.nonzero(own)
         # each pixel's target in input coordinates: its own position plus the offset of its input pixel
-        ux = (uu + x0 + bx + 0.5) / sx - 0.5
-        uy = (vv + y0 + by + 0.5) / sy - 0.5
+        ux, uy = _input_coords(uu + x0, vv + y0, origin, scale)
         iu = np.clip(np.rint(ux).astype(int), 0, out.shape[2] - 1)
         iv = np.clip(np.rint(uy).astype(int), 0, out.shape[1] - 1)
         qx, qy = ux + out[1][iv, iu] * OFFSET_SCALE, uy + out[2][iv, iu] * OFFSET_SCALE
@@ -246,7 +249,6 @@ def _thin_parts_by_vote(crop: np.ndarray, thin: np.ndarray, out: np.ndarray, pea
         d = (qy[:, None] - cand[None, :, 0]) ** 2 + (qx[:, None] - cand[None, :, 1]) ** 2
         votes = np.bincount(d.argmin(axis=1), minlength=len(touched))
         crop[y0:y1, x0:x1][own] = int(touched[int(np.argmax(votes))])
-    return crop
 
 
 def learned_regions(left_rgb: np.ndarray, heights_mm: np.ndarray | None, foreground: np.ndarray,
