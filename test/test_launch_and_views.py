@@ -7,6 +7,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import sys
+import tempfile
 import types
 from pathlib import Path
 
@@ -48,8 +49,11 @@ def _stub_launch(monkeypatch):
         monkeypatch.setitem(sys.modules, name, module)
 
 
-def _load_launch(monkeypatch):
+def _load_launch(monkeypatch, tmp_path):
     _stub_launch(monkeypatch)
+    # the launch file writes each node's overrides to a temporary parameter file (for ros2 launch, whose
+    # nodes read it after the launch file returns): in the test's own directory, not left in /tmp
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     spec = importlib.util.spec_from_file_location("sorting_line_launch", LAUNCH)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -59,7 +63,7 @@ def _load_launch(monkeypatch):
 def test_the_launch_file_starts_the_runners_nodes_with_the_same_files(monkeypatch, tmp_path):
     import run_pipeline
 
-    launch = _load_launch(monkeypatch)
+    launch = _load_launch(monkeypatch, tmp_path)
     description = launch.generate_launch_description()
     declared = {a.args[0]: a.kwargs["default_value"] for a in description.args[0] if a.args}
     assert set(declared) == {"namespace", "method", "evaluator_config", "family", "seed", "batches", "clusters",
@@ -191,7 +195,7 @@ def test_the_runner_and_the_launch_file_take_the_calibrated_evaluator_file(monke
     cmd = run_pipeline.start_evaluation_nodes("improved_fce", tmp_path, args.evaluator_config)["evaluator_node"]
     files = [Path(cmd[i + 1]).name for i, a in enumerate(cmd) if a == "--params-file"]
     assert files[0] == "evaluator_calibrated.yaml"
-    launch = _load_launch(monkeypatch)
+    launch = _load_launch(monkeypatch, tmp_path)
     context = {k: v.kwargs["default_value"] for k, v in
                ((a.args[0], a) for a in launch.generate_launch_description().args[0] if a.args)}
     context["evaluator_config"] = "evaluator_calibrated.yaml"
