@@ -127,6 +127,12 @@ PARAMS: tuple[ParamSpec, ...] = (
               "between berries is as dark as a stalk but of the berries' colour (mm)", 0.0, 200.0),
     ParamSpec("stalk.short_min_chroma", _CFG.stalk_short_min_chroma, "... its (r, g) chromaticity must differ "
               "from the bright berries' by this; 0 = off (darkness passes short candidates too)", 0.0, 0.5),
+    ParamSpec("stalk.max_foot_dive_mm", _CFG.stalk_max_foot_dive_mm, "A stalk candidate whose foot lies this "
+              "much below the surface of the region's body beside it (stereo heights) goes on under that cluster: "
+              "it is the stalk of a cluster beneath, not the region's, and is not taken (mm, 0 = off)", 0.0, 500.0),
+    ParamSpec("stalk.foot_dive_fallback", _CFG.stalk_foot_dive_fallback, "... but a region whose every stalk "
+              "candidate dives under it takes the longest of them, when no stalk over berries reaches it (the line "
+              "sorts as many as without the rule, and damages more than with it)"),
     ParamSpec("stalk.tip_touch_mm", _CFG.stalk_tip_touch_mm, "A stalk candidate whose far end lies this close "
               "to another region is a stalk cut by that region or a sliver between the two, not a free end A: "
               "not taken (mm, 0 = off)", 0.0, 50.0),
@@ -284,6 +290,8 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         stalk_min_chroma=float(v["stalk.min_chroma"]),
         stalk_short_reach_mm=float(v["stalk.short_reach_mm"]),
         stalk_short_min_chroma=float(v["stalk.short_min_chroma"]),
+        stalk_max_foot_dive_mm=float(v["stalk.max_foot_dive_mm"]),
+        stalk_foot_dive_fallback=bool(v["stalk.foot_dive_fallback"]),
         stalk_tip_touch_mm=float(v["stalk.tip_touch_mm"]),
         stalk_tip_touch_fallback=bool(v["stalk.tip_touch_fallback"]),
         overlying_stalks=bool(v["stalk.overlying"]),

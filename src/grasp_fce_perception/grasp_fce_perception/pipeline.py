@@ -72,6 +72,13 @@ class PerceptionConfig:
     #                                           of their colour); 0 = off, the default: 0.015 dropped about half
     #                                           of such false candidates on first frames, but the line sorted
     #                                           less (docs/perception.md, "Nineteenth round")
+    stalk_max_foot_dive_mm: float = 45.0      # > 0: a candidate whose foot lies this much below the body's surface
+    #                                           beside it dives under the cluster (a stalk of a cluster beneath)
+    #                                           and is not the region's stalk; 0 = off (docs/perception.md,
+    #                                           "Twenty-ninth round": 9 % less damage on the line)
+    stalk_foot_dive_fallback: bool = False    # ... but a region whose every candidate dives takes the longest of
+    #                                           them (after the search for stalks over berries): sorts as many as
+    #                                           without the rule, with half its damage saving
     stalk_tip_touch_mm: float = 0.0           # > 0: a candidate whose far end lies this close to another region
     #                                           is a cut stalk or a sliver, not a stalk's free end A; 0 = off (the
     #                                           default: the closed-loop line sorts more without the rule)
@@ -150,12 +157,14 @@ class PerceptionConfig:
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be >= 0 (0 = off), got {v}")
-        for name in ("stereo_samples_on_stalk", "stalk_tip_touch_fallback"):
+        for name in ("stereo_samples_on_stalk", "stalk_tip_touch_fallback", "stalk_foot_dive_fallback"):
             v = getattr(self, name)
             if not isinstance(v, bool):
                 raise ValueError(f"{name} must be true or false, got {v!r}")
         if not np.isfinite(self.stalk_tip_touch_mm) or self.stalk_tip_touch_mm < 0:
             raise ValueError(f"stalk_tip_touch_mm must be >= 0, got {self.stalk_tip_touch_mm}")
+        if not np.isfinite(self.stalk_max_foot_dive_mm) or self.stalk_max_foot_dive_mm < 0:
+            raise ValueError(f"stalk_max_foot_dive_mm must be >= 0, got {self.stalk_max_foot_dive_mm}")
         if not np.isfinite(self.stalk_min_chroma) or not 0 <= self.stalk_min_chroma < 1:
             raise ValueError(f"stalk_min_chroma must be in [0, 1), got {self.stalk_min_chroma}")
         if not np.isfinite(self.stalk_short_reach_mm) or self.stalk_short_reach_mm < 0:
@@ -300,7 +309,7 @@ def _pixel_configs(cfg: PerceptionConfig, scale: _Scale) -> tuple[SegmentationCo
                         branch_min_offset_px=scale.px(cfg.stalk_branch_offset_mm),
                         min_darkening=cfg.stalk_min_darkening, min_chroma=cfg.stalk_min_chroma,
                         short_reach_px=scale.px(cfg.stalk_short_reach_mm),
-                        short_min_chroma=cfg.stalk_short_min_chroma)
+                        short_min_chroma=cfg.stalk_short_min_chroma, max_foot_dive_mm=cfg.stalk_max_foot_dive_mm)
     berry = BerryConfig(min_diameter_px=scale.px(cfg.berry_min_diameter_mm),
                         max_diameter_px=scale.px(cfg.berry_max_diameter_mm))
     return seg, stalk, berry
@@ -444,13 +453,15 @@ def _attach_overlying_stalks(left_rgb: np.ndarray, right_rgb: np.ndarray, seg: o
                              stalks: dict[int, StalkObservation | None], light: np.ndarray, heights: np.ndarray,
                              stereo: StereoCameraModel, cfg: PerceptionConfig, scale: _Scale,
                              stalk_cfg: StalkConfig, stalk_light: object, chroma: np.ndarray | None,
-                             z_belt: float, d_range: tuple[float, float], touch_px: int) -> set[int]:
+                             z_belt: float, d_range: tuple[float, float], touch_px: int,
+                             not_over_berries: list[StalkObservation]) -> set[int]:
     """Give stalk-less regions the stalks that lie over other clusters' berries from their foot
     (overlying_stalks.py); `stalks` is updated in place, one run per region and region per run.
     `z_belt` (m) and `d_range` are the pipeline's stereo search range, `touch_px` its free-end rule.
-    Returns the labels of the regions that got one."""
+    The pixels of the found stalks and of `not_over_berries` (the stalks the dive rule set aside: they
+    are stalks, of clusters beneath) are not searched. Returns the labels of the regions that got one."""
     found = np.zeros(seg.labels.shape, bool)
-    for st in stalks.values():
+    for st in [*stalks.values(), *not_over_berries]:
         if st is not None:
             found[st.pixels[:, 1], st.pixels[:, 0]] = True
     ocfg = OverlyingConfig(darkening=cfg.stalk_min_darkening,
@@ -678,6 +689,12 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         timings["heights"] = time.perf_counter() - t
     ring_px = max(round(scale.px(cfg.occlusion_ring_mm)), 1)
 
+    if stalk_cfg.max_foot_dive_mm > 0 and heights is None and seg.regions:
+        t = time.perf_counter()
+        heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
+        timings["heights"] = time.perf_counter() - t
+    dive_heights = heights if stalk_cfg.max_foot_dive_mm > 0 else None
+
     t = time.perf_counter()
     grey = grey_channel(left_rgb)
     weights = {"grey": lambda: grey, "saturation": lambda: saturation_channel(left_rgb),
@@ -686,7 +703,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     stalks: dict[int, StalkObservation | None] = {
         r.label: detect_stalk(r.mask, (r.x, r.y), stalk_cfg,
                               _crop(stalk_light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))),
-                              _near_other_regions(seg.labels, r, touch_px) if touch_px else None)
+                              _near_other_regions(seg.labels, r, touch_px) if touch_px else None,
+                              _crop(dive_heights, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))))
         for r in seg.regions}
     # the stalk each region the free-end rule left stalk-less would have without it: the rule's
     # fallback (stalk.tip_touch_fallback) and the rejection reason of the regions that keep none
@@ -695,9 +713,21 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         for r in seg.regions:
             if stalks[r.label] is None:
                 st = detect_stalk(r.mask, (r.x, r.y), stalk_cfg,
-                                  _crop(stalk_light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))), None)
+                                  _crop(stalk_light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))), None,
+                                  _crop(dive_heights, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))))
                 if st is not None:
                     cut_stalks[r.label] = st
+    # the stalk each region the dive rule left stalk-less would have without it: the rule's fallback
+    # (stalk.foot_dive_fallback) and the rejection reason of the regions that keep none
+    dive_stalks: dict[int, StalkObservation] = {}
+    if dive_heights is not None:
+        for r in seg.regions:
+            if stalks[r.label] is None:
+                st = detect_stalk(r.mask, (r.x, r.y), stalk_cfg,
+                                  _crop(stalk_light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))),
+                                  _near_other_regions(seg.labels, r, touch_px) if touch_px else None)
+                if st is not None:
+                    dive_stalks[r.label] = st
     timings["stalks"] = time.perf_counter() - t
 
     # stereo search range: from the belt up to max_height_mm above it
@@ -711,12 +741,17 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         if heights is None:
             heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
         overlying = _attach_overlying_stalks(left_rgb, right_rgb, seg, stalks, light, heights, stereo, cfg, scale,
-                                             stalk_cfg, stalk_light, chroma, z_belt, (d_lo, d_hi), touch_px)
+                                             stalk_cfg, stalk_light, chroma, z_belt, (d_lo, d_hi), touch_px,
+                                             list(dive_stalks.values()))
         timings["overlying_stalks"] = time.perf_counter() - t
     # regions that no stalk over berries reached take the candidate ending at a neighbour (measured on
     # the closed-loop line: docs/perception.md, "Sixth round")
     if cfg.stalk_tip_touch_fallback:
         for lab, st in cut_stalks.items():
+            if stalks.get(lab) is None:
+                stalks[lab] = st
+    if cfg.stalk_foot_dive_fallback:
+        for lab, st in dive_stalks.items():
             if stalks.get(lab) is None:
                 stalks[lab] = st
 
@@ -754,7 +789,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             cut = region.label in cut_stalks
             rejected.append(RejectedRegion(region, "no stalk visible" + (
                 ": its only stalk candidate ends at a neighbour's region (a stalk cut there, or a sliver)"
-                if cut else "")))
+                if cut else ": its only stalk candidates dive under it (stalks of clusters lying beneath it, "
+                "stalk.max_foot_dive_mm)" if region.label in dive_stalks else "")))
             continue
         if st is None:
             rejected.append(RejectedRegion(region, "no stalk visible (require_stalk false, but the factors need one)"))

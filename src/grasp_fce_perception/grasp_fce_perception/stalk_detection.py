@@ -34,6 +34,7 @@ class StalkConfig:
     min_chroma: float = 0.0           # ... or its (r, g) chromaticity differs from theirs by this; 0 = off
     short_reach_px: float = 0.0       # a candidate reaching less than this from the body must differ in colour
     short_min_chroma: float = 0.0     # ... by this (darkness alone does not pass it); 0 = off
+    max_foot_dive_mm: float = 0.0     # a candidate this far below the body at its foot dives under it; 0 = off
 
     @property
     def uses_colour(self) -> bool:
@@ -53,6 +54,8 @@ class StalkConfig:
             raise ValueError(f"stalk short_reach_px must be >= 0, got {self.short_reach_px}")
         if not np.isfinite(self.short_min_chroma) or self.short_min_chroma < 0:
             raise ValueError(f"stalk short_min_chroma must be >= 0, got {self.short_min_chroma}")
+        if not np.isfinite(self.max_foot_dive_mm) or self.max_foot_dive_mm < 0:
+            raise ValueError(f"stalk max_foot_dive_mm must be >= 0, got {self.max_foot_dive_mm}")
         if self.min_elongation < 1:
             raise ValueError(f"stalk min_elongation must be >= 1, got {self.min_elongation}")
 
@@ -246,6 +249,32 @@ def _pad_light(light: np.ndarray | None, pad: int) -> np.ndarray | None:
     return np.pad(light, width, mode="edge")
 
 
+def foot_dive_mm(pts: np.ndarray, db: np.ndarray, body: np.ndarray, heights: np.ndarray, width_px: float) -> float:
+    """How far a stalk candidate's foot lies below the body's surface beside it (mm; -inf when unknown).
+
+    The body's surface: the 75th percentile of the heights of the body pixels within 2 stalk widths
+    (`width_px`, the opening disc) of the foot; the foot: the median height of the candidate's
+    pixels within one width of it. A cluster's own stalk leaves its rachis, a berry below the
+    berries round it (median 20 mm, 90 % under 30 mm on the first frames of seeds 3, 7 and 13);
+    a stalk that goes on under the cluster, a cluster's beneath, is lower (median 43 mm).
+    `pts` (N, 2) u v and `db` (their distance to the body) as _thin_parts gives them; `body`, `heights`
+    the same (padded) crop."""
+    foot = pts[db <= np.percentile(db, 5) + 1.0].mean(axis=0)
+    near = np.linalg.norm(pts - foot, axis=1) < width_px
+    hs = heights[pts[near, 1].astype(int), pts[near, 0].astype(int)]
+    r = int(np.ceil(2 * width_px))
+    fu, fv = round(float(foot[0])), round(float(foot[1]))
+    v0, u0 = max(fv - r, 0), max(fu - r, 0)
+    bv, bu = np.nonzero(body[v0:fv + r + 1, u0:fu + r + 1])
+    bv, bu = bv + v0, bu + u0
+    ring = (bu - foot[0]) ** 2 + (bv - foot[1]) ** 2 < (2 * width_px) ** 2
+    hb = heights[bv[ring], bu[ring]]
+    hs, hb = hs[np.isfinite(hs)], hb[np.isfinite(hb)]
+    if len(hs) < 3 or len(hb) < 5:
+        return float("-inf")
+    return float(np.percentile(hb, 75) - np.median(hs))
+
+
 def stalk_feet(mask: np.ndarray, cfg: StalkConfig | None = None,
                light: np.ndarray | None = None) -> list[np.ndarray]:
     """(u, v) crop pixels where each stalk candidate of a region meets its body: one per visible stalk.
@@ -300,7 +329,7 @@ def _tip_is_free(cand: tuple, blocked: np.ndarray | None, pad: int) -> bool:
 
 def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
                  cfg: StalkConfig | None = None, light: np.ndarray | None = None,
-                 blocked: np.ndarray | None = None) -> StalkObservation | None:
+                 blocked: np.ndarray | None = None, heights: np.ndarray | None = None) -> StalkObservation | None:
     """Find the stalk of one cluster region (bool crop at `offset` = (x, y) in the image).
 
     Candidates are thin parts touching the body; the one reaching furthest from the
@@ -314,6 +343,11 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     neighbour's region begins (the stalk goes on there, so its A is not there) or a sliver
     between two regions, and the longest candidate with a free end is taken instead
     (measured: docs/perception.md, "Stalk ends that touch a neighbour").
+
+    `heights` (float crop like `mask`, mm above the belt, NaN unmatched) with `cfg.max_foot_dive_mm`
+    > 0: a candidate whose foot lies that much below the body's surface beside it is a stalk that
+    dives under the region's cluster, the stalk of a cluster beneath, and is not taken
+    (docs/perception.md, "Twenty-ninth round").
     """
     cfg = cfg or StalkConfig()
     pad = int(cfg.max_width_px) + 2
@@ -321,9 +355,12 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     found = _appendages(m, cfg, _pad_light(light, pad))
     if found is None:
         return None
-    _, _, cands = found
+    body, _, cands = found
     touch_px = 4.0
     cands = [c for c in cands if _tip_is_free(c, blocked, pad)]
+    if heights is not None and cfg.max_foot_dive_mm > 0:
+        h = np.pad(np.asarray(heights, np.float32), pad, constant_values=np.nan)
+        cands = [c for c in cands if foot_dive_mm(c[2], c[3], body, h, cfg.max_width_px) <= cfg.max_foot_dive_mm]
     best = max(cands, key=lambda c: c[0]) if cands else None
     if best is None:
         return None

@@ -392,6 +392,38 @@ def test_a_short_dark_gap_of_the_berries_colour_is_no_stalk_but_a_short_green_st
     assert long.reach_px > 28.0
 
 
+def test_a_stalk_whose_foot_lies_far_below_the_body_beside_it_dives_under_and_is_not_taken():
+    """`max_foot_dive_mm`: a region with two thin arms, the longer one at belt height where it meets a body
+    50 mm high (the stalk of a cluster lying beneath, going on under this one), the shorter one 15 mm below the
+    body (a cluster's own stalk leaving its rachis). With the rule off the longer is the stalk; at 30 mm it is
+    passed over for the shorter; at 60 mm both qualify again; without heights the rule cannot apply."""
+    from grasp_fce_perception.stalk_detection import StalkConfig, foot_dive_mm
+
+    mask = np.zeros((220, 360), bool)
+    cv2.circle(mask.view(np.uint8), (120, 110), 60, 1, -1)
+    mask[106:113, 175:340] = True                        # long arm to the right: reach ~160 px
+    mask[160:220, 117:124] = True                        # short arm downwards: reach ~50 px
+    heights = np.full(mask.shape, 50.0, np.float32)      # the body's surface
+    heights[100:120, 175:345] = 3.0                      # the long arm: on the belt, up to the body's edge
+    heights[160:230, 110:130] = 35.0                     # the short arm: 15 mm below the body at its foot
+    heights[150:160, 110:130] = np.nan                   # unmatched pixels are left out, not read as 0
+    cfg = StalkConfig(max_width_px=14.0, min_length_px=12.0)
+    off = detect_stalk(mask, (0, 0), cfg, heights=heights)
+    assert off is not None and off.p_a[0] > 320          # the longest reach wins without the rule
+    on = detect_stalk(mask, (0, 0), replace(cfg, max_foot_dive_mm=30.0), heights=heights)
+    assert on is not None and on.p_a[1] > 200 and abs(on.p_a[0] - 120) < 6
+    loose = detect_stalk(mask, (0, 0), replace(cfg, max_foot_dive_mm=60.0), heights=heights)
+    assert loose is not None and loose.p_a[0] > 320
+    assert detect_stalk(mask, (0, 0), replace(cfg, max_foot_dive_mm=30.0)).p_a[0] > 320
+    # the measure itself, on the padded crop as detect_stalk reads it
+    pad = int(cfg.max_width_px) + 2
+    body, _, cands = stalk_detection._thin_parts(np.pad(mask, pad), cfg)
+    h = np.pad(heights, pad, constant_values=np.nan)
+    dives = sorted(round(foot_dive_mm(c[2], c[3], body, h, cfg.max_width_px)) for c in cands)
+    assert dives == [15, 47]
+    assert foot_dive_mm(cands[0][2], cands[0][3], body, np.full_like(h, np.nan), 14.0) == float("-inf")
+
+
 def test_disc_max_filter_is_the_max_of_its_five_rectangle_dilations():
     """The chained row / column dilations give exactly the max of the five rectangle dilations."""
     rng = np.random.default_rng(4)

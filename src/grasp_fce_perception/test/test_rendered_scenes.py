@@ -199,6 +199,41 @@ def test_a_region_left_without_a_stalk_takes_its_cut_candidate(cam):
                    for o in with_fallback.observations), f"cluster {cid} lost its own stalk"
 
 
+def _stalk_owners(res, frame, world) -> dict[int, int | None]:
+    """Each published region's majority true cluster -> the true cluster whose A its stalk's A lies within
+    15 mm of (None: no cluster's)."""
+    out = {}
+    for o in res.observations:
+        ids, cnt = np.unique(frame.label_left[res.labels == o.region_label], return_counts=True)
+        cnt, ids = cnt[ids > 0], ids[ids > 0]
+        near = min(world.clusters, key=lambda c: np.linalg.norm(o.stalk_a - world.clusters[c].stalk_a))
+        ok = np.linalg.norm(o.stalk_a - world.clusters[near].stalk_a) < 0.015
+        out[int(ids[np.argmax(cnt)])] = near if ok else None
+    return out
+
+
+@pytest.mark.slow
+def test_a_stalk_that_dives_under_its_region_is_not_taken_for_the_regions_own(cam):
+    """position_constraints #2 (seed 3), `stalk.max_foot_dive_mm`: cluster 1's stalk leaves from under
+    cluster 3, whose own stalk is hidden. Without the rule cluster 3's region is published with cluster 1's
+    stalk (the robot would lift cluster 1 from under cluster 3); with it (45 mm, the default) the region is
+    rejected with the reason, and with `stalk.foot_dive_fallback` it takes that stalk again. Cluster 6's region
+    has a longer thin part that dives under it and its own stalk: with the rule it is published with its own."""
+    world = generate_batch("position_constraints", 3, 2)
+    frame = render.StereoRenderer(cam).render(world)
+    gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
+    off = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig(stalk_max_foot_dive_mm=0.0))
+    on = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig())
+    fallback = run_pipeline(frame.left, frame.right, cam, gripper, tool,
+                            PerceptionConfig(stalk_foot_dive_fallback=True))
+    assert PerceptionConfig().stalk_max_foot_dive_mm == 45.0
+    before, after, back = (_stalk_owners(r, frame, world) for r in (off, on, fallback))
+    assert before[3] == 1 and 3 not in after and back[3] == 1
+    assert before[6] is None and after[6] == 6 and back[6] == 6
+    assert any("dive under it" in r.reason for r in on.rejected)
+    assert not any("dive under it" in r.reason for r in fallback.rejected)
+
+
 @pytest.mark.slow
 def test_given_true_regions_are_the_pipelines_regions_and_find_the_piles_stalks(cam):
     """run_pipeline(regions=...): the renderer's true regions replace the segmentation (the benchmarks'
