@@ -78,7 +78,7 @@ class PerceptionConfig:
     #                                           "Twenty-ninth round": 9 % less damage on the line)
     stalk_foot_dive_fallback: bool = False    # ... but a region whose every candidate dives takes the longest of
     #                                           them (after the search for stalks over berries): sorts as many as
-    #                                           without the rule, with half its damage saving
+    #                                           without the rule, and keeps 4 of its 14 fewer damaged (40 runs)
     stalk_tip_touch_mm: float = 0.0           # > 0: a candidate whose far end lies this close to another region
     #                                           is a cut stalk or a sliver, not a stalk's free end A; 0 = off (the
     #                                           default: the closed-loop line sorts more without the rule)

@@ -256,7 +256,7 @@ def foot_dive_mm(pts: np.ndarray, db: np.ndarray, body: np.ndarray, heights: np.
     (`width_px`, the opening disc) of the foot; the foot: the median height of the candidate's
     pixels within one width of it. A cluster's own stalk leaves its rachis, a berry below the
     berries round it (median 20 mm, 90 % under 30 mm on the first frames of seeds 3, 7 and 13);
-    a stalk that goes on under the cluster, a cluster's beneath, is lower (median 43 mm).
+    a stalk that goes on under the cluster, the stalk of a cluster beneath it, is lower (median 43 mm).
     `pts` (N, 2) u v and `db` (their distance to the body) as _thin_parts gives them; `body`, `heights`
     the same (padded) crop."""
     foot = pts[db <= np.percentile(db, 5) + 1.0].mean(axis=0)
