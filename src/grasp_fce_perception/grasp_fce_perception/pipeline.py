@@ -683,16 +683,12 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         timings["stalk_split"] = time.perf_counter() - t
 
     use_stereo_e24 = cfg.occlusion_estimate == "stereo" and bool(seg.regions)
-    if use_stereo_e24 and heights is None:
+    # the stereo heights, if no split made them: e24 and the stalk stage's dive rule read them
+    if (use_stereo_e24 or (stalk_cfg.max_foot_dive_mm > 0 and seg.regions)) and heights is None:
         t = time.perf_counter()
         heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
         timings["heights"] = time.perf_counter() - t
     ring_px = max(round(scale.px(cfg.occlusion_ring_mm)), 1)
-
-    if stalk_cfg.max_foot_dive_mm > 0 and heights is None and seg.regions:
-        t = time.perf_counter()
-        heights = height_map(left_rgb, right_rgb, stereo, cfg.max_height_mm, cfg.depth_split, fg_box)
-        timings["heights"] = time.perf_counter() - t
     dive_heights = heights if stalk_cfg.max_foot_dive_mm > 0 else None
 
     t = time.perf_counter()
@@ -700,34 +696,28 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
     weights = {"grey": lambda: grey, "saturation": lambda: saturation_channel(left_rgb),
                "uniform": lambda: np.ones_like(grey)}[cfg.centroid_weights]()
     touch_px = max(round(scale.px(cfg.stalk_tip_touch_mm)), 1) if cfg.stalk_tip_touch_mm > 0 else 0
-    stalks: dict[int, StalkObservation | None] = {
-        r.label: detect_stalk(r.mask, (r.x, r.y), stalk_cfg,
-                              _crop(stalk_light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))),
-                              _near_other_regions(seg.labels, r, touch_px) if touch_px else None,
-                              _crop(dive_heights, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))))
-        for r in seg.regions}
-    # the stalk each region the free-end rule left stalk-less would have without it: the rule's
-    # fallback (stalk.tip_touch_fallback) and the rejection reason of the regions that keep none
-    cut_stalks: dict[int, StalkObservation] = {}
-    if touch_px:
+
+    def stalk_of(r: ClusterRegion, free_end_rule: bool = True, dive_rule: bool = True) -> StalkObservation | None:
+        """The region's stalk, with the free-end rule (stalk.tip_touch_mm) and the dive rule
+        (stalk.max_foot_dive_mm) where they are on and asked for."""
+        box = (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))
+        return detect_stalk(r.mask, (r.x, r.y), stalk_cfg, _crop(stalk_light, box),
+                            _near_other_regions(seg.labels, r, touch_px) if touch_px and free_end_rule else None,
+                            _crop(dive_heights, box) if dive_rule else None)
+
+    def set_aside(**rule_off: bool) -> dict[int, StalkObservation]:
+        """The stalk each region a rule left stalk-less would have without that rule."""
+        out = {}
         for r in seg.regions:
-            if stalks[r.label] is None:
-                st = detect_stalk(r.mask, (r.x, r.y), stalk_cfg,
-                                  _crop(stalk_light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))), None,
-                                  _crop(dive_heights, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))))
-                if st is not None:
-                    cut_stalks[r.label] = st
-    # the stalk each region the dive rule left stalk-less would have without it: the rule's fallback
-    # (stalk.foot_dive_fallback) and the rejection reason of the regions that keep none
-    dive_stalks: dict[int, StalkObservation] = {}
-    if dive_heights is not None:
-        for r in seg.regions:
-            if stalks[r.label] is None:
-                st = detect_stalk(r.mask, (r.x, r.y), stalk_cfg,
-                                  _crop(stalk_light, (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))),
-                                  _near_other_regions(seg.labels, r, touch_px) if touch_px else None)
-                if st is not None:
-                    dive_stalks[r.label] = st
+            if stalks[r.label] is None and (st := stalk_of(r, **rule_off)) is not None:
+                out[r.label] = st
+        return out
+
+    stalks: dict[int, StalkObservation | None] = {r.label: stalk_of(r) for r in seg.regions}
+    # what the free-end rule and the dive rule set aside: their fallbacks (stalk.tip_touch_fallback,
+    # stalk.foot_dive_fallback) and the rejection reason of the regions that keep none
+    cut_stalks = set_aside(free_end_rule=False) if touch_px else {}
+    dive_stalks = set_aside(dive_rule=False) if dive_heights is not None else {}
     timings["stalks"] = time.perf_counter() - t
 
     # stereo search range: from the belt up to max_height_mm above it
@@ -746,12 +736,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         timings["overlying_stalks"] = time.perf_counter() - t
     # regions that no stalk over berries reached take the candidate ending at a neighbour (measured on
     # the closed-loop line: docs/perception.md, "Sixth round")
-    if cfg.stalk_tip_touch_fallback:
-        for lab, st in cut_stalks.items():
-            if stalks.get(lab) is None:
-                stalks[lab] = st
-    if cfg.stalk_foot_dive_fallback:
-        for lab, st in dive_stalks.items():
+    for fallback, taken in ((cfg.stalk_tip_touch_fallback, cut_stalks), (cfg.stalk_foot_dive_fallback, dive_stalks)):
+        for lab, st in taken.items() if fallback else ():
             if stalks.get(lab) is None:
                 stalks[lab] = st
 

@@ -249,6 +249,11 @@ def _pad_light(light: np.ndarray | None, pad: int) -> np.ndarray | None:
     return np.pad(light, width, mode="edge")
 
 
+def _foot(pts: np.ndarray, db: np.ndarray) -> np.ndarray:
+    """Where a thin part meets the body: the mean of its pixels nearest the body (`db`, their distance to it)."""
+    return pts[db <= np.percentile(db, 5) + 1.0].mean(axis=0)
+
+
 def foot_dive_mm(pts: np.ndarray, db: np.ndarray, body: np.ndarray, heights: np.ndarray, width_px: float) -> float:
     """How far a stalk candidate's foot lies below the body's surface beside it (mm; -inf when unknown).
 
@@ -259,7 +264,7 @@ def foot_dive_mm(pts: np.ndarray, db: np.ndarray, body: np.ndarray, heights: np.
     a stalk that goes on under the cluster, the stalk of a cluster beneath it, is lower (median 43 mm).
     `pts` (N, 2) u v and `db` (their distance to the body) as _thin_parts gives them; `body`, `heights`
     the same (padded) crop."""
-    foot = pts[db <= np.percentile(db, 5) + 1.0].mean(axis=0)
+    foot = _foot(pts, db)
     near = np.linalg.norm(pts - foot, axis=1) < width_px
     hs = heights[pts[near, 1].astype(int), pts[near, 0].astype(int)]
     r = int(np.ceil(2 * width_px))
@@ -305,7 +310,7 @@ def stalk_candidates(mask: np.ndarray, cfg: StalkConfig | None = None,
         return []
     out = []
     for reach, _, pts, db in found[2]:
-        foot = pts[db <= np.percentile(db, 5) + 1.0].mean(axis=0)
+        foot = _foot(pts, db)
         tip = pts[db >= np.percentile(db, 95) - 1.0].mean(axis=0)
         d = foot - tip
         n = float(np.linalg.norm(d))
@@ -358,7 +363,7 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     body, _, cands = found
     touch_px = 4.0
     cands = [c for c in cands if _tip_is_free(c, blocked, pad)]
-    if heights is not None and cfg.max_foot_dive_mm > 0:
+    if heights is not None and cfg.max_foot_dive_mm > 0 and cands:
         h = np.pad(np.asarray(heights, np.float32), pad, constant_values=np.nan)
         cands = [c for c in cands if foot_dive_mm(c[2], c[3], body, h, cfg.max_width_px) <= cfg.max_foot_dive_mm]
     best = max(cands, key=lambda c: c[0]) if cands else None

@@ -203,12 +203,9 @@ def _stalk_owners(res, frame, world) -> dict[int, int | None]:
     """Each published region's majority true cluster -> the true cluster whose A its stalk's A lies within
     15 mm of (None: no cluster's)."""
     out = {}
-    for o in res.observations:
-        ids, cnt = np.unique(frame.label_left[res.labels == o.region_label], return_counts=True)
-        cnt, ids = cnt[ids > 0], ids[ids > 0]
+    for cid, o in _match(res, frame.label_left).items():
         near = min(world.clusters, key=lambda c: np.linalg.norm(o.stalk_a - world.clusters[c].stalk_a))
-        ok = np.linalg.norm(o.stalk_a - world.clusters[near].stalk_a) < 0.015
-        out[int(ids[np.argmax(cnt)])] = near if ok else None
+        out[cid] = near if np.linalg.norm(o.stalk_a - world.clusters[near].stalk_a) < 0.015 else None
     return out
 
 
