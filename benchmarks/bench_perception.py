@@ -23,7 +23,7 @@ threads = --threads, 1), and compares every published cluster with the world:
   second detections: the figures do not depend on the order of publication;
 - grasp_on_stalk_rate: share of the found clusters whose published grasp point
   lies within --on-stalk-mm (3-D) of their own stalk's centre line;
-- seen but not graspable: regions reported with a hidden stalk, and how many
+- seen but not graspable: regions reported with a hidden stalk or one too short to grasp, and how many
   true clusters with a hidden stalk were published anyway (a wrong stalk);
 - per-stage times (median over the frames) and the frame time; with --repeat R each frame runs R
   times and its time (and each stage's) is the fastest of them, the steadier figure on a machine
@@ -67,6 +67,9 @@ from grasp_fce_perception.factors import FACTOR_NAMES, GripperGeometry, ToolPose
 from grasp_fce_perception.pipeline import PerceptionConfig, run_pipeline  # noqa: E402
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel  # noqa: E402
 
+#: rejection reasons of a cluster seen but not graspable (pipeline.SEEN_NOT_GRASPABLE; written out here so that
+#: --perception-src can run an older tree)
+SEEN_NOT_GRASPABLE = ("no stalk visible", "stalk too short to grasp")
 FAMILIES = ("position_constraints", "cluster_features", "stalk_features", "robot_pose")
 MIN_VISIBLE_PX = 2000      # a true cluster counts when this much of it is visible (1280 x 960)
 MIN_STALK_PX = 150         # ... and its stalk is "visible" with this many stalk pixels
@@ -359,7 +362,7 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
             _pick_test(world, res.observations, gripper, picks, true_picks)
         if a.explain:
             _explain(world, label, part, res, cam, cfg, fr["left"], match, misses, falses, touching)
-        n_seen_hidden += sum(1 for r in res.rejected if r.reason.startswith("no stalk visible"))
+        n_seen_hidden += sum(1 for r in res.rejected if r.reason.startswith(SEEN_NOT_GRASPABLE))
         for cid, cl in world.clusters.items():
             if visible[cid] < MIN_VISIBLE_PX:
                 continue
@@ -406,7 +409,8 @@ def print_family(fam: str, r: dict) -> None:
           f"(own_stalk_recall {r['own_stalk_recall']:.1%})")
     print(f"  detections {r['detections']}: false {r['false_detections']} ({r['false_detection_rate']:.1%}: "
           f"wrong stalk {r['wrong_stalk']}, duplicate {r['duplicates']}, no cluster {r['no_cluster']})")
-    print(f"  seen but not graspable (stalk hidden): {r['seen_not_graspable']} regions; true clusters with a "
+    print(f"  seen but not graspable (stalk hidden or too short to grasp): {r['seen_not_graspable']} regions; "
+          "true clusters with a "
           f"hidden stalk published anyway: {r['hidden_stalk_published']}")
     print(f"  stalk A error median {r['stalk_a_median_mm']:.1f} mm, p90 {r['stalk_a_p90_mm']:.1f} mm; "
           f"B median {r['stalk_b_median_mm']:.1f} mm, p90 {r['stalk_b_p90_mm']:.1f} mm")

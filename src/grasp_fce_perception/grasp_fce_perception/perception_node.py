@@ -334,7 +334,7 @@ class PerceptionNode(Node):
         elapsed = time.perf_counter() - t0
         self.frames_processed += 1
         self.last_clusters = len(result.observations)
-        self.last_seen_not_graspable = sum(r.reason.startswith("no stalk visible") for r in result.rejected)
+        self.last_seen_not_graspable = sum(r.seen_not_graspable for r in result.rejected)
         self.last_time_ms = elapsed * 1000.0
         self._pub_factors.publish(self._factor_msg(s.left_image.header, result.observations))
         if self._values["output.publish_debug_image"]:

@@ -133,6 +133,14 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stalk.foot_dive_fallback", _CFG.stalk_foot_dive_fallback, "... but a region whose every stalk "
               "candidate dives under it takes the longest of them, when no stalk over berries reaches it (the line "
               "sorts as many as without the rule, and damages more than with it)"),
+    ParamSpec("stalk.node_arms_reach_body", _CFG.stalk_node_arms_reach_body, "A stalk splits into two arms at a "
+              "node, and both enter the cluster's body; a split one of whose arms ends free, away from the body, is "
+              "another cluster's stalk crossing this one: not a node, and the stalk runs on to the body (false: every "
+              "split is a node)"),
+    ParamSpec("stalk.require_holdable_length", _CFG.stalk_require_holdable_length, "A region whose seen stalk "
+              "(A-B, and B-E at a node) is shorter than the jaw must hold (grasp_planner.min_held_stalk_mm) is "
+              "reported seen but not graspable, not published: a cut piece of a stalk, a sliver, or a stalk mostly "
+              "hidden (false, the default: published, and the planner judges its pose; the line sorts more so)"),
     ParamSpec("stalk.tip_touch_mm", _CFG.stalk_tip_touch_mm, "A stalk candidate whose far end lies this close "
               "to another region is a stalk cut by that region or a sliver between the two, not a free end A: "
               "not taken (mm, 0 = off)", 0.0, 50.0),
@@ -292,6 +300,8 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         stalk_short_min_chroma=float(v["stalk.short_min_chroma"]),
         stalk_max_foot_dive_mm=float(v["stalk.max_foot_dive_mm"]),
         stalk_foot_dive_fallback=bool(v["stalk.foot_dive_fallback"]),
+        stalk_node_arms_reach_body=bool(v["stalk.node_arms_reach_body"]),
+        stalk_require_holdable_length=bool(v["stalk.require_holdable_length"]),
         stalk_tip_touch_mm=float(v["stalk.tip_touch_mm"]),
         stalk_tip_touch_fallback=bool(v["stalk.tip_touch_fallback"]),
         overlying_stalks=bool(v["stalk.overlying"]),

@@ -79,6 +79,14 @@ class PerceptionConfig:
     stalk_foot_dive_fallback: bool = False    # ... but a region whose every candidate dives takes the longest of
     #                                           them (after the search for stalks over berries): sorts as many as
     #                                           without the rule, and keeps 4 of its 14 fewer damaged (40 runs)
+    stalk_node_arms_reach_body: bool = True   # a node's arms both enter the body: a split whose arm ends free is
+    #                                           another cluster's stalk crossing this one, not a node, and the
+    #                                           stalk runs on to the body (docs/perception.md, "Thirtieth round")
+    stalk_require_holdable_length: bool = False  # true: a region whose seen stalk is shorter than the jaw must
+    #                                           hold (grasp_planner.min_held_stalk_mm) is seen but not graspable. On
+    #                                           first frames such stalks were cut pieces and slivers, none a cluster's
+    #                                           own stalk found; but the line sorts less, as the robot no longer tries
+    #                                           them (docs/perception.md, "Thirtieth round")
     stalk_tip_touch_mm: float = 0.0           # > 0: a candidate whose far end lies this close to another region
     #                                           is a cut stalk or a sliver, not a stalk's free end A; 0 = off (the
     #                                           default: the closed-loop line sorts more without the rule)
@@ -157,7 +165,8 @@ class PerceptionConfig:
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be >= 0 (0 = off), got {v}")
-        for name in ("stereo_samples_on_stalk", "stalk_tip_touch_fallback", "stalk_foot_dive_fallback"):
+        for name in ("stereo_samples_on_stalk", "stalk_tip_touch_fallback", "stalk_foot_dive_fallback",
+                     "stalk_node_arms_reach_body", "stalk_require_holdable_length"):
             v = getattr(self, name)
             if not isinstance(v, bool):
                 raise ValueError(f"{name} must be true or false, got {v!r}")
@@ -230,10 +239,20 @@ class ClusterObservation:
         return float(self.values[fx.FACTOR_NAMES.index(name)])
 
 
+#: rejection reasons of a region that is a cluster seen but not graspable now (its stalk hidden, or too little
+#: of it seen for the jaw); in the closed loop it may become graspable once the cluster on it is gone
+SEEN_NOT_GRASPABLE = ("no stalk visible", "stalk too short to grasp")
+
+
 @dataclass
 class RejectedRegion:
     region: ClusterRegion
     reason: str
+
+    @property
+    def seen_not_graspable(self) -> bool:
+        """A cluster seen, whose stalk is hidden or too short to grasp (not a failed measurement)."""
+        return self.reason.startswith(SEEN_NOT_GRASPABLE)
 
 
 @dataclass
@@ -309,7 +328,8 @@ def _pixel_configs(cfg: PerceptionConfig, scale: _Scale) -> tuple[SegmentationCo
                         branch_min_offset_px=scale.px(cfg.stalk_branch_offset_mm),
                         min_darkening=cfg.stalk_min_darkening, min_chroma=cfg.stalk_min_chroma,
                         short_reach_px=scale.px(cfg.stalk_short_reach_mm),
-                        short_min_chroma=cfg.stalk_short_min_chroma, max_foot_dive_mm=cfg.stalk_max_foot_dive_mm)
+                        short_min_chroma=cfg.stalk_short_min_chroma, max_foot_dive_mm=cfg.stalk_max_foot_dive_mm,
+                        node_arms_reach_body=cfg.stalk_node_arms_reach_body)
     berry = BerryConfig(min_diameter_px=scale.px(cfg.berry_min_diameter_mm),
                         max_diameter_px=scale.px(cfg.berry_max_diameter_mm))
     return seg, stalk, berry
@@ -703,7 +723,8 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
         box = (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))
         return detect_stalk(r.mask, (r.x, r.y), stalk_cfg, _crop(stalk_light, box),
                             _near_other_regions(seg.labels, r, touch_px) if touch_px and free_end_rule else None,
-                            _crop(dive_heights, box) if dive_rule else None)
+                            _crop(dive_heights, box) if dive_rule else None,
+                            _near_other_regions(seg.labels, r, 2) if stalk_cfg.node_arms_reach_body else None)
 
     def set_aside(**rule_off: bool) -> dict[int, StalkObservation]:
         """The stalk each region a rule left stalk-less would have without that rule."""
@@ -835,6 +856,13 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
             grasp = 0.5 * (A + B)
             seg_dir = (A - B)[:2]
         lp_mm = float(np.linalg.norm(seg_dir)) * 1000.0
+        # the whole seen stalk (A-B, and B-E at a node), along which the planner may place the jaw
+        seen_mm = float(np.linalg.norm(A - B) + np.linalg.norm(B - E)) * 1000.0
+        if cfg.stalk_require_holdable_length and seen_mm < cfg.grasp_planner.min_held_stalk_mm:
+            rejected.append(RejectedRegion(region, f"stalk too short to grasp: {seen_mm:.1f} mm of it seen, the jaw "
+                                                   f"must hold {cfg.grasp_planner.min_held_stalk_mm:.1f} mm "
+                                                   "(grasp_planner.min_held_stalk_mm)"))
+            continue
         others = [o.contour.astype(float) for o in seg.regions if o.label != region.label]
         obstacles = stereo.ray_plane_world(border, float(grasp[2]))[:, :2] * 1000.0
         if others:

@@ -35,6 +35,7 @@ class StalkConfig:
     short_reach_px: float = 0.0       # a candidate reaching less than this from the body must differ in colour
     short_min_chroma: float = 0.0     # ... by this (darkness alone does not pass it); 0 = off
     max_foot_dive_mm: float = 0.0     # a candidate this far below the body at its foot dives under it; 0 = off
+    node_arms_reach_body: bool = False  # a node's arms both enter the body; an arm ending free is a crossing stalk
 
     @property
     def uses_colour(self) -> bool:
@@ -56,6 +57,8 @@ class StalkConfig:
             raise ValueError(f"stalk short_min_chroma must be >= 0, got {self.short_min_chroma}")
         if not np.isfinite(self.max_foot_dive_mm) or self.max_foot_dive_mm < 0:
             raise ValueError(f"stalk max_foot_dive_mm must be >= 0, got {self.max_foot_dive_mm}")
+        if not isinstance(self.node_arms_reach_body, bool):
+            raise ValueError(f"stalk node_arms_reach_body must be true or false, got {self.node_arms_reach_body!r}")
         if self.min_elongation < 1:
             raise ValueError(f"stalk min_elongation must be >= 1, got {self.min_elongation}")
 
@@ -142,6 +145,41 @@ def _arm_end(pts: np.ndarray, db: np.ndarray) -> np.ndarray:
     """Mean of an arm's pixels nearest the body (where it enters the cluster)."""
     k = max(len(pts) // 8, 1)
     return pts[np.argsort(db)[:k]].mean(axis=0)
+
+
+def _free_arms(pts: np.ndarray, db: np.ndarray, g: np.ndarray, split_geo: float, step: float,
+               shape: tuple[int, int], reach_px: float, cut: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """The pixels of the arms beyond a band split that never come within `reach_px` of the body, and
+    how many arms do. An arm reaching `cut` (bool, like `shape`: pixels next to another region) is cut
+    there by a neighbour's region, which may hold the berry it enters: it is not free.
+
+    A node's two arms both enter the cluster (B->C, B->D end in its shoulder berries). Where another
+    cluster's stalk crosses this one, the band split is the crossing, and an arm of it ends free, away
+    from the body (first frames of seeds 3, 7 and 13: the arms of true nodes come within 2 px of the
+    body, the free arm of a crossing stays 19-115 px off; docs/perception.md, "Thirtieth round").
+    Two arms leaving the split at a narrow angle are still one piece in its first bands, so the arms
+    are read at the split and at quarter bands (`step`, a stalk width) up to two bands past it.
+    `pts`, `db`, `g`: the stalk's pixels, their distance to the body and geodesic distance from the tip."""
+    free = np.zeros(len(pts), bool)
+    n_reach = 0
+    for past in np.arange(0.0, 2.0 * step + 1e-9, max(step / 4.0, 1.0)):
+        idx = np.flatnonzero((g > split_geo + past) & ~free)
+        if not len(idx):
+            break
+        img = np.zeros(shape, np.uint8)
+        u, v = pts[idx, 0].astype(int), pts[idx, 1].astype(int)
+        img[v, u] = 1
+        n, alab = cv2.connectedComponents(img, connectivity=8)
+        arm_of = alab[v, u]
+        reach = 0
+        for j in range(1, n):
+            sel = arm_of == j
+            if float(db[idx[sel]].min()) > reach_px and (cut is None or not cut[v[sel], u[sel]].any()):
+                free[idx[sel]] = True
+            else:
+                reach += 1
+        n_reach = max(n_reach, reach)
+    return free, n_reach
 
 
 def _thin_parts(m: np.ndarray, cfg: StalkConfig) -> tuple[np.ndarray, np.ndarray, list] | None:
@@ -334,7 +372,8 @@ def _tip_is_free(cand: tuple, blocked: np.ndarray | None, pad: int) -> bool:
 
 def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
                  cfg: StalkConfig | None = None, light: np.ndarray | None = None,
-                 blocked: np.ndarray | None = None, heights: np.ndarray | None = None) -> StalkObservation | None:
+                 blocked: np.ndarray | None = None, heights: np.ndarray | None = None,
+                 neighbours: np.ndarray | None = None) -> StalkObservation | None:
     """Find the stalk of one cluster region (bool crop at `offset` = (x, y) in the image).
 
     Candidates are thin parts touching the body; the one reaching furthest from the
@@ -353,6 +392,10 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     > 0: a candidate whose foot lies that much below the body's surface beside it is a stalk that
     dives under the region's cluster, the stalk of a cluster beneath, and is not taken
     (docs/perception.md, "Twenty-ninth round").
+
+    With `cfg.node_arms_reach_body`, a split whose arm ends free, away from the body, is not a node
+    but another cluster's stalk crossing this one (_free_arms); an arm reaching `neighbours` (bool crop
+    like `mask`: pixels next to another region) is cut there, not free.
     """
     cfg = cfg or StalkConfig()
     pad = int(cfg.max_width_px) + 2
@@ -407,9 +450,19 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
                 has_node = True
                 node_geo = float(edges[k0])
             break
+    if has_node and cfg.node_arms_reach_body:
+        # a split with an arm ending free is another cluster's stalk crossing this one: its free arms are
+        # not this stalk's (a node only if two arms still enter the body). B goes on to the body; the
+        # stalk's line and pixels stay those up to the crossing, which may hold the other stalk beyond it
+        cut = None if neighbours is None else np.pad(np.asarray(neighbours, bool), pad)
+        free, n_reach = _free_arms(pts, db, g, node_geo, step, comp.shape, max(touch_px, step), cut)
+        if free.any():
+            pts, db, g = pts[~free], db[~free], g[~free]
+            tip = int(np.argmin(g))
+            has_node = n_reach >= 2
     main = g <= node_geo
     main_pts = pts[main] if main.sum() >= 4 else pts
-    line = cv2.fitLine(main_pts.astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).ravel()
+    line = cv2.fitLine((main_pts if has_node else pts).astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).ravel()
     t = np.array([line[0], line[1]], float)
     p0 = np.array([line[2], line[3]], float)
     # orient t from the body to the free end

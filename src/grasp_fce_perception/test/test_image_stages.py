@@ -216,7 +216,11 @@ def test_stalk_end_points_without_node():
     assert 3.0 < st.width_px < 10.0
 
 
-def test_stalk_with_node_finds_the_branch_point():
+@pytest.mark.parametrize("arms_reach_body", [False, True])
+def test_stalk_with_node_finds_the_branch_point(arms_reach_body):
+    """A node's arms both enter the body, so the crossing rule (`node_arms_reach_body`) keeps it a node."""
+    from grasp_fce_perception.stalk_detection import StalkConfig
+
     cs = [SynthCluster((170, 190), (70, 45), -30, node_length=40, stalk_length=40),
           SynthCluster((380, 170), (60, 40), 100, node_length=30)]
     img = render(cs)
@@ -224,7 +228,7 @@ def test_stalk_with_node_finds_the_branch_point():
     assert len(res.regions) == 2
     for c in cs:
         region = min(res.regions, key=lambda r: np.linalg.norm(r.contour.mean(0) - np.array(c.centre)))
-        st = detect_stalk(region.mask, (region.x, region.y))
+        st = detect_stalk(region.mask, (region.x, region.y), StalkConfig(node_arms_reach_body=arms_reach_body))
         assert st is not None and st.has_node
         assert np.linalg.norm(st.p_b - np.array(c.stalk_b)) < 15.0   # arms partly under the berries
         assert np.linalg.norm(st.p_a - np.array(c.stalk_a)) < 4.0
@@ -422,6 +426,55 @@ def test_a_stalk_whose_foot_lies_far_below_the_body_beside_it_dives_under_and_is
     dives = sorted(round(foot_dive_mm(c[2], c[3], body, h, cfg.max_width_px)) for c in cands)
     assert dives == [15, 47]
     assert foot_dive_mm(cands[0][2], cands[0][3], body, np.full_like(h, np.nan), 14.0) == float("-inf")
+
+
+def test_a_stalk_crossed_by_another_clusters_stalk_has_no_node_there_and_runs_on_to_the_body():
+    """`node_arms_reach_body`: a stalk leaving a body to the right, crossed half-way by another cluster's
+    stalk whose two ends lie free on the belt. Walking from the free end, the band splits at the crossing:
+    without the rule that is a node, and B is put there, 75 px short of the body; with it the crossing's
+    arms end free, so they are not this stalk's: no node, B at the body's edge."""
+    from grasp_fce_perception.stalk_detection import StalkConfig, _free_arms
+
+    mask = np.zeros((220, 360), np.uint8)
+    cv2.circle(mask, (120, 110), 60, 1, -1)
+    mask[106:114, 175:340] = 1                                   # the stalk: body edge at x 180, A at x 340
+    cv2.line(mask, (230, 40), (290, 180), 1, 7)                  # the other stalk, crossing at x ~260
+    mask = mask.astype(bool)
+    cfg = StalkConfig(max_width_px=14.0, min_length_px=12.0)
+    off = detect_stalk(mask, (0, 0), cfg)
+    assert off is not None and off.has_node
+    assert abs(off.p_b[0] - 260) < 20                            # B at the crossing
+    on = detect_stalk(mask, (0, 0), replace(cfg, node_arms_reach_body=True))
+    assert on is not None and not on.has_node and on.branch_ends == []
+    assert np.allclose(on.p_a, off.p_a) and abs(on.p_a[0] - 339) < 6 and abs(on.p_a[1] - 110) < 3
+    plain = np.zeros(mask.shape, np.uint8)
+    cv2.circle(plain, (120, 110), 60, 1, -1)
+    plain[106:114, 175:340] = 1
+    alone = detect_stalk(plain.astype(bool), (0, 0), cfg)        # the same stalk, nothing crossing it
+    assert alone is not None and not alone.has_node and abs(alone.p_b[0] - 183) < 6
+    assert np.linalg.norm(on.p_b - alone.p_b) < 5.0                # B where the stalk meets the body (a width)
+    # the stalk's pixels stay those from the free end to the crossing (beyond it they may be the other's)
+    assert np.array_equal(on.pixels, off.pixels)
+    # an arm whose end touches another region is cut there (it may enter a berry of that region), not free:
+    # with the lower arm's end next to a neighbour, two arms reach the body or a neighbour, and it is a node
+    neighbours = np.zeros(mask.shape, bool)
+    neighbours[170:190, 280:300] = True
+    cut = detect_stalk(mask, (0, 0), replace(cfg, node_arms_reach_body=True), neighbours=neighbours)
+    assert cut is not None and cut.has_node
+    assert abs(float(on.direction[1])) < 0.05
+    # the arms themselves: of the three beyond the crossing, only the stalk's own reaches the body (the
+    # upper crossing arm parts from it a few bands past the split)
+    pad = int(cfg.max_width_px) + 2
+    _, _, (cand,) = stalk_detection._thin_parts(np.pad(mask, pad), cfg)
+    _, comp, pts, db = cand
+    tip = int(np.argmax(db))
+    iu, iv = pts[:, 0].astype(int), pts[:, 1].astype(int)
+    g = stalk_detection.geodesic_steps(comp, (iv[tip], iu[tip]))[iv, iu].astype(float)
+    free, n_reach = _free_arms(pts, db, g, 80.0, 8.0, comp.shape, 7.0)
+    assert n_reach == 1
+    own = (np.abs(iv - pad - 110) <= 4) & (iu - pad < 250)         # the stalk's own run from the crossing to the body
+    assert free.sum() > 900 and not (free & own).any()
+    assert ((iv[~free] - pad > 102) & (iv[~free] - pad < 118) & (iu[~free] - pad < 250)).sum() > 0.9 * 8 * 65
 
 
 def test_disc_max_filter_is_the_max_of_its_five_rectangle_dilations():

@@ -8,6 +8,8 @@ found (stacked piles are measured by benchmarks/bench_perception.py).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -131,9 +133,13 @@ def test_stalk_pieces_ending_at_a_neighbour_are_not_published(cam):
     world = generate_batch("position_constraints", 3, 1)
     frame = render.StereoRenderer(cam).render(world)
     gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
+    # the length rule off in both, so that the counts compare the free-end rule alone (a cut piece is often
+    # too short to grasp too)
     with_rule = run_pipeline(frame.left, frame.right, cam, gripper, tool,
-                             PerceptionConfig(stalk_tip_touch_mm=3.0, stalk_tip_touch_fallback=False))
-    without = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig(stalk_tip_touch_mm=0.0))
+                             PerceptionConfig(stalk_tip_touch_mm=3.0, stalk_tip_touch_fallback=False,
+                                              stalk_require_holdable_length=False))
+    without = run_pipeline(frame.left, frame.right, cam, gripper, tool,
+                           PerceptionConfig(stalk_tip_touch_mm=0.0, stalk_require_holdable_length=False))
     cut = [r for r in with_rule.rejected if "ends at a neighbour's region" in r.reason]
     assert cut and all(r.reason.startswith("no stalk visible") for r in cut)
     assert len(with_rule.observations) == len(without.observations) - len(cut)
@@ -219,16 +225,43 @@ def test_a_stalk_that_dives_under_its_region_is_not_taken_for_the_regions_own(ca
     world = generate_batch("position_constraints", 3, 2)
     frame = render.StereoRenderer(cam).render(world)
     gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
-    off = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig(stalk_max_foot_dive_mm=0.0))
-    on = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig())
-    fallback = run_pipeline(frame.left, frame.right, cam, gripper, tool,
-                            PerceptionConfig(stalk_foot_dive_fallback=True))
+    # the length rule off, so that only the dive rule differs
+    base = PerceptionConfig(stalk_require_holdable_length=False)
+    off = run_pipeline(frame.left, frame.right, cam, gripper, tool, replace(base, stalk_max_foot_dive_mm=0.0))
+    on = run_pipeline(frame.left, frame.right, cam, gripper, tool, base)
+    fallback = run_pipeline(frame.left, frame.right, cam, gripper, tool, replace(base, stalk_foot_dive_fallback=True))
     assert PerceptionConfig().stalk_max_foot_dive_mm == 45.0
     before, after, back = (_stalk_owners(r, frame, world) for r in (off, on, fallback))
     assert before[3] == 1 and 3 not in after and back[3] == 1
     assert before[6] is None and after[6] == 6 and back[6] == 6
     assert any("dive under it" in r.reason for r in on.rejected)
     assert not any("dive under it" in r.reason for r in fallback.rejected)
+
+
+@pytest.mark.slow
+def test_a_region_whose_seen_stalk_is_shorter_than_the_jaw_holds_is_seen_but_not_graspable(cam):
+    """position_constraints #1 (seed 13), `stalk.require_holdable_length`: without the rule some regions are
+    published with a stalk shorter than the jaw must hold (grasp_planner.min_held_stalk_mm, 10 mm), and none of
+    them is a cluster's own stalk (its A is no cluster's A). With it they are reported seen but not graspable,
+    saying how much was seen, and every cluster found with its own stalk is still found. (Off by default: the
+    line sorts less with it.)"""
+    world = generate_batch("position_constraints", 13, 1)
+    frame = render.StereoRenderer(cam).render(world)
+    gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
+    on = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig(stalk_require_holdable_length=True))
+    off = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig())
+    need = PerceptionConfig().grasp_planner.min_held_stalk_mm
+    assert not PerceptionConfig().stalk_require_holdable_length and need == 10.0
+    short = [o for o in off.observations
+             if (np.linalg.norm(o.stalk_a - o.stalk_b) + np.linalg.norm(o.stalk_b - o.stalk_e)) * 1000 < need]
+    assert short
+    true_a = np.array([c.stalk_a for c in world.clusters.values()])
+    assert all(np.linalg.norm(true_a - o.stalk_a, axis=1).min() * 1000 > 15.0 for o in short)
+    too_short = [r for r in on.rejected if r.reason.startswith("stalk too short to grasp")]
+    assert {r.region.label for r in too_short} == {o.region_label for o in short}
+    assert all(r.seen_not_graspable and "the jaw must hold 10.0 mm" in r.reason for r in too_short)
+    assert len(on.observations) == len(off.observations) - len(short)
+    assert _own_stalk(on, frame, world) == _own_stalk(off, frame, world)
 
 
 @pytest.mark.slow
