@@ -147,6 +147,18 @@ def _arm_end(pts: np.ndarray, db: np.ndarray) -> np.ndarray:
     return pts[np.argsort(db)[:k]].mean(axis=0)
 
 
+#: an arm whose distance to the body falls by more than this per pixel along it heads for the body (_free_arms)
+_ARM_HEADING = 0.4
+
+
+def _heading(db: np.ndarray, g: np.ndarray) -> float:
+    """How an arm's distance to the body changes per pixel along it, from its start (the split) to its far end:
+    about -1 heading straight for the body, 0 running across, > 0 leading away (the 15 % of its pixels nearest
+    and farthest along it)."""
+    lo, hi = g <= np.percentile(g, 15), g >= np.percentile(g, 85)
+    return float((db[hi].mean() - db[lo].mean()) / max(float(g[hi].mean() - g[lo].mean()), 1.0))
+
+
 def _free_arms(pts: np.ndarray, db: np.ndarray, g: np.ndarray, split_geo: float, step: float,
                shape: tuple[int, int], reach_px: float, cut: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """The pixels of the arms beyond a band split that never come within `reach_px` of the body, and
@@ -159,6 +171,10 @@ def _free_arms(pts: np.ndarray, db: np.ndarray, g: np.ndarray, split_geo: float,
     body, the free arm of a crossing stays 19-115 px off; docs/perception.md, "Thirtieth round").
     Two arms leaving the split at a narrow angle are still one piece in its first bands, so the arms
     are read at the split and at quarter bands (`step`, a stalk width) up to two bands past it.
+    An arm heading for the body (its distance to it falling by more than `_ARM_HEADING` per pixel along
+    it) is a node's arm that the segmentation cut short, not free: on green and blue belts the arms of
+    true nodes ended 13-65 px short of the body with such a heading (-0.58 to -0.71), the free arms of
+    crossings ran across or away (-0.23 to +1.14).
     `pts`, `db`, `g`: the stalk's pixels, their distance to the body and geodesic distance from the tip."""
     free = np.zeros(len(pts), bool)
     n_reach = 0
@@ -174,7 +190,8 @@ def _free_arms(pts: np.ndarray, db: np.ndarray, g: np.ndarray, split_geo: float,
         reach = 0
         for j in range(1, n):
             sel = arm_of == j
-            if float(db[idx[sel]].min()) > reach_px and (cut is None or not cut[v[sel], u[sel]].any()):
+            if float(db[idx[sel]].min()) > reach_px and (cut is None or not cut[v[sel], u[sel]].any()) \
+                    and _heading(db[idx[sel]], g[idx[sel]]) >= -_ARM_HEADING:
                 free[idx[sel]] = True
             else:
                 reach += 1

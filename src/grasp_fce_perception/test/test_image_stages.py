@@ -477,6 +477,29 @@ def test_a_stalk_crossed_by_another_clusters_stalk_has_no_node_there_and_runs_on
     assert ((iv[~free] - pad > 102) & (iv[~free] - pad < 118) & (iu[~free] - pad < 250)).sum() > 0.9 * 8 * 65
 
 
+def test_a_node_arm_cut_short_of_the_body_but_heading_for_it_keeps_the_node():
+    """`node_arms_reach_body`: a node whose second arm the segmentation cut 38 px short of the body (on a
+    coloured belt a thin arm by the berries can break off) still heads for the body, so it is a node's
+    arm and not another stalk's free end; an arm of the same length running across is free."""
+    from grasp_fce_perception.stalk_detection import StalkConfig, _heading
+
+    def scene(second_end):
+        m = np.zeros((220, 360), np.uint8)
+        cv2.circle(m, (120, 110), 60, 1, -1)
+        m[106:114, 260:340] = 1                                   # the stalk, free end A at x 340
+        cv2.line(m, (262, 110), (176, 86), 1, 7)                  # arm B->D into the body
+        cv2.line(m, (262, 110), second_end, 1, 7)                 # the second arm
+        return m.astype(bool)
+
+    cfg = StalkConfig(max_width_px=14.0, min_length_px=12.0, node_arms_reach_body=True)
+    toward = detect_stalk(scene((215, 135)), (0, 0), cfg)          # heads for the body, stops 38 px short
+    assert toward is not None and toward.has_node and abs(toward.p_b[0] - 262) < 15
+    across = detect_stalk(scene((255, 172)), (0, 0), cfg)          # runs down, across the body's side
+    assert across is not None and not across.has_node
+    g = np.arange(50.0)
+    assert _heading(80.0 - 0.8 * g, g) < -0.4 < _heading(80.0 - 0.1 * g, g)
+
+
 def test_disc_max_filter_is_the_max_of_its_five_rectangle_dilations():
     """The chained row / column dilations give exactly the max of the five rectangle dilations."""
     rng = np.random.default_rng(4)
