@@ -134,9 +134,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               "candidate dives under it takes the longest of them, when no stalk over berries reaches it (the line "
               "sorts as many as without the rule, and damages more than with it)"),
     ParamSpec("stalk.node_arms_reach_body", _CFG.stalk_node_arms_reach_body, "A stalk splits into two arms at a "
-              "node, and both enter the cluster's body; a split one of whose arms ends free, away from the body, is "
-              "another cluster's stalk crossing this one: not a node, and the stalk runs on to the body (false: every "
-              "split is a node)"),
+              "node, and both enter the cluster's body; a split one of whose arms ends free (away from the body, "
+              "not heading for it, touching no other region) is another cluster's stalk crossing this one: not a "
+              "node, and B goes on to the body (false: every split is a node)"),
     ParamSpec("stalk.require_holdable_length", _CFG.stalk_require_holdable_length, "A region whose seen stalk "
               "(A-B, and B-E at a node) is shorter than the jaw must hold (grasp_planner.min_held_stalk_mm) is "
               "reported seen but not graspable, not published: a cut piece of a stalk, a sliver, or a stalk mostly "

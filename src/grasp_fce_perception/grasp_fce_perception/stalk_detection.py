@@ -410,9 +410,9 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
     dives under the region's cluster, the stalk of a cluster beneath, and is not taken
     (docs/perception.md, "Twenty-ninth round").
 
-    With `cfg.node_arms_reach_body`, a split whose arm ends free, away from the body, is not a node
-    but another cluster's stalk crossing this one (_free_arms); an arm reaching `neighbours` (bool crop
-    like `mask`: pixels next to another region) is cut there, not free.
+    With `cfg.node_arms_reach_body`, a split whose arm ends free, away from the body and not heading
+    for it, is not a node but another cluster's stalk crossing this one (_free_arms); an arm reaching
+    `neighbours` (bool crop like `mask`: pixels next to another region) is cut there, not free.
     """
     cfg = cfg or StalkConfig()
     pad = int(cfg.max_width_px) + 2
@@ -469,8 +469,9 @@ def detect_stalk(mask: np.ndarray, offset: tuple[int, int] = (0, 0),
             break
     if has_node and cfg.node_arms_reach_body:
         # a split with an arm ending free is another cluster's stalk crossing this one: its free arms are
-        # not this stalk's (a node only if two arms still enter the body). B goes on to the body; the
-        # stalk's line and pixels stay those up to the crossing, which may hold the other stalk beyond it
+        # not this stalk's (a node only if two arms still enter the body). B goes on to the body along the
+        # line of the pixels kept; the stalk's pixels stay those up to the crossing (past it they may be
+        # the other stalk's, which the search for stalks over berries must still find)
         cut = None if neighbours is None else np.pad(np.asarray(neighbours, bool), pad)
         free, n_reach = _free_arms(pts, db, g, node_geo, step, comp.shape, max(touch_px, step), cut)
         if free.any():
