@@ -717,14 +717,23 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCame
                "uniform": lambda: np.ones_like(grey)}[cfg.centroid_weights]()
     touch_px = max(round(scale.px(cfg.stalk_tip_touch_mm)), 1) if cfg.stalk_tip_touch_mm > 0 else 0
 
+    near: dict[tuple[int, int], np.ndarray] = {}
+
+    def near_others(r: ClusterRegion, px: int) -> np.ndarray:
+        """_near_other_regions once per region and distance (stalk_of asks again for the set-aside stalks)."""
+        if (r.label, px) not in near:
+            near[r.label, px] = _near_other_regions(seg.labels, r, px)
+        return near[r.label, px]
+
     def stalk_of(r: ClusterRegion, free_end_rule: bool = True, dive_rule: bool = True) -> StalkObservation | None:
         """The region's stalk, with the free-end rule (stalk.tip_touch_mm) and the dive rule
-        (stalk.max_foot_dive_mm) where they are on and asked for."""
+        (stalk.max_foot_dive_mm) where they are on and asked for; the crossing rule's neighbour pixels
+        (stalk.node_arms_reach_body) are those within 2 px of another region."""
         box = (slice(r.y, r.y + r.h), slice(r.x, r.x + r.w))
         return detect_stalk(r.mask, (r.x, r.y), stalk_cfg, _crop(stalk_light, box),
-                            _near_other_regions(seg.labels, r, touch_px) if touch_px and free_end_rule else None,
+                            near_others(r, touch_px) if touch_px and free_end_rule else None,
                             _crop(dive_heights, box) if dive_rule else None,
-                            _near_other_regions(seg.labels, r, 2) if stalk_cfg.node_arms_reach_body else None)
+                            near_others(r, 2) if stalk_cfg.node_arms_reach_body else None)
 
     def set_aside(**rule_off: bool) -> dict[int, StalkObservation]:
         """The stalk each region a rule left stalk-less would have without that rule."""
