@@ -81,6 +81,8 @@
       samples: 9
       samples_on_stalk: true # each sample on the stalk pixel nearest the chord B-A (a bent stalk); false: on the chord
       pad_left_edge: true    # SGBM's unmatched left band (~310 px) falls on padding, not on a pile near the left edge
+      height_map_range: full       # SGBM from the belt up to max_height_mm | adaptive: to the pile's top + margin (faster)
+      height_map_margin_mm: 40.0   # adaptive: searched this far above the top a half-resolution pass finds
     pile_order:
       min_step_mm: 5.0       # higher by this along a shared border = lies on it (ClusterFactors.lying_on_it; 0 = off)
       band_mm: 3.0           # the border: each region's pixels this close to the other

@@ -24,6 +24,7 @@ from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 
 _SGBM_MODES = {"3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY, "sgbm": cv2.STEREO_SGBM_MODE_SGBM,
                "hh4": cv2.STEREO_SGBM_MODE_HH4}
+_RANGE_MODES = ("adaptive", "full")
 
 
 @dataclass
@@ -42,6 +43,10 @@ class DepthSplitConfig:
     stalk_anchors: bool = True         # one stalk per cluster: pieces holding different stalks never merge
     min_border_px: int = 20
     pad_left_edge: bool = True         # pad the crops so SGBM's unmatched left band misses the piles (height_map)
+    range_mode: str = "full"           # SGBM search range: full (belt to max_height_mm) | adaptive (to the pile's top
+    #                                    + margin: ~15 % off the map, the line sorts about as many, docs/perception.md)
+    range_margin_mm: float = 40.0      # adaptive: searched this far above the pile's top (pile_top_mm)
+    top_percentile: float = 99.9       # adaptive: the pile's top is this percentile of a coarse pass's heights
 
     def validate(self) -> None:
         if not 0.1 <= self.scale <= 1.0:
@@ -52,6 +57,12 @@ class DepthSplitConfig:
             raise ValueError(f"depth split sgbm_mode must be one of {sorted(_SGBM_MODES)}, got {self.sgbm_mode!r}")
         if self.jump_mm_per_px <= 0:
             raise ValueError(f"jump_mm_per_px must be > 0, got {self.jump_mm_per_px}")
+        if self.range_mode not in _RANGE_MODES:
+            raise ValueError(f"height map range_mode must be one of {list(_RANGE_MODES)}, got {self.range_mode!r}")
+        if not 0.0 < self.range_margin_mm <= 1000.0:
+            raise ValueError(f"height map range_margin_mm must be in (0, 1000], got {self.range_margin_mm}")
+        if not 50.0 <= self.top_percentile <= 100.0:
+            raise ValueError(f"height map top_percentile must be in [50, 100], got {self.top_percentile}")
 
 
 def height_map(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel, max_height_mm: float,
@@ -62,13 +73,56 @@ def height_map(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCamera
     the right image is taken wide enough for the whole search range) and the rest is NaN.
     Disparity and height are computed at `cfg.scale` and brought to full size at the end.
 
+    With `cfg.range_mode` "adaptive" the search runs from the belt up to the pile's own top
+    (pile_top_mm, a pass at half that scale) plus `cfg.range_margin_mm`, never above
+    `max_height_mm`: SGBM's time grows with the number of disparities searched, and the
+    range up to 450 mm is twice what a pile of 200 mm needs. The crop stays the whole range's,
+    so "full" gives the heights of the code before the option to the bit, and "adaptive" the
+    same heights within 2 mm at 99.6 % or more of a frame's cluster pixels (docs/perception.md,
+    "Thirty-first round")."""
+    search = None
+    if cfg.range_mode == "adaptive":
+        top = pile_top_mm(left_rgb, right_rgb, stereo, max_height_mm, cfg, roi)
+        if np.isfinite(top):
+            search = max(top, 0.0) + cfg.range_margin_mm
+    heights, (y0, y1, x0, x1, ox) = _sgbm_heights(left_rgb, right_rgb, stereo, max_height_mm, cfg, roi, cfg.scale,
+                                                  search)
+    H, W = left_rgb.shape[:2]
+    out = np.full((H, W), np.nan, np.float32)
+    out[y0:y1, x0:x1] = cv2.resize(heights, (x1 - ox, y1 - y0), interpolation=cv2.INTER_NEAREST)[:, x0 - ox:]
+    return out
+
+
+def pile_top_mm(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel, max_height_mm: float,
+                cfg: DepthSplitConfig, roi: tuple[int, int, int, int] | None = None) -> float:
+    """The pile's top (mm above the belt; NaN when nothing matched): the `cfg.top_percentile`
+    of the matched heights of a pass at half of `cfg.scale` over the whole range.
+
+    That pass costs about an eighth of the full one (a quarter of the pixels, half the
+    disparities). The percentile, not the maximum, so that a few wrong matches above the pile
+    do not widen the range; SGBM's speckle filter has removed most of them already."""
+    heights, _ = _sgbm_heights(left_rgb, right_rgb, stereo, max_height_mm, cfg, roi, 0.5 * cfg.scale)
+    valid = heights[np.isfinite(heights)]
+    return float(np.percentile(valid, cfg.top_percentile)) if valid.size else float("nan")
+
+
+def _sgbm_heights(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCameraModel, max_height_mm: float,
+                  cfg: DepthSplitConfig, roi: tuple[int, int, int, int] | None, s: float,
+                  search_height_mm: float | None = None) -> tuple[np.ndarray, tuple[int, int, int, int, int]]:
+    """SGBM heights (mm, NaN unmatched) at scale `s` of the (padded) crop round `roi`, and the
+    crop in image px: (y0, y1, x0, x1, ox), ox = x0 minus the left padding.
+
     SGBM leaves the first minDisparity + numDisparities columns of its input unmatched (~310 px
-    here). Where the image has fewer columns left of the box than that, both crops are padded on
-    the left (edge pixels repeated) so that the band falls on the padding: a pile near the image's
-    left edge gets its heights wherever its right-image match lies inside the right image (it was
-    NaN there, and the planner, the height split and the pile order saw no berries:
-    docs/perception.md, "Fourteenth round")."""
-    s = cfg.scale
+    at the full range). Where the image has fewer columns left of the box than that, both crops are
+    padded on the left (edge pixels repeated) so that the band falls on the padding: a pile near the
+    image's left edge gets its heights wherever its right-image match lies inside the right image
+    (it was NaN there, and the planner, the height split and the pile order saw no berries:
+    docs/perception.md, "Fourteenth round").
+
+    `search_height_mm` (below `max_height_mm`) narrows the disparities searched, not the crop: the
+    image is resampled exactly as for the whole range (a crop of another width is resampled at a
+    slightly other scale, and its heights differed by more than 2 mm at 10-25 % of the pixels of
+    some frames), so the heights inside the narrower range are nearly those of the whole one."""
     H, W = left_rgb.shape[:2]
     d_lo_full, d_hi_full = stereo.search_disparities(max_height_mm)
     pad = 48              # SGBM's path costs need context beyond the clusters
@@ -81,6 +135,10 @@ def height_map(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCamera
         lpad = -(-lpad // step) * step               # whole SGBM pixels: the image keeps its sampling phase
     y0, x1, y1 = (0, W, H) if roi is None else (max(ry - pad, 0), min(rx + rw + pad, W), min(ry + rh + pad, H))
     ox = x0 - lpad                                   # the (padded) crop's first column in image px
+    if search_height_mm is not None and search_height_mm < max_height_mm:
+        # the crop stays the whole range's (see above); SGBM then also matches the columns left of the box
+        # that the narrower range's band no longer covers, which costs part of the saving
+        d_hi_full = stereo.search_disparities(search_height_mm)[1]
     lg = cv2.cvtColor(left_rgb[y0:y1, x0:x1], cv2.COLOR_RGB2GRAY)
     rg = cv2.cvtColor(right_rgb[y0:y1, x0:x1], cv2.COLOR_RGB2GRAY)
     if lpad:
@@ -115,9 +173,7 @@ def height_map(left_rgb: np.ndarray, right_rgb: np.ndarray, stereo: StereoCamera
     vs = ((y0 + (np.arange(h, dtype=np.float32) + 0.5) * sy - 0.5 - stereo.left.cy) / stereo.left.fy)[:, None]
     height = (T[2, 0] * us * z + T[2, 1] * vs * z + T[2, 2] * z + T[2, 3]) * 1000.0
     height = np.where(np.isfinite(z), height, np.nan).astype(np.float32)
-    out = np.full((H, W), np.nan, np.float32)
-    out[y0:y1, x0:x1] = cv2.resize(height, (cw, y1 - y0), interpolation=cv2.INTER_NEAREST)[:, lpad:]
-    return out
+    return height, (y0, y1, x0, x1, ox)
 
 
 def _smoothed_height(height: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -207,6 +207,13 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stereo.pad_left_edge", _DS.pad_left_edge, "The height map's crops are padded on the left so that "
               "SGBM's unmatched first minDisparity + numDisparities columns (~310 px) miss a pile near the image's "
               "left edge (false: those columns have no height)"),
+    ParamSpec("stereo.height_map_range", _DS.range_mode, "The height map's SGBM search range: full (from the belt "
+              "up to stereo.max_height_mm) or adaptive (up to the pile's top, found by a pass at half the resolution, "
+              "plus stereo.height_map_margin_mm: about 15 % less time for the map, the same heights within 2 mm at "
+              "99.6 % of the pixels; the line sorted 1 % fewer over 52 runs, docs/perception.md)",
+              choices=("full", "adaptive")),
+    ParamSpec("stereo.height_map_margin_mm", _DS.range_margin_mm, "adaptive: the height map searches this far "
+              "above the pile's top (mm; the coarse pass puts the top 5-20 mm below the highest berry)", 5.0, 500.0),
     ParamSpec("factors.centroid_weights", _CFG.centroid_weights, "f(x, y) of Eq 25: grey, saturation or "
               "uniform", choices=("grey", "saturation", "uniform")),
     ParamSpec("factors.occlusion_line", _CFG.occlusion_line, "Eq 23: line splitting the cluster into halves: "
@@ -287,7 +294,9 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
     cfg = PerceptionConfig(
         segmentation=seg, segmenter=v["segmentation.method"], learned=learned,
         learned_splits=bool(v["segmentation.learned_splits"]), stereo=stereo,
-        depth_split=DepthSplitConfig(pad_left_edge=bool(v["stereo.pad_left_edge"])),
+        depth_split=DepthSplitConfig(pad_left_edge=bool(v["stereo.pad_left_edge"]),
+                                     range_mode=str(v["stereo.height_map_range"]),
+                                     range_margin_mm=float(v["stereo.height_map_margin_mm"])),
         min_cluster_area_mm2=float(v["clusters.min_area_mm2"]),
         max_hole_area_mm2=max(float(v["clusters.max_hole_area_mm2"]), 1e-6),
         close_mm=max(float(v["clusters.close_mm"]), 1e-6),
