@@ -3,7 +3,8 @@
 Usage:
     python benchmarks/bench_perception.py [--scenes N] [--families a,b] [--seed S] [--belt COLOUR]
                                           [--threads N] [--repeat R] [--factors] [--pick-test] [--explain]
-                                          [--set FIELD=VALUE] [--perception-src DIR] [--true-regions] [--json] [-v]
+                                          [--set FIELD=VALUE] [--ab FIELD=VALUE] [--perception-src DIR]
+                                          [--true-regions] [--json] [-v]
 
 Renders `--scenes` batches per family with the world's renderer (cached in
 --cache), runs the perception pipeline on one core by default (OpenCV
@@ -31,19 +32,24 @@ threads = --threads, 1), and compares every published cluster with the world:
 - the machine's speed before and after the frames (machine_speed.py: a Python loop and an OpenCV
   blur), so that frame times of different days can be compared;
 - with --true-regions, the pipeline runs on the renderer's true visible regions instead of its
-  segmentation (its three region splits off): what a perfect segmentation would buy.
+  segmentation (its three region splits off): what a perfect segmentation would buy;
+- with --ab FIELD=VALUE, a second configuration runs on every frame right after the first, as often,
+  and only its times are kept: a speed comparison in which both see the same machine moments (two
+  runs of the benchmark minutes apart differ by 10-40 % on a shared VM).
 
 Ground truth is used here only, never by the pipeline. With --json the last
 stdout line is one JSON object:
 {"families": {name: {"own_stalk_recall", "false_detection_rate", "stalk_a_p90_mm",
 "stalk_b_p90_mm", "grasp_on_stalk_rate", "time_median_ms", ...}}, "time_median_ms": ...,
 "stage_median_ms": {...}, "belt": ..., "seed": ..., "scenes": ...,
-"machine_speed": {"python_loop_s": [before, after], "opencv_blur_ms": [before, after]}, "true_regions": ...}.
+"machine_speed": {"python_loop_s": [before, after], "opencv_blur_ms": [before, after]}, "true_regions": ...,
+with --ab also "ab": {"set", "time_median_ms", "time_median_ms_base", "ratio_median", "stage_median_ms"}}.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import hashlib
 import json
 import sys
@@ -286,17 +292,30 @@ def _spearman(pairs: list[tuple[float, float]]) -> float:
     return float(spearmanr(a, b)[0])
 
 
+def _keep_fastest(best: dict[str, float], wall: float, cpu: float, timings: dict[str, float]) -> None:
+    """--repeat: a frame's time, CPU time and each stage's are the fastest of its runs."""
+    best["_wall"] = min(best.get("_wall", wall), wall)
+    best["_cpu"] = min(best.get("_cpu", cpu), cpu)
+    for name, sec in timings.items():
+        best[name] = min(best.get(name, sec), sec)
+
+
 def _stats(v: list[float], q: float) -> float:
     return float(np.percentile(v, q)) if len(v) else float("nan")
 
 
 def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg: PerceptionConfig,
                     gripper: GripperGeometry, tool: ToolPose, cache: Path | None,
-                    progress: Progress | None = None) -> dict:
-    """Run the pipeline on the family's scenes and score it against the world."""
+                    progress: Progress | None = None, cfg_b: PerceptionConfig | None = None) -> dict:
+    """Run the pipeline on the family's scenes and score it against the world.
+
+    `cfg_b` (--ab): a second configuration run on every frame right after `cfg`, as often, for its
+    times only (the scores are `cfg`'s): the two see the same machine moment frame by frame."""
     times: list[float] = []
     cpu: list[float] = []
     stages: dict[str, list[float]] = {}
+    times_b: list[float] = []                       # --ab: the second configuration's
+    stages_b: dict[str, list[float]] = {}
     n_true = n_stalk = n_det = n_false = n_wrong = n_dup = n_nothing = n_own = n_grasp_on = 0
     n_seen_hidden = n_hidden_published = 0
     a_err, b_err, area_err, node_ok = [], [], [], []
@@ -313,19 +332,29 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
         # --repeat: the frame's time is its fastest of the repeats (the same output each time), so
         # a busy or noisy machine stretches fewer of them; each stage likewise
         best: dict[str, float] = {}
-        for _ in range(a.repeat):
-            t0, c0 = time.perf_counter(), time.process_time()
-            res = run_pipeline(fr["left"], fr["right"], cam, gripper, tool, cfg,
-                               regions=fr["label"] if a.true_regions else None)
-            wall, used = time.perf_counter() - t0, time.process_time() - c0
-            best["_wall"] = min(best.get("_wall", wall), wall)
-            best["_cpu"] = min(best.get("_cpu", used), used)
-            for name, sec in res.timings.items():
-                best[name] = min(best.get(name, sec), sec)
+        best_b: dict[str, float] = {}
+        for rep in range(a.repeat):
+            # --ab: the two take turns first (a frame's first run fills caches, e.g. the thin parts', that the
+            # next runs of that frame use), so each one's fastest run is one after the other's
+            order = ((cfg, best), (cfg_b, best_b)) if rep % 2 == 0 else ((cfg_b, best_b), (cfg, best))
+            for c, b in order:
+                if c is None:
+                    continue
+                t0, c0 = time.perf_counter(), time.process_time()
+                out = run_pipeline(fr["left"], fr["right"], cam, gripper, tool, c,
+                                   regions=fr["label"] if a.true_regions else None)
+                _keep_fastest(b, time.perf_counter() - t0, time.process_time() - c0, out.timings)
+                if c is cfg:
+                    res = out
         times.append(best.pop("_wall"))
         cpu.append(best.pop("_cpu"))
         for name, sec in best.items():
             stages.setdefault(name, []).append(sec * 1000.0)
+        if cfg_b is not None:
+            times_b.append(best_b.pop("_wall"))
+            best_b.pop("_cpu")
+            for name, sec in best_b.items():
+                stages_b.setdefault(name, []).append(sec * 1000.0)
         truth_tab = true_factor_table(world, cam, gripper, tool, fr) if a.factors else {}
         visible = {cid: int((label == cid).sum()) for cid in world.clusters}
         stalk_visible = {cid: int(((label == cid) & (part == 3)).sum()) for cid in world.clusters}
@@ -396,7 +425,7 @@ def evaluate_family(fam: str, a: argparse.Namespace, cam: StereoCameraModel, cfg
         "pick_results": picks, "pick_ok_rate": _ok_rate(picks),
         "true_planner_pick_results": true_picks, "true_planner_pick_ok_rate": _ok_rate(true_picks),
         "stage_median_ms": {s: float(np.median(v)) for s, v in stages.items()},
-        "_times": times, "_cpu": cpu, "_stages": stages,
+        "_times": times, "_cpu": cpu, "_stages": stages, "_times_b": times_b, "_stages_b": stages_b,
         "factor_error_median_p90": {n: (_stats(v, 50), _stats(v, 90)) for n, v in fac_err.items() if v},
     }
 
@@ -478,6 +507,10 @@ def main() -> None:
                     help="the renderer's true visible regions instead of the segmentation, the height, stalk and "
                          "overlying splits off: what a perfect segmentation would buy (run_pipeline regions=)")
     ap.add_argument("--cache", default="/tmp/grasp_fce_bench_cache", help="rendered-scene cache ('' = none)")
+    ap.add_argument("--ab", action="append", default=[], metavar="FIELD=VALUE",
+                    help="also time a second configuration (the --set one with this override too) on every frame, "
+                         "right after the first and as often (--repeat): a speed A/B in the same machine moments, "
+                         "frame by frame (the scores stay the first configuration's; JSON key \"ab\")")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a PerceptionConfig field, e.g. depth_split.scale=0.25 (repeatable)")
     ap.add_argument("--perception-src", default=str(PERCEPTION_SRC),
@@ -512,6 +545,20 @@ def main() -> None:
     except ValueError as e:
         print(f"bench_perception: --set: {e}", file=sys.stderr)
         sys.exit(2)
+    cfg_b = None
+    if a.ab and a.repeat < 2:
+        print("bench_perception: --ab needs --repeat 2 or more: a frame's first run fills caches that the next "
+              "runs of the frame use, so the two configurations take turns first", file=sys.stderr)
+        sys.exit(2)
+    if a.ab:
+        cfg_b = copy.deepcopy(cfg)
+        try:
+            for item in a.ab:
+                apply_override(cfg_b, item)
+            cfg_b.validate()
+        except ValueError as e:
+            print(f"bench_perception: --ab: {e}", file=sys.stderr)
+            sys.exit(2)
     cache = Path(a.cache) if a.cache else None
     print(f"perception benchmark: {a.scenes} scene(s) per family, seed {a.seed}, belt {a.belt}, "
           f"{cam.width}x{cam.height}, OpenCV threads {cv2.getNumThreads()}, "
@@ -523,8 +570,13 @@ def main() -> None:
     results = {}
     progress = Progress(len(families) * a.scenes, a.quiet)
     for fam in families:
-        results[fam] = evaluate_family(fam, a, cam, cfg, gripper, tool, cache, progress)
+        results[fam] = evaluate_family(fam, a, cam, cfg, gripper, tool, cache, progress, cfg_b)
         print_family(fam, results[fam])
+    all_times_b = [t for r in results.values() for t in r.pop("_times_b")]
+    stage_b: dict[str, list[float]] = {}
+    for r in results.values():
+        for st, v in r.pop("_stages_b").items():
+            stage_b.setdefault(st, []).extend(v)
     all_times = [t for r in results.values() for t in r.pop("_times")]
     all_cpu = [t for r in results.values() for t in r.pop("_cpu")]
     stage_all: dict[str, list[float]] = {}
@@ -549,6 +601,17 @@ def main() -> None:
               "cpu_median_ms": float(np.median(all_cpu)) * 1000.0,
               "stage_median_ms": stage_med, "belt": a.belt, "seed": a.seed, "scenes": a.scenes,
               "threads": a.threads, "repeat": a.repeat, "machine_speed": speed, "true_regions": a.true_regions}
+    if cfg_b is not None:
+        ratio = np.asarray(all_times_b) / np.asarray(all_times)
+        result["ab"] = {"set": list(a.ab), "time_median_ms": float(np.median(all_times_b)) * 1000.0,
+                        "time_median_ms_base": result["time_median_ms"], "ratio_median": float(np.median(ratio)),
+                        "stage_median_ms": {st: float(np.median(v)) for st, v in stage_b.items()}}
+        ab = result["ab"]
+        print(f"A/B (--ab {' '.join(a.ab)}), the two run frame by frame: {ab['time_median_ms_base']:.1f} ms "
+              f"without, {ab['time_median_ms']:.1f} ms with it, median per frame; per-frame ratio median "
+              f"{ab['ratio_median']:.3f}")
+        print("| " + " | ".join(ab["stage_median_ms"]) + " |")
+        print("| " + " | ".join(f"{v:.1f}" for v in ab["stage_median_ms"].values()) + " |")
     if a.plot is not None:
         import plots
 

@@ -80,11 +80,30 @@ def test_a_stalk_running_alongside_another_clusters_is_told_from_one_apart():
                                             (("--families", "nope"), "unknown family 'nope'"),
                                             (("--scenes", "0"), "--scenes must be >= 1"),
                                             (("--repeat", "0"), "--repeat must be >= 1"),
-                                            (("--set", "no_such_field=1"), "no config field")])
+                                            (("--set", "no_such_field=1"), "no config field"),
+                                            (("--ab", "depth_split.range_mode=adaptive"), "--ab needs --repeat 2"),
+                                            (("--repeat", "2", "--ab", "no_such_field=1"), "--ab: no config field")])
 def test_bad_arguments_exit_2_with_one_line(tmp_path, args, what):
     out = _run(*args, cache=tmp_path)
     assert out.returncode == 2
     assert what in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_ab_times_a_second_configuration_frame_by_frame_and_keeps_the_first_ones_scores(tmp_path):
+    """--ab: both configurations run on every frame, taking turns first; the scores are the first one's."""
+    args = ("--scenes", "1", "--families", "robot_pose", "--repeat", "2", "--json")
+    plain = _run(*args, cache=tmp_path)
+    ab = _run(*args, "--ab", "depth_split.range_mode=adaptive", cache=tmp_path)
+    assert plain.returncode == 0 and ab.returncode == 0, plain.stderr + ab.stderr
+    p, r = (json.loads(o.stdout.strip().splitlines()[-1]) for o in (plain, ab))
+    assert "ab" not in p
+    assert r["ab"]["set"] == ["depth_split.range_mode=adaptive"]
+    assert r["ab"]["time_median_ms"] > 0 and r["ab"]["time_median_ms_base"] == r["time_median_ms"]
+    assert 0.2 < r["ab"]["ratio_median"] < 5.0 and set(r["ab"]["stage_median_ms"]) >= {"depth_split", "total"}
+    scores = ("own_stalk_recall", "false_detection_rate", "stalk_a_p90_mm", "stalk_b_p90_mm", "detections")
+    assert all(p["families"]["robot_pose"][k] == r["families"]["robot_pose"][k] for k in scores)
+    assert "A/B (--ab depth_split.range_mode=adaptive)" in ab.stdout
 
 
 def test_a_cluster_split_in_two_is_found_by_the_piece_with_its_stalk_whichever_is_published_first():
