@@ -483,6 +483,18 @@ def apply_override(cfg: object, item: str) -> None:
     setattr(obj, name, tuple(value) if isinstance(value, list) else value)
 
 
+def _overridden(cfg: PerceptionConfig, items: list[str], flag: str) -> PerceptionConfig:
+    """`cfg` with the FIELD=VALUE `items` applied and validated; a bad one exits 2 with one line naming `flag`."""
+    try:
+        for item in items:
+            apply_override(cfg, item)
+        cfg.validate()
+    except ValueError as e:
+        print(f"bench_perception: {flag}: {e}", file=sys.stderr)
+        sys.exit(2)
+    return cfg
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", type=int, default=4, help="batches per family")
@@ -538,27 +550,12 @@ def main() -> None:
     cfg = PerceptionConfig()
     if a.true_regions:
         cfg = cfg.without_region_splits()       # the given regions are whole clusters
-    try:
-        for item in a.set:
-            apply_override(cfg, item)
-        cfg.validate()
-    except ValueError as e:
-        print(f"bench_perception: --set: {e}", file=sys.stderr)
-        sys.exit(2)
-    cfg_b = None
+    _overridden(cfg, a.set, "--set")
     if a.ab and a.repeat < 2:
         print("bench_perception: --ab needs --repeat 2 or more: a frame's first run fills caches that the next "
               "runs of the frame use, so the two configurations take turns first", file=sys.stderr)
         sys.exit(2)
-    if a.ab:
-        cfg_b = copy.deepcopy(cfg)
-        try:
-            for item in a.ab:
-                apply_override(cfg_b, item)
-            cfg_b.validate()
-        except ValueError as e:
-            print(f"bench_perception: --ab: {e}", file=sys.stderr)
-            sys.exit(2)
+    cfg_b = _overridden(copy.deepcopy(cfg), a.ab, "--ab") if a.ab else None
     cache = Path(a.cache) if a.cache else None
     print(f"perception benchmark: {a.scenes} scene(s) per family, seed {a.seed}, belt {a.belt}, "
           f"{cam.width}x{cam.height}, OpenCV threads {cv2.getNumThreads()}, "
