@@ -56,7 +56,7 @@
       short_reach_mm: 20.0   # a candidate reaching less than this from the body passes by colour alone ...
       short_min_chroma: 0.0  # ... differing by this (short dark gaps between berries are of their colour); 0 = off (0.015: fewer false detections, the line sorts less)
       max_foot_dive_mm: 45.0   # a candidate whose foot lies this far below the body beside it dives under it (a stalk of a cluster beneath): not taken; 0 = off
-      foot_dive_fallback: false  # true: a region whose every candidate dives takes the longest (sorts as many as without the rule; damages more than with it)
+      foot_dive_fallback: true   # a region whose every candidate dives takes the longest (the line sorts 37 more of 52 runs' 1,756, damages 9 more; false: fewer false detections)
       node_arms_reach_body: true   # a split whose arm ends free (away from the body, not heading for it, touching no other region) is a crossing stalk, not a node
       require_holdable_length: false  # true: a seen stalk shorter than grasp_planner.min_held_stalk_mm is seen, not graspable (fewer false detections, the line sorts less)
       tip_touch_mm: 0.0      # > 0 (e.g. 3.0): a candidate whose far end touches another region is a cut stalk / sliver; 0 = off (the line sorts more)

@@ -131,8 +131,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               "much below the surface of the region's body beside it (stereo heights) goes on under that cluster: "
               "it is the stalk of a cluster beneath, not the region's, and is not taken (mm, 0 = off)", 0.0, 500.0),
     ParamSpec("stalk.foot_dive_fallback", _CFG.stalk_foot_dive_fallback, "... but a region whose every stalk "
-              "candidate dives under it takes the longest of them, when no stalk over berries reaches it (the line "
-              "sorts as many as without the rule, and damages more than with it)"),
+              "candidate dives under it takes the longest of them, when no stalk over berries reaches it (a bottom "
+              "cluster's own stalk can look diving; the line sorts 2 % more with it over 52 runs and damages 5 % "
+              "more; false: fewer false detections on first frames)"),
     ParamSpec("stalk.node_arms_reach_body", _CFG.stalk_node_arms_reach_body, "A stalk splits into two arms at a "
               "node, and both enter the cluster's body; a split one of whose arms ends free (away from the body, "
               "not heading for it, touching no other region) is another cluster's stalk crossing this one: not a "

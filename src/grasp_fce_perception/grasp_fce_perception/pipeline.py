@@ -76,9 +76,9 @@ class PerceptionConfig:
     #                                           beside it dives under the cluster (a stalk of a cluster beneath)
     #                                           and is not the region's stalk; 0 = off (docs/perception.md,
     #                                           "Twenty-ninth round": 9 % less damage on the line)
-    stalk_foot_dive_fallback: bool = False    # ... but a region whose every candidate dives takes the longest of
-    #                                           them (after the search for stalks over berries): sorts as many as
-    #                                           without the rule, and keeps 4 of its 14 fewer damaged (40 runs)
+    stalk_foot_dive_fallback: bool = True     # ... but a region whose every candidate dives takes the longest of
+    #                                           them (after the search for stalks over berries): the line sorts
+    #                                           37 more over 52 runs, damages 9 more ("Thirty-first round")
     stalk_node_arms_reach_body: bool = True   # a node's arms both enter the body: a split whose arm ends free is
     #                                           another cluster's stalk crossing this one, not a node, and the
     #                                           stalk runs on to the body (docs/perception.md, "Thirtieth round")

@@ -160,12 +160,14 @@ def test_stalks_lying_over_a_neighbours_berries_are_found(cam):
     frame = render.StereoRenderer(cam).render(world)
     gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
     # with the free-end rule (3 mm) and without its fallback: without the rule (the default) or with the
-    # fallback, cut stalks are published by design (test_a_region_left_without_a_stalk_takes_its_cut_candidate)
+    # fallback, cut stalks are published by design (test_a_region_left_without_a_stalk_takes_its_cut_candidate);
+    # and without the dive rule's fallback, which gives a region no stalk over berries reached its diving one
     with_search = run_pipeline(frame.left, frame.right, cam, gripper, tool,
-                               PerceptionConfig(stalk_tip_touch_mm=3.0, stalk_tip_touch_fallback=False))
+                               PerceptionConfig(stalk_tip_touch_mm=3.0, stalk_tip_touch_fallback=False,
+                                                stalk_foot_dive_fallback=False))
     without = run_pipeline(frame.left, frame.right, cam, gripper, tool,
                            PerceptionConfig(stalk_tip_touch_mm=3.0, overlying_stalks=False,
-                                            stalk_tip_touch_fallback=False))
+                                            stalk_tip_touch_fallback=False, stalk_foot_dive_fallback=False))
 
     def own_a(res):
         return {cid for cid, cl in world.clusters.items()
@@ -220,13 +222,14 @@ def test_a_stalk_that_dives_under_its_region_is_not_taken_for_the_regions_own(ca
     """position_constraints #2 (seed 3), `stalk.max_foot_dive_mm`: cluster 1's stalk leaves from under
     cluster 3, whose own stalk is hidden. Without the rule cluster 3's region is published with cluster 1's
     stalk (the robot would lift cluster 1 from under cluster 3); with it (45 mm, the default) the region is
-    rejected with the reason, and with `stalk.foot_dive_fallback` it takes that stalk again. Cluster 6's region
-    has a longer thin part that dives under it and its own stalk: with the rule it is published with its own."""
+    rejected with the reason, and with `stalk.foot_dive_fallback` (the default since the thirty-first round) it
+    takes that stalk again. Cluster 6's region has a longer thin part that dives under it and its own stalk:
+    with the rule it is published with its own."""
     world = generate_batch("position_constraints", 3, 2)
     frame = render.StereoRenderer(cam).render(world)
     gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
-    # the length rule off, so that only the dive rule differs
-    base = PerceptionConfig(stalk_require_holdable_length=False)
+    # the length rule off, so that only the dive rule differs; the rule first without its fallback
+    base = PerceptionConfig(stalk_require_holdable_length=False, stalk_foot_dive_fallback=False)
     off = run_pipeline(frame.left, frame.right, cam, gripper, tool, replace(base, stalk_max_foot_dive_mm=0.0))
     on = run_pipeline(frame.left, frame.right, cam, gripper, tool, base)
     fallback = run_pipeline(frame.left, frame.right, cam, gripper, tool, replace(base, stalk_foot_dive_fallback=True))
@@ -236,6 +239,28 @@ def test_a_stalk_that_dives_under_its_region_is_not_taken_for_the_regions_own(ca
     assert before[6] is None and after[6] == 6 and back[6] == 6
     assert any("dive under it" in r.reason for r in on.rejected)
     assert not any("dive under it" in r.reason for r in fallback.rejected)
+
+
+@pytest.mark.slow
+def test_a_bottom_clusters_own_stalk_taken_for_a_diving_one_is_published_by_the_fallback(cam):
+    """mixed #1 (seed 139), why `stalk.foot_dive_fallback` is the default: cluster 3 lies at the bottom (2 rests
+    on it, 1 on 2), and the region of its free side holds its own stalk, whose foot the rule measures as
+    diving (the body beside it is raised by what lies on 3). Without the fallback that region is rejected and
+    cluster 3 is never seen with a stalk; on the line the batch then sorted 1 of its 4 clusters, with the
+    fallback all 4 (docs/accuracy.md, "Thirty-first round")."""
+    world = generate_batch("mixed", 139, 1)
+    frame = render.StereoRenderer(cam).render(world)
+    gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
+    assert PerceptionConfig().stalk_foot_dive_fallback is True
+    a3 = np.asarray(world.clusters[3].stalk_a, float)
+
+    def has_own_stalk_of_3(res) -> bool:
+        return any(np.linalg.norm(o.stalk_a - a3) < 0.015 for o in res.observations)
+
+    strict = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig(stalk_foot_dive_fallback=False))
+    default = run_pipeline(frame.left, frame.right, cam, gripper, tool, PerceptionConfig())
+    assert not has_own_stalk_of_3(strict) and any("dive under it" in r.reason for r in strict.rejected)
+    assert has_own_stalk_of_3(default) and not any("dive under it" in r.reason for r in default.rejected)
 
 
 @pytest.mark.slow
