@@ -24,7 +24,7 @@ from grasp_fce_perception.stereo_camera_model import StereoCameraModel
 
 _SGBM_MODES = {"3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY, "sgbm": cv2.STEREO_SGBM_MODE_SGBM,
                "hh4": cv2.STEREO_SGBM_MODE_HH4}
-_RANGE_MODES = ("adaptive", "full")
+RANGE_MODES = ("full", "adaptive")     # DepthSplitConfig.range_mode (stereo.height_map_range)
 
 
 @dataclass
@@ -57,8 +57,8 @@ class DepthSplitConfig:
             raise ValueError(f"depth split sgbm_mode must be one of {sorted(_SGBM_MODES)}, got {self.sgbm_mode!r}")
         if self.jump_mm_per_px <= 0:
             raise ValueError(f"jump_mm_per_px must be > 0, got {self.jump_mm_per_px}")
-        if self.range_mode not in _RANGE_MODES:
-            raise ValueError(f"height map range_mode must be one of {list(_RANGE_MODES)}, got {self.range_mode!r}")
+        if self.range_mode not in RANGE_MODES:
+            raise ValueError(f"height map range_mode must be one of {list(RANGE_MODES)}, got {self.range_mode!r}")
         if not 0.0 < self.range_margin_mm <= 1000.0:
             raise ValueError(f"height map range_margin_mm must be in (0, 1000], got {self.range_margin_mm}")
         if not 50.0 <= self.top_percentile <= 100.0:

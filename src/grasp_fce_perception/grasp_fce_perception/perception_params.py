@@ -15,7 +15,7 @@ from grasp_fce_common.gripper import GRIPPER_PARAMS, gripper_from_parameters
 from grasp_fce_common.param_spec import ParamSpec, spec_table
 from grasp_fce_common.parameter_file import ParameterFileError, load_yaml, node_parameters
 from grasp_fce_perception.cluster_segmentation import SegmentationConfig
-from grasp_fce_perception.depth_split import DepthSplitConfig
+from grasp_fce_perception.depth_split import RANGE_MODES, DepthSplitConfig
 from grasp_fce_perception.factors import GripperGeometry, ToolPose
 from grasp_fce_perception.grasp_planner import PLANNER_PARAMETERS, GraspPlannerConfig
 from grasp_fce_perception.learned_regions import THIN_RULES, LearnedRegionsConfig, load_region_net
@@ -212,7 +212,7 @@ PARAMS: tuple[ParamSpec, ...] = (
               "up to stereo.max_height_mm) or adaptive (up to the pile's top, found by a pass at half the resolution, "
               "plus stereo.height_map_margin_mm: about 15 % less time for the map, the same heights within 2 mm at "
               "99.6 % of the pixels; the line sorted 1 % fewer over 52 runs, docs/perception.md)",
-              choices=("full", "adaptive")),
+              choices=RANGE_MODES),
     ParamSpec("stereo.height_map_margin_mm", _DS.range_margin_mm, "adaptive: the height map searches this far "
               "above the pile's top (mm; the coarse pass puts the top 5-20 mm below the highest berry)", 5.0, 500.0),
     ParamSpec("factors.centroid_weights", _CFG.centroid_weights, "f(x, y) of Eq 25: grey, saturation or "

@@ -114,8 +114,7 @@ def _belt_with_plateau(rig: StereoCameraModel, plateau_mm: float) -> tuple[np.nd
 @pytest.mark.parametrize("plateau_mm", [60.0, 120.0, 200.0])
 def test_the_adaptive_range_finds_the_piles_top_and_gives_the_full_ranges_heights(plateau_mm):
     """stereo.height_map_range adaptive: a half-resolution pass finds the top, SGBM then searches up to it
-    + the margin only (a third of the disparities for a 120 mm pile and a 450 mm range); the heights are
-    the full range's."""
+    + the margin only (fewer disparities than up to 450 mm); the heights are the full range's."""
     rig = StereoCameraModel.from_intrinsics(320, 240, 300.0, 300.0, 159.5, 119.5, 0.09, height_m=0.8)
     left, right, (x0, x1, y0, y1), plateau_mm = _belt_with_plateau(rig, plateau_mm)
     roi = (110, 40, 180, 160)
