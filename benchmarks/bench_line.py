@@ -2,7 +2,7 @@
 
     . scripts/setup_env.sh && python benchmarks/bench_line.py [--family position_constraints] [--seed 3]
         [--batches 5] [--methods improved_fce,ceiling] [--set stalk.split_regions=false] [--latency 1.0]
-        [--frames] [--save-frames DIR] [--true-regions] [--json]
+        [--frames] [--save-frames DIR] [--true-regions] [--explain-damage] [--json]
 
 What runs: the robot's SortingLine (grasp_fce_robot_sim.robot), the renderer the robot node uses
 (noise and shadows on), the perception pipeline with config/perception.yaml, and the FCE
@@ -38,6 +38,12 @@ With the ceiling among --methods, "gap to the ceiling" lines (JSON "gap_to_ceili
 left them (ceiling_gap.py): never_seen, pinned, finger_collision, stalk_too_short, other_failure,
 predicted_to_fail, refused_other, not_taken, unreachable, budget_spent; and
 line_sorted_ceiling_left the other way round.
+
+--explain-damage counts every damaged cluster by what the last frame before the pick showed of it
+(damage_causes.py, ground truth for the count only): hidden, stalk_hidden, stalk_seen_no_target,
+no_shared_border, border_step_small, seen_lying_on_it, picked_not_in_frame, moved_not_resting; a
+"damaged clusters by cause" line per FCE method, and JSON "damage_causes": {method: {cause: clusters}}
+(the causes sum to the method's damaged).
 """
 
 from __future__ import annotations
@@ -52,13 +58,14 @@ from pathlib import Path
 
 import numpy as np
 from ceiling_gap import GAP_CATEGORIES, gap_to_ceiling
+from damage_causes import DAMAGE_CAUSES, DamageLedger, FrameRecord
 from progress import Progress
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from bench_perception import MIN_STALK_PX  # noqa: E402  (one definition of a visible stalk)
+from bench_perception import MIN_STALK_PX, MIN_VISIBLE_PX  # noqa: E402  (one definition of a visible stalk)
 from run_pipeline import CEILING, FCE_METHODS, MethodRun, json_line, print_comparison, print_method  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
@@ -75,7 +82,7 @@ from grasp_fce_perception.perception_params import (  # noqa: E402
     load_param_file,
     perception_config,
 )
-from grasp_fce_perception.pipeline import run_pipeline  # noqa: E402
+from grasp_fce_perception.pipeline import _Scale, run_pipeline  # noqa: E402
 from grasp_fce_perception.stereo_camera_model import StereoCameraModel  # noqa: E402
 from grasp_fce_robot_sim.line_description import cycle_overrides  # noqa: E402
 from grasp_fce_robot_sim.node import ros_messages as rm  # noqa: E402
@@ -136,6 +143,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--true-regions", action="store_true",
                    help="perception on the renderer's true visible regions, its splits off (bench_perception.py "
                         "--true-regions): the line a perfect segmentation would give")
+    p.add_argument("--explain-damage", action="store_true",
+                   help="count every damaged cluster by what the frame before the pick showed of it "
+                        "(damage_causes.py: hidden, stalk hidden, not seen lying on the picked one, ...)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     a.method_list = [m.strip() for m in a.methods.split(",") if m.strip()]
@@ -168,8 +178,26 @@ def _name_values(p: argparse.ArgumentParser, option: str, items: list[str], name
     return out
 
 
+def _frame_record(frame, world, res, targets, named: list[int], band_px: int) -> FrameRecord:
+    """--explain-damage: what this frame showed (ground truth) and what perception made of it."""
+    n = max(world.clusters, default=0) + 1
+    vis = np.bincount(frame.label_left.ravel(), minlength=n)
+    stalk = np.bincount(frame.label_left[frame.part_left == PART_STALK].ravel(), minlength=n)
+    target_of: dict[int, int] = {}
+    for t, w in zip(targets, named, strict=True):
+        if w:
+            target_of.setdefault(w, t.cluster_id)
+    return FrameRecord(visible_px={c: int(vis[c]) for c in world.clusters},
+                       stalk_px={c: int(stalk[c]) for c in world.clusters}, target_of=target_of,
+                       lying_on={t.cluster_id: tuple(t.lying_on) for t in targets},
+                       region_of={o.id: o.region_label for o in res.observations}, labels=res.labels,
+                       band_px=band_px)
+
+
 def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, frame_ms: list[float],
-                 stalk_seen: set[tuple[int, int]]) -> MethodRun:
+                 stalk_seen: set[tuple[int, int]], damage: dict[str, dict[str, int]] | None = None) -> MethodRun:
+    """The line with perception and the FCE `method`; with `damage` (--explain-damage) its damaged
+    clusters by cause go into damage[method]."""
     values = load_param_file(CONFIG / "perception.yaml") | a.overrides
     errors = check_params(values)
     if errors:
@@ -183,6 +211,8 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
     flat = dict(load_parameter_file(a.evaluator_config)) | {"method": method}
     evaluator = FceEvaluator.from_parameters(flat, settings_from_mapping(flat))
     glue = _Glue()
+    ledger = DamageLedger(MIN_VISIBLE_PX, MIN_STALK_PX) if damage is not None else None
+    band_px = max(round(_Scale(cam).px(pcfg.pile_order_band_mm)), 1)
     progress = Progress(a.batches, quiet=a.json)
     done = {"batch": 0}
 
@@ -210,7 +240,9 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
                                          config.geometry.base_height)
         named = ([match_cluster(req.world, t.cluster_id, t.grasp_point, config.cycle.grasp_match_tolerance,
                                 config.cycle.match_mode)[0] for t in targets]
-                 if a.frames or a.save_frames else [])
+                 if a.frames or a.save_frames or ledger else [])
+        if ledger is not None:
+            ledger.frame = _frame_record(frame, req.world, res, targets, named, band_px)
         if a.save_frames:
             a.save_frames.mkdir(parents=True, exist_ok=True)
             name = f"{method}_{a.family}_{a.seed}_b{req.batch_id:02d}_f{req.frame_index:03d}.npz"
@@ -224,8 +256,11 @@ def run_fce_line(method: str, a: argparse.Namespace, config, world_factory, fram
                   f"targets name {named} (0: no cluster), {frame_ms[-1]:.0f} ms", flush=True)
         return TargetBatch(req.batch_id, tuple(targets))
 
-    line = run_line(config, world_factory, answer, latency=a.latency)
+    factory = world_factory if ledger is None else (lambda b: ledger.watch(world_factory(b), b))
+    line = run_line(config, factory, answer, latency=a.latency)
     progress.step(f"{method} batch {done['batch']}")
+    if ledger is not None:
+        damage[method] = ledger.counts
     return MethodRun(method, reports=list(line.reports))
 
 
@@ -274,6 +309,7 @@ def main(argv: list[str] | None = None) -> int:
           + (f", cycle overrides {a.cycle_overrides}" if a.cycle_overrides else ""))
     frame_ms: list[float] = []
     stalk_seen: dict[str, set[tuple[int, int]]] = {}
+    damage: dict[str, dict[str, int]] = {}
 
     def run_method(m: str) -> MethodRun:
         if m == CEILING:
@@ -282,12 +318,16 @@ def main(argv: list[str] | None = None) -> int:
             cam = StereoCameraModel.load(CONFIG / "camera.yaml")
             offer = visible_stalks(StereoRenderer(cam, RenderOptions(noise=False, shadows=True)))
             return MethodRun(CEILING_SEEN, reports=run_ceiling(config, world_factory, offer=offer))
-        return run_fce_line(m, a, config, world_factory, frame_ms, stalk_seen.setdefault(m, set()))
+        return run_fce_line(m, a, config, world_factory, frame_ms, stalk_seen.setdefault(m, set()),
+                            damage if a.explain_damage else None)
 
     runs = [run_method(m) for m in a.method_list]
     totals = {run.method: print_method(run) for run in runs}
     print_comparison(totals)
     gaps = print_gaps(runs, stalk_seen)
+    for method, counts in damage.items():
+        parts = ", ".join(f"{c} {counts[c]}" for c in DAMAGE_CAUSES if counts[c]) or "none"
+        print(f"damaged clusters by cause, {method} ({sum(counts.values())}): {parts}")
     median = statistics.median(frame_ms) if frame_ms else None
     if median is not None:
         print(f"perception {median:.0f} ms per frame (median over {len(frame_ms)} frames, all OpenCV threads)")
@@ -296,6 +336,8 @@ def main(argv: list[str] | None = None) -> int:
         out.update(family=a.family, seed=a.seed, batches=a.batches, latency_s=a.latency, set=a.overrides,
                    cycle=a.cycle_overrides, true_regions=a.true_regions,
                    frame_ms_median=median, gap_to_ceiling=gaps)
+        if a.explain_damage:
+            out["damage_causes"] = damage
         print(json.dumps(out))
     return 0
 

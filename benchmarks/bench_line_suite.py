@@ -3,7 +3,7 @@ against the closed-loop ceiling.
 
     . scripts/setup_env.sh && python benchmarks/bench_line_suite.py [--families mixed,position_constraints]
         [--seeds 2,3,5] [--batches 5] [--methods improved_fce,ceiling] [--jobs 2] [--set NAME=JSON]
-        [--cycle NAME=JSON] [--json]
+        [--cycle NAME=JSON] [--explain-damage] [--json]
 
 Why: issue 9 judges the line by its sorted share against the ceiling's, per family and on any
 seed; one bench_line run is one world. This runs bench_line.py once per family and seed (each in
@@ -12,12 +12,14 @@ prints, per run and per family: clusters on the belt, sorted by each method, the
 count as a share of the ceiling's ("of ceiling"), damaged, grasps (attempts) and seconds of line
 time per sorted cluster, plus the runs where a method sorts less than 80 % of the ceiling, and
 the gap to the ceiling: the clusters the ceiling sorted and the line left, by why the line left
-them (ceiling_gap.py: never seen, pinned, finger collision, predicted to fail, ...).
+them (ceiling_gap.py: never seen, pinned, finger collision, predicted to fail, ...); with
+--explain-damage also the damaged clusters by cause (damage_causes.py), summed per family.
 
 With --json the last stdout line is one JSON object:
 {"families": {family: {"runs": n, "methods": {method: TOTALS}, "of_ceiling": {method: share},
                        "gap_to_ceiling": {method: {category: clusters}}}},
  "all": {"runs": n, "methods": {method: TOTALS}, "of_ceiling": {method: share}, "gap_to_ceiling": {...}},
+ (with --explain-damage each family and "all" also "damage_causes": {method: {cause: clusters}}, and each run its own)
  "below_80": {method: [[family, seed, sorted, ceiling_sorted], ...]},
  "runs": [{"family", "seed", "methods": {method: bench_line's keys}, "gap_to_ceiling"}, ...],
  "batches", "seeds", "set", "cycle", "belt", "true_regions"}
@@ -44,6 +46,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from ceiling_gap import GAP_CATEGORIES, add
+from damage_causes import DAMAGE_CAUSES
 
 from grasp_fce_robot_sim.robot.batch_report import SCORE_BANDS, failed_grasps_text
 
@@ -67,6 +70,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--belt", default="", help="belt colour of the worlds, passed to bench_line")
     p.add_argument("--true-regions", action="store_true",
                    help="perception on the true visible regions (bench_line --true-regions)")
+    p.add_argument("--explain-damage", action="store_true",
+                   help="damaged clusters by cause (bench_line --explain-damage, damage_causes.py), summed")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     a.family_list = [f.strip() for f in a.families.split(",") if f.strip()]
@@ -98,6 +103,8 @@ def run_command(a: argparse.Namespace, family: str, seed: int) -> list[str]:
         cmd += ["--belt", a.belt]
     if a.true_regions:
         cmd.append("--true-regions")
+    if a.explain_damage:
+        cmd.append("--explain-damage")
     return cmd
 
 
@@ -131,10 +138,16 @@ def totals(runs: list[dict]) -> dict:
     ceiling = methods.get(CEILING, {}).get("sorted")
     of_ceiling = {m: (t["sorted"] / ceiling if ceiling else None) for m, t in methods.items() if m != CEILING}
     gaps: dict[str, dict[str, int]] = {}
+    damage: dict[str, dict[str, int]] = {}
     for run in runs:
         for m, g in run.get("gap_to_ceiling", {}).items():
             gaps[m] = add(gaps.get(m, {}), g)
-    return {"runs": len(runs), "methods": methods, "of_ceiling": of_ceiling, "gap_to_ceiling": gaps}
+        for m, c in run.get("damage_causes", {}).items():
+            damage[m] = add(damage.get(m, {}), c)
+    out = {"runs": len(runs), "methods": methods, "of_ceiling": of_ceiling, "gap_to_ceiling": gaps}
+    if damage:
+        out["damage_causes"] = damage
+    return out
 
 
 def below(runs: list[dict], share: float = 0.8) -> dict[str, list]:
@@ -194,6 +207,15 @@ def print_tables(runs: list[dict], families: dict[str, dict], everything: dict, 
             under = ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in g.items() if k.startswith("pinned_under."))
             if under:
                 print(f"{fam} {m}: the clusters resting on the pinned ones: {under}")
+    damage_rows = [(fam, m, c) for fam, f in [*families.items(), ("all", everything)]
+                   for m, c in f.get("damage_causes", {}).items()]
+    if damage_rows:
+        print("\n=== damaged clusters by what the frame before the pick showed of them (damage_causes.py) ===")
+        head = f"{'family':<21} {'method':<13} " + " ".join(f"{c[:12]:>12}" for c in DAMAGE_CAUSES)
+        print(head)
+        print("-" * len(head))
+        for fam, m, c in damage_rows:
+            print(f"{fam:<21} {m:<13} " + " ".join(f"{c.get(k, 0):>12}" for k in DAMAGE_CAUSES))
     for m, rows in low.items():
         listed = ", ".join(f"{fam} {seed} ({s} / {c})" for fam, seed, s, c in rows)
         print(f"{m}: below 80 % of the ceiling in {len(rows)} of {len(runs)} runs: {listed}")
@@ -252,7 +274,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         print(json.dumps({"families": families, "all": everything, "below_80": low,
                           "runs": [{"family": r["family"], "seed": r["seed"], "methods": r["methods"],
-                                    "gap_to_ceiling": r.get("gap_to_ceiling", {})} for r in runs],
+                                    "gap_to_ceiling": r.get("gap_to_ceiling", {}),
+                                    **({"damage_causes": r["damage_causes"]} if "damage_causes" in r else {})}
+                                   for r in runs],
                           "batches": a.batches, "seeds": a.seed_list, "set": a.set, "cycle": a.cycle,
                           "belt": a.belt or "world.yaml", "true_regions": a.true_regions}))
     return 0

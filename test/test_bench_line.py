@@ -120,3 +120,24 @@ def test_saved_frames_hold_every_frame_with_its_truth_and_make_training_examples
     ex = np.load(examples[0])
     assert ex["x"].shape == (6, 240, 320) and ex["label"].shape == (240, 320)
     assert set(np.unique(ex["label"])) - {0} <= set(first["present"].tolist())
+
+
+@pytest.mark.slow
+def test_explain_damage_puts_every_damaged_cluster_in_one_cause():
+    """position_constraints seed 3, one batch, damages clusters (2 on 2026-12-25): the causes sum to the
+    line's damaged count, and without the flag the key is absent and the counts are the same."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from damage_causes import DAMAGE_CAUSES
+
+    args = ("--family", "position_constraints", "--seed", "3", "--batches", "1", "--methods", "improved_fce", "--json")
+    out = _run(*args, "--explain-damage")
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout.strip().splitlines()[-1])
+    line, causes = report["methods"]["improved_fce"], report["damage_causes"]["improved_fce"]
+    assert set(causes) == set(DAMAGE_CAUSES)
+    assert line["damaged"] > 0 and sum(causes.values()) == line["damaged"]
+    assert f"damaged clusters by cause, improved_fce ({line['damaged']}):" in out.stdout
+    plain = _run(*args)
+    assert plain.returncode == 0, plain.stderr
+    plain_report = json.loads(plain.stdout.strip().splitlines()[-1])
+    assert "damage_causes" not in plain_report and plain_report["methods"] == report["methods"]
