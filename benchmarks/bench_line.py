@@ -41,7 +41,7 @@ line_sorted_ceiling_left the other way round.
 
 --explain-damage counts every damaged cluster by what the last frame before the pick showed of it
 (damage_causes.py, ground truth for the count only): hidden, stalk_hidden, stalk_seen_no_target,
-no_shared_border, border_step_small, seen_lying_on_it, picked_not_in_frame, moved_not_resting; a
+no_shared_border, border_step_small, stalk_over_it, seen_lying_on_it, picked_not_in_frame, moved_in_chain; a
 "damaged clusters by cause" line per FCE method, and JSON "damage_causes": {method: {cause: clusters}}
 (the causes sum to the method's damaged).
 """
@@ -145,7 +145,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         "--true-regions): the line a perfect segmentation would give")
     p.add_argument("--explain-damage", action="store_true",
                    help="count every damaged cluster by what the frame before the pick showed of it "
-                        "(damage_causes.py: hidden, stalk hidden, not seen lying on the picked one, ...)")
+                        "(damage_causes.py: hidden, stalk hidden, not seen lying on the picked one, its stalk "
+                        "over it, ...)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     a.method_list = [m.strip() for m in a.methods.split(",") if m.strip()]

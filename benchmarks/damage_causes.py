@@ -13,12 +13,17 @@ each fallen cluster goes into the one class where that chain broke (DAMAGE_CAUSE
   border test of pile_order.lying_on cannot see it: another region lies between them, or a gap);
 - border_step_small: a target, not seen lying on it although their regions meet: the stereo step
   along the border stayed below pile_order.min_step_mm (or went the other way);
-- seen_lying_on_it: a target seen lying on the picked one; the plan took the picked one first all the
-  same (the upper one failed or was refused before, or every target carried one);
-- picked_not_in_frame: it rested on the picked cluster, but no target of the last frame named the picked
-  one (a retry of an older plan), so what perception said about the two cannot be read;
-- moved_not_resting: it did not rest on the picked cluster and moved in the re-settling (it rested on
-  one that fell, or its stalk lay over the picked one).
+- stalk_over_it: none of its berries rested on the picked cluster, only its stalk lay over it (the
+  world drapes a stalk over the clusters it crosses, and the stalk dropped); a target, not seen lying on it;
+- seen_lying_on_it: a target seen lying on the picked one (resting on it or its stalk over it); the plan
+  took the picked one first all the same (the upper one failed or was refused before, or every target
+  carried one);
+- picked_not_in_frame: no target of the last frame named the picked cluster (a retry of an older plan),
+  so what perception said about the two cannot be read;
+- moved_in_chain: it did not rest on the picked cluster; its berries moved in the re-settling (it
+  rested on one that fell).
+
+hidden, stalk_hidden and stalk_seen_no_target apply to the clusters whose stalk lay over the picked one too.
 
 Ground truth (the world's "rests on", the renderer's labels) is used here only, never by the line.
 """
@@ -30,8 +35,10 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from grasp_fce_robot_sim.world.world import MOVE_TOL
+
 DAMAGE_CAUSES = ("hidden", "stalk_hidden", "stalk_seen_no_target", "no_shared_border", "border_step_small",
-                 "seen_lying_on_it", "picked_not_in_frame", "moved_not_resting")
+                 "stalk_over_it", "seen_lying_on_it", "picked_not_in_frame", "moved_in_chain")
 
 
 @dataclass
@@ -59,12 +66,13 @@ def regions_meet(labels: np.ndarray, i: int, j: int, band_px: int, min_border_px
     return int((in_i & near_j).sum()) >= min_border_px and int((in_j & near_i).sum()) >= min_border_px
 
 
-def damage_cause(fallen: int, picked: int, rested_on_picked: bool, frame: FrameRecord | None,
+def damage_cause(fallen: int, picked: int, rested_on_picked: bool, berries_moved: bool, frame: FrameRecord | None,
                  min_visible_px: int, min_stalk_px: int) -> str:
     """The DAMAGE_CAUSES class of cluster `fallen`, which fell when world cluster `picked` was taken.
-    `rested_on_picked`: the world's "rests on" before the pick; `frame`: the last frame before it."""
-    if not rested_on_picked:
-        return "moved_not_resting"
+    `rested_on_picked`: the world's "rests on" before the pick; `berries_moved`: its berries moved in the
+    re-settling (not only its stalk); `frame`: the last frame before it."""
+    if not rested_on_picked and berries_moved:
+        return "moved_in_chain"
     if frame is None:
         return "picked_not_in_frame"
     if frame.visible_px.get(fallen, 0) < min_visible_px:
@@ -79,6 +87,8 @@ def damage_cause(fallen: int, picked: int, rested_on_picked: bool, frame: FrameR
         return "picked_not_in_frame"
     if upper in frame.lying_on.get(lower, ()):
         return "seen_lying_on_it"
+    if not rested_on_picked:
+        return "stalk_over_it"
     ri, rj = frame.region_of.get(lower), frame.region_of.get(upper)
     if ri is None or rj is None or ri == rj or not regions_meet(frame.labels, ri, rj, frame.band_px):
         return "no_shared_border"
@@ -95,13 +105,15 @@ class DamageLedger:
     counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(DAMAGE_CAUSES, 0))
     _seen: set[tuple[int, int]] = field(default_factory=set)
 
-    def pick(self, batch_id: int, picked: int, rests_before: dict[int, set[int]], fell: set[int]) -> None:
-        """World cluster `picked` was taken; `fell`: the clusters that fell (rested on it or moved)."""
+    def pick(self, batch_id: int, picked: int, rests_before: dict[int, set[int]], fell: set[int],
+             berries_moved: set[int]) -> None:
+        """World cluster `picked` was taken; `fell`: the clusters that fell (rested on it or moved),
+        `berries_moved`: those of them whose berries moved (not only the stalk)."""
         for d in sorted(fell):
             if (batch_id, d) in self._seen:
                 continue
             self._seen.add((batch_id, d))
-            cause = damage_cause(d, picked, picked in rests_before.get(d, set()), self.frame,
+            cause = damage_cause(d, picked, picked in rests_before.get(d, set()), d in berries_moved, self.frame,
                                  self.min_visible_px, self.min_stalk_px)
             self.counts[cause] += 1
 
@@ -111,9 +123,12 @@ class DamageLedger:
 
         def recording_remove(cluster_id: int) -> list[int]:
             rests = world.rests_on_map()
+            berries = {c: cl.berry_centres.copy() for c, cl in world.clusters.items() if c != cluster_id}
             moved = remove(cluster_id)
             upper = {c for c, under in rests.items() if cluster_id in under}
-            self.pick(batch_id, cluster_id, rests, upper | set(moved))
+            shifted = {c for c, b in berries.items()
+                       if c in world.clusters and float(np.abs(world.clusters[c].berry_centres - b).max()) > MOVE_TOL}
+            self.pick(batch_id, cluster_id, rests, upper | set(moved), shifted | upper)
             return moved
 
         world.remove = recording_remove

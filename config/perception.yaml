@@ -89,6 +89,8 @@
       region_step_mm: 0.0    # or higher on the border and the whole region this much higher (median; 0 = off)
       shoulder_rise_mm: 40.0  # the seen surface round the stalk foot this much above it = one more unseen cluster on it (0 = off)
       shoulder_radius_mm: 25.0  # ... within this of the foot (mm on the belt)
+      stalk_over_share: 0.0   # a cluster whose stalk lies over another at this share of its chord lies on it (0 = off)
+      stalk_over_min_height_mm: 10.0   # ... counting the chord where the stalk stands this high above the belt
     factors:
       centroid_weights: grey # f(x, y) of Eq 25: grey | saturation | uniform
       freshness_statistic: mean     # Eq 27: mean (article) | lit (see docs/perception.md)

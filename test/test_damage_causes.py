@@ -38,10 +38,13 @@ def test_regions_meet_within_the_band_only():
 
 
 def test_each_break_of_the_chain_has_its_class():
-    def cause(frame, rested=True):
-        return damage_cause(8, 7, rested, frame, VIS, STALK)
+    def cause(frame, rested=True, berries_moved=True):
+        return damage_cause(8, 7, rested, berries_moved, frame, VIS, STALK)
 
-    assert cause(_frame(), rested=False) == "moved_not_resting"
+    assert cause(_frame(), rested=False) == "moved_in_chain"
+    assert cause(_frame(), rested=False, berries_moved=False) == "stalk_over_it"     # only its stalk dropped
+    assert cause(_frame(lying_on=(2,)), rested=False, berries_moved=False) == "seen_lying_on_it"
+    assert cause(_frame(upper_target=False), rested=False, berries_moved=False) == "stalk_seen_no_target"
     assert cause(None) == "picked_not_in_frame"
     f = _frame()
     f.visible_px[8] = VIS - 1
@@ -58,33 +61,41 @@ def test_each_break_of_the_chain_has_its_class():
     assert cause(f) == "picked_not_in_frame"
 
 
+class _Cluster:
+    def __init__(self) -> None:
+        self.berry_centres = np.zeros((3, 3))
+
+
 class _World:
-    """Cluster 2 rests on 1, cluster 3 on 2; removing 1 moves 2 and 3."""
+    """Cluster 2 rests on 1, cluster 3 on 2, cluster 4's stalk lies over 1; removing 1 drops 2 and 3
+    (their berries move) and 4's stalk (its berries stay)."""
 
     def __init__(self) -> None:
-        self.rests = {1: set(), 2: {1}, 3: {2}}
+        self.rests = {1: set(), 2: {1}, 3: {2}, 4: set()}
+        self.clusters = {c: _Cluster() for c in self.rests}
 
     def rests_on_map(self) -> dict[int, set[int]]:
         return {c: set(u) for c, u in self.rests.items()}
 
     def remove(self, cid: int) -> list[int]:
-        del self.rests[cid]
-        moved = [c for c in self.rests if c != cid]
-        for c in moved:
+        del self.rests[cid], self.clusters[cid]
+        for c in (2, 3):
             self.rests[c] = set()
-        return moved
+            self.clusters[c].berry_centres = self.clusters[c].berry_centres + np.array([0.0, 0.0, -0.01])
+        return [2, 3, 4]
 
 
 def test_a_watched_world_reports_each_fallen_cluster_once_per_batch():
     ledger = DamageLedger(VIS, STALK)
-    ledger.frame = FrameRecord(visible_px={1: 9000, 2: 9000, 3: 100}, stalk_px={1: 400, 2: 400, 3: 0},
-                               target_of={1: 1, 2: 2}, lying_on={1: (2,), 2: ()}, region_of={1: 1, 2: 2},
-                               labels=_labels(0))
+    ledger.frame = FrameRecord(visible_px={1: 9000, 2: 9000, 3: 100, 4: 9000}, stalk_px={1: 400, 2: 400, 3: 0, 4: 300},
+                               target_of={1: 1, 2: 2, 4: 4}, lying_on={1: (2,), 2: (), 4: ()},
+                               region_of={1: 1, 2: 2, 4: 4}, labels=_labels(0))
     world = ledger.watch(_World(), batch_id=4)
-    assert sorted(world.remove(1)) == [2, 3]
+    assert world.remove(1) == [2, 3, 4]
     assert ledger.counts["seen_lying_on_it"] == 1       # 2 rested on 1 and was seen lying on it
-    assert ledger.counts["moved_not_resting"] == 1      # 3 rested on 2, not on 1
-    ledger.pick(4, 2, {3: {2}}, {3})                     # 3 falls again in the same batch: counted once
-    assert sum(ledger.counts.values()) == 2
-    ledger.pick(5, 2, {3: {2}}, {3})                     # ... and again in the next batch
-    assert sum(ledger.counts.values()) == 3 and set(ledger.counts) == set(DAMAGE_CAUSES)
+    assert ledger.counts["moved_in_chain"] == 1         # 3 rested on 2, not on 1
+    assert ledger.counts["stalk_over_it"] == 1          # 4's stalk lay over 1, not seen lying on it
+    ledger.pick(4, 2, {3: {2}}, {3}, {3})                # 3 falls again in the same batch: counted once
+    assert sum(ledger.counts.values()) == 3
+    ledger.pick(5, 2, {3: {2}}, {3}, {3})                # ... and again in the next batch
+    assert sum(ledger.counts.values()) == 4 and set(ledger.counts) == set(DAMAGE_CAUSES)

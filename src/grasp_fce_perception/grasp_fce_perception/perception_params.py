@@ -200,6 +200,13 @@ PARAMS: tuple[ParamSpec, ...] = (
               "cycle.pile_order_unpublished tries it after the targets nothing lies on (mm; 0 = off)", 0.0, 500.0),
     ParamSpec("pile_order.shoulder_radius_mm", _CFG.pile_order_shoulder_radius_mm, "The disc round the stalk foot "
               "of pile_order.shoulder_rise_mm (mm on the belt)", 1.0, 200.0),
+    ParamSpec("pile_order.stalk_over_share", _CFG.pile_order_stalk_over_share, "A published cluster whose stalk "
+              "lies over another published one (that cluster on both sides of the stalk's chord) at this share of "
+              "the chord past its foot also lies on it (ClusterFactors.lying_on_it): that pick drops the stalk, and "
+              "the world counts its cluster damaged (share 0-1; 0 = off)", 0.0, 1.0),
+    ParamSpec("pile_order.stalk_over_min_height_mm", _CFG.pile_order_stalk_over_min_height_mm, "pile_order."
+              "stalk_over_share counts the chord only where the stalk stands this high above the belt (a stalk on "
+              "the belt in a bay of a cluster is not over it; mm)", 0.0, 500.0),
     ParamSpec("stereo.patch_radius_px", _ST.patch_radius_px, "Half size of the matching patch (px)", 2, 30),
     ParamSpec("stereo.samples", _ST.samples, "Stalk samples matched between A and B", 2, 50),
     ParamSpec("stereo.samples_on_stalk", _CFG.stereo_samples_on_stalk, "Each stalk sample moves to the stalk "
@@ -331,6 +338,8 @@ def perception_config(values: Mapping[str, Any]) -> PerceptionConfig:
         pile_order_region_step_mm=float(v["pile_order.region_step_mm"]),
         pile_order_shoulder_rise_mm=float(v["pile_order.shoulder_rise_mm"]),
         pile_order_shoulder_radius_mm=float(v["pile_order.shoulder_radius_mm"]),
+        pile_order_stalk_over_share=float(v["pile_order.stalk_over_share"]),
+        pile_order_stalk_over_min_height_mm=float(v["pile_order.stalk_over_min_height_mm"]),
         centroid_weights=v["factors.centroid_weights"], occlusion_line=v["factors.occlusion_line"],
         occlusion_estimate=v["factors.occlusion_estimate"],
         occlusion_ring_mm=float(v["factors.occlusion_ring_mm"]),

@@ -100,3 +100,55 @@ def shoulder_rise_mm(heights_mm: np.ndarray, b_px: np.ndarray, a_px: np.ndarray,
     if int(sel.sum()) <= min_px:
         return float("-inf")
     return float(np.percentile(win[sel], 90)) - float(b_height_mm)
+
+
+def stalk_over(labels: np.ndarray, own_label: int, a_px: np.ndarray, b_px: np.ndarray, a_height_mm: float,
+               b_height_mm: float, side_px: tuple[float, float], foot_px: float, min_height_mm: float,
+               min_share: float) -> set[int]:
+    """The regions a cluster's stalk lies over: the labels (other than `own_label`) found on both sides
+    of the stalk at `min_share` or more of the points along its chord B -> A past the foot, counting only
+    points where the stalk stands at least `min_height_mm` above the belt (its height interpolated
+    between B's and A's).
+
+    The points start `foot_px` from B (the foot, where other regions may meet the stalk's own cluster)
+    and are 1 px apart; at each, the labels between `side_px` (near, far) px from the chord, across it,
+    are read on either side. A stalk lying on the belt beside a cluster has that cluster on one side only,
+    a stalk between two clusters has a different one on each side, and a stalk on the belt inside a bay
+    of one cluster is too low.
+
+    Why: the world drapes a stalk over the clusters it crosses, and taking such a cluster drops the
+    stalk with it (the cluster it belongs to is counted damaged) although none of its berries rests on the
+    taken one, so neither the border test (lying_on) nor the raised shoulder sees it (docs/accuracy.md,
+    "Thirty-second round": a third of the line's damaged clusters fell that way)."""
+    a, b = np.asarray(a_px, float), np.asarray(b_px, float)
+    chord = a - b
+    length = float(np.linalg.norm(chord))
+    if length <= foot_px + 1.0 or min_share <= 0:
+        return set()
+    d = chord / length
+    n = np.array([-d[1], d[0]])
+    t = np.arange(foot_px, length, 1.0)
+    total = len(t)                                                      # the share is of the whole chord past the foot
+    height = b_height_mm + (a_height_mm - b_height_mm) * t / length
+    t = t[height >= min_height_mm]
+    if not len(t):
+        return set()
+    pts = b + t[:, None] * d                                            # (k, 2) u, v along the chord
+    offs = np.arange(np.floor(side_px[0]), np.ceil(side_px[1]) + 1.0)   # across the chord, one side
+    h, w = labels.shape
+
+    def side(sign: float) -> np.ndarray:
+        q = pts[:, None, :] + sign * offs[None, :, None] * n             # (k, m, 2)
+        u = np.clip(np.rint(q[..., 0]).astype(int), 0, w - 1)
+        v = np.clip(np.rint(q[..., 1]).astype(int), 0, h - 1)
+        return labels[v, u]                                              # (k, m)
+
+    left, right = side(1.0), side(-1.0)
+    out: set[int] = set()
+    for lab in np.unique(np.concatenate([left.ravel(), right.ravel()])):
+        if lab == 0 or lab == own_label:
+            continue
+        both = (left == lab).any(axis=1) & (right == lab).any(axis=1)
+        if int(both.sum()) >= min_share * total:
+            out.add(int(lab))
+    return out

@@ -32,7 +32,7 @@ from grasp_fce_perception.image_channels import check_rgb, grey_channel, q_grey_
 from grasp_fce_perception.label_fill import nearest_label_fill, pieces_to_keep
 from grasp_fce_perception.learned_regions import LearnedRegionsConfig, learned_regions
 from grasp_fce_perception.overlying_stalks import OverlyingConfig, find_overlying_stalks, foot_region, stalk_for_region
-from grasp_fce_perception.pile_order import lying_on, shoulder_rise_mm
+from grasp_fce_perception.pile_order import lying_on, shoulder_rise_mm, stalk_over
 from grasp_fce_perception.seen_grasp import RegionBerries, plan_seen_grasp, seen_stalk_line, stalk_centreline_px
 from grasp_fce_perception.stalk_detection import (
     StalkConfig,
@@ -132,6 +132,9 @@ class PerceptionConfig:
     pile_order_shoulder_rise_mm: float = 40.0  # the surface round the stalk foot this much above it counts as one
     #                                           more unseen cluster lying on it (pile_order.shoulder_rise_mm; 0 = off)
     pile_order_shoulder_radius_mm: float = 25.0  # ... within this of the foot
+    pile_order_stalk_over_share: float = 0.0  # a published cluster whose stalk lies over another published one at
+    #                                           this share of its chord lies on it (pile_order.stalk_over; 0 = off)
+    pile_order_stalk_over_min_height_mm: float = 10.0  # ... counting the chord where the stalk is this high
 
     def without_region_splits(self) -> PerceptionConfig:
         """A copy with the splits that cut regions off (height, stalk seeds, overlying stalk feet): for regions
@@ -161,7 +164,7 @@ class PerceptionConfig:
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f"{name} must be > 0, got {v}")
         for name in ("overlying_own_region_min_rise_mm", "stalk_max_above_surface_mm", "pile_order_step_mm",
-                     "pile_order_region_step_mm", "pile_order_shoulder_rise_mm"):
+                     "pile_order_region_step_mm", "pile_order_shoulder_rise_mm", "pile_order_stalk_over_min_height_mm"):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be >= 0 (0 = off), got {v}")
@@ -170,6 +173,9 @@ class PerceptionConfig:
             v = getattr(self, name)
             if not isinstance(v, bool):
                 raise ValueError(f"{name} must be true or false, got {v!r}")
+        if not np.isfinite(self.pile_order_stalk_over_share) or not 0 <= self.pile_order_stalk_over_share <= 1:
+            raise ValueError(f"pile_order_stalk_over_share must be in [0, 1] (0 = off), got "
+                             f"{self.pile_order_stalk_over_share}")
         if not np.isfinite(self.stalk_tip_touch_mm) or self.stalk_tip_touch_mm < 0:
             raise ValueError(f"stalk_tip_touch_mm must be >= 0, got {self.stalk_tip_touch_mm}")
         if not np.isfinite(self.stalk_max_foot_dive_mm) or self.stalk_max_foot_dive_mm < 0:
@@ -965,6 +971,12 @@ def _planned_stalk_line(stereo: StereoCameraModel, st: StalkObservation, d_a: fl
     return np.vstack([pts, line[2:]])
 
 
+#: pile_order.stalk_over: labels are read this far across the stalk's chord (mm on the belt: past a stalk's
+#: half width, 1-3 mm, and its detection's, up to 5), from this far past the foot B
+STALK_OVER_SIDE_MM = (4.0, 10.0)
+STALK_OVER_FOOT_MM = 10.0
+
+
 def _with_pile_order(observations: list[ClusterObservation], labels: np.ndarray, heights: np.ndarray,
                      cfg: PerceptionConfig, scale: _Scale, region_labels: list[int]) -> list[ClusterObservation]:
     """The observations with `lying_on_it`, the published clusters stereo sees lying on each, and
@@ -975,10 +987,22 @@ def _with_pile_order(observations: list[ClusterObservation], labels: np.ndarray,
     Why the unpublished ones count: a cluster whose stalk is hidden cannot be taken, but taking the
     one it lies on drops it (damaged); the robot then prefers targets nothing lies on (measured on
     the line: docs/accuracy.md, "Fifteenth round"). Why the raised shoulder counts: a cluster lying on
-    the foot pins the stalk even where no region border shows it (docs/accuracy.md, "Twenty-third round")."""
+    the foot pins the stalk even where no region border shows it (docs/accuracy.md, "Twenty-third round").
+    With `pile_order_stalk_over_share` > 0 a cluster whose stalk lies over another published one also lies on
+    it: that pick drops the stalk (pile_order.stalk_over; docs/accuracy.md, "Thirty-second round")."""
     by_label = {o.region_label: o.id for o in observations}
     on = lying_on(labels, heights, [int(v) for v in region_labels], max(round(scale.px(cfg.pile_order_band_mm)), 1),
                   cfg.pile_order_step_mm, region_step_mm=cfg.pile_order_region_step_mm)
+    # a stalk lying over another published cluster: that one's pick drops it (pile_order.stalk_over)
+    over: dict[int, set[int]] = {}
+    if cfg.pile_order_stalk_over_share > 0:
+        side = (scale.px(STALK_OVER_SIDE_MM[0]), scale.px(STALK_OVER_SIDE_MM[1]))
+        for o in observations:
+            for lab in stalk_over(labels, o.region_label, o.stalk_a_px, o.stalk_b_px, float(o.stalk_a[2]) * 1000.0,
+                                  float(o.stalk_b[2]) * 1000.0, side, scale.px(STALK_OVER_FOOT_MM),
+                                  cfg.pile_order_stalk_over_min_height_mm, cfg.pile_order_stalk_over_share):
+                if lab in by_label:
+                    over.setdefault(lab, set()).add(o.id)
 
     def raised(o: ClusterObservation) -> int:
         if cfg.pile_order_shoulder_rise_mm <= 0:
@@ -987,7 +1011,8 @@ def _with_pile_order(observations: list[ClusterObservation], labels: np.ndarray,
                                 scale.px(cfg.pile_order_shoulder_radius_mm))
         return int(rise > cfg.pile_order_shoulder_rise_mm)
 
-    return [replace(o, lying_on_it=tuple(sorted(by_label[lab] for lab in on[o.region_label] if lab in by_label)),
+    return [replace(o, lying_on_it=tuple(sorted({by_label[lab] for lab in on[o.region_label] if lab in by_label}
+                                                | over.get(o.region_label, set()))),
                     unpublished_lying_on_it=sum(1 for lab in on[o.region_label] if lab not in by_label) + raised(o))
             for o in observations]
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from grasp_fce_perception.pile_order import lying_on
+from grasp_fce_perception.pile_order import lying_on, stalk_over
 
 CONFIG = Path(__file__).resolve().parents[3] / "config"
 
@@ -168,5 +168,62 @@ def test_the_pile_order_parameters_reach_the_pipeline_config():
                                     ("pile_order.band_mm", "pile_order_band_mm", 4.5),
                                     ("pile_order.region_step_mm", "pile_order_region_step_mm", 12.0),
                                     ("pile_order.shoulder_rise_mm", "pile_order_shoulder_rise_mm", 45.0),
-                                    ("pile_order.shoulder_radius_mm", "pile_order_shoulder_radius_mm", 30.0)):
+                                    ("pile_order.shoulder_radius_mm", "pile_order_shoulder_radius_mm", 30.0),
+                                    ("pile_order.stalk_over_share", "pile_order_stalk_over_share", 0.4),
+                                    ("pile_order.stalk_over_min_height_mm", "pile_order_stalk_over_min_height_mm",
+                                     15.0)):
         assert getattr(perception_config({name: value}), field_name) == value, name
+
+
+def _stalk_scene():
+    """Region 1 (a cluster, its foot B at the right edge of it) and region 2 to its right; cluster 1's
+    stalk runs right from B at (60, 40) to A at (160, 40): over region 2 (rows 20-60, columns 90-140)."""
+    labels = np.zeros((80, 200), np.int32)
+    labels[20:60, 10:60] = 1
+    labels[20:60, 90:140] = 2
+    labels[38:43, 60:161] = 1                         # the stalk itself, part of its own region
+    return labels, np.array([160.0, 40.0]), np.array([60.0, 40.0])
+
+
+def test_a_stalk_over_another_region_is_found_and_one_beside_or_on_the_belt_is_not():
+    labels, a, b = _stalk_scene()
+    args = dict(side_px=(4.0, 10.0), foot_px=10.0, min_height_mm=10.0)
+    # 50 of the 90 chord points past the foot have region 2 on both sides: over it at a share up to 0.55
+    assert stalk_over(labels, 1, a, b, 40.0, 40.0, min_share=0.5, **args) == {2}
+    assert stalk_over(labels, 1, a, b, 40.0, 40.0, min_share=0.6, **args) == set()
+    assert stalk_over(labels, 1, a, b, 5.0, 5.0, min_share=0.5, **args) == set()       # on the belt: too low
+    assert stalk_over(labels, 1, a, b, 40.0, 40.0, min_share=0.0, **args) == set()     # off
+    beside = labels.copy()
+    beside[20:38, :] = np.where(beside[20:38, :] == 2, 0, beside[20:38, :])          # region 2 below the stalk only
+    assert stalk_over(beside, 1, a, b, 40.0, 40.0, min_share=0.2, **args) == set()
+    between = labels.copy()
+    between[20:38, 90:140] = 3                                                         # another region above it
+    assert stalk_over(between, 1, a, b, 40.0, 40.0, min_share=0.2, **args) == set()
+    # the stalk's own region on both sides does not count, nor a chord no longer than its foot
+    assert stalk_over(labels, 2, a, b, 40.0, 40.0, min_share=0.1, **args) == set()
+    assert stalk_over(labels, 1, b + np.array([5.0, 0.0]), b, 40.0, 40.0, min_share=0.1, **args) == set()
+
+
+def test_a_published_cluster_whose_stalk_lies_over_another_lies_on_it_when_switched_on():
+    """With pile_order.stalk_over_share > 0, cluster 1 (its stalk over cluster 2) is named lying on 2,
+    so the robot takes 1 first; 0 leaves lying_on_it to the border test (level here: nothing)."""
+    from grasp_fce_perception.pipeline import PerceptionConfig, _Scale, _with_pile_order
+    from grasp_fce_perception.stereo_camera_model import StereoCameraModel
+
+    labels, a, b = _stalk_scene()
+    heights = np.where(labels > 0, 40.0, 0.0).astype(np.float32)
+    high = np.array([0.0, 0.0, 0.040])
+    obs = [replace(_observation(1, (35.0, 40.0)), region_label=1, stalk_a_px=a, stalk_b_px=b, stalk_a=high,
+                   stalk_b=high),
+           replace(_observation(2, (115.0, 40.0)), region_label=2)]
+    scale = _Scale(StereoCameraModel.load(CONFIG / "camera.yaml"))
+    cfg = replace(PerceptionConfig(), pile_order_shoulder_rise_mm=0.0)
+
+    def named(share: float) -> dict[int, tuple[int, ...]]:
+        out = _with_pile_order(obs, labels, heights, replace(cfg, pile_order_stalk_over_share=share), scale, [1, 2])
+        return {o.id: o.lying_on_it for o in out}
+
+    assert named(0.0) == {1: (), 2: ()}
+    assert named(0.25) == {1: (), 2: (1,)}
+    with pytest.raises(ValueError, match="pile_order_stalk_over_share"):
+        replace(PerceptionConfig(), pile_order_stalk_over_share=1.5).validate()
