@@ -194,33 +194,35 @@ def print_tables(runs: list[dict], families: dict[str, dict], everything: dict, 
         for m, t in f["methods"].items():
             print(f"{fam:<21} {m:<13} {failed_grasps_text(t['grasp_outcomes']) or 'none'}")
     print_score_bands(everything)
-    gap_rows = [(fam, m, g) for fam, f in [*families.items(), ("all", everything)]
-                for m, g in f.get("gap_to_ceiling", {}).items()]
+    gap_rows = _count_table(families, everything, "gap_to_ceiling", GAP_CATEGORIES, 11,
+                            "gap to the ceiling: clusters the ceiling sorted and the line left, by why")
     if gap_rows:
-        print("\n=== gap to the ceiling: clusters the ceiling sorted and the line left, by why ===")
-        head = f"{'family':<21} {'method':<13} " + " ".join(f"{c[:11]:>11}" for c in GAP_CATEGORIES)
-        print(head)
-        print("-" * len(head))
-        for fam, m, g in gap_rows:
-            print(f"{fam:<21} {m:<13} " + " ".join(f"{g.get(c, 0):>11}" for c in GAP_CATEGORIES))
         for fam, m, g in gap_rows:
             under = ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in g.items() if k.startswith("pinned_under."))
             if under:
                 print(f"{fam} {m}: the clusters resting on the pinned ones: {under}")
-    damage_rows = [(fam, m, c) for fam, f in [*families.items(), ("all", everything)]
-                   for m, c in f.get("damage_causes", {}).items()]
-    if damage_rows:
-        print("\n=== damaged clusters by what the frame before the pick showed of them (damage_causes.py) ===")
-        head = f"{'family':<21} {'method':<13} " + " ".join(f"{c[:12]:>12}" for c in DAMAGE_CAUSES)
-        print(head)
-        print("-" * len(head))
-        for fam, m, c in damage_rows:
-            print(f"{fam:<21} {m:<13} " + " ".join(f"{c.get(k, 0):>12}" for k in DAMAGE_CAUSES))
+    _count_table(families, everything, "damage_causes", DAMAGE_CAUSES, 12,
+                 "damaged clusters by what the frame before the pick showed of them (damage_causes.py)")
     for m, rows in low.items():
         listed = ", ".join(f"{fam} {seed} ({s} / {c})" for fam, seed, s, c in rows)
         print(f"{m}: below 80 % of the ceiling in {len(rows)} of {len(runs)} runs: {listed}")
     if CEILING in methods and not low:
         print("every method reaches 80 % of the ceiling in every run")
+
+
+def _count_table(families: dict, everything: dict, key: str, columns: tuple[str, ...], width: int,
+                 title: str) -> list[tuple[str, str, dict]]:
+    """Per family (and all) and method, the counts under `key` (gap_to_ceiling, damage_causes) as one
+    table of `columns`; returns its rows (none: nothing printed)."""
+    rows = [(fam, m, g) for fam, f in [*families.items(), ("all", everything)] for m, g in f.get(key, {}).items()]
+    if rows:
+        print(f"\n=== {title} ===")
+        head = f"{'family':<21} {'method':<13} " + " ".join(f"{c[:width]:>{width}}" for c in columns)
+        print(head)
+        print("-" * len(head))
+        for fam, m, g in rows:
+            print(f"{fam:<21} {m:<13} " + " ".join(f"{g.get(c, 0):>{width}}" for c in columns))
+    return rows
 
 
 def print_score_bands(everything: dict) -> None:
