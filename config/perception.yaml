@@ -59,7 +59,7 @@
       foot_dive_fallback: true   # a region whose every candidate dives takes the longest (the line sorts 37 more of 52 runs' 1,756, damages 9 more; false: fewer false detections)
       node_arms_reach_body: true   # a split whose arm ends free (away from the body, not heading for it, touching no other region) is a crossing stalk, not a node
       require_holdable_length: false  # true: a seen stalk shorter than grasp_planner.min_held_stalk_mm is seen, not graspable (fewer false detections, the line sorts less)
-      tip_touch_mm: 0.0      # > 0 (e.g. 3.0): a candidate whose far end touches another region is a cut stalk / sliver; 0 = off (the line sorts more)
+      tip_touch_mm: 3.0      # a candidate whose far end touches another region is a cut stalk / sliver; 0 = off (with the fallback the line sorts 25 more of 2,638 over 76 runs)
       tip_touch_fallback: true   # with the rule: still taken when no stalk over berries reaches that region
       overlying: true        # stalks lying over other clusters' berries, given to the stalk-less region at their foot
       overlying_min_length_mm: 36.0   # ... a straight run at least this long

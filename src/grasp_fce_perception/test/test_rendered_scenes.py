@@ -125,7 +125,7 @@ def test_the_top_of_a_tall_pile_is_inside_the_stereo_range(cam):
 @pytest.mark.slow
 def test_stalk_pieces_ending_at_a_neighbour_are_not_published(cam):
     """position_constraints #1 (seed 3): without the free-end rule, regions publish stalk candidates whose
-    far end touches another region. With it (`stalk_tip_touch_mm` 3 mm, off by default, and no fallback) those
+    far end touches another region. With it (`stalk_tip_touch_mm` 3 mm, the default, and no fallback) those
     regions are reported as seen but not graspable, saying why, and no detection carrying its own stalk is
     lost."""
     from grasp_fce_perception.pipeline import PerceptionConfig
@@ -228,8 +228,9 @@ def test_a_stalk_that_dives_under_its_region_is_not_taken_for_the_regions_own(ca
     world = generate_batch("position_constraints", 3, 2)
     frame = render.StereoRenderer(cam).render(world)
     gripper, tool = GripperGeometry(), ToolPose(0.0, 0.0, 0.30, 0.0)
-    # the length rule off, so that only the dive rule differs; the rule first without its fallback
-    base = PerceptionConfig(stalk_require_holdable_length=False, stalk_foot_dive_fallback=False)
+    # the length rule and the free-end rule off, so that only the dive rule differs; the rule first without
+    # its fallback
+    base = PerceptionConfig(stalk_require_holdable_length=False, stalk_tip_touch_mm=0.0, stalk_foot_dive_fallback=False)
     off = run_pipeline(frame.left, frame.right, cam, gripper, tool, replace(base, stalk_max_foot_dive_mm=0.0))
     on = run_pipeline(frame.left, frame.right, cam, gripper, tool, base)
     fallback = run_pipeline(frame.left, frame.right, cam, gripper, tool, replace(base, stalk_foot_dive_fallback=True))
