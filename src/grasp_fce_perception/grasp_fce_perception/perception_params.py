@@ -144,7 +144,8 @@ PARAMS: tuple[ParamSpec, ...] = (
               "hidden (false, the default: published, and the planner judges its pose; the line sorts more so)"),
     ParamSpec("stalk.tip_touch_mm", _CFG.stalk_tip_touch_mm, "A stalk candidate whose far end lies this close "
               "to another region is a stalk cut by that region or a sliver between the two, not a free end A: "
-              "not taken; with tip_touch_fallback the line sorts more with the rule than without (mm, 0 = off)", 0.0, 50.0),
+              "not taken; with tip_touch_fallback the line sorts more with the rule than without (mm, 0 = off)",
+              0.0, 50.0),
     ParamSpec("stalk.tip_touch_fallback", _CFG.stalk_tip_touch_fallback, "... but a region that is left without a "
               "stalk after the search for stalks lying over berries takes its longest such candidate (a stalk "
               "whose free end rests on a neighbour, or a cut one: the closed-loop line sorts more with it)"),

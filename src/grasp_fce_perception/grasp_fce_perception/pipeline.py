@@ -90,7 +90,8 @@ class PerceptionConfig:
     stalk_tip_touch_mm: float = 3.0           # > 0: a candidate whose far end lies this close to another region
     #                                           is a cut stalk or a sliver, not a stalk's free end A; 0 = off (off
     #                                           from the sixth to the thirty-first round; on 76 line runs the rule
-    #                                           with its fallback sorts 25 more: docs/accuracy.md, "Thirty-second round")
+    #                                           with its fallback sorts 25 more: docs/accuracy.md, "Thirty-second
+    #                                           round")
     stalk_tip_touch_fallback: bool = True     # with the rule: a region left without a stalk after the overlying-
     #                                           stalk search takes its longest such candidate (the line sorts more)
     stereo_samples_on_stalk: bool = True      # stalk depth samples on the stalk's own pixels (a bent stalk)
