@@ -46,6 +46,21 @@ def test_the_gaps_to_the_ceiling_are_summed_over_the_runs():
     assert (gap["pinned"], gap["never_seen"], gap["pinned_under.never_seen"]) == (3, 1, 3)
 
 
+def test_the_damage_causes_are_summed_and_tabled_only_when_a_run_has_them(capsys):
+    runs = [{"family": "mixed", "seed": s, "methods": {"improved_fce": _method(10, 6, 3)},
+             **({"damage_causes": {"improved_fce": {"hidden": 1, "stalk_over_it": 2}}} if s < 3 else {})}
+            for s in (1, 2, 3)]
+    t = suite.totals(runs)
+    assert t["damage_causes"] == {"improved_fce": {"hidden": 2, "stalk_over_it": 4}}
+    suite.print_tables(runs, {"mixed": t}, t, {})
+    out = capsys.readouterr().out
+    assert "=== damaged clusters by what the frame before the pick showed of them" in out
+    row = next(line for line in out.splitlines() if line.startswith("all ") and "improved_fce" in line
+               and line.split()[-1].isdigit() and len(line.split()) == 2 + 9)
+    assert row.split()[2:] == ["2", "0", "0", "0", "0", "4", "0", "0", "0"]
+    assert "damage_causes" not in suite.totals(runs[2:])          # without the flag: no key, no table
+
+
 def test_the_grasps_by_outcome_are_summed_and_a_run_without_them_adds_none():
     runs = [{"family": "mixed", "seed": s, "methods": {"improved_fce": _method(10, 6) | extra}}
             for s, extra in ((1, {"grasp_outcomes": {"SUCCESS": 6, "FAILED_PINNED": 2}}),
