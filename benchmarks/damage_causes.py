@@ -32,9 +32,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
+from grasp_fce_perception.pile_order import MIN_BORDER_PX, border_sides
 from grasp_fce_robot_sim.world.world import MOVE_TOL
 
 DAMAGE_CAUSES = ("hidden", "stalk_hidden", "stalk_seen_no_target", "no_shared_border", "border_step_small",
@@ -54,16 +54,11 @@ class FrameRecord:
     band_px: int = 1                        # pile_order.band_mm in px: regions closer than this meet
 
 
-def regions_meet(labels: np.ndarray, i: int, j: int, band_px: int, min_border_px: int = 20) -> bool:
+def regions_meet(labels: np.ndarray, i: int, j: int, band_px: int) -> bool:
     """Whether regions i and j share a border as pile_order.lying_on asks: each has at least
-    `min_border_px` pixels within `band_px` of the other."""
-    in_i, in_j = labels == i, labels == j
-    if not in_i.any() or not in_j.any():
-        return False
-    kernel = np.ones((2 * band_px + 1,) * 2, np.uint8)
-    near_j = cv2.dilate(in_j.astype(np.uint8), kernel).astype(bool)
-    near_i = cv2.dilate(in_i.astype(np.uint8), kernel).astype(bool)
-    return int((in_i & near_j).sum()) >= min_border_px and int((in_j & near_i).sum()) >= min_border_px
+    MIN_BORDER_PX pixels within `band_px` of the other (pile_order.border_sides)."""
+    side_i, side_j = border_sides(labels == i, labels == j, band_px)
+    return int(side_i.sum()) >= MIN_BORDER_PX and int(side_j.sum()) >= MIN_BORDER_PX
 
 
 def damage_cause(fallen: int, picked: int, rested_on_picked: bool, berries_moved: bool, frame: FrameRecord | None,

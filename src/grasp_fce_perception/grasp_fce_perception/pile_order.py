@@ -14,9 +14,21 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+#: two regions meet where each has at least this many pixels within the band of the other (lying_on)
+MIN_BORDER_PX = 20
+
+
+def border_sides(in_i: np.ndarray, in_j: np.ndarray, band_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels of mask `in_i` within `band_px` of mask `in_j`, and those of `in_j` within `band_px` of
+    `in_i`: the two sides of their shared border (lying_on; benchmarks/damage_causes.py asks the same)."""
+    kernel = np.ones((2 * band_px + 1,) * 2, np.uint8)
+    return (in_i & cv2.dilate(in_j.astype(np.uint8), kernel).astype(bool),
+            in_j & cv2.dilate(in_i.astype(np.uint8), kernel).astype(bool))
+
 
 def lying_on(labels: np.ndarray, heights_mm: np.ndarray, region_labels: list[int], band_px: int,
-             min_step_mm: float, min_border_px: int = 20, region_step_mm: float = 0.0) -> dict[int, set[int]]:
+             min_step_mm: float, min_border_px: int = MIN_BORDER_PX,
+             region_step_mm: float = 0.0) -> dict[int, set[int]]:
     """For each label of `region_labels`: the labels of those regions seen lying on it.
 
     Two regions meet where each has at least `min_border_px` pixels within `band_px` of the other;
@@ -31,7 +43,6 @@ def lying_on(labels: np.ndarray, heights_mm: np.ndarray, region_labels: list[int
         return out
     from scipy import ndimage
 
-    kernel = np.ones((2 * band_px + 1,) * 2, np.uint8)
     found = ndimage.find_objects(labels)            # every label's box in one pass (index = label - 1)
     boxes = {}
     for lab in out:
@@ -55,8 +66,7 @@ def lying_on(labels: np.ndarray, heights_mm: np.ndarray, region_labels: list[int
             # every border pixel and the pixels within band_px of it lie in both grown boxes
             win = labels[y0:y1, x0:x1]
             in_i, in_j = win == i, win == j
-            side_i = in_i & cv2.dilate(in_j.astype(np.uint8), kernel).astype(bool)
-            side_j = in_j & cv2.dilate(in_i.astype(np.uint8), kernel).astype(bool)
+            side_i, side_j = border_sides(in_i, in_j, band_px)
             if side_i.sum() < min_border_px or side_j.sum() < min_border_px:
                 continue
             h = heights_mm[y0:y1, x0:x1]
@@ -119,7 +129,7 @@ def stalk_over(labels: np.ndarray, own_label: int, a_px: np.ndarray, b_px: np.nd
     Why: the world drapes a stalk over the clusters it crosses, and taking such a cluster drops the
     stalk with it (the cluster it belongs to is counted damaged) although none of its berries rests on the
     taken one, so neither the border test (lying_on) nor the raised shoulder sees it (docs/accuracy.md,
-    "Thirty-second round": a third of the line's damaged clusters fell that way)."""
+    "Thirty-second round": a sixth of the line's damaged clusters fell that way)."""
     a, b = np.asarray(a_px, float), np.asarray(b_px, float)
     chord = a - b
     length = float(np.linalg.norm(chord))
